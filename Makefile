@@ -1,0 +1,44 @@
+# sb3-penguin developer targets. Every target creates or reuses .venv by itself.
+PYTHON ?= python3
+VENV ?= .venv
+PY := $(VENV)/bin/python
+# torch is pinned here, not in setup.cfg, so that `pip install -e .` keeps whatever torch a
+# user already has; 2.13.0 is a CPU build on the project machines and a normal wheel elsewhere.
+TORCH_SPEC ?= torch==2.13.0
+# Two torch processes on two cores that each take every core slow each other ~7x.
+export OMP_NUM_THREADS ?= 1
+
+ENV ?= SpreadBias-v0
+POLICY ?= penguin
+STEPS ?=
+SEED ?= 0
+N_ENVS ?=
+PYTEST_ARGS ?=
+
+.PHONY: help venv test lint format train enjoy bench reproduce clean
+
+help:
+	@echo "make test | lint | format | train ENV=SpreadBias-v0 POLICY=penguin [STEPS=] [SEED=] [N_ENVS=] | enjoy | bench"
+
+$(VENV)/.installed: setup.cfg pyproject.toml
+	test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q "$(TORCH_SPEC)"
+	$(PY) -m pip install -q -e ".[dev,plots]"
+	touch $@
+
+venv: $(VENV)/.installed
+
+test: venv
+	$(PY) -m pytest -q $(PYTEST_ARGS)
+
+lint: venv
+	$(VENV)/bin/ruff check .
+	$(VENV)/bin/ruff format --check .
+
+format: venv
+	$(VENV)/bin/ruff check --fix .
+	$(VENV)/bin/ruff format .
+
+clean:
+	rm -rf $(VENV) .pytest_cache .ruff_cache *.egg-info

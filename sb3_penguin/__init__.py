@@ -1,0 +1,20 @@
+"""sb3-penguin: partially equivariant graph networks (PEnGUiN) and baselines for Stable-Baselines3."""
+
+from sb3_penguin.equivariance import assert_equivariant, equivariance_error, random_o2
+from sb3_penguin.layers import EquivarianceEstimator, PartiallyEquivariantLayer
+from sb3_penguin.networks import MODEL_CONFIGS, GraphNetwork, GraphOutput, build_network, safety_region_score
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "MODEL_CONFIGS",
+    "EquivarianceEstimator",
+    "GraphNetwork",
+    "GraphOutput",
+    "PartiallyEquivariantLayer",
+    "assert_equivariant",
+    "build_network",
+    "equivariance_error",
+    "random_o2",
+    "safety_region_score",
+]
