@@ -18,3 +18,23 @@ __all__ = [
     "random_o2",
     "safety_region_score",
 ]
+
+from sb3_penguin.policies import (  # noqa: E402
+    E2GN2Policy,
+    EGNNPolicy,
+    GNNPolicy,
+    GraphActorCriticPolicy,
+    PenguinExtractor,
+    PenguinPolicy,
+    register_policy_aliases,
+)
+
+register_policy_aliases()
+__all__ += [
+    "E2GN2Policy",
+    "EGNNPolicy",
+    "GNNPolicy",
+    "GraphActorCriticPolicy",
+    "PenguinExtractor",
+    "PenguinPolicy",
+]

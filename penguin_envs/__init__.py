@@ -1,0 +1,1 @@
+"""Asymmetric multi-agent benchmarks of the PEnGUiN paper as Gymnasium IDs."""

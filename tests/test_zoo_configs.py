@@ -1,0 +1,82 @@
+"""The zoo YAML files encode the paper's hyperparameter tables (appendix "Additional Training Details")."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+import yaml
+
+from sb3_penguin.train import resolve_class, resolve_policy_kwargs
+
+CONFIG_DIR = Path(__file__).resolve().parent.parent / "zoo_configs"
+MODELS = ("penguin", "e2gn2", "egnn", "gnn", "mlp")
+MPE_IDS = (
+    "Spread-v0",
+    "SpreadBias-v0",
+    "SpreadSafety-v0",
+    "SpreadDecoy-v0",
+    "Tag-v0",
+    "TagBias-v0",
+    "TagSafety-v0",
+    "TagDecoy-v0",
+)
+#: The paper's Table "hyperparameters for MPE".
+PAPER_MPE = {
+    "train_batch": 2000,
+    "minibatch": 1000,
+    "clip_range": 0.2,
+    "learning_rate": 30e-5,
+    "n_epochs": 10,
+    "gamma": 0.99,
+    "gae_lambda": 0.95,
+}
+#: Learning agents per MPE env in the paper (3 spread agents, 3 tag pursuers).
+MPE_AGENTS = 3
+POLICY_CLASSES = {
+    "penguin": "PenguinPolicy",
+    "e2gn2": "E2GN2Policy",
+    "egnn": "EGNNPolicy",
+    "gnn": "GNNPolicy",
+    "mlp": "MultiInputPolicy",
+}
+
+
+def load(model: str) -> dict:
+    return yaml.safe_load((CONFIG_DIR / f"{model}.yml").read_text())
+
+
+@pytest.mark.parametrize("model", MODELS)
+@pytest.mark.parametrize("env_id", MPE_IDS)
+def test_mpe_entries_match_the_paper(model: str, env_id: str) -> None:
+    entry = load(model)[env_id]
+    slots = entry["n_envs"] * MPE_AGENTS
+    rollout = slots * entry["n_steps"]
+    # 2000 is not a multiple of 3 agents: the largest whole rollout not above it.
+    assert rollout == (PAPER_MPE["train_batch"] // slots) * slots
+    assert abs(rollout - PAPER_MPE["train_batch"]) / PAPER_MPE["train_batch"] < 0.005
+    assert rollout % entry["batch_size"] == 0
+    assert rollout // entry["batch_size"] == PAPER_MPE["train_batch"] // PAPER_MPE["minibatch"]
+    assert abs(entry["batch_size"] - PAPER_MPE["minibatch"]) / PAPER_MPE["minibatch"] < 0.005
+    for key in ("clip_range", "learning_rate", "n_epochs", "gamma", "gae_lambda"):
+        assert entry[key] == pytest.approx(PAPER_MPE[key], rel=1e-12), key
+    assert isinstance(entry["n_timesteps"], float) and entry["n_timesteps"] >= 1e5
+    assert entry["policy"].rsplit(".", 1)[-1] == POLICY_CLASSES[model]
+
+
+@pytest.mark.parametrize("model", MODELS)
+def test_policy_kwargs_give_two_by_32_mlps(model: str) -> None:
+    entry = load(model)["SpreadBias-v0"]
+    kwargs = resolve_policy_kwargs(entry["policy_kwargs"])
+    if model == "mlp":
+        assert kwargs == {"net_arch": [32, 32]}
+    else:
+        assert kwargs["hidden_dim"] == 32 and kwargs["n_layers"] >= 1
+
+
+@pytest.mark.parametrize("model", MODELS)
+def test_classes_named_in_the_yaml_import(model: str) -> None:
+    entry = load(model)["Tag-v0"]
+    if "." in entry["policy"]:
+        assert resolve_class(entry["policy"]).__name__ == POLICY_CLASSES[model]
+    assert callable(resolve_class(entry["vec_env_wrapper"]))
