@@ -1,1 +1,44 @@
-"""Asymmetric multi-agent benchmarks of the PEnGUiN paper as Gymnasium IDs."""
+"""The asymmetric multi-agent benchmarks of the PEnGUiN paper as Gymnasium IDs.
+
+Importing this package registers :data:`ENV_IDS` with Gymnasium (idempotently, as highway-env
+does), so ``gymnasium.make("SpreadBias-v0")`` and rl-zoo's ``--gym-packages penguin_envs`` work.
+The three ways in:
+
+- ``gymnasium.make(ID, **kwargs)``: the team as one ``gymnasium.Env`` (:class:`~penguin_envs.vec_env.TeamEnv`);
+- :func:`parallel_env`: a PettingZoo ParallelEnv with graph observations;
+- :func:`make_vec_env`: an SB3 VecEnv with one slot per agent per copy, for parameter-shared PPO.
+"""
+
+from __future__ import annotations
+
+import gymnasium
+
+from penguin_envs import graph
+from penguin_envs.mpe.parallel import parallel_env
+from penguin_envs.registry import ENV_IDS, VARIANTS, default_config
+from penguin_envs.vec_env import AgentSlotsVecEnv, TeamEnv, make_vec_env
+
+__all__ = [
+    "ENV_IDS",
+    "AgentSlotsVecEnv",
+    "TeamEnv",
+    "default_config",
+    "graph",
+    "make_vec_env",
+    "parallel_env",
+    "register_envs",
+]
+
+
+def register_envs() -> None:
+    """Register every ID of :data:`ENV_IDS` with Gymnasium; IDs already registered are left alone."""
+    for variant in VARIANTS:
+        if variant.env_id not in gymnasium.registry:
+            gymnasium.register(
+                id=variant.env_id,
+                entry_point="penguin_envs.vec_env:TeamEnv",
+                kwargs={"env_id": variant.env_id},
+            )
+
+
+register_envs()

@@ -1,0 +1,129 @@
+"""The PettingZoo ParallelEnv view of an MPE variant, with graph observations."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+from pettingzoo import ParallelEnv
+
+from penguin_envs.mpe.core import MPECore
+
+
+class MPEGraphParallelEnv(ParallelEnv):
+    """A PettingZoo ParallelEnv whose agents are the learning agents of an MPE variant.
+
+    Each observation is one agent's graph (see :mod:`penguin_envs.graph`); each action is a 2-D
+    force in ``Box(-1000, 1000, (2,))``, clipped by its norm to 1 inside the env. In tag the
+    scripted evader is part of the world but not an agent here. All agents end together, at
+    ``max_cycles``, with ``truncated`` set.
+
+    :param env_id: one of :data:`penguin_envs.ENV_IDS`.
+    :param render_mode: None, ``"rgb_array"`` or ``"human"``.
+    :param kwargs: keyword arguments of the variant.
+    """
+
+    metadata: dict[str, Any] = {
+        "render_modes": ["human", "rgb_array"],
+        "is_parallelizable": True,
+        "render_fps": 10,
+    }
+
+    def __init__(self, env_id: str = "Spread-v0", render_mode: str | None = None, **kwargs: Any) -> None:
+        self.core = MPECore(env_id, render_mode=render_mode, **kwargs)
+        self.metadata = {**self.metadata, "name": env_id}
+        self.render_mode = render_mode
+        self.possible_agents = list(self.core.agents)
+        self.agents: list[str] = []
+        # the same space objects every call (PettingZoo's seeding contract)
+        self.observation_spaces = {agent: self.core.observation_space for agent in self.possible_agents}
+        self.action_spaces = {agent: self.core.action_space for agent in self.possible_agents}
+        n_state = 4 * len(self.core.world.entities)
+        self.state_space = spaces.Box(-np.inf, np.inf, (n_state,), np.float32)
+
+    @property
+    def max_cycles(self) -> int:
+        """Episode length (settable; takes effect immediately)."""
+        return self.core.max_cycles
+
+    @max_cycles.setter
+    def max_cycles(self, value: int) -> None:
+        self.core.max_cycles = int(value)
+
+    def observation_space(self, agent: str) -> spaces.Space:
+        """The graph observation space of ``agent``."""
+        return self.observation_spaces[agent]
+
+    def action_space(self, agent: str) -> spaces.Space:
+        """The force action space of ``agent``."""
+        return self.action_spaces[agent]
+
+    def reset(
+        self, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[dict[str, dict[str, np.ndarray]], dict[str, dict[str, Any]]]:
+        """Start an episode; ``options`` is accepted and ignored."""
+        obs = self.core.reset(seed=seed)
+        self.agents = list(self.possible_agents)
+        return self._split(obs), {agent: {} for agent in self.agents}
+
+    def step(self, actions: dict[str, Any]) -> tuple[dict, dict, dict, dict, dict]:
+        """Step with one force per live agent.
+
+        :raises ValueError: for a missing or unknown agent, a wrong shape or a non-finite action.
+        """
+        if not self.agents:
+            raise RuntimeError("step() called on a finished episode; call reset() first")
+        if set(actions) != set(self.agents):
+            raise ValueError(
+                f"actions must have one entry per agent {self.agents}, got keys {sorted(actions)}"
+            )
+        forces = []
+        for agent in self.agents:
+            force = np.asarray(actions[agent], dtype=np.float64)
+            if force.shape != (2,):
+                raise ValueError(
+                    f"the action of {agent} must be a 2-D force of shape (2,), got shape {force.shape}"
+                )
+            forces.append(force)
+        obs, rewards, terminated, truncated = self.core.step(np.stack(forces))
+        agents = self.agents
+        if terminated or truncated:
+            self.agents = []
+        if self.render_mode == "human":
+            self.render()
+        return (
+            self._split(obs, agents),
+            {agent: float(r) for agent, r in zip(agents, rewards)},
+            {agent: terminated for agent in agents},
+            {agent: truncated for agent in agents},
+            {agent: {} for agent in agents},
+        )
+
+    def state(self) -> np.ndarray:
+        """Global state: positions then velocities of every world entity (including the evader)."""
+        return self.core.flat_state()
+
+    def render(self) -> np.ndarray | None:
+        """mpe2's renderer."""
+        return self.core.render()
+
+    def close(self) -> None:
+        """Release the renderer."""
+        self.core.close()
+
+    def _split(
+        self, obs: dict[str, np.ndarray], agents: list[str] | None = None
+    ) -> dict[str, dict[str, np.ndarray]]:
+        agents = self.possible_agents if agents is None else agents
+        return {agent: {key: value[i] for key, value in obs.items()} for i, agent in enumerate(agents)}
+
+
+def parallel_env(env_id: str, render_mode: str | None = None, **kwargs: Any) -> MPEGraphParallelEnv:
+    """A PettingZoo ParallelEnv of ``env_id`` with graph observations.
+
+    :param env_id: one of :data:`penguin_envs.ENV_IDS`.
+    :param render_mode: None, ``"rgb_array"`` or ``"human"``.
+    :param kwargs: keyword arguments of the variant (see :func:`penguin_envs.registry.default_config`).
+    """
+    return MPEGraphParallelEnv(env_id, render_mode=render_mode, **kwargs)
