@@ -42,8 +42,8 @@ def layer_cost_ms(
     times = []
     for step in range(warmup + repeats):
         start = time.perf_counter()
-        loss = policy(positions, vectors, features).u[:, 0].square().sum()
-        loss = loss + value(positions, vectors, features).h[:, 0].sum()
+        loss = policy(positions, vectors, features, agent_only=True).u[:, 0].square().sum()
+        loss = loss + value(positions, vectors, features, agent_only=True).h[:, 0].sum()
         loss.backward()
         if step >= warmup:
             times.append(time.perf_counter() - start)

@@ -14,6 +14,11 @@ One layer implements the paper's table "PEnGUiN Update Equations" for layer ``l`
 E2GN2, EGNN and a plain GNN are configurations of this one layer (see
 :data:`sb3_penguin.networks.MODEL_CONFIGS`). Branches whose weight is a constant zero are
 neither built nor computed.
+
+Every MLP is the paper's 2-layer, width-32 ``Linear -> SiLU -> Linear``. Because the message
+MLPs ``phi_m`` and ``phi_n`` end in a Linear and aggregation is a sum, ``sum_j phi(x_ij)`` is
+computed exactly as ``W_2 sum_j SiLU(W_1 x_ij + b_1) + n_i b_2``: the second Linear runs per node,
+not per edge (see :class:`EdgeMLP`). Edge-sized elementwise work dominates on CPU.
 """
 
 from __future__ import annotations
@@ -53,13 +58,18 @@ class PairwiseLinear(nn.Module):
         self.edge_dim = edge_dim
         self.linear = nn.Linear(2 * node_dim + edge_dim, out_dim)
 
-    def forward(self, x: th.Tensor, edge: th.Tensor | None = None) -> th.Tensor:
-        """:param x: ``(B, N, node_dim)``; :param edge: ``(B, N, N, edge_dim)``; :return: ``(B, N, N, out)``."""
+    def forward(self, receivers: th.Tensor, senders: th.Tensor, edge: th.Tensor | None = None) -> th.Tensor:
+        """Apply to every (receiver i, sender j) pair.
+
+        :param receivers: ``(B, R, node_dim)`` inputs ``x_i`` of the receiving nodes.
+        :param senders: ``(B, N, node_dim)`` inputs ``x_j`` of the sending nodes.
+        :param edge: ``(B, R, N, edge_dim)`` per-edge inputs ``e_ij``.
+        :return: ``(B, R, N, out_dim)``.
+        """
         d = self.node_dim
         weight = self.linear.weight
-        receiver = th.nn.functional.linear(x, weight[:, :d], self.linear.bias)
-        sender = th.nn.functional.linear(x, weight[:, d : 2 * d])
-        out = receiver.unsqueeze(2) + sender.unsqueeze(1)
+        out = th.nn.functional.linear(receivers, weight[:, :d], self.linear.bias).unsqueeze(2)
+        out = out + th.nn.functional.linear(senders, weight[:, d : 2 * d]).unsqueeze(1)
         if self.edge_dim:
             if edge is None:
                 raise ValueError(f"PairwiseLinear expects an edge tensor with {self.edge_dim} channels")
@@ -68,6 +78,45 @@ class PairwiseLinear(nn.Module):
             else:
                 out = out + th.nn.functional.linear(edge, weight[:, 2 * d :])
         return out
+
+
+class EdgeMLP(nn.Module):
+    """A 2-layer MLP ``phi(x_i, x_j, e_ij) = W_2 SiLU(W_1 [x_i, x_j, e_ij] + b_1) + b_2`` on every edge.
+
+    :param node_dim: per-node input size.
+    :param edge_dim: per-edge input size (0 for none).
+    :param hidden_dim: width of the hidden layer.
+    :param out_dim: output (message) size.
+    """
+
+    def __init__(self, node_dim: int, edge_dim: int, hidden_dim: int, out_dim: int) -> None:
+        super().__init__()
+        self.first = PairwiseLinear(node_dim, edge_dim, hidden_dim)
+        self.second = nn.Linear(hidden_dim, out_dim)
+
+    def hidden(self, receivers: th.Tensor, senders: th.Tensor, edge: th.Tensor | None = None) -> th.Tensor:
+        """``SiLU(W_1 [x_i, x_j, e_ij] + b_1)``, shape ``(B, R, N, hidden)``."""
+        return th.nn.functional.silu(self.first(receivers, senders, edge))
+
+    def aggregate(self, hidden: th.Tensor, weights: th.Tensor | None, n_senders: th.Tensor) -> th.Tensor:
+        """``sum_j w_ij phi(x_ij)`` per receiver, ``(B, R, out)``.
+
+        :param hidden: the output of :meth:`hidden`.
+        :param weights: ``(B, R, N)`` edge weights (1 for a real edge ``j != i``, else 0), or None
+            for a complete graph without padding whose receivers are all ``N`` nodes.
+        :param n_senders: ``(B, R, 1)``, ``sum_j w_ij``.
+        """
+        if weights is None:
+            summed = hidden.sum(2) - th.diagonal(hidden, dim1=1, dim2=2).transpose(1, 2)
+        else:
+            summed = (hidden * weights.unsqueeze(-1)).sum(2)
+        return th.nn.functional.linear(summed, self.second.weight) + n_senders * self.second.bias
+
+    def per_edge_then(self, hidden: th.Tensor, linear: nn.Linear) -> th.Tensor:
+        """``linear(phi(x_ij))`` on every edge, with the two Linears folded into one matmul."""
+        weight = linear.weight @ self.second.weight
+        bias = linear.weight @ self.second.bias + linear.bias
+        return th.nn.functional.linear(hidden, weight, bias)
 
 
 class EquivarianceEstimator(nn.Module):
@@ -137,19 +186,19 @@ class PartiallyEquivariantLayer(nn.Module):
         self.coordinate_update = coordinate_update
         self.compute_coordinates = compute_coordinates
         if equivariant:
-            # phi_m: first Linear over [h_i, h_j, |u_i - u_j|^2], as in EGNN's edge_mlp.
-            self.phi_m_in = PairwiseLinear(hidden_dim, 1, hidden_dim)
-            self.phi_m_out = nn.Sequential(nn.SiLU(), nn.Linear(hidden_dim, message_dim), nn.SiLU())
+            # phi_m over [h_i, h_j, |u_i - u_j|^2], as in EGNN's edge MLP.
+            self.phi_m = EdgeMLP(hidden_dim, 1, hidden_dim, message_dim)
             if compute_coordinates:
-                self.phi_u = mlp(message_dim, hidden_dim, 1)
+                # phi_u's first Linear and its SiLU act per edge; the last maps to one scalar.
+                self.phi_u_in = nn.Linear(message_dim, hidden_dim)
+                self.phi_u_out = nn.Linear(hidden_dim, 1, bias=False)
                 # EGNN's small final init keeps early coordinate updates from exploding.
-                nn.init.xavier_uniform_(self.phi_u[-1].weight, gain=0.001)
+                nn.init.xavier_uniform_(self.phi_u_out.weight, gain=0.001)
                 self.phi_e = mlp(message_dim, hidden_dim, 1) if coordinate_update == "e2gn2" else None
                 self.phi_v = mlp(hidden_dim, hidden_dim, n_vectors) if n_vectors else None
         if non_equivariant:
             # phi_n sees raw coordinates and vector channels: [h_i, u_i, v_i] and [h_j, u_j, v_j].
-            self.phi_n_in = PairwiseLinear(hidden_dim + 2 + 2 * n_vectors, 0, hidden_dim)
-            self.phi_n_out = nn.Sequential(nn.SiLU(), nn.Linear(hidden_dim, message_dim), nn.SiLU())
+            self.phi_n = EdgeMLP(hidden_dim + 2 + 2 * n_vectors, 0, hidden_dim, message_dim)
         # phi_h: R^{h+m} -> R^{h+n}; its final Linear is kept as two row blocks (h and u^p).
         self.phi_h_in = nn.Sequential(nn.Linear(hidden_dim + message_dim, hidden_dim), nn.SiLU())
         self.phi_h_node = nn.Linear(hidden_dim, hidden_dim)
@@ -162,8 +211,9 @@ class PartiallyEquivariantLayer(nn.Module):
         u: th.Tensor,
         vectors: th.Tensor,
         symmetry_score: th.Tensor | float,
-        edge_mask: th.Tensor,
-        n_neighbours: th.Tensor | None = None,
+        edge_weights: th.Tensor | None,
+        n_senders: th.Tensor,
+        n_receivers: int | None = None,
     ) -> tuple[th.Tensor, th.Tensor | None]:
         """Apply the layer.
 
@@ -171,24 +221,37 @@ class PartiallyEquivariantLayer(nn.Module):
         :param u: coordinate embeddings ``(B, N, 2)``.
         :param vectors: extra vector channels ``(B, N, V, 2)``.
         :param symmetry_score: alpha, ``(B, N, 1)`` or a Python float.
-        :param edge_mask: ``(B, N, N, 1)``, 1 where node j sends to node i (``j != i``, both real).
-        :param n_neighbours: ``(B, N, 1)`` number of real neighbours (for EGNN's mean).
-        :return: ``(h', u')``; ``u'`` is None when ``compute_coordinates`` is False.
+        :param edge_weights: ``(B, N, N)``, 1 where node j sends to node i (``j != i``, both real);
+            None for a complete graph without padding (the fast path).
+        :param n_senders: ``(B, N, 1)`` number of real neighbours of each node.
+        :param n_receivers: update only the first ``R`` nodes (the policy needs only node 0 from
+            its last layer); None updates all.
+        :return: ``(h', u')`` for the updated nodes; ``u'`` is None when ``compute_coordinates`` is False.
         """
         alpha = symmetry_score
         use_eq = self.equivariant and not (isinstance(alpha, float) and alpha == 0.0)
         use_neq = self.non_equivariant and not (isinstance(alpha, float) and alpha == 1.0)
+        h_all, u_all, vectors_all = h, u, vectors
+        if n_receivers is not None:
+            h, u, vectors = h[:, :n_receivers], u[:, :n_receivers], vectors[:, :n_receivers]
+            n_senders = n_senders[:, :n_receivers]
+            if edge_weights is None:
+                edge_weights = 1.0 - th.eye(n_receivers, h_all.shape[1], dtype=h.dtype, device=h.device)
+                edge_weights = edge_weights.expand(h.shape[0], -1, -1)
+            else:
+                edge_weights = edge_weights[:, :n_receivers]
+            if not isinstance(alpha, float):
+                alpha = alpha[:, :n_receivers]
 
         if use_eq:
-            diff = u.unsqueeze(2) - u.unsqueeze(1)
+            diff = u.unsqueeze(2) - u_all.unsqueeze(1)
             dist2 = (diff * diff).sum(-1, keepdim=True)
-            m_ij = self.phi_m_out(self.phi_m_in(h, dist2)) * edge_mask
-            message_eq = m_ij.sum(2)
+            hidden_eq = self.phi_m.hidden(h, h_all, dist2)
+            message_eq = self.phi_m.aggregate(hidden_eq, edge_weights, n_senders)
         if use_neq:
-            z = th.cat([h, u, vectors.flatten(2)], dim=-1)
-            n_ij = self.phi_n_out(self.phi_n_in(z)) * edge_mask
-            message_neq = n_ij.sum(2)
-
+            z_all = th.cat([h_all, u_all, vectors_all.flatten(2)], dim=-1)
+            z = z_all if n_receivers is None else z_all[:, :n_receivers]
+            message_neq = self.phi_n.aggregate(self.phi_n.hidden(z, z_all), edge_weights, n_senders)
         if use_eq and use_neq:
             message = alpha * message_eq + (1.0 - alpha) * message_neq
         else:
@@ -200,9 +263,13 @@ class PartiallyEquivariantLayer(nn.Module):
             return h_new, None
 
         if use_eq:
-            pair = (diff * (self.phi_u(m_ij) * edge_mask)).sum(2)
+            # phi_u(m_ij) per edge; self-edges need no mask since u_i - u_i = 0.
+            gate = self.phi_u_out(th.nn.functional.silu(self.phi_m.per_edge_then(hidden_eq, self.phi_u_in)))
+            if edge_weights is not None:
+                gate = gate * edge_weights.unsqueeze(-1)
+            pair = (diff * gate).sum(2)
             if self.coordinate_update == "egnn":
-                u_eq = u + pair / n_neighbours.clamp(min=1.0)
+                u_eq = u + pair / n_senders.clamp(min=1.0)
             else:
                 u_eq = u * self.phi_e(message) + pair
             if self.phi_v is not None:

@@ -177,7 +177,12 @@ class GraphNetwork(nn.Module):
         return positions.new_full(positions.shape[:2], self.constant_score)
 
     def forward(
-        self, positions: th.Tensor, vectors: th.Tensor, features: th.Tensor, mask: th.Tensor | None = None
+        self,
+        positions: th.Tensor,
+        vectors: th.Tensor,
+        features: th.Tensor,
+        mask: th.Tensor | None = None,
+        agent_only: bool = False,
     ) -> GraphOutput:
         """Run the network on a batch of dense graphs.
 
@@ -185,25 +190,30 @@ class GraphNetwork(nn.Module):
         :param vectors: ``(B, N, V, 2)`` extra vector channels.
         :param features: ``(B, N, F)`` invariant node features.
         :param mask: ``(B, N)``, 1 for real nodes and 0 for padding (None: all real).
+        :param agent_only: compute the last layer for node 0 only (the observing agent), so
+            ``h`` and ``u`` have one node; alpha is still returned for every node.
         """
         if self.check_inputs:
             check_graph_inputs(positions, vectors, features, mask, self.n_features, self.n_vectors)
-        n_nodes = positions.shape[1]
-        not_self = 1.0 - th.eye(n_nodes, dtype=positions.dtype, device=positions.device)
-        if mask is None:
-            edge_mask = not_self.expand(positions.shape[0], n_nodes, n_nodes)
+        batch, n_nodes = positions.shape[:2]
+        if mask is None or bool((mask > 0).all()):
+            # Complete graph without padding: the layers exclude self-edges without a mask.
+            edge_weights = None
+            n_senders = positions.new_full((batch, n_nodes, 1), float(n_nodes - 1))
         else:
-            mask = mask.to(positions.dtype)
-            edge_mask = mask.unsqueeze(2) * mask.unsqueeze(1) * not_self
-        n_neighbours = edge_mask.sum(2, keepdim=True)
-        edge_mask = edge_mask.unsqueeze(-1)
+            mask = (mask > 0).to(positions.dtype)
+            not_self = 1.0 - th.eye(n_nodes, dtype=positions.dtype, device=positions.device)
+            edge_weights = mask.unsqueeze(2) * mask.unsqueeze(1) * not_self
+            n_senders = edge_weights.sum(2, keepdim=True)
 
         alpha = self.symmetry_scores(positions, features)
         score = self.constant_score if self.constant_score is not None else alpha.unsqueeze(-1)
         h = self.embedding(features)
         u = positions
-        for layer in self.layers:
-            h, u = layer(h, u, vectors, score, edge_mask, n_neighbours)
+        last = len(self.layers) - 1
+        for index, layer in enumerate(self.layers):
+            n_receivers = 1 if agent_only and index == last else None
+            h, u = layer(h, u, vectors, score, edge_weights, n_senders, n_receivers)
         return GraphOutput(h, u, alpha)
 
 

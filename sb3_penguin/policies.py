@@ -99,11 +99,11 @@ class GraphActorCriticNetworks(nn.Module):
         return self.forward_actor(obs), self.forward_critic(obs)
 
     def forward_actor(self, obs: dict[str, th.Tensor]) -> th.Tensor:
-        out = self.policy_net(*_graph_inputs(obs))
+        out = self.policy_net(*_graph_inputs(obs), agent_only=True)
         return out.u[:, 0] if self.equivariant_actions else out.h[:, 0]
 
     def forward_critic(self, obs: dict[str, th.Tensor]) -> th.Tensor:
-        return self.value_net(*_graph_inputs(obs)).h[:, 0]
+        return self.value_net(*_graph_inputs(obs), agent_only=True).h[:, 0]
 
 
 class GraphActorCriticPolicy(ActorCriticPolicy):
@@ -281,7 +281,7 @@ class PenguinExtractor(BaseFeaturesExtractor):
         self.network = GraphNetwork(n_features, n_vectors, compute_final_coordinates=False, **kwargs)
 
     def forward(self, observations: dict[str, th.Tensor]) -> th.Tensor:  # type: ignore[override]
-        return self.network(*_graph_inputs(observations)).h[:, 0]
+        return self.network(*_graph_inputs(observations), agent_only=True).h[:, 0]
 
 
 def register_policy_aliases() -> None:

@@ -27,7 +27,7 @@ def network(model: str, seed: int = 0, **kwargs) -> GraphNetwork:
     net = build_network(model, N_FEATURES, N_VECTORS, **kwargs).double()
     # Break the tiny EGNN-style init of phi_u so coordinate errors are not hidden by small weights.
     for name, param in net.named_parameters():
-        if "phi_u" in name:
+        if "phi_u_out" in name:
             th.nn.init.normal_(param, std=0.3)
     return net
 
@@ -166,7 +166,7 @@ def test_theorem_1_alpha_one_reproduces_e2gn2_bit_for_bit(n_layers: int) -> None
     general = network("penguin", seed=2, n_layers=n_layers, symmetry_score=ones_score)
     missing, unexpected = general.load_state_dict(e2gn2.state_dict(), strict=False)
     assert not unexpected
-    assert missing and all("phi_n" in key or "phi_h_coord" in key for key in missing)
+    assert missing and all("phi_n." in key or "phi_h_coord" in key for key in missing)
     for net in (constant, general):
         out = net(positions, vectors, features)
         assert th.equal(out.u, reference.u) and th.equal(out.h, reference.h)
@@ -360,3 +360,61 @@ def test_bad_network_arguments(kwargs: dict, match: str) -> None:
 def test_unknown_model_lists_valid_models() -> None:
     with pytest.raises(ValueError, match=r"valid models are \['e2gn2', 'egnn', 'gnn', 'penguin'\]"):
         build_network("egnn2", N_FEATURES)
+
+
+@pytest.mark.parametrize("model", sorted(MODEL_CONFIGS))
+@pytest.mark.parametrize("n_layers", [1, 2])
+def test_agent_only_output_equals_node_zero_of_the_full_output(model: str, n_layers: int) -> None:
+    net = network(model, n_layers=n_layers)
+    positions, vectors, features = make_graph()
+    mask = th.ones(positions.shape[:2], dtype=th.float64)
+    mask[:, -1] = 0
+    full = net(positions, vectors, features, mask)
+    agent = net(positions, vectors, features, mask, agent_only=True)
+    assert agent.h.shape == (5, 1, 32) and agent.u.shape == (5, 1, 2)
+    assert (agent.h[:, 0] - full.h[:, 0]).abs().max() < 1e-12
+    assert (agent.u[:, 0] - full.u[:, 0]).abs().max() < 1e-12
+    assert th.equal(agent.symmetry_score, full.symmetry_score)
+
+
+def reference_layer(layer, h, u, v, alpha):
+    """The paper's table evaluated literally, one edge at a time, for one graph."""
+    n = h.shape[0]
+    silu = th.nn.functional.silu
+
+    def edge_mlp(mlp, x):
+        return mlp.second(silu(mlp.first.linear(x)))
+
+    m_ij = {}
+    m_eq, m_neq, pair = th.zeros(32, dtype=h.dtype), th.zeros(32, dtype=h.dtype), th.zeros(2, dtype=h.dtype)
+    for i in range(n):
+        for j in range(n):
+            if i == j:
+                continue
+            d2 = ((u[i] - u[j]) ** 2).sum().reshape(1)
+            m_ij[i, j] = edge_mlp(layer.phi_m, th.cat([h[i], h[j], d2]))
+            if i == 0:
+                z_i, z_j = th.cat([h[i], u[i], v[i].flatten()]), th.cat([h[j], u[j], v[j].flatten()])
+                m_eq = m_eq + m_ij[i, j]
+                m_neq = m_neq + edge_mlp(layer.phi_n, th.cat([z_i, z_j]))
+                phi_u = layer.phi_u_out(silu(layer.phi_u_in(m_ij[i, j])))
+                pair = pair + (u[i] - u[j]) * phi_u
+    m_0 = alpha[0] * m_eq + (1 - alpha[0]) * m_neq
+    hidden = layer.phi_h_in(th.cat([h[0], m_0]))
+    h_new = h[0] + layer.phi_h_node(hidden)
+    u_eq = u[0] * layer.phi_e(m_0) + pair + (layer.phi_v(h[0]).unsqueeze(-1) * v[0]).sum(0)
+    u_new = alpha[0] * u_eq + (1 - alpha[0]) * layer.phi_h_coord(hidden)
+    return h_new, u_new
+
+
+def test_layer_matches_the_paper_equations_evaluated_edge_by_edge() -> None:
+    net = network("penguin", n_layers=1)
+    layer = net.layers[0]
+    positions, vectors, features = make_graph(batch=2)
+    h0 = net.embedding(features)
+    alpha = net.symmetry_scores(positions, features)
+    out = net(positions, vectors, features)
+    for b in range(2):
+        h_ref, u_ref = reference_layer(layer, h0[b], positions[b], vectors[b], alpha[b])
+        assert (out.h[b, 0] - h_ref).abs().max() < 1e-12
+        assert (out.u[b, 0] - u_ref).abs().max() < 1e-12
