@@ -10,9 +10,13 @@ export OMP_NUM_THREADS ?= 1
 
 ENV ?= SpreadBias-v0
 POLICY ?= penguin
-STEPS ?=
+# 100k agent-steps of PEnGUiN on SpreadBias-v0 take a few minutes on 2 cores.
+STEPS ?= 100000
 SEED ?= 0
 N_ENVS ?=
+RUN ?=
+LOG_DIR ?= logs
+THREADS ?= 2
 PYTEST_ARGS ?=
 
 .PHONY: help venv test lint format train enjoy bench reproduce clean
@@ -22,7 +26,6 @@ help:
 
 $(VENV)/.installed: setup.cfg pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install -q --upgrade pip
 	$(PY) -m pip install -q "$(TORCH_SPEC)"
 	$(PY) -m pip install -q -e ".[dev,plots]"
 	touch $@
@@ -39,6 +42,16 @@ lint: venv
 format: venv
 	$(VENV)/bin/ruff check --fix .
 	$(VENV)/bin/ruff format .
+
+train: venv
+	$(PY) -m sb3_penguin.train --env $(ENV) --policy $(POLICY) --seed $(SEED) --threads $(THREADS) --log-dir $(LOG_DIR) \
+		$(if $(STEPS),--steps $(STEPS)) $(if $(N_ENVS),--n-envs $(N_ENVS))
+
+enjoy: venv
+	$(PY) -m sb3_penguin.enjoy --env $(ENV) --policy $(POLICY) --log-dir $(LOG_DIR) $(if $(RUN),--run $(RUN))
+
+bench: venv
+	$(PY) -m sb3_penguin.bench --threads $(THREADS) --output bench/results.json
 
 clean:
 	rm -rf $(VENV) .pytest_cache .ruff_cache *.egg-info

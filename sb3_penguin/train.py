@@ -106,7 +106,7 @@ def run_metadata() -> dict[str, str]:
         "sb3_penguin": sb3_penguin.__version__,
         "stable_baselines3": stable_baselines3.__version__,
         "gymnasium": gymnasium.__version__,
-        "torch": th.__version__,
+        "torch": str(th.__version__),
         "python": sys.version.split()[0],
         "platform": platform.platform(),
         "git_commit": git_commit(),
