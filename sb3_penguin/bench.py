@@ -9,12 +9,13 @@ from __future__ import annotations
 import argparse
 import json
 import platform
+import sys
 import time
 from pathlib import Path
 
 import torch as th
 
-from sb3_penguin.networks import MODEL_CONFIGS, build_network
+from sb3_penguin.networks import build_network
 
 MODELS = ("penguin", "e2gn2", "egnn", "gnn")
 
@@ -63,18 +64,97 @@ def bench_layers(node_counts: tuple[int, ...] = (6, 9, 32), batch: int = 1000) -
     return results
 
 
+#: The paper's MPE PPO hyperparameters as laid out in zoo_configs (8 copies x 3 agents x 83 steps).
+PAPER_PPO = {
+    "n_steps": 83,
+    "batch_size": 996,
+    "n_epochs": 10,
+    "learning_rate": 3e-4,
+    "gamma": 0.99,
+    "gae_lambda": 0.95,
+    "clip_range": 0.2,
+}
+
+
+def ppo_throughput(policy: str, env, updates: int, seed: int | None = 0, **kwargs) -> float:
+    """Agent-steps/s of ``PPO(policy, env).learn`` over ``updates`` rollouts + updates (after one warm-up)."""
+    from stable_baselines3 import PPO
+
+    import sb3_penguin  # noqa: F401 - registers the aliases
+
+    hyperparams = {**PAPER_PPO, **kwargs}
+    model = PPO(policy, env, seed=seed, verbose=0, **hyperparams)
+    per_update = hyperparams["n_steps"] * env.num_envs
+    model.learn(per_update)
+    start = time.perf_counter()
+    model.learn(per_update * updates, reset_num_timesteps=False)
+    return per_update * updates / (time.perf_counter() - start)
+
+
+def bench_ppo(updates: int = 2, n_envs: int = 8, **kwargs) -> dict:
+    """End-to-end PPO: PenguinPolicy on SpreadBias-v0 against MlpPolicy [32, 32] on SuperSuit mpe2."""
+    import supersuit as ss
+    from mpe2 import simple_spread_v3
+
+    import penguin_envs
+
+    baseline_env = ss.concat_vec_envs_v1(
+        ss.pettingzoo_env_to_vec_env_v1(simple_spread_v3.parallel_env(continuous_actions=True)),
+        n_envs,
+        num_cpus=0,
+        base_class="stable_baselines3",
+    )
+    # SuperSuit's ConcatVecEnv has no seed(), so PPO(..., seed=0) fails on it (reference.md 5).
+    baseline = ppo_throughput(
+        "MlpPolicy", baseline_env, updates, seed=None, policy_kwargs={"net_arch": [32, 32]}, **kwargs
+    )
+    results = {"mlp_supersuit_simple_spread": baseline}
+    print(f"End-to-end PPO (paper hyperparameters, {n_envs} copies x 3 agents), agent-steps/s")
+    print(f"  MlpPolicy [32, 32] on SuperSuit simple_spread: {baseline:8.0f} (1.00x)")
+    for policy in ("PenguinPolicy", "E2GN2Policy", "GNNPolicy"):
+        env = penguin_envs.make_vec_env("SpreadBias-v0", n_envs=n_envs, seed=0)
+        rate = ppo_throughput(policy, env, updates, **kwargs)
+        results[policy] = rate
+        print(f"  {policy:<14} on SpreadBias-v0:               {rate:8.0f} ({rate / baseline:.2f}x)")
+    results["ratio_penguin_to_mlp"] = results["PenguinPolicy"] / baseline
+    return results
+
+
+def bench_envs(n_envs: int = 8, seconds: float = 2.0, rounds: int = 3) -> dict:
+    """Env throughput with random actions, against SuperSuit + plain mpe2 simple_spread."""
+    from penguin_envs.bench_env import measure
+
+    result = measure("SpreadBias-v0", n_envs, seconds, rounds)
+    print(f"Env throughput, random actions, {n_envs} copies (agent-steps/s)")
+    print(f"  SuperSuit + mpe2 simple_spread:          {result['supersuit']:8.0f} (1.00x)")
+    print(
+        f"  make_vec_env('SpreadBias-v0', 'mpe2'):   {result['penguin_envs']:8.0f} ({result['ratio']:.2f}x)"
+    )
+    return result
+
+
 def main(argv: list[str] | None = None) -> None:
     """Run the benchmarks and write the JSON results."""
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--threads", type=int, default=2, help="torch threads (set deliberately)")
     parser.add_argument("--nodes", type=int, nargs="+", default=[6, 9, 32])
+    parser.add_argument("--batch", type=int, default=1000, help="graphs per layer-cost minibatch")
+    parser.add_argument("--ppo-updates", type=int, default=2, help="timed PPO updates per policy")
+    parser.add_argument("--env-seconds", type=float, default=2.0, help="length of one env-throughput round")
+    parser.add_argument("--smoke", action="store_true", help="tiny sizes, to check that the benchmark runs")
     parser.add_argument("--output", type=Path, default=Path("bench/results.json"))
     args = parser.parse_args(argv)
     th.set_num_threads(args.threads)
-    assert set(MODELS) == set(MODEL_CONFIGS)
+    if args.smoke:
+        args.nodes, args.batch, args.ppo_updates, args.env_seconds = [6], 20, 1, 0.1
     results = {
-        "machine": {"platform": platform.platform(), "torch": th.__version__, "threads": args.threads},
-        "layers": bench_layers(tuple(args.nodes)),
+        "command": "python -m sb3_penguin.bench " + " ".join(argv if argv is not None else sys.argv[1:]),
+        "machine": {"platform": platform.platform(), "torch": str(th.__version__), "threads": args.threads},
+        "layers": bench_layers(tuple(args.nodes), args.batch),
+        "envs": bench_envs(seconds=args.env_seconds, rounds=1 if args.smoke else 3),
+        "ppo": bench_ppo(
+            args.ppo_updates, **({"n_steps": 4, "batch_size": 48, "n_epochs": 1} if args.smoke else {})
+        ),
     }
     args.output.parent.mkdir(parents=True, exist_ok=True)
     args.output.write_text(json.dumps(results, indent=2))
