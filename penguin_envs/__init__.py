@@ -36,7 +36,7 @@ def register_envs() -> None:
         if variant.env_id not in gymnasium.registry:
             gymnasium.register(
                 id=variant.env_id,
-                entry_point="penguin_envs.vec_env:TeamEnv",
+                entry_point=variant.entry_point,
                 kwargs={"env_id": variant.env_id},
             )
 

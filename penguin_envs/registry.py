@@ -86,12 +86,15 @@ class Variant:
     :param base: key into :data:`BASE_DEFAULTS`.
     :param overrides: keyword arguments that differ from the base defaults.
     :param summary: one line for the README and error messages.
+    :param entry_point: the Gymnasium entry point that builds the team env of this row (other
+        simulators, e.g. highway-env adapters, can add rows with their own).
     """
 
     env_id: str
     base: str
     overrides: Mapping[str, Any] = field(default_factory=dict)
     summary: str = ""
+    entry_point: str = "penguin_envs.vec_env:TeamEnv"
 
 
 #: The eight IDs of the paper's MPE suite.

@@ -134,13 +134,12 @@ class SpreadScenario(AsymmetricScenarioMixin, simple_spread.Scenario):
         self.decoy_motion.reset(self.decoys, np_random)
 
     def global_reward(self, world: simple_spread.ExtendedWorld) -> float:
-        """mpe2's landmark reward over the real landmarks only: decoys give no reward."""
-        rew = 0.0
-        for landmark in self.objectives:
-            rew -= min(
-                float(np.sqrt(np.sum(np.square(a.state.p_pos - landmark.state.p_pos)))) for a in world.agents
-            )
-        return rew
+        """mpe2's landmark reward, ``-sum_l min_a |x_a - x_l|``, over the real landmarks only (decoys
+        give no reward); vectorised, as it is the most expensive part of a step."""
+        agents = np.array([agent.state.p_pos for agent in world.agents])
+        landmarks = np.array([landmark.state.p_pos for landmark in self.objectives])
+        dist = np.sqrt(np.sum(np.square(agents[:, None, :] - landmarks[None, :, :]), axis=-1))
+        return -float(np.sum(np.min(dist, axis=0)))
 
     def learning_agents(self, world: World) -> list[Agent]:
         """All agents."""
