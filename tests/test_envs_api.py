@@ -17,6 +17,7 @@ from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import penguin_envs
 from penguin_envs.graph import check_graph_space, graph_space
+from penguin_envs.graph import transform as transform_fn
 from penguin_envs.mpe.core import ACTION_BOUND
 
 IDS = penguin_envs.ENV_IDS
@@ -192,3 +193,17 @@ def test_rgb_array_rendering(env_id):
     assert frame.std() > 0
     env.close()
     env.close()
+
+
+def test_package_exports():
+    assert penguin_envs.graph.transform is transform_fn
+    for name in ("ENV_IDS", "parallel_env", "make_vec_env", "graph", "default_config"):
+        assert hasattr(penguin_envs, name)
+
+
+def test_bench_env_runs(capsys):
+    from penguin_envs import bench_env
+
+    bench_env.main(["--seconds", "0.05", "--rounds", "1", "--n-envs", "2"])
+    out = capsys.readouterr().out
+    assert "agent-steps/s" in out and "ratio:" in out
