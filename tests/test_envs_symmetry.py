@@ -9,19 +9,14 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import torch as th
 
 import penguin_envs
 from penguin_envs.graph import transform
+from sb3_penguin.equivariance import random_o2
 
 STATE_TOL = 1e-9
 OBS_TOL = 1e-5
-
-
-def random_o2(rng: np.random.Generator, reflection: bool) -> np.ndarray:
-    """A random rotation (or rotation followed by the reflection y -> -y) in float64."""
-    angle = rng.uniform(0.0, 2.0 * np.pi)
-    g = np.array([[np.cos(angle), -np.sin(angle)], [np.sin(angle), np.cos(angle)]])
-    return g @ np.diag([1.0, -1.0]) if reflection else g
 
 
 def rotate_state(state: dict[str, np.ndarray], g: np.ndarray) -> dict[str, np.ndarray]:
@@ -55,7 +50,7 @@ def bring_into_contact(core, rng: np.random.Generator) -> None:
 def equivariance_rollout(env_id: str, seed: int, reflection: bool, n_steps: int = 25, **kwargs):
     """Run ``s`` and ``g s`` side by side with forces ``f`` and ``g f``; return per-step errors."""
     rng = np.random.default_rng(seed)
-    g = random_o2(rng, reflection)
+    g = random_o2(th.Generator().manual_seed(seed), reflection=reflection).numpy()
     a, b = make_pair(env_id, seed, **kwargs)
     bring_into_contact(a, rng)
     b.set_state(rotate_state(a.get_state(), g))
