@@ -11,15 +11,19 @@ The three ways in:
 
 from __future__ import annotations
 
+from typing import Any
+
 import gymnasium
 
 from penguin_envs import graph
-from penguin_envs.mpe.parallel import parallel_env
+from penguin_envs.highway import HIGHWAY_IDS, register_highway_envs
+from penguin_envs.mpe.parallel import parallel_env as _mpe_parallel_env
 from penguin_envs.registry import ENV_IDS, VARIANTS, default_config
 from penguin_envs.vec_env import AgentSlotsVecEnv, TeamEnv, make_vec_env
 
 __all__ = [
     "ENV_IDS",
+    "HIGHWAY_IDS",
     "AgentSlotsVecEnv",
     "TeamEnv",
     "default_config",
@@ -39,6 +43,21 @@ def register_envs() -> None:
                 entry_point=variant.entry_point,
                 kwargs={"env_id": variant.env_id},
             )
+    register_highway_envs()  # Racetrack-v0, Roundabout-v0 (highway-env's lowercase IDs untouched)
+
+
+def parallel_env(env_id: str, render_mode: str | None = None, **kwargs: Any) -> Any:
+    """A PettingZoo ParallelEnv of ``env_id`` (an MPE or a highway ID) with graph observations.
+
+    :param env_id: one of :data:`ENV_IDS` or :data:`HIGHWAY_IDS`.
+    :param render_mode: None, ``"rgb_array"`` or ``"human"``.
+    :param kwargs: keyword arguments of the env.
+    """
+    if env_id in HIGHWAY_IDS:
+        from penguin_envs.highway import parallel_env as highway_parallel_env
+
+        return highway_parallel_env(env_id, render_mode=render_mode, **kwargs)
+    return _mpe_parallel_env(env_id, render_mode=render_mode, **kwargs)
 
 
 register_envs()

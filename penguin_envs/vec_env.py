@@ -29,6 +29,7 @@ from gymnasium import spaces
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecEnvWrapper
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices, VecEnvObs, VecEnvStepReturn
 
+from penguin_envs.highway import HIGHWAY_IDS
 from penguin_envs.mpe.core import ACTION_BOUND, MPECore
 from penguin_envs.registry import make_config
 
@@ -115,7 +116,19 @@ def _slice_space(space: spaces.Space) -> spaces.Space:
         return spaces.Dict({key: _slice_space(sub) for key, sub in space.spaces.items()})
     if isinstance(space, spaces.Box):
         return spaces.Box(space.low[0], space.high[0], space.shape[1:], space.dtype)  # type: ignore[arg-type]
+    if _is_team_multi_discrete(space):  # one Discrete(n) per agent (highway meta-actions)
+        return spaces.Discrete(int(space.nvec[0]))  # type: ignore[attr-defined]
     raise TypeError(f"AgentSlotsVecEnv needs Box or Dict-of-Box team spaces, got {space!r}")
+
+
+def _is_team_multi_discrete(space: spaces.Space) -> bool:
+    """``MultiDiscrete([n] * A)``: the team space of ``A`` agents with ``Discrete(n)`` each."""
+    return (
+        isinstance(space, spaces.MultiDiscrete)
+        and space.nvec.ndim == 1
+        and bool(np.all(space.nvec == space.nvec[0]))
+        and bool(np.all(space.start == 0))
+    )
 
 
 class AgentSlotsVecEnv(VecEnvWrapper):
@@ -146,9 +159,11 @@ class AgentSlotsVecEnv(VecEnvWrapper):
 
     def __init__(self, venv: VecEnv, flatten: bool = False) -> None:
         act_space = venv.action_space
-        if not isinstance(act_space, spaces.Box) or len(act_space.shape) < 2:
+        team_box = isinstance(act_space, spaces.Box) and len(act_space.shape) >= 2
+        if not (team_box or _is_team_multi_discrete(act_space)):
             raise ValueError(
-                f"AgentSlotsVecEnv needs a team action space Box(n_agents, ...) (a penguin_envs TeamEnv); "
+                f"AgentSlotsVecEnv needs a team action space Box(n_agents, ...) or MultiDiscrete([n] * n_agents) "
+                f"(a penguin_envs team env); "
                 f"got {act_space!r}"
             )
         self.venv = venv
@@ -319,7 +334,7 @@ def make_vec_env(
 
     ``num_envs`` is ``n_envs * n_agents``; SB3 counts one timestep per agent-step.
 
-    :param env_id: one of :data:`penguin_envs.ENV_IDS`.
+    :param env_id: one of :data:`penguin_envs.ENV_IDS` or :data:`penguin_envs.HIGHWAY_IDS`.
     :param n_envs: number of independent copies of the team.
     :param seed: copies are seeded ``seed, seed + 1, ...`` at the first reset (and the action
         space is seeded); None leaves them random. ``PPO(..., seed=s)`` re-seeds the same way.
@@ -335,8 +350,15 @@ def make_vec_env(
         raise ValueError(f"unknown backend {backend!r}; available backends: {', '.join(BACKENDS)}")
     if isinstance(n_envs, bool) or not isinstance(n_envs, (int, np.integer)) or n_envs < 1:
         raise ValueError(f"n_envs must be a positive integer, got {n_envs!r}")
-    make_config(env_id, **kwargs)  # fail here, not in a subprocess, on a bad ID or kwarg
-    env_fns: list[Callable[[], gym.Env]] = [partial(TeamEnv, env_id, **kwargs) for _ in range(int(n_envs))]
+    if env_id in HIGHWAY_IDS:  # highway-env adapters: their own team-env classes, same conventions
+        from penguin_envs.highway import env_class
+
+        env_class(env_id).make_config(**kwargs)  # fail here, not in a subprocess, on a bad kwarg
+        team_env: Callable[..., gym.Env] = env_class(env_id)
+    else:
+        make_config(env_id, **kwargs)  # fail here, not in a subprocess, on a bad ID or kwarg
+        team_env = partial(TeamEnv, env_id)
+    env_fns: list[Callable[[], gym.Env]] = [partial(team_env, **kwargs) for _ in range(int(n_envs))]
     venv = (vec_env_cls or DummyVecEnv)(env_fns, **(vec_env_kwargs or {}))  # type: ignore[call-arg]
     slots = AgentSlotsVecEnv(venv, flatten=flatten_obs)
     if seed is not None:
