@@ -68,16 +68,24 @@ class PairwiseLinear(nn.Module):
         """
         d = self.node_dim
         weight = self.linear.weight
-        out = th.nn.functional.linear(receivers, weight[:, :d], self.linear.bias).unsqueeze(2)
-        out = out + th.nn.functional.linear(senders, weight[:, d : 2 * d]).unsqueeze(1)
-        if self.edge_dim:
-            if edge is None:
-                raise ValueError(f"PairwiseLinear expects an edge tensor with {self.edge_dim} channels")
-            if self.edge_dim == 1:
-                out = out + edge * weight[:, 2 * d]
-            else:
-                out = out + th.nn.functional.linear(edge, weight[:, 2 * d :])
-        return out
+        receiver = th.nn.functional.linear(receivers, weight[:, :d], self.linear.bias).unsqueeze(2)
+        sender = th.nn.functional.linear(senders, weight[:, d : 2 * d]).unsqueeze(1)
+        if not self.edge_dim:
+            return receiver + sender
+        if edge is None:
+            raise ValueError(f"PairwiseLinear expects an edge tensor with {self.edge_dim} channels")
+        if self.edge_dim == 1:
+            out = th.addcmul(receiver, edge, weight[:, 2 * d])
+        else:
+            out = receiver + th.nn.functional.linear(edge, weight[:, 2 * d :])
+        # In place: neither addcmul's nor add's backward needs this output.
+        return out.add_(sender)
+
+    def self_term(self, x: th.Tensor) -> th.Tensor:
+        """``Linear([x_i, x_i, 0])``: the self-edge ``(i, i)`` with a zero edge input, per node."""
+        d = self.node_dim
+        weight = self.linear.weight
+        return th.nn.functional.linear(x, weight[:, :d] + weight[:, d : 2 * d], self.linear.bias)
 
 
 class EdgeMLP(nn.Module):
@@ -98,16 +106,27 @@ class EdgeMLP(nn.Module):
         """``SiLU(W_1 [x_i, x_j, e_ij] + b_1)``, shape ``(B, R, N, hidden)``."""
         return th.nn.functional.silu(self.first(receivers, senders, edge))
 
-    def aggregate(self, hidden: th.Tensor, weights: th.Tensor | None, n_senders: th.Tensor) -> th.Tensor:
+    def aggregate(
+        self,
+        hidden: th.Tensor,
+        weights: th.Tensor | None,
+        n_senders: th.Tensor,
+        self_input: th.Tensor | None = None,
+    ) -> th.Tensor:
         """``sum_j w_ij phi(x_ij)`` per receiver, ``(B, R, out)``.
 
         :param hidden: the output of :meth:`hidden`.
         :param weights: ``(B, R, N)`` edge weights (1 for a real edge ``j != i``, else 0), or None
             for a complete graph without padding whose receivers are all ``N`` nodes.
         :param n_senders: ``(B, R, 1)``, ``sum_j w_ij``.
+        :param self_input: with ``weights=None``, the per-node input ``x_i``: the self-edge's
+            hidden value is recomputed per node and subtracted from the sum over all ``j``
+            (an edge-sized mask or diagonal gather would cost as much as the whole sum).
         """
         if weights is None:
-            summed = hidden.sum(2) - th.diagonal(hidden, dim1=1, dim2=2).transpose(1, 2)
+            if self_input is None:
+                raise ValueError("aggregate(weights=None) needs self_input to exclude the self-edges")
+            summed = hidden.sum(2) - th.nn.functional.silu(self.first.self_term(self_input))
         else:
             summed = (hidden * weights.unsqueeze(-1)).sum(2)
         return th.nn.functional.linear(summed, self.second.weight) + n_senders * self.second.bias
@@ -247,11 +266,11 @@ class PartiallyEquivariantLayer(nn.Module):
             diff = u.unsqueeze(2) - u_all.unsqueeze(1)
             dist2 = (diff * diff).sum(-1, keepdim=True)
             hidden_eq = self.phi_m.hidden(h, h_all, dist2)
-            message_eq = self.phi_m.aggregate(hidden_eq, edge_weights, n_senders)
+            message_eq = self.phi_m.aggregate(hidden_eq, edge_weights, n_senders, h)
         if use_neq:
             z_all = th.cat([h_all, u_all, vectors_all.flatten(2)], dim=-1)
             z = z_all if n_receivers is None else z_all[:, :n_receivers]
-            message_neq = self.phi_n.aggregate(self.phi_n.hidden(z, z_all), edge_weights, n_senders)
+            message_neq = self.phi_n.aggregate(self.phi_n.hidden(z, z_all), edge_weights, n_senders, z)
         if use_eq and use_neq:
             message = alpha * message_eq + (1.0 - alpha) * message_neq
         else:
