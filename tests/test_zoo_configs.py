@@ -2,25 +2,19 @@
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import pytest
 import yaml
 
+from penguin_envs import ENV_IDS
 from sb3_penguin.train import resolve_class, resolve_policy_kwargs
 
 CONFIG_DIR = Path(__file__).resolve().parent.parent / "zoo_configs"
 MODELS = ("penguin", "e2gn2", "egnn", "gnn", "mlp")
-MPE_IDS = (
-    "Spread-v0",
-    "SpreadBias-v0",
-    "SpreadSafety-v0",
-    "SpreadDecoy-v0",
-    "Tag-v0",
-    "TagBias-v0",
-    "TagSafety-v0",
-    "TagDecoy-v0",
-)
+#: The paper's eight MPE conditions (tests/test_envs_registry.py pins this list).
+MPE_IDS = ENV_IDS
 #: The paper's Table "hyperparameters for MPE".
 PAPER_MPE = {
     "train_batch": 2000,
@@ -33,6 +27,19 @@ PAPER_MPE = {
 }
 #: Learning agents per MPE env in the paper (3 spread agents, 3 tag pursuers).
 MPE_AGENTS = 3
+HIGHWAY_IDS = ("Racetrack-v0", "Roundabout-v0")
+#: The paper's Table "PPO Common Hyperparameters for Highway-env" (batch sizes in EpisodeLength).
+PAPER_HIGHWAY = {
+    "train_batch_episodes": 16,
+    "minibatch_episodes": 4,
+    "clip_range": 0.2,
+    "learning_rate": 45e-5,
+    "n_epochs": 10,
+    "gamma": 0.99,
+    "gae_lambda": 0.95,
+}
+#: Episode lengths in policy steps (highway-env's durations: 300 s at 5 Hz, 11 s at 1 Hz).
+HIGHWAY_EPISODE_LENGTH = {"Racetrack-v0": 1500, "Roundabout-v0": 11}
 POLICY_CLASSES = {
     "penguin": "PenguinPolicy",
     "e2gn2": "E2GN2Policy",
@@ -80,3 +87,27 @@ def test_classes_named_in_the_yaml_import(model: str) -> None:
     if "." in entry["policy"]:
         assert resolve_class(entry["policy"]).__name__ == POLICY_CLASSES[model]
     assert callable(resolve_class(entry["vec_env_wrapper"]))
+
+
+@pytest.mark.parametrize("model", MODELS)
+@pytest.mark.parametrize("env_id", HIGHWAY_IDS)
+def test_highway_entries_match_the_paper(model: str, env_id: str) -> None:
+    from penguin_envs.highway import env_class
+    from penguin_envs.highway.envs import episode_length
+
+    entry = load(model)[env_id]
+    config = env_class(env_id).make_config(**entry.get("env_kwargs", {}))
+    length = episode_length(config)
+    assert length == HIGHWAY_EPISODE_LENGTH[env_id]
+    slots = entry["n_envs"] * config["controlled_vehicles"]
+    assert slots * entry["n_steps"] == length * PAPER_HIGHWAY["train_batch_episodes"]
+    assert entry["batch_size"] == length * PAPER_HIGHWAY["minibatch_episodes"]
+    for key in ("clip_range", "learning_rate", "n_epochs", "gamma", "gae_lambda"):
+        assert entry[key] == pytest.approx(PAPER_HIGHWAY[key], rel=1e-12), key
+    assert isinstance(entry["n_timesteps"], float) and entry["n_timesteps"] >= 1e5
+    assert entry["policy"].rsplit(".", 1)[-1] == POLICY_CLASSES[model]
+    assert entry["policy_kwargs"] == load(model)["SpreadBias-v0"]["policy_kwargs"]
+    assert resolve_class(entry["vec_env_wrapper"]).__name__ == "AgentSlotsVecEnv"
+    # the YAML comment states the EpisodeLength it encodes
+    text = (CONFIG_DIR / f"{model}.yml").read_text()
+    assert re.search(rf"#\s+{env_id}:\s+EpisodeLength = {length}\b", text)

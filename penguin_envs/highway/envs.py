@@ -48,6 +48,7 @@ import numpy as np
 from gymnasium import spaces
 from highway_env.envs.common.abstract import AbstractEnv
 from highway_env.envs.common.action import MultiAgentAction, action_factory
+from highway_env.envs.common.graphics import EnvViewer
 from highway_env.envs.racetrack_env import RacetrackEnv
 from highway_env.envs.roundabout_env import RoundaboutEnv
 from highway_env.vehicle.behavior import IDMVehicle
@@ -186,7 +187,7 @@ class MultiAgentHighwayMixin:
     @property
     def max_episode_steps(self) -> int:
         """Episode length in policy steps: ``ceil(duration * policy_frequency)``."""
-        return math.ceil(self.config["duration"] * self.config["policy_frequency"] - 1e-9)
+        return episode_length(self.config)
 
     def define_spaces(self) -> None:
         """Graph observations and per-agent actions; the space objects are kept while their shapes hold."""
@@ -291,6 +292,15 @@ class MultiAgentHighwayMixin:
             "agents_speeds": tuple(float(v.speed) for v in self.controlled_vehicles),
         }
 
+    def render(self) -> np.ndarray | None:
+        """highway-env's renderer (``rgb_array`` frames also under ``SDL_VIDEODRIVER=dummy``)."""
+        if self.render_mode == "rgb_array" and self.viewer is None:  # type: ignore[attr-defined]
+            self.viewer = EnvViewer(self)  # type: ignore[arg-type]
+            # highway-env stops drawing when SDL_VIDEODRIVER=dummy (headless setups and mpe2's
+            # tests set it), yet off-screen surfaces draw fine there: a blank GIF otherwise
+            self.viewer.enabled = True
+        return super().render()  # type: ignore[misc]
+
     # -- per-agent upstream terms -------------------------------------------------------------
     @contextmanager
     def as_ego(self, vehicle: Vehicle) -> Iterator[None]:
@@ -320,6 +330,15 @@ class MultiAgentHighwayMixin:
         """Upstream's terminal condition of ``vehicle``."""
         with self.as_ego(vehicle):
             return bool(super()._is_terminated())  # type: ignore[misc]
+
+
+def episode_length(config: Mapping[str, Any]) -> int:
+    """Episode length in policy steps of a config: ``ceil(duration * policy_frequency)``.
+
+    Counted in whole steps because upstream's ``time >= duration`` on accumulated float time
+    overshoots (300 s in steps of 0.2 s sums to 299.99..., so upstream's racetrack runs 1501).
+    """
+    return math.ceil(config["duration"] * config["policy_frequency"] - 1e-9)
 
 
 def team_action_space(agent_space: spaces.Space, n_agents: int) -> spaces.Space:
@@ -446,7 +465,7 @@ class MultiAgentRoundaboutEnv(MultiAgentHighwayMixin, RoundaboutEnv):
         config = super().default_config()
         config.update(_COMMON_DEFAULTS)
         config["observation"] = dict(_COMMON_DEFAULTS["observation"])
-        # upstream's scene has 5 traffic vehicles: with 2 agents everyone sees everyone
+        # upstream's scene has 4 traffic vehicles: with up to 4 agents everyone sees everyone
         config["observed_vehicles"] = 7
         return config
 
