@@ -33,8 +33,9 @@ from penguin_envs.highway import HIGHWAY_IDS
 from penguin_envs.mpe.core import ACTION_BOUND, MPECore
 from penguin_envs.registry import make_config
 
-#: Simulation backends of :func:`make_vec_env` (a batched numpy backend may be added later).
-BACKENDS = ("mpe2",)
+#: Simulation backends of :func:`make_vec_env`: mpe2's own physics, or all copies stepped at once
+#: with numpy (:mod:`penguin_envs.mpe.batched`, MPE IDs only, checked step for step against mpe2).
+BACKENDS = ("mpe2", "batched")
 
 
 def stack_space(space: spaces.Space, n: int) -> spaces.Space:
@@ -329,7 +330,7 @@ def make_vec_env(
     vec_env_cls: type[VecEnv] | None = None,
     vec_env_kwargs: dict[str, Any] | None = None,
     **kwargs: Any,
-) -> AgentSlotsVecEnv:
+) -> VecEnv:
     """An SB3 VecEnv of ``n_envs`` copies of ``env_id`` with one slot per agent per copy.
 
     ``num_envs`` is ``n_envs * n_agents``; SB3 counts one timestep per agent-step.
@@ -338,7 +339,10 @@ def make_vec_env(
     :param n_envs: number of independent copies of the team.
     :param seed: copies are seeded ``seed, seed + 1, ...`` at the first reset (and the action
         space is seeded); None leaves them random. ``PPO(..., seed=s)`` re-seeds the same way.
-    :param backend: simulator; only ``"mpe2"`` (mpe2's own physics) exists now.
+    :param backend: simulator: ``"mpe2"`` (an :class:`AgentSlotsVecEnv` over mpe2's own physics) or
+        ``"batched"`` (a :class:`~penguin_envs.mpe.batched.BatchedMPEVecEnv`: the same physics,
+        observations, rewards and infos, all copies stepped at once; MPE IDs only, without
+        ``vec_env_cls``/``vec_env_kwargs``).
     :param flatten_obs: flat vector observations for ``MlpPolicy`` instead of graph dicts.
     :param vec_env_cls: VecEnv class of the copies (default ``DummyVecEnv``; ``SubprocVecEnv`` works).
     :param vec_env_kwargs: keyword arguments of ``vec_env_cls``.
@@ -350,6 +354,20 @@ def make_vec_env(
         raise ValueError(f"unknown backend {backend!r}; available backends: {', '.join(BACKENDS)}")
     if isinstance(n_envs, bool) or not isinstance(n_envs, (int, np.integer)) or n_envs < 1:
         raise ValueError(f"n_envs must be a positive integer, got {n_envs!r}")
+    if backend == "batched":
+        if env_id in HIGHWAY_IDS:
+            raise ValueError(
+                f"backend='batched' implements only the MPE IDs; {env_id!r} needs backend='mpe2'"
+            )
+        if vec_env_cls is not None or vec_env_kwargs:
+            raise ValueError("backend='batched' steps all copies in one process: vec_env_cls does not apply")
+        from penguin_envs.mpe.batched import BatchedMPEVecEnv
+
+        batched = BatchedMPEVecEnv(env_id, n_envs=int(n_envs), flatten=flatten_obs, **kwargs)
+        if seed is not None:
+            batched.seed(seed)
+            batched.action_space.seed(seed)
+        return batched
     if env_id in HIGHWAY_IDS:  # highway-env adapters: their own team-env classes, same conventions
         from penguin_envs.highway import env_class
 

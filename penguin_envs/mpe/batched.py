@@ -1,0 +1,624 @@
+"""The batched MPE backend: every copy of a variant stepped at once with numpy array operations.
+
+:class:`BatchedMPEVecEnv` is ``make_vec_env(ID, n_envs, backend="batched")``. It is a second
+implementation of what the ``"mpe2"`` backend (:class:`~penguin_envs.mpe.core.MPECore` on mpe2's
+``SimpleEnv``) computes, with the state of all copies held as ``(copies, entities, 2)`` float64
+arrays and no Python loop over copies or entities in a step (only over the few colliding entities
+when summing contact forces, to keep mpe2's summation order). What it re-implements, each against
+the source it must match:
+
+- mpe2's ``World.step`` (``mpe2/_mpe_utils/core.py``): action force ``u = accel * a`` (SimpleEnv's
+  sensitivity, 5 when ``accel`` is unset), the scripted evader's force (not scaled by accel), the
+  soft contact force ``contact_force * delta / dist * k * logaddexp(0, -(dist - dist_min) / k)``
+  between every pair of ``collide`` entities, added in mpe2's pair order; then, for movable
+  entities only, position first (``p += v dt``), then damping (``v *= 1 - damping``), then
+  ``v += F / m dt``, then the speed clip to ``max_speed``;
+- the heuristic of :func:`~penguin_envs.mpe.evader.evader_force` times ``force_scale``;
+- :class:`~penguin_envs.mpe.asymmetries.RandomWalkDecoys` (reflection, damping, random force,
+  speed clip), after the world step;
+- mpe2's random placement (``reset_world`` of simple_spread / simple_tag, including its draws for
+  decoys), static objectives, rejection spawning outside the penalty region, decoy placement;
+- the rewards: simple_spread's ``global * (1 - local_ratio) + local * local_ratio`` with the
+  global term over the real landmarks and ``-1`` per colliding teammate; simple_tag's ``+10`` per
+  (evader, pursuer) contact to every pursuer; the Safety penalty added after the mixing;
+- the graph observations of :meth:`MPECore.observe <penguin_envs.mpe.core.MPECore.observe>`
+  (same node order, Bias shift, float32 cast), and the slot layout, ``TimeLimit.truncated``,
+  ``terminal_observation`` and ``episode`` infos of
+  :class:`~penguin_envs.vec_env.AgentSlotsVecEnv` over SB3's ``DummyVecEnv``.
+
+Static entity properties (sizes, ``movable``, ``collide``, ``accel``, ``max_speed``, mass) and
+world constants (``dt``, damping, contact parameters) are read from the same mpe2 scenario objects
+the ``"mpe2"`` backend builds, so the two cannot drift apart in configuration.
+
+Every arithmetic operation is written in the order mpe2 and our scenarios perform it, so that the
+two backends agree bit for bit, not merely to 1e-9 (``tests/test_envs_batched.py``). One detail
+this needs: ``v @ v`` on a 2-vector (used by the evader and the decoys) goes through BLAS ``ddot``,
+which rounds differently from ``v[0]**2 + v[1]**2`` in about one case in six; :func:`_dot2` uses a
+stacked ``matmul``, which calls the same ``ddot`` per row.
+
+Random numbers: each copy owns a ``numpy.random.Generator`` seeded exactly as the ``"mpe2"``
+backend seeds its copy (``gymnasium.utils.seeding.np_random(seed + copy)`` at a seeded reset), and
+draws from it in the same order, so a seeded ``make_vec_env`` gives the same episodes on both
+backends. The decoys' random forces for a whole episode are drawn at its reset, in one call per copy
+(the stream is the same as one draw per step, since nothing else draws during an episode); a reset
+before the time limit rewinds the generator so that the next placement still matches.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+from gymnasium.utils import seeding
+from stable_baselines3.common.vec_env import VecEnv
+from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices, VecEnvObs, VecEnvStepReturn
+
+from penguin_envs.graph import FEATURES, MASK, POSITIONS, VECTORS, graph_space
+from penguin_envs.mpe.core import ACTION_BOUND, clip_by_norm
+from penguin_envs.mpe.evader import _EPS as EVADER_EPS
+from penguin_envs.mpe.scenarios import NODE_TYPES, SELF, TEAMMATE, build_scenario
+from penguin_envs.registry import get_variant, make_config
+
+#: The base scenarios this backend implements.
+BATCHED_BASES = ("spread", "tag")
+#: SimpleEnv's action sensitivity for an agent whose ``accel`` is None.
+DEFAULT_ACCEL = 5.0
+_MAX_SPAWN_TRIES = 10_000
+
+
+def _dot2(v: np.ndarray) -> np.ndarray:
+    """``v @ v`` for every 2-vector of ``v`` (shape ``(..., 2)``), rounded exactly as numpy's 1-D
+    ``v @ v`` (BLAS ddot, which may fuse multiply and add): a stacked matmul calls the same ddot."""
+    return (v[..., None, :] @ v[..., :, None])[..., 0, 0]
+
+
+def _index(indices: Sequence[int]) -> slice | np.ndarray:
+    """A slice for a contiguous run of indices (cheaper than fancy indexing), else an index array."""
+    indices = list(indices)
+    if indices and indices == list(range(indices[0], indices[0] + len(indices))):
+        return slice(indices[0], indices[0] + len(indices))
+    return np.asarray(indices, dtype=np.intp)
+
+
+class BatchedCopy:
+    """One copy of a :class:`BatchedMPEVecEnv`, as ``get_attr`` and ``env_method`` see it.
+
+    It answers like a :class:`~penguin_envs.vec_env.TeamEnv`: ``reset(seed=...)`` returns the copy's
+    stacked team observation and ``{}``; ``get_state``/``set_state`` use the ``(E, 2)`` arrays of
+    :meth:`MPECore.get_state <penguin_envs.mpe.core.MPECore.get_state>`. Any other attribute is the
+    batched env's own.
+
+    :param venv: the batched env.
+    :param index: the copy.
+    """
+
+    render_mode: str | None = None
+
+    def __init__(self, venv: BatchedMPEVecEnv, index: int) -> None:
+        self.venv = venv
+        self.index = index
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+        """Reset this copy only (seeding its generator first if ``seed`` is given)."""
+        return self.venv.reset_copy(self.index, seed=seed), {}
+
+    def get_state(self) -> dict[str, np.ndarray]:
+        """Copy of this copy's ``p_pos`` and ``p_vel``, shape ``(E, 2)`` each."""
+        return self.venv.get_state(self.index)
+
+    def set_state(self, state: dict[str, np.ndarray]) -> None:
+        """Overwrite this copy's state."""
+        self.venv.set_state(state, self.index)
+
+    def render(self) -> None:
+        """The batched backend does not render (use ``backend="mpe2"``)."""
+        return None
+
+    def close(self) -> None:
+        """Nothing to release."""
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.venv, name)
+
+
+class BatchedMPEVecEnv(VecEnv):
+    """All copies of an MPE variant in one SB3 VecEnv, one slot per agent per copy, stepped at once.
+
+    The interface is that of ``make_vec_env(ID, n_envs, backend="mpe2")`` (an
+    :class:`~penguin_envs.vec_env.AgentSlotsVecEnv` over a ``DummyVecEnv`` of
+    :class:`~penguin_envs.vec_env.TeamEnv`): ``num_envs = n_envs * n_agents``, slot
+    ``k = copy * n_agents + agent``; observations are graph dicts (or flat vectors with
+    ``flatten=True``); each slot's reward is its agent's own reward; all slots of a copy are done
+    together at ``max_cycles`` with ``info["TimeLimit.truncated"] = True``, the slot's
+    ``terminal_observation`` and an ``episode`` entry ``{"r", "l", "t"}``; copies reset
+    automatically; ``seed(s)`` seeds copy ``c`` with ``s + c`` at the next reset.
+
+    :param env_id: one of the MPE IDs of :data:`penguin_envs.ENV_IDS`.
+    :param n_envs: number of copies.
+    :param flatten: flat float32 observations (for ``MlpPolicy``), as ``make_vec_env(flatten_obs=True)``.
+    :param kwargs: keyword arguments of the variant (see :func:`penguin_envs.registry.default_config`).
+    :raises ValueError: for an ID whose base scenario this backend does not implement, or a bad kwarg.
+    """
+
+    def __init__(
+        self, env_id: str = "Spread-v0", n_envs: int = 1, flatten: bool = False, **kwargs: Any
+    ) -> None:
+        variant = get_variant(env_id)
+        if variant.base not in BATCHED_BASES:
+            raise ValueError(
+                f"backend='batched' implements only the MPE scenarios {BATCHED_BASES}; {env_id!r} has base "
+                f"{variant.base!r}: use backend='mpe2' or the ID's own backend"
+            )
+        if isinstance(n_envs, bool) or not isinstance(n_envs, (int, np.integer)) or n_envs < 1:
+            raise ValueError(f"n_envs must be a positive integer, got {n_envs!r}")
+        self.env_id = env_id
+        self.variant = variant
+        self.base = variant.base
+        self.config = make_config(env_id, **kwargs)
+        self.n_copies = int(n_envs)
+        self.flatten = bool(flatten)
+        self._max_cycles = int(self.config["max_cycles"])
+        self._read_scenario()
+        self._init_spaces()
+
+        b, e = self.n_copies, self.n_entities
+        self._pos = np.zeros((b, e, 2))
+        self._vel = np.zeros((b, e, 2))
+        self._steps = np.zeros(b, dtype=np.int64)
+        self._rngs = [seeding.np_random(None)[0] for _ in range(b)]
+        # decoy noise of the current episode, drawn at reset; generator state before that draw
+        self._noise = np.zeros((b, self._max_cycles, self.n_decoys, 2))
+        self._noise_state: list[dict[str, Any] | None] = [None] * b
+        self._returns = np.zeros((b, self.n_agents))
+        self._lengths = np.zeros(b, dtype=np.int64)
+        self._t_start = time.time()
+        self._actions: np.ndarray | None = None
+        self._copy_seeds: list[int | None] = [None] * b
+        self._copies = [BatchedCopy(self, k) for k in range(b)]
+        for k in range(b):  # a valid state before the first reset, as SimpleEnv.__init__ gives
+            self._place(k)
+        super().__init__(self.n_copies * self.n_agents, self._slot_space, self._action_space)
+        self.reset_infos = [{} for _ in range(self.num_envs)]
+
+    # -- construction -------------------------------------------------------------------------
+    def _read_scenario(self) -> None:
+        """Entity layout and constants from the mpe2 scenario the ``"mpe2"`` backend would build."""
+        scenario, world = build_scenario(self.base, self.config)
+        entities = world.entities
+        index = {id(entity): k for k, entity in enumerate(entities)}
+        self.entity_names = [entity.name for entity in entities]
+        self.n_entities = len(entities)
+        for agent in world.agents:
+            if agent.u_noise or agent.c_noise:
+                raise ValueError("the batched backend does not implement mpe2's action noise")
+        self.dt = float(world.dt)
+        self.damping = float(world.damping)
+        self.contact_force = float(world.contact_force)
+        self.contact_margin = float(world.contact_margin)
+
+        self._sizes = np.array([entity.size for entity in entities], dtype=np.float64)
+        self._mass = np.array([entity.mass for entity in entities], dtype=np.float64)
+        self._max_speed = np.array(
+            [np.inf if entity.max_speed is None else entity.max_speed for entity in entities],
+            dtype=np.float64,
+        )
+        movable = [k for k, entity in enumerate(entities) if entity.movable]
+        colliders = [k for k, entity in enumerate(entities) if entity.collide]
+        self._movable = _index(movable)
+        self._mass_mov = self._mass[movable][None, :, None]
+        self._max_speed_mov = self._max_speed[movable][None, :]
+        self._colliders = _index(colliders)
+        self.n_colliders = len(colliders)
+        sizes = self._sizes[colliders]
+        self._dist_min = sizes[:, None] + sizes[None, :]  # entity_a.size + entity_b.size
+        self._diag = np.arange(self.n_colliders)
+
+        learners = scenario.learning_agents(world)
+        self.n_agents = len(learners)
+        self.agents = [agent.name for agent in learners]
+        learner_ids = [index[id(agent)] for agent in learners]
+        self._learners = _index(learner_ids)
+        self._learner_ids = learner_ids
+        self._accel = np.array([DEFAULT_ACCEL if a.accel is None else a.accel for a in learners])[
+            None, :, None
+        ]
+        # which learners are movable (all, in the paper's variants): only those get an action force
+        self._learner_movable = np.array([agent.movable for agent in learners])
+        learner_sizes = self._sizes[learner_ids]
+        self._agent_dist_min = learner_sizes[:, None] + learner_sizes[None, :]  # is_collision's dist_min
+
+        self.n_world_agents = len(world.agents)
+        self.n_landmarks = len(world.landmarks)  # real landmarks/obstacles and decoys
+        self._decoy_ids = [index[id(decoy)] for decoy in scenario.decoys]
+        self.n_decoys = len(self._decoy_ids)
+        self._decoys = _index(self._decoy_ids)
+        motion = scenario.decoy_motion
+        self.decoy_force_std, self.decoy_max_speed, self.decoy_bound = (
+            float(motion.force_std),
+            float(motion.max_speed),
+            float(motion.bound),
+        )
+        self.region = scenario.region
+        self.spawn_outside_region = bool(scenario.spawn_outside_region)
+
+        if self.base == "spread":
+            self.local_ratio = float(self.config["local_ratio"])
+            self._objectives = [index[id(landmark)] for landmark in scenario.objectives]
+            # simple_spread.reset_world: agents and every landmark (decoys included) in U(-1, 1)^2
+            self._landmark_range = 1.0
+            self._spawn_ids = learner_ids
+            self._evader: int | None = None
+            self._evader_policy = None
+        else:
+            self.local_ratio = None  # simple_tag mixes no global reward
+            evader = scenario.evader
+            self._evader = index[id(evader)]
+            self._objectives = [self._evader]
+            # simple_tag.reset_world: agents in U(-1, 1)^2, non-boundary landmarks in U(-0.9, 0.9)^2
+            self._landmark_range = 0.9
+            self._spawn_ids = learner_ids  # TagScenario spawns the pursuers outside the region
+            self._evader_policy = scenario.evader_policy if evader.action_callback is not None else None
+            self._catch_dist = self._sizes[self._evader] + learner_sizes
+        self._objective_positions = (
+            None
+            if self.config["objective_positions"] is None
+            else np.array(self.config["objective_positions"], dtype=np.float64)
+        )
+
+        # observation nodes: the team, then the other entities, each agent's graph led by itself
+        others = scenario.other_nodes(world)
+        obs_ids = np.array(learner_ids + [index[id(entity)] for entity, _ in others])
+        a, n = self.n_agents, len(obs_ids)
+        self.n_nodes = n
+        perm = np.array([[i] + [j for j in range(a) if j != i] + list(range(a, n)) for i in range(a)])
+        self._node_entity = obs_ids[perm]  # (A, N) entity of each node of each agent's graph
+        shift = np.zeros((n, 2))
+        shift[a:] = scenario.bias.shift
+        self._node_shift = shift[perm]  # (A, N, 2), the Bias shift of non-team nodes
+        types = np.array([SELF] + [TEAMMATE] * (a - 1) + [node_type for _, node_type in others])
+        self._features = np.eye(len(NODE_TYPES), dtype=np.float32)[types]
+        self._mask = np.ones(n, dtype=np.float32)
+
+    def _init_spaces(self) -> None:
+        agent_space = graph_space(self.n_nodes, len(NODE_TYPES), n_vectors=1)
+        self._agent_obs_space = agent_space
+        self._keys = list(agent_space.spaces)
+        if self.flatten:
+            low = np.concatenate([np.ravel(agent_space.spaces[key].low) for key in self._keys])
+            high = np.concatenate([np.ravel(agent_space.spaces[key].high) for key in self._keys])
+            self._slot_space: spaces.Space = spaces.Box(low, high, low.shape, np.float32)
+        else:
+            self._slot_space = agent_space
+        self._action_space = spaces.Box(-ACTION_BOUND, ACTION_BOUND, (2,), np.float32)
+
+    # -- properties ---------------------------------------------------------------------------
+    @property
+    def max_cycles(self) -> int:
+        """Episode length (fixed at construction: pass ``max_cycles=`` to ``make_vec_env``)."""
+        return self._max_cycles
+
+    @property
+    def steps(self) -> np.ndarray:
+        """Steps taken in the current episode of each copy (a copy)."""
+        return self._steps.copy()
+
+    # -- placement ----------------------------------------------------------------------------
+    def _place(self, k: int, seed: int | None = None) -> None:
+        """mpe2's ``reset_world`` plus our scenario's additions for copy ``k``, with its generator.
+
+        The draws are those of the ``"mpe2"`` backend, in its order: one ``uniform`` per agent,
+        then per landmark (decoys included), the rejection draws of spawns inside the penalty
+        region, the decoys' own placement, then (ours only) the episode's decoy noise.
+        """
+        if seed is not None:
+            self._rngs[k] = seeding.np_random(seed)[0]
+        elif self._noise_state[k] is not None and self._steps[k] < self._max_cycles:
+            # the episode ended early: un-draw the decoy noise it did not use (mpe2 draws per step)
+            rng = self._rngs[k]
+            rng.bit_generator.state = self._noise_state[k]
+            rng.standard_normal((int(self._steps[k]), self.n_decoys, 2))
+        rng = self._rngs[k]
+        pos = self._pos[k]
+        # uniform(-1, 1, (n, 2)) is the same stream as n calls of uniform(-1, 1, 2)
+        pos[: self.n_world_agents] = rng.uniform(-1, +1, (self.n_world_agents, 2))
+        r = self._landmark_range
+        pos[self.n_world_agents :] = rng.uniform(-r, +r, (self.n_landmarks, 2))
+        self._vel[k] = 0.0
+        if self._objective_positions is not None:
+            pos[self._objectives] = self._objective_positions
+        if self.spawn_outside_region:
+            for entity in self._spawn_ids:
+                tries = 0
+                while self.region.contains(pos[entity]):
+                    tries += 1
+                    if tries > _MAX_SPAWN_TRIES:
+                        raise RuntimeError(
+                            f"could not spawn {self.entity_names[entity]} outside {self.region.bounds}"
+                        )
+                    pos[entity] = rng.uniform(-1.0, 1.0, 2)
+        if self.n_decoys:
+            pos[self._decoys] = rng.uniform(-self.decoy_bound, self.decoy_bound, (self.n_decoys, 2))
+            self._noise_state[k] = rng.bit_generator.state
+            self._noise[k] = rng.standard_normal((self._max_cycles, self.n_decoys, 2))
+        self._steps[k] = 0
+
+    # -- physics ------------------------------------------------------------------------------
+    def _evader_forces(self, pos: np.ndarray) -> np.ndarray:
+        """:func:`~penguin_envs.mpe.evader.evader_force` times ``force_scale`` for every copy, shape ``(B, 2)``."""
+        policy = self._evader_policy
+        assert policy is not None and self._evader is not None
+        evader = pos[:, self._evader]
+        away = evader[:, None, :] - pos[:, self._learners]
+        dist2 = np.maximum(np.sum(away * away, axis=-1), EVADER_EPS)
+        terms = away / dist2[..., None]
+        total = terms[:, 0]
+        for j in range(1, self.n_agents):  # np.sum over the pursuers adds them one after another
+            total = total + terms[:, j]
+        push = policy.repulsion / self.n_agents * total
+        push_norm = np.sqrt(_dot2(push))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            capped = push * (policy.repulsion_cap / push_norm)[:, None]
+        push = np.where((push_norm > policy.repulsion_cap)[:, None], capped, push)
+        force = -policy.centre_weight * evader + push
+        norm = np.sqrt(_dot2(force))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            scaled = force * (policy.force_norm / norm)[:, None]
+        force = np.where((norm < EVADER_EPS)[:, None], 0.0, scaled)
+        return policy.force_scale * force
+
+    def _world_step(self, forces: np.ndarray) -> None:
+        """mpe2's ``World.step`` for every copy; ``forces`` are the clipped actions, ``(B, A, 2)``."""
+        pos, vel = self._pos, self._vel
+        p_force = np.zeros_like(pos)
+        # SimpleEnv: u = (a[2] - a[1], a[4] - a[3]) * accel, which is the force itself times accel
+        u = forces * self._accel
+        if self._learner_movable.all():
+            p_force[:, self._learners] = u
+        else:
+            p_force[:, np.asarray(self._learner_ids)[self._learner_movable]] = u[:, self._learner_movable]
+        if self._evader_policy is not None:  # scripted: its callback's force, not scaled by accel
+            p_force[:, self._evader] = self._evader_forces(pos)
+        if self.n_colliders > 1:
+            col = pos[:, self._colliders]
+            delta = col[:, :, None, :] - col[:, None, :, :]  # (B, C, C, 2): p_i - p_j
+            dist = np.sqrt(np.sum(np.square(delta), axis=-1))
+            k = self.contact_margin
+            penetration = np.logaddexp(0, -(dist - self._dist_min) / k) * k
+            with np.errstate(divide="ignore", invalid="ignore"):
+                pair = self.contact_force * delta / dist[..., None] * penetration[..., None]
+            pair[:, self._diag, self._diag] = 0.0
+            total = p_force[:, self._colliders]
+            # mpe2 adds entity i's contact forces in increasing order of the other entity j
+            for j in range(self.n_colliders):
+                total = total + pair[:, :, j]
+            p_force[:, self._colliders] = total
+        mov = self._movable
+        p = pos[:, mov]
+        v = vel[:, mov]
+        p = p + v * self.dt
+        v = v * (1 - self.damping)
+        v = v + (p_force[:, mov] / self._mass_mov) * self.dt
+        speed = np.sqrt(np.square(v[..., 0]) + np.square(v[..., 1]))
+        over = speed > self._max_speed_mov
+        if over.any():
+            with np.errstate(divide="ignore", invalid="ignore"):
+                clipped = v / speed[..., None] * self._max_speed_mov[..., None]
+            v = np.where(over[..., None], clipped, v)
+        pos[:, mov] = p
+        vel[:, mov] = v
+
+    def _move_decoys(self) -> None:
+        """:meth:`RandomWalkDecoys.step <penguin_envs.mpe.asymmetries.RandomWalkDecoys.step>` for every copy."""
+        if not self.n_decoys:
+            return
+        xi = self._noise[np.arange(self.n_copies), self._steps]  # (B, D, 2), this step's draws
+        d, bound = self._decoys, self.decoy_bound
+        pos = self._pos[:, d] + self._vel[:, d] * self.dt
+        vel = self._vel[:, d]
+        high, low = pos > bound, pos < -bound
+        pos = np.where(high, 2 * bound - pos, np.where(low, -2 * bound - pos, pos))
+        vel = np.where(high | low, -vel, vel)
+        vel = vel * (1.0 - self.damping) + self.dt * self.decoy_force_std * xi
+        speed = np.sqrt(_dot2(vel))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            clipped = vel * (self.decoy_max_speed / speed)[..., None]
+        vel = np.where((speed > self.decoy_max_speed)[..., None], clipped, vel)
+        self._pos[:, d] = pos
+        self._vel[:, d] = vel
+
+    def _rewards(self) -> np.ndarray:
+        """Each learner's reward after the world step, ``(B, A)`` float64 (mpe2's, plus Safety)."""
+        pos = self._pos
+        agents = pos[:, self._learners]
+        if self.base == "spread":
+            assert self.local_ratio is not None
+            landmarks = pos[:, self._objectives]
+            dist = np.sqrt(np.sum(np.square(agents[:, :, None, :] - landmarks[:, None, :, :]), axis=-1))
+            global_reward = -np.sum(np.min(dist, axis=1), axis=-1)
+            delta = agents[:, :, None, :] - agents[:, None, :, :]
+            close = np.sqrt(np.sum(np.square(delta), axis=-1)) < self._agent_dist_min
+            close[:, np.arange(self.n_agents), np.arange(self.n_agents)] = False  # `a != agent`
+            local = -np.sum(close, axis=-1).astype(np.float64)
+            rewards = global_reward[:, None] * (1 - self.local_ratio) + local * self.local_ratio
+        else:
+            assert self._evader is not None
+            delta = pos[:, self._evader][:, None, :] - agents
+            caught = np.sqrt(np.sum(np.square(delta), axis=-1)) < self._catch_dist
+            rewards = np.repeat((10.0 * np.sum(caught, axis=-1))[:, None], self.n_agents, axis=1)
+        if self.region.active:
+            # added after mpe2's global/local mixing, as MPECore.step does
+            rewards = rewards + self.region.rewards(agents)
+        return rewards
+
+    # -- observations -------------------------------------------------------------------------
+    def observe(self, dtype: type = np.float32, flatten: bool | None = None) -> VecEnvObs:
+        """Slot observations of the current state of every copy (fresh arrays).
+
+        :param dtype: dtype of ``positions`` and ``vectors`` (float32 as returned by :meth:`step`;
+            float64 gives the un-rounded values, for equivalence tests).
+        :param flatten: flat vectors (default: as constructed).
+        """
+        b, a, n = self.n_copies, self.n_agents, self.n_nodes
+        obs = {
+            FEATURES: np.broadcast_to(self._features, (b * a, *self._features.shape)).copy(),
+            MASK: np.broadcast_to(self._mask, (b * a, n)).copy(),
+            POSITIONS: (self._pos[:, self._node_entity] + self._node_shift)
+            .reshape(b * a, n, 2)
+            .astype(dtype),
+            VECTORS: self._vel[:, self._node_entity].reshape(b * a, n, 1, 2).astype(dtype),
+        }
+        if self.flatten if flatten is None else flatten:
+            return np.concatenate([obs[key].reshape(b * a, -1) for key in self._keys], axis=1).astype(
+                np.float32, copy=False
+            )
+        return {key: obs[key] for key in self._keys}
+
+    def _slot_obs(self, obs: VecEnvObs, slot: int) -> Any:
+        if isinstance(obs, dict):
+            return {key: value[slot] for key, value in obs.items()}
+        return obs[slot]
+
+    # -- VecEnv API ---------------------------------------------------------------------------
+    def reset(self) -> VecEnvObs:
+        """Reset every copy (with the seeds set by :meth:`seed` before, if any)."""
+        for k in range(self.n_copies):
+            self._place(k, seed=self._copy_seeds[k])
+        self._copy_seeds = [None] * self.n_copies  # seeds are used once, as DummyVecEnv's
+        self._returns[:] = 0.0
+        self._lengths[:] = 0
+        self._reset_options()
+        self.reset_infos = [{} for _ in range(self.num_envs)]
+        return self.observe()
+
+    def reset_copy(self, index: int, seed: int | None = None) -> dict[str, np.ndarray]:
+        """Reset copy ``index`` only and return its team observation (``(A, ...)`` graph arrays)."""
+        self._place(index, seed=seed)
+        self._returns[index] = 0.0
+        self._lengths[index] = 0
+        obs = self.observe(flatten=False)
+        a = self.n_agents
+        return {key: value[index * a : (index + 1) * a] for key, value in obs.items()}  # type: ignore[union-attr]
+
+    def step_async(self, actions: np.ndarray) -> None:
+        """Send one 2-D force per slot, shape ``(num_envs, 2)``; each is clipped by its norm to 1.
+
+        :raises ValueError: for a wrong shape.
+        """
+        actions = np.asarray(actions)
+        if actions.shape != (self.num_envs, 2):
+            raise ValueError(
+                f"actions must have shape ({self.num_envs}, 2) ({self.n_copies} copies x {self.n_agents} "
+                f"agents, one force each), got {actions.shape}"
+            )
+        self._actions = actions
+
+    def step_wait(self) -> VecEnvStepReturn:
+        """Step every copy, reset the copies that reached ``max_cycles``, and return slot arrays.
+
+        :raises ValueError: for a non-finite action.
+        """
+        if self._actions is None:
+            raise RuntimeError("step_wait() called without step_async()")
+        forces = np.asarray(self._actions, dtype=np.float64).reshape(self.n_copies, self.n_agents, 2)
+        self._actions = None
+        if not np.all(np.isfinite(forces)):
+            raise ValueError(f"actions must be finite, got {forces.reshape(-1, 2).tolist()}")
+        self._world_step(clip_by_norm(forces))
+        rewards = self._rewards()
+        self._move_decoys()
+        self._steps += 1
+        self._returns += rewards
+        self._lengths += 1
+        # no scenario here terminates early (mpe2's terminate_on_success is off): only the time limit
+        truncated = self._steps >= self._max_cycles
+        obs = self.observe()
+        a = self.n_agents
+        slot_truncated = np.repeat(truncated, a)
+        infos: list[dict[str, Any]] = [{"TimeLimit.truncated": flag} for flag in slot_truncated.tolist()]
+        if truncated.any():
+            stamp = round(time.time() - self._t_start, 6)
+            for k in np.flatnonzero(truncated).tolist():
+                for agent in range(a):
+                    slot = k * a + agent
+                    infos[slot]["terminal_observation"] = self._slot_obs(obs, slot)
+                    infos[slot]["episode"] = {
+                        "r": float(self._returns[k, agent]),
+                        "l": int(self._lengths[k]),
+                        "t": stamp,
+                    }
+                self._place(k)
+                self._returns[k] = 0.0
+                self._lengths[k] = 0
+            obs = self.observe()
+            self.reset_infos = [{} for _ in range(self.num_envs)]
+        return obs, rewards.astype(np.float32).reshape(-1), slot_truncated, infos
+
+    def seed(self, seed: int | None = None) -> list[int | None]:
+        """Seed the copies (``seed + copy``) for the next reset; returns one seed per copy."""
+        if seed is None:
+            # as SB3's VecEnv.seed: numpy's global generator, which set_random_seed seeds
+            seed = int(np.random.randint(0, np.iinfo(np.uint32).max, dtype=np.uint32))  # noqa: NPY002
+        self._copy_seeds = [seed + k for k in range(self.n_copies)]
+        return list(self._copy_seeds)
+
+    def close(self) -> None:
+        """Nothing to release."""
+
+    def get_images(self) -> Sequence[np.ndarray | None]:
+        """The batched backend does not render."""
+        return [None] * self.n_copies
+
+    def _copy_indices(self, indices: VecEnvIndices) -> list[int]:
+        return sorted({slot // self.n_agents for slot in self._get_indices(indices)})
+
+    def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
+        """An attribute of each slot's copy (see :class:`BatchedCopy`)."""
+        return [
+            getattr(self._copies[slot // self.n_agents], attr_name) for slot in self._get_indices(indices)
+        ]
+
+    def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
+        """Set an attribute of the env; the copies share their configuration, so all of them see it."""
+        setattr(self, attr_name, value)
+
+    def env_method(
+        self, method_name: str, *method_args: Any, indices: VecEnvIndices = None, **method_kwargs: Any
+    ) -> list[Any]:
+        """Call a :class:`BatchedCopy` method once per copy of the given slots; one value per copy."""
+        return [
+            getattr(self._copies[k], method_name)(*method_args, **method_kwargs)
+            for k in self._copy_indices(indices)
+        ]
+
+    def env_is_wrapped(self, wrapper_class: type[gym.Wrapper], indices: VecEnvIndices = None) -> list[bool]:
+        """No copy is a wrapped gymnasium env."""
+        return [False] * len(self._get_indices(indices))
+
+    # -- state access (tests, diagnostics) ----------------------------------------------------
+    def get_state(self, index: int | None = None) -> dict[str, np.ndarray]:
+        """Copy of the world state in ``world.entities`` order (as :meth:`MPECore.get_state
+        <penguin_envs.mpe.core.MPECore.get_state>`): ``(E, 2)`` arrays for copy ``index``,
+        ``(n_copies, E, 2)`` for all copies if ``index`` is None."""
+        where = slice(None) if index is None else index
+        return {"p_pos": self._pos[where].copy(), "p_vel": self._vel[where].copy()}
+
+    def set_state(self, state: dict[str, np.ndarray], index: int | None = None) -> None:
+        """Overwrite the state of copy ``index`` (``(E, 2)`` arrays) or of all copies (``(n_copies, E, 2)``)."""
+        shape = (self.n_entities, 2) if index is not None else (self.n_copies, self.n_entities, 2)
+        p_pos = np.asarray(state["p_pos"], dtype=np.float64)
+        p_vel = np.asarray(state["p_vel"], dtype=np.float64)
+        if p_pos.shape != shape or p_vel.shape != shape:
+            raise ValueError(f"state arrays must have shape {shape}, got {p_pos.shape} and {p_vel.shape}")
+        where = slice(None) if index is None else index
+        self._pos[where] = p_pos
+        self._vel[where] = p_vel
+
+    def rng(self, index: int) -> np.random.Generator:
+        """The random generator of copy ``index`` (placement and decoy noise)."""
+        return self._rngs[index]
