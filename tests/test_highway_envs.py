@@ -156,7 +156,12 @@ def test_spaces_are_the_same_objects_across_resets(env_id):
     env = team(env_id)
     spaces = (env.observation_space, env.action_space, env.agent_observation_space, env.agent_action_space)
     env.reset(seed=1)
-    assert (env.observation_space, env.action_space, env.agent_observation_space, env.agent_action_space) == spaces
+    assert (
+        env.observation_space,
+        env.action_space,
+        env.agent_observation_space,
+        env.agent_action_space,
+    ) == spaces
     assert all(a is b for a, b in zip(spaces, (env.observation_space, env.action_space)))
 
 
@@ -221,7 +226,12 @@ def test_one_controlled_vehicle_reproduces_upstream_exactly(env_id, seed):
 # -- per-agent rewards -------------------------------------------------------------------------
 @pytest.mark.parametrize(
     ("laterals", "actions"),
-    [((0.0, 1.5), (0.0, 0.0)), ((0.0, 0.0), (0.0, 0.8)), ((-1.0, 0.5), (0.4, -0.2)), ((0.0, 1.0, 2.0), (0.0,) * 3)],
+    [
+        ((0.0, 1.5), (0.0, 0.0)),
+        ((0.0, 0.0), (0.0, 0.8)),
+        ((-1.0, 0.5), (0.4, -0.2)),
+        ((0.0, 1.0, 2.0), (0.0,) * 3),
+    ],
 )
 def test_racetrack_rewards_are_each_vehicles_own(laterals, actions):
     env = team("Racetrack-v0", controlled_vehicles=len(laterals))

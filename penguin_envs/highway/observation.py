@@ -154,7 +154,10 @@ def vehicle_graphs(
 
     # Who each observer sees: itself first (distance -1), then the nearest others in range;
     # distances are O(2)-invariant, so the selection and its order commute with the symmetry.
+    # Rounded to 1 um so that exact ties (roundabout entries are placed 4-fold symmetrically)
+    # stay ties, in index order, when round-off of a rotated scene would split them.
     distances = np.linalg.norm(positions[None, :, :] - positions[observers][:, None, :], axis=-1)
+    distances = np.round(distances, 6)
     distances[np.arange(n_agents), observers] = -1.0
     distances[distances >= perception_distance] = np.inf
     order = np.argsort(distances, axis=1, kind="stable")[:, :n_nodes]
