@@ -76,6 +76,13 @@ def _dot2(v: np.ndarray) -> np.ndarray:
     return (v[..., None, :] @ v[..., :, None])[..., 0, 0]
 
 
+def _length(v: np.ndarray) -> np.ndarray:
+    """``np.sqrt(np.sum(np.square(v)))`` for every 2-vector of ``v`` (two terms: same rounding),
+    without numpy's slow reduction over a length-2 axis."""
+    x, y = v[..., 0], v[..., 1]
+    return np.sqrt(x * x + y * y)
+
+
 def _index(indices: Sequence[int]) -> slice | np.ndarray:
     """A slice for a contiguous run of indices (cheaper than fancy indexing), else an index array."""
     indices = list(indices)
@@ -213,11 +220,33 @@ class BatchedMPEVecEnv(VecEnv):
         self._movable = _index(movable)
         self._mass_mov = self._mass[movable][None, :, None]
         self._max_speed_mov = self._max_speed[movable][None, :]
-        self._colliders = _index(colliders)
-        self.n_colliders = len(colliders)
-        sizes = self._sizes[colliders]
-        self._dist_min = sizes[:, None] + sizes[None, :]  # entity_a.size + entity_b.size
-        self._diag = np.arange(self.n_colliders)
+        row = {entity: m for m, entity in enumerate(movable)}  # entity -> row of the movable arrays
+        self._row = row
+        # Contact pairs (a, b), a < b, both `collide`, as mpe2 enumerates them; pairs of two
+        # non-movable entities are left out, since mpe2 applies their force to neither.
+        pairs = [
+            (a, b)
+            for i, a in enumerate(colliders)
+            for b in colliders[i + 1 :]
+            if entities[a].movable or entities[b].movable
+        ]
+        self.n_pairs = len(pairs)
+        self._pair_a = np.array([a for a, _ in pairs], dtype=np.intp)
+        self._pair_b = np.array([b for _, b in pairs], dtype=np.intp)
+        self._pair_dist_min = np.array([self._sizes[a] + self._sizes[b] for a, b in pairs])  # size_a + size_b
+        # Each movable collider receives +force of its pairs as `a` and -force as `b`, added in
+        # increasing order of the other entity (mpe2's loop order); padded with a zero pair.
+        receivers = [e for e in colliders if entities[e].movable]
+        self._receiver_rows = _index([row[e] for e in receivers])
+        order = [
+            [(p, 1.0 if a == e else -1.0) for p, (a, b) in enumerate(pairs) if e in (a, b)] for e in receivers
+        ]
+        n_terms = max((len(terms) for terms in order), default=0)
+        self._contrib = np.full((len(receivers), n_terms), self.n_pairs, dtype=np.intp)
+        self._contrib_sign = np.ones((len(receivers), n_terms, 1))
+        for r, terms in enumerate(order):
+            for t, (p, sign) in enumerate(terms):
+                self._contrib[r, t], self._contrib_sign[r, t, 0] = p, sign
 
         learners = scenario.learning_agents(world)
         self.n_agents = len(learners)
@@ -229,9 +258,13 @@ class BatchedMPEVecEnv(VecEnv):
             None, :, None
         ]
         # which learners are movable (all, in the paper's variants): only those get an action force
-        self._learner_movable = np.array([agent.movable for agent in learners])
+        movers = np.array([agent.movable for agent in learners])
+        self._learner_movable = slice(None) if movers.all() else np.flatnonzero(movers)
+        self._learner_rows = _index([self._row[k] for k in learner_ids if entities[k].movable])
+        self.n_movable = len(self._row)
         learner_sizes = self._sizes[learner_ids]
         self._agent_dist_min = learner_sizes[:, None] + learner_sizes[None, :]  # is_collision's dist_min
+        self._agent_range = np.arange(self.n_agents)
 
         self.n_world_agents = len(world.agents)
         self.n_landmarks = len(world.landmarks)  # real landmarks/obstacles and decoys
@@ -249,7 +282,7 @@ class BatchedMPEVecEnv(VecEnv):
 
         if self.base == "spread":
             self.local_ratio = float(self.config["local_ratio"])
-            self._objectives = [index[id(landmark)] for landmark in scenario.objectives]
+            self._objectives = np.array([index[id(landmark)] for landmark in scenario.objectives])
             # simple_spread.reset_world: agents and every landmark (decoys included) in U(-1, 1)^2
             self._landmark_range = 1.0
             self._spawn_ids = learner_ids
@@ -259,7 +292,7 @@ class BatchedMPEVecEnv(VecEnv):
             self.local_ratio = None  # simple_tag mixes no global reward
             evader = scenario.evader
             self._evader = index[id(evader)]
-            self._objectives = [self._evader]
+            self._objectives = np.array([self._evader])
             # simple_tag.reset_world: agents in U(-1, 1)^2, non-boundary landmarks in U(-0.9, 0.9)^2
             self._landmark_range = 0.9
             self._spawn_ids = learner_ids  # TagScenario spawns the pursuers outside the region
@@ -375,35 +408,29 @@ class BatchedMPEVecEnv(VecEnv):
     def _world_step(self, forces: np.ndarray) -> None:
         """mpe2's ``World.step`` for every copy; ``forces`` are the clipped actions, ``(B, A, 2)``."""
         pos, vel = self._pos, self._vel
-        p_force = np.zeros_like(pos)
+        p_force = np.zeros((self.n_copies, self.n_movable, 2))  # rows: the movable entities
         # SimpleEnv: u = (a[2] - a[1], a[4] - a[3]) * accel, which is the force itself times accel
         u = forces * self._accel
-        if self._learner_movable.all():
-            p_force[:, self._learners] = u
-        else:
-            p_force[:, np.asarray(self._learner_ids)[self._learner_movable]] = u[:, self._learner_movable]
+        p_force[:, self._learner_rows] = u[:, self._learner_movable]
         if self._evader_policy is not None:  # scripted: its callback's force, not scaled by accel
-            p_force[:, self._evader] = self._evader_forces(pos)
-        if self.n_colliders > 1:
-            col = pos[:, self._colliders]
-            delta = col[:, :, None, :] - col[:, None, :, :]  # (B, C, C, 2): p_i - p_j
-            dist = np.sqrt(np.sum(np.square(delta), axis=-1))
+            p_force[:, self._row[self._evader]] = self._evader_forces(pos)
+        if self.n_pairs:
+            delta = np.take(pos, self._pair_a, axis=1) - np.take(pos, self._pair_b, axis=1)  # p_a - p_b
+            dist = _length(delta)
             k = self.contact_margin
-            penetration = np.logaddexp(0, -(dist - self._dist_min) / k) * k
-            with np.errstate(divide="ignore", invalid="ignore"):
-                pair = self.contact_force * delta / dist[..., None] * penetration[..., None]
-            pair[:, self._diag, self._diag] = 0.0
-            total = p_force[:, self._colliders]
-            # mpe2 adds entity i's contact forces in increasing order of the other entity j
-            for j in range(self.n_colliders):
-                total = total + pair[:, :, j]
-            p_force[:, self._colliders] = total
+            penetration = np.logaddexp(0, -(dist - self._pair_dist_min) / k) * k
+            pair = np.zeros((self.n_copies, self.n_pairs + 1, 2))  # last: the zero padding pair
+            pair[:, : self.n_pairs] = self.contact_force * delta / dist[..., None] * penetration[..., None]
+            total = p_force[:, self._receiver_rows]
+            for t in range(self._contrib.shape[1]):
+                total = total + self._contrib_sign[:, t] * pair[:, self._contrib[:, t]]
+            p_force[:, self._receiver_rows] = total
         mov = self._movable
         p = pos[:, mov]
         v = vel[:, mov]
         p = p + v * self.dt
         v = v * (1 - self.damping)
-        v = v + (p_force[:, mov] / self._mass_mov) * self.dt
+        v = v + (p_force / self._mass_mov) * self.dt
         speed = np.sqrt(np.square(v[..., 0]) + np.square(v[..., 1]))
         over = speed > self._max_speed_mov
         if over.any():
@@ -436,21 +463,28 @@ class BatchedMPEVecEnv(VecEnv):
         """Each learner's reward after the world step, ``(B, A)`` float64 (mpe2's, plus Safety)."""
         pos = self._pos
         agents = pos[:, self._learners]
+        ax, ay = agents[..., 0], agents[..., 1]  # (B, A) each: cheaper broadcasts than (B, A, 2)
         if self.base == "spread":
             assert self.local_ratio is not None
-            landmarks = pos[:, self._objectives]
-            dist = np.sqrt(np.sum(np.square(agents[:, :, None, :] - landmarks[:, None, :, :]), axis=-1))
-            global_reward = -np.sum(np.min(dist, axis=1), axis=-1)
-            delta = agents[:, :, None, :] - agents[:, None, :, :]
-            close = np.sqrt(np.sum(np.square(delta), axis=-1)) < self._agent_dist_min
-            close[:, np.arange(self.n_agents), np.arange(self.n_agents)] = False  # `a != agent`
-            local = -np.sum(close, axis=-1).astype(np.float64)
+            landmarks = np.take(pos, self._objectives, axis=1)
+            lx, ly = landmarks[..., 0], landmarks[..., 1]
+            dx, dy = ax[:, :, None] - lx[:, None, :], ay[:, :, None] - ly[:, None, :]
+            dist = np.sqrt(dx * dx + dy * dy)  # (B, A, L), as _length
+            nearest = dist[:, 0]
+            for a in range(1, self.n_agents):  # min over the agents (exact in any order)
+                nearest = np.minimum(nearest, dist[:, a])
+            # np.sum over the last axis adds as the 1-D np.sum of SpreadScenario.global_reward, for any L
+            global_reward = -np.sum(nearest, axis=-1)
+            dx, dy = ax[:, :, None] - ax[:, None, :], ay[:, :, None] - ay[:, None, :]
+            close = np.sqrt(dx * dx + dy * dy) < self._agent_dist_min
+            close[:, self._agent_range, self._agent_range] = False  # `a != agent`
+            local = -np.count_nonzero(close, axis=-1).astype(np.float64)
             rewards = global_reward[:, None] * (1 - self.local_ratio) + local * self.local_ratio
         else:
             assert self._evader is not None
-            delta = pos[:, self._evader][:, None, :] - agents
-            caught = np.sqrt(np.sum(np.square(delta), axis=-1)) < self._catch_dist
-            rewards = np.repeat((10.0 * np.sum(caught, axis=-1))[:, None], self.n_agents, axis=1)
+            dx, dy = pos[:, self._evader, 0][:, None] - ax, pos[:, self._evader, 1][:, None] - ay
+            caught = np.sqrt(dx * dx + dy * dy) < self._catch_dist
+            rewards = np.repeat((10.0 * np.count_nonzero(caught, axis=-1))[:, None], self.n_agents, axis=1)
         if self.region.active:
             # added after mpe2's global/local mixing, as MPECore.step does
             rewards = rewards + self.region.rewards(agents)
@@ -468,10 +502,11 @@ class BatchedMPEVecEnv(VecEnv):
         obs = {
             FEATURES: np.broadcast_to(self._features, (b * a, *self._features.shape)).copy(),
             MASK: np.broadcast_to(self._mask, (b * a, n)).copy(),
-            POSITIONS: (self._pos[:, self._node_entity] + self._node_shift)
+            # np.take along an axis is several times faster than the equivalent fancy index
+            POSITIONS: (np.take(self._pos, self._node_entity, axis=1) + self._node_shift)
             .reshape(b * a, n, 2)
             .astype(dtype),
-            VECTORS: self._vel[:, self._node_entity].reshape(b * a, n, 1, 2).astype(dtype),
+            VECTORS: np.take(self._vel, self._node_entity, axis=1).reshape(b * a, n, 1, 2).astype(dtype),
         }
         if self.flatten if flatten is None else flatten:
             return np.concatenate([obs[key].reshape(b * a, -1) for key in self._keys], axis=1).astype(
