@@ -532,10 +532,12 @@ class BatchedMPEVecEnv(VecEnv):
         return self.observe()
 
     def reset_copy(self, index: int, seed: int | None = None) -> dict[str, np.ndarray]:
-        """Reset copy ``index`` only and return its team observation (``(A, ...)`` graph arrays)."""
+        """Reset copy ``index`` only and return its team observation (``(A, ...)`` graph arrays).
+
+        As with ``env_method("reset")`` on the ``"mpe2"`` backend, the slots' running episode
+        statistics are not restarted; only :meth:`reset` restarts them.
+        """
         self._place(index, seed=seed)
-        self._returns[index] = 0.0
-        self._lengths[index] = 0
         obs = self.observe(flatten=False)
         a = self.n_agents
         return {key: value[index * a : (index + 1) * a] for key, value in obs.items()}  # type: ignore[union-attr]
