@@ -340,3 +340,12 @@ def test_penguin_policy_runs_on_the_batched_backend() -> None:
     model = PPO("PenguinPolicy", env, n_steps=25, batch_size=100, n_epochs=1, seed=0)
     model.learn(total_timesteps=600)
     assert model.num_timesteps >= 600 and len(model.ep_info_buffer) > 0
+
+
+def test_benchmark_function_runs() -> None:
+    from penguin_envs.bench_env import main, measure_batched
+
+    result = measure_batched("Tag-v0", n_envs=(2,), seconds=0.02, rounds=1)
+    assert set(result) == {"mpe2_parallel_env", "batched", "ratio", "best_ratio"}
+    assert result["batched"]["2"] > 0 and result["best_ratio"] == result["ratio"]["2"]
+    main(["--seconds", "0.02", "--rounds", "1", "--n-envs", "2", "--batched", "2"])
