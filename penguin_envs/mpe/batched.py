@@ -3,9 +3,10 @@
 :class:`BatchedMPEVecEnv` is ``make_vec_env(ID, n_envs, backend="batched")``. It is a second
 implementation of what the ``"mpe2"`` backend (:class:`~penguin_envs.mpe.core.MPECore` on mpe2's
 ``SimpleEnv``) computes, with the state of all copies held as ``(copies, entities, 2)`` float64
-arrays and no Python loop over copies or entities in a step (only over the few colliding entities
-when summing contact forces, to keep mpe2's summation order). What it re-implements, each against
-the source it must match:
+arrays. A step has no Python loop over copies or entities, only short loops over the terms of a
+contact-force or pursuer sum, which keep mpe2's summation order; resets loop over the copies that
+reset, since each copy draws from its own generator. What it re-implements, each against the
+source it must match:
 
 - mpe2's ``World.step`` (``mpe2/_mpe_utils/core.py``): action force ``u = accel * a`` (SimpleEnv's
   sensitivity, 5 when ``accel`` is unset), the scripted evader's force (not scaled by accel), the
