@@ -1,0 +1,159 @@
+"""Diagnostics of trained models: equivariance error of the action distribution, alpha maps.
+
+Both use the package's own kit: :func:`sb3_penguin.equivariance.equivariance_error` with
+:func:`~sb3_penguin.equivariance.o2_samples`, on the channels that
+:data:`penguin_envs.graph.EQUIVARIANT_KEYS` declares equivariant.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+
+from penguin_envs.graph import EQUIVARIANT_KEYS
+from sb3_penguin.equivariance import equivariance_error, o2_samples
+
+
+def collect_observations(
+    model: Any,
+    env_id: str,
+    env_kwargs: Mapping[str, Any],
+    n_steps: int = 25,
+    n_envs: int = 2,
+    seed: int = 12345,
+) -> dict[str, np.ndarray]:
+    """Graph observations that the trained ``model`` meets on its env (deterministic actions).
+
+    :param model: a trained SB3 model.
+    :param env_id: its env.
+    :param env_kwargs: the env keyword arguments it was trained with.
+    :param n_steps: team steps to roll (25 = one MPE episode).
+    :param n_envs: env copies (each gives one observation per agent per step).
+    :param seed: env seed (distinct from training seeds).
+    :return: a dict of arrays with ``n_steps * n_envs * n_agents`` observations each.
+    """
+    import penguin_envs
+
+    env = penguin_envs.make_vec_env(env_id, n_envs=n_envs, seed=seed, **dict(env_kwargs))
+    try:
+        obs = env.reset()
+        batches = [obs]
+        for _ in range(n_steps - 1):
+            action, _ = model.predict(obs, deterministic=True)
+            obs, _, _, _ = env.step(action)
+            batches.append(obs)
+    finally:
+        env.close()
+    return {key: np.concatenate([batch[key] for batch in batches]) for key in batches[0]}
+
+
+def _distribution_output(distribution: Any) -> th.Tensor:
+    # Gaussian: the mean; categorical: the probabilities (both are what equivariance is about).
+    inner = distribution.distribution
+    if isinstance(inner, th.distributions.Normal):
+        return inner.mean
+    if isinstance(inner, th.distributions.Categorical):
+        return inner.probs
+    if isinstance(inner, list):  # MultiCategorical
+        return th.cat([part.probs for part in inner], dim=-1)
+    raise TypeError(f"unsupported action distribution {type(inner).__name__}")
+
+
+def policy_equivariance_error(
+    model: Any, observations: Mapping[str, np.ndarray], n_group: int = 8, seed: int = 0
+) -> dict[str, float]:
+    """How far a trained policy's action distribution is from O(2)-equivariant on ``observations``.
+
+    ``max |mean(g . obs) - g . mean(obs)|`` over the observations and ``n_group`` random elements
+    of O(2) (rotations and reflections), where ``g . obs`` rotates the equivariant channels. A 2-D
+    Box action (an MPE force) is a vector; other actions (highway) should be invariant, and their
+    mean or probabilities are compared unrotated.
+
+    :return: ``error`` (the maximum), ``action_scale`` (mean norm of the action output) and
+        ``relative_error`` (their ratio).
+    """
+    policy = model.policy
+    policy.set_training_mode(False)
+    tensors = {key: th.as_tensor(np.asarray(value), dtype=th.float32) for key, value in observations.items()}
+    equivariant = [key for key in EQUIVARIANT_KEYS if key in tensors]
+    action_space = model.action_space
+    vector_action = isinstance(action_space, spaces.Box) and action_space.shape == (2,)
+
+    def mean_action(*channels: th.Tensor) -> th.Tensor:
+        obs = dict(tensors)
+        obs.update(zip(equivariant, channels))
+        return _distribution_output(policy.get_distribution(obs))
+
+    with th.no_grad():
+        reference = mean_action(*(tensors[key] for key in equivariant))
+        errors = equivariance_error(
+            mean_action,
+            [tensors[key] for key in equivariant],
+            ["vector"] * len(equivariant),
+            ["vector" if vector_action else "scalar"],
+            o2_samples(n_group, seed=seed, dtype=th.float32),
+        )
+    error = float(errors.max())
+    scale = float(reference.norm(dim=-1).mean()) if vector_action else float(reference.abs().mean())
+    return {
+        "error": error,
+        "action_scale": scale,
+        "relative_error": error / scale if scale > 0 else float("nan"),
+    }
+
+
+def alpha_grid(policy: Any, xs: np.ndarray, ys: np.ndarray, node_type: int = 0) -> np.ndarray:
+    """The policy network's alpha for one node of type ``node_type`` at every ``(x, y)``.
+
+    The Equivariance Estimator is a per-node MLP of the node's type and position, so a batch of
+    one-node graphs reads it off directly. ``node_type = 0`` is the observing agent ('self').
+
+    :return: alpha of shape ``(len(ys), len(xs))`` (rows are y, as ``imshow`` expects).
+    """
+    network = policy.mlp_extractor.policy_net
+    grid_x, grid_y = np.meshgrid(xs, ys)
+    positions = th.as_tensor(np.stack([grid_x.ravel(), grid_y.ravel()], -1)[:, None, :], dtype=th.float32)
+    features = th.zeros(positions.shape[0], 1, policy.n_features)
+    features[..., node_type] = 1.0
+    with th.no_grad():
+        alpha = network.symmetry_scores(positions, features)
+    return alpha.reshape(len(ys), len(xs)).cpu().numpy()
+
+
+def random_action_return(
+    env_id: str, env_kwargs: Mapping[str, Any] | None = None, episodes: int = 50, seed: int = 0
+) -> float:
+    """Mean per-agent episode return of random actions (uniform forces in [-1, 1]^2 on MPE).
+
+    :param env_id: the env.
+    :param env_kwargs: its keyword arguments.
+    :param episodes: episodes per agent slot.
+    :param seed: env and action seed.
+    """
+    import penguin_envs
+
+    env = penguin_envs.make_vec_env(env_id, n_envs=1, seed=seed, **dict(env_kwargs or {}))
+    rng = np.random.default_rng(seed)
+    space = env.action_space
+    env.action_space.seed(seed)
+    env.reset()
+    totals: list[float] = []
+    running = np.zeros(env.num_envs)
+    try:
+        while len(totals) < episodes * env.num_envs:
+            if isinstance(space, spaces.Box) and space.shape == (2,):
+                action = rng.uniform(-1, 1, (env.num_envs, 2)).astype(np.float32)
+            else:
+                action = np.stack([space.sample() for _ in range(env.num_envs)])
+            _, rewards, dones, _ = env.step(action)
+            running += rewards
+            for slot in np.flatnonzero(dones):
+                totals.append(running[slot])
+                running[slot] = 0.0
+    finally:
+        env.close()
+    return float(np.mean(totals))

@@ -1,0 +1,352 @@
+"""Named experiment grids (presets), the runs they expand to, and their compute budgets.
+
+A *run* is one call of :func:`sb3_penguin.train.train`: an env configuration (the *condition*),
+a model, a seed and a budget in agent-steps. A :class:`Preset` is a cross product of envs,
+models and seeds plus two optional extras of the paper: the hand-designed alpha and an
+asymmetry sweep. Budgets are documented on each preset and in ``README_reproduce.md``.
+
+Budget arithmetic (``quick``)
+-----------------------------
+Measured single-process throughputs with the paper's PPO settings and one torch thread
+(:data:`THROUGHPUT`): PEnGUiN 900, E2GN2 1200, EGNN 1200, GNN 1800 agent-steps/s. Per seed the
+quick grid has 8 MPE conditions x 4 models = 32 runs, 1 hand-designed-alpha run (a PEnGUiN) and
+4 sweep runs (bias 0.1 and 0.6 x PEnGUiN, E2GN2; bias 0 *is* Spread-v0 and bias 0.3 *is*
+SpreadBias-v0, so those points reuse the main runs): 11 PEnGUiN-type, 10 E2GN2, 8 EGNN and 8 GNN
+runs, i.e. ``11/900 + 10/1200 + 8/1200 + 8/1800 = 0.03167`` s per agent-step of every run.
+Two seeds of 99,600 agent-steps (exactly 50 PPO updates of 1,992 samples) cost
+``2 x 99,600 x 0.03167 = 6,308`` worker-seconds; on 2 workers at ~85% of the single-process
+speed that is ``6,308 / (2 x 0.85) = 3,711`` s = 62 min, plus ~3 min of process start-up
+(~5 s per run) and ~2 min of aggregation: about 65-70 minutes.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+#: The eight MPE conditions of the paper, in the figure's order.
+MPE_IDS: tuple[str, ...] = (
+    "Spread-v0",
+    "SpreadBias-v0",
+    "SpreadSafety-v0",
+    "SpreadDecoy-v0",
+    "Tag-v0",
+    "TagBias-v0",
+    "TagSafety-v0",
+    "TagDecoy-v0",
+)
+#: The paper's two highway-env benchmarks (registered by ``penguin_envs.highway``).
+HIGHWAY_IDS: tuple[str, ...] = ("Racetrack-v0", "Roundabout-v0")
+#: The four graph models of the paper.
+GRAPH_MODELS: tuple[str, ...] = ("penguin", "e2gn2", "egnn", "gnn")
+#: Label of the hand-designed-alpha PEnGUiN (``symmetry_score = safety_region_score``).
+HAND_ALPHA_MODEL = "penguin_hand"
+HAND_ALPHA_SCORE = "sb3_penguin.networks.safety_region_score"
+
+#: Measured agent-steps per second of one training process with one torch thread (PPO with the
+#: paper's MPE settings). The MLP baseline was not measured: it is assumed as fast as the GNN.
+THROUGHPUT: dict[str, float] = {
+    "penguin": 900.0,
+    "e2gn2": 1200.0,
+    "egnn": 1200.0,
+    "gnn": 1800.0,
+    "mlp": 1800.0,
+}
+#: Fraction of the single-process speed that each of two workers on two cores keeps.
+PARALLEL_EFFICIENCY = 0.85
+#: Seconds of process and env start-up per run (imports, env and model construction, saving).
+RUN_OVERHEAD_S = 5.0
+
+
+def _plain(value: Any) -> Any:
+    """A YAML/JSON-safe copy (tuples become lists), so specs compare equal after a round trip."""
+    return json.loads(json.dumps(value))
+
+
+@dataclass(frozen=True)
+class Run:
+    """One cell of a grid: one training run.
+
+    :param env_id: the Gymnasium ID.
+    :param policy: the model's zoo YAML (``penguin``, ``e2gn2``, ``egnn``, ``gnn``, ``mlp``).
+    :param seed: the training seed.
+    :param steps: agent-steps (PPO stops at the first whole rollout at or beyond it).
+    :param n_envs: env copies (default: the YAML's ``n_envs``).
+    :param condition: results label of the env configuration (default ``env_id``).
+    :param model: results label of the model (default ``policy``).
+    :param env_kwargs: env keyword arguments over the ID's defaults.
+    :param policy_kwargs: policy keyword arguments over the YAML's; a ``symmetry_score`` that is
+        a dotted path (``"pkg.module.fn"``) is imported in the worker, so specs stay plain data.
+    """
+
+    env_id: str
+    policy: str
+    seed: int
+    steps: int
+    n_envs: int | None = None
+    condition: str = ""
+    model: str = ""
+    env_kwargs: Mapping[str, Any] = field(default_factory=dict)
+    policy_kwargs: Mapping[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if not self.condition:
+            object.__setattr__(self, "condition", self.env_id)
+        if not self.model:
+            object.__setattr__(self, "model", self.policy)
+
+    def directory(self, out: Path) -> Path:
+        """Where the finished run lives: ``<out>/runs/<condition>/<model>/<seed>``."""
+        return Path(out) / "runs" / self.condition / self.model / str(self.seed)
+
+    def spec(self) -> dict[str, Any]:
+        """The run as plain data (written to ``cell.yml`` in the run folder)."""
+        return _plain(
+            {
+                "condition": self.condition,
+                "model": self.model,
+                "env_id": self.env_id,
+                "policy": self.policy,
+                "seed": self.seed,
+                "steps": self.steps,
+                "n_envs": self.n_envs,
+                "env_kwargs": dict(self.env_kwargs),
+                "policy_kwargs": dict(self.policy_kwargs),
+            }
+        )
+
+    def estimated_seconds(self) -> float:
+        """Single-process training time from :data:`THROUGHPUT` (MPE speeds)."""
+        return self.steps / THROUGHPUT.get(self.policy, min(THROUGHPUT.values())) + RUN_OVERHEAD_S
+
+
+@dataclass(frozen=True)
+class Sweep:
+    """An asymmetry sweep: one env under several observation biases ``obs_bias = (value, 0)``.
+
+    :param env_id: the swept env.
+    :param models: the models trained at every value.
+    :param values: the bias magnitudes in x.
+    """
+
+    env_id: str
+    models: tuple[str, ...]
+    values: tuple[float, ...]
+
+
+@dataclass(frozen=True)
+class Preset:
+    """A named grid: ``envs x models x seeds``, plus the hand-designed alpha and a sweep.
+
+    :param name: the preset's name (also the default results folder ``results/<name>``).
+    :param description: one paragraph on what it is for and what it costs.
+    :param envs: env IDs of the main grid.
+    :param models: models of the main grid.
+    :param seeds: training seeds.
+    :param steps: agent-steps per run, one number or one per env ID.
+    :param n_envs: env copies per run (default: the YAML's).
+    :param hand_alpha_envs: envs on which a PEnGUiN with the hand-designed alpha is trained.
+    :param sweep: the asymmetry sweep, if any.
+    """
+
+    name: str
+    description: str
+    envs: tuple[str, ...]
+    models: tuple[str, ...]
+    seeds: tuple[int, ...]
+    steps: int | Mapping[str, int]
+    n_envs: int | None = None
+    hand_alpha_envs: tuple[str, ...] = ()
+    sweep: Sweep | None = None
+
+    def steps_for(self, env_id: str) -> int:
+        """The budget of a run on ``env_id``."""
+        if isinstance(self.steps, Mapping):
+            return int(self.steps[env_id])
+        return int(self.steps)
+
+    def runs(self) -> list[Run]:
+        """Every run of the preset, ordered seed by seed (so that an early stop leaves whole seeds)."""
+        runs: list[Run] = []
+        for seed in self.seeds:
+            for env_id in self.envs:
+                for model in self.models:
+                    runs.append(Run(env_id, model, seed, self.steps_for(env_id), self.n_envs))
+            for env_id in self.hand_alpha_envs:
+                runs.append(
+                    Run(
+                        env_id,
+                        "penguin",
+                        seed,
+                        self.steps_for(env_id),
+                        self.n_envs,
+                        model=HAND_ALPHA_MODEL,
+                        policy_kwargs={"symmetry_score": HAND_ALPHA_SCORE},
+                    )
+                )
+            if self.sweep is not None:
+                for value in self.sweep.values:
+                    for model in self.sweep.models:
+                        runs.append(
+                            Run(
+                                self.sweep.env_id,
+                                model,
+                                seed,
+                                self.steps_for(self.sweep.env_id),
+                                self.n_envs,
+                                condition=f"{self.sweep.env_id}_bias{value:g}",
+                                env_kwargs={"obs_bias": (float(value), 0.0)},
+                            )
+                        )
+        return deduplicate(runs)
+
+
+def resolved_env(env_id: str, env_kwargs: Mapping[str, Any]) -> tuple[str, str] | None:
+    """``(base scenario, full env config as JSON)`` of an MPE env, or None for other envs.
+
+    Two runs with the same key train on the same environment, whatever their IDs say.
+    """
+    try:
+        from penguin_envs.registry import get_variant, make_config
+
+        base = get_variant(env_id).base
+        config = make_config(env_id, **dict(env_kwargs))
+    except (ImportError, ValueError):
+        return None
+    return base, json.dumps(_plain(config), sort_keys=True)
+
+
+def deduplicate(runs: Iterable[Run]) -> list[Run]:
+    """Drop runs that would train exactly what an earlier run trains.
+
+    Sweep points that coincide with a main-grid env (``SpreadBias-v0`` with ``obs_bias=(0, 0)``
+    is ``Spread-v0``) reuse that run instead of training it twice.
+    """
+    kept: list[Run] = []
+    seen: set[str] = set()
+    for run in runs:
+        env_key = resolved_env(run.env_id, run.env_kwargs) or (
+            run.env_id,
+            json.dumps(run.spec()["env_kwargs"]),
+        )
+        spec = run.spec()
+        key = json.dumps(
+            [env_key, spec["policy"], spec["policy_kwargs"], spec["seed"], spec["steps"], spec["n_envs"]],
+            sort_keys=True,
+        )
+        if key not in seen:
+            seen.add(key)
+            kept.append(run)
+    return kept
+
+
+def estimate_minutes(runs: Iterable[Run], workers: int) -> float:
+    """Wall-clock estimate of a grid on ``workers`` workers (from :data:`THROUGHPUT`)."""
+    runs = list(runs)
+    if not runs:
+        return 0.0
+    efficiency = 1.0 if workers <= 1 else PARALLEL_EFFICIENCY
+    total = sum(run.steps / (THROUGHPUT.get(run.policy, 900.0) * efficiency) + RUN_OVERHEAD_S for run in runs)
+    return total / max(1, min(workers, len(runs))) / 60.0
+
+
+# Quick preset: 2 seeds x 99,600 agent-steps (50 PPO updates of 24 slots x 83 steps); see the
+# module docstring for the arithmetic (about 65-70 minutes on 2 workers).
+QUICK_STEPS = 99_600
+# Paper preset: the YAML's default MPE budget (2M agent-steps = ~1,004 updates) and 1M agent-steps
+# on highway (the paper states no budget for either; these are ours).
+PAPER_STEPS: dict[str, int] = {
+    **{env_id: 2_000_000 for env_id in MPE_IDS},
+    **{env_id: 1_000_000 for env_id in HIGHWAY_IDS},
+}
+
+PRESETS: dict[str, Preset] = {
+    "quick": Preset(
+        name="quick",
+        description=(
+            "Every MPE condition x {PEnGUiN, E2GN2, EGNN, GNN}, 2 seeds x 99,600 agent-steps (50 PPO "
+            "updates), plus the hand-designed alpha on TagSafety-v0 and the SpreadBias-v0 sweep "
+            "(bias 0, 0.1, 0.3, 0.6; PEnGUiN and E2GN2). 74 runs, about 65-70 min on 2 workers. "
+            "Two seeds give a standard error with one degree of freedom and 5% of the paper "
+            "preset's budget: a smoke test of the claims, not a replication."
+        ),
+        envs=MPE_IDS,
+        models=GRAPH_MODELS,
+        seeds=(0, 1),
+        steps=QUICK_STEPS,
+        hand_alpha_envs=("TagSafety-v0",),
+        sweep=Sweep("SpreadBias-v0", ("penguin", "e2gn2"), (0.0, 0.1, 0.3, 0.6)),
+    ),
+    "paper": Preset(
+        name="paper",
+        description=(
+            "The paper's grid: 8 MPE + 2 highway conditions x {PEnGUiN, E2GN2, EGNN, GNN, MLP} x 10 "
+            "seeds, 2M agent-steps per MPE run and 1M per highway run, plus the hand-designed alpha "
+            "and the SpreadBias-v0 sweep (10 seeds). MPE alone is ~190 CPU-hours at the measured "
+            "speeds (~4 days on 2 workers): meant for a Ray cluster (--backend ray)."
+        ),
+        envs=MPE_IDS + HIGHWAY_IDS,
+        models=(*GRAPH_MODELS, "mlp"),
+        seeds=tuple(range(10)),
+        steps=PAPER_STEPS,
+        hand_alpha_envs=("TagSafety-v0",),
+        sweep=Sweep("SpreadBias-v0", ("penguin", "e2gn2"), (0.0, 0.1, 0.3, 0.6)),
+    ),
+    # The policy issue's learning check (kept as it was: results/learning-check/ uses this layout).
+    "learning-check": Preset(
+        name="learning-check",
+        description="Spread-v0 and SpreadBias-v0 x {PEnGUiN, E2GN2, GNN, MLP}, 1 seed x 150k agent-steps.",
+        envs=("Spread-v0", "SpreadBias-v0"),
+        models=("penguin", "e2gn2", "gnn", "mlp"),
+        seeds=(0,),
+        steps=150_000,
+    ),
+    "smoke": Preset(
+        name="smoke",
+        description="Two 200-step runs on Spread-v0 (GNN, MLP): checks that the runner works.",
+        envs=("Spread-v0",),
+        models=("gnn", "mlp"),
+        seeds=(0,),
+        steps=200,
+        n_envs=1,
+    ),
+}
+
+
+def filtered(
+    preset: Preset,
+    envs: Iterable[str] | None = None,
+    models: Iterable[str] | None = None,
+    seeds: Iterable[int] | None = None,
+    steps: int | None = None,
+) -> Preset:
+    """A copy of ``preset`` restricted to some envs, models or seeds, or with another budget.
+
+    Restricting envs or models also restricts the hand-designed alpha and the sweep.
+    """
+    changes: dict[str, Any] = {}
+    if envs is not None:
+        envs = tuple(envs)
+        changes["envs"] = tuple(e for e in preset.envs if e in envs) + tuple(
+            e for e in envs if e not in preset.envs
+        )
+        changes["hand_alpha_envs"] = tuple(e for e in preset.hand_alpha_envs if e in envs)
+        if preset.sweep is not None and preset.sweep.env_id not in envs:
+            changes["sweep"] = None
+    if models is not None:
+        models = tuple(models)
+        changes["models"] = models
+        if "penguin" not in models:
+            changes["hand_alpha_envs"] = ()
+        sweep = changes.get("sweep", preset.sweep)
+        if sweep is not None:
+            kept = tuple(m for m in sweep.models if m in models)
+            changes["sweep"] = replace(sweep, models=kept) if kept else None
+    if seeds is not None:
+        changes["seeds"] = tuple(seeds)
+    if steps is not None:
+        changes["steps"] = int(steps)
+    return replace(preset, **changes)

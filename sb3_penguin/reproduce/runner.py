@@ -1,0 +1,428 @@
+"""Run a grid of :class:`~sb3_penguin.reproduce.presets.Run` resumably, on a process pool or on Ray.
+
+Layout of a results folder ``<out>``:
+
+- ``runs/<condition>/<model>/<seed>/``: finished runs only (``model.zip``, ``config.yml`` with
+  the resolved hyperparameters, versions and git commit, ``cell.yml`` with the grid cell,
+  ``monitor.csv``, ``progress.csv``, tensorboard events);
+- ``staging/<condition>/<model>/<seed>/``: runs in progress. A run trains here and is renamed
+  into ``runs/`` (an atomic rename on one filesystem) only once :func:`~sb3_penguin.train.train`
+  has returned normally;
+- ``incomplete/<condition>/<model>/<seed>-<time>/``: what an interrupted or failed run left
+  behind, moved aside (never deleted) before the run restarts;
+- ``grid.log``: one line per run started, finished, skipped or failed.
+
+A finished run is skipped. A finished run whose cell differs from the requested one (another
+budget, say) is never touched: the grid refuses to start and names it.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import fcntl
+import multiprocessing
+import os
+import shutil
+import subprocess
+import time
+import traceback
+from collections.abc import Iterator, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from sb3_penguin.reproduce.presets import Run, _plain
+
+CELL_FILE = "cell.yml"
+BACKENDS = ("local", "ray")
+
+
+class PlanError(RuntimeError):
+    """The grid cannot start: missing YAML entries, unknown envs, or conflicting finished runs."""
+
+
+@dataclass
+class RunResult:
+    """What happened to one run: ``status`` is ``skipped``, ``done`` or ``failed``."""
+
+    run: Run
+    status: str
+    seconds: float = 0.0
+    message: str = ""
+
+
+def is_finished(run_dir: Path) -> bool:
+    """Whether ``run_dir`` holds a run that ended normally (model saved, not interrupted)."""
+    config_path = run_dir / "config.yml"
+    if not (run_dir / "model.zip").is_file() or not config_path.is_file():
+        return False
+    try:
+        config = yaml.safe_load(config_path.read_text()) or {}
+    except yaml.YAMLError:
+        return False
+    return bool(config.get("finished")) and not config.get("interrupted")
+
+
+def finished_spec_mismatch(run: Run, run_dir: Path) -> str | None:
+    """Why the finished run in ``run_dir`` is not ``run`` (None when it is).
+
+    Runs written before ``cell.yml`` existed (the learning-check layout) are compared on
+    ``config.yml``'s env, policy, seed and budget.
+    """
+    cell_path = run_dir / CELL_FILE
+    if cell_path.is_file():
+        stored = yaml.safe_load(cell_path.read_text()) or {}
+        stored = {key: stored.get(key) for key in run.spec()}
+        wanted = run.spec()
+    else:
+        config = yaml.safe_load((run_dir / "config.yml").read_text()) or {}
+        stored = {k: config.get(k) for k in ("env_id", "policy", "seed", "n_timesteps")}
+        wanted = {"env_id": run.env_id, "policy": run.policy, "seed": run.seed, "n_timesteps": run.steps}
+    differences = [
+        f"{key}: {stored.get(key)!r} != {value!r}"
+        for key, value in wanted.items()
+        if stored.get(key) != value
+    ]
+    return "; ".join(differences) or None
+
+
+def staging_directory(run: Run, out: Path) -> Path:
+    """Where ``run`` trains before it is moved into ``runs/``."""
+    return Path(out) / "staging" / run.condition / run.model / str(run.seed)
+
+
+def move_aside(path: Path, out: Path) -> Path:
+    """Move an incomplete run folder to ``<out>/incomplete/...-<time>`` (never delete it)."""
+    parts = path.relative_to(out).parts[1:]  # drop "runs" or "staging"
+    stamp = time.strftime("%Y%m%d-%H%M%S")
+    target = Path(out) / "incomplete" / Path(*parts[:-1]) / f"{parts[-1]}-{stamp}"
+    index = 1
+    while target.exists():
+        index += 1
+        target = target.with_name(f"{parts[-1]}-{stamp}-{index}")
+    target.parent.mkdir(parents=True, exist_ok=True)
+    path.rename(target)
+    return target
+
+
+def _git_state() -> dict[str, Any]:
+    root = Path(__file__).resolve().parents[2]
+    try:
+        status = subprocess.run(
+            ["git", "status", "--porcelain", "--untracked-files=no"],
+            cwd=root,
+            capture_output=True,
+            text=True,
+            timeout=10,
+        )
+        return {"git_dirty": bool(status.stdout.strip())} if status.returncode == 0 else {}
+    except (OSError, subprocess.SubprocessError):
+        return {}
+
+
+def resolve_policy_kwargs(policy_kwargs: dict[str, Any]) -> dict[str, Any]:
+    """Import a ``symmetry_score`` given as a dotted path (``"sb3_penguin.networks.safety_region_score"``)."""
+    from sb3_penguin.train import resolve_class
+
+    resolved = dict(policy_kwargs)
+    score = resolved.get("symmetry_score")
+    if isinstance(score, str) and "." in score:
+        resolved["symmetry_score"] = resolve_class(score)
+    return resolved
+
+
+def _remove_empty_parents(path: Path, stop: Path) -> None:
+    # os.rmdir only removes empty folders, so nothing with content can be lost here.
+    while path != stop and path.is_dir():
+        try:
+            path.rmdir()
+        except OSError:
+            return
+        path = path.parent
+
+
+def execute_run(run: Run, out: Path, threads: int = 1) -> RunResult:
+    """Train ``run`` unless it is finished; what a worker process or a Ray task executes.
+
+    :param run: the grid cell.
+    :param out: the results folder.
+    :param threads: torch threads of this run.
+    """
+    from sb3_penguin.train import train
+
+    out = Path(out)
+    final = run.directory(out)
+    if is_finished(final):
+        return RunResult(run, "skipped", message=f"finished: {final}")
+    start = time.time()
+    moved = []
+    if final.exists():  # a half-finished run written in place (the layout before staging)
+        moved.append(move_aside(final, out))
+    staging = staging_directory(run, out)
+    if staging.exists():
+        moved.append(move_aside(staging, out))
+    staging.mkdir(parents=True)
+    cell = {**run.spec(), **_git_state(), "torch_threads": threads, "host": os.uname().nodename}
+    (staging / CELL_FILE).write_text(yaml.safe_dump(cell, sort_keys=False))
+    made = train(
+        run.env_id,
+        run.policy,
+        steps=run.steps,
+        seed=run.seed,
+        n_envs=run.n_envs,
+        log_root=staging,
+        env_kwargs=dict(run.env_kwargs),
+        policy_kwargs=resolve_policy_kwargs(dict(run.policy_kwargs)),
+        progress_bar=False,
+        verbose=0,
+        threads=threads,
+    )
+    shutil.copy2(staging / CELL_FILE, made / CELL_FILE)
+    final.parent.mkdir(parents=True, exist_ok=True)
+    made.rename(final)
+    (staging / CELL_FILE).unlink()
+    _remove_empty_parents(made.parent, out)
+    note = f" (moved aside: {', '.join(map(str, moved))})" if moved else ""
+    return RunResult(run, "done", time.time() - start, f"{final}{note}")
+
+
+def _safe_execute(run: Run, out: Path, threads: int) -> RunResult:
+    # Failures come back as results so that one bad cell does not stop the others.
+    try:
+        return execute_run(run, out, threads)
+    except Exception as error:  # noqa: BLE001 - reported per run, the grid goes on
+        return RunResult(run, "failed", message=f"{type(error).__name__}: {error}\n{traceback.format_exc()}")
+
+
+def check_plan(runs: Sequence[Run], out: Path, config_dir: Path | None = None) -> list[str]:
+    """Every reason the grid could not run as asked, found before anything trains.
+
+    Checks that each env ID is registered, that each (model, env) has a zoo YAML entry, that
+    dotted ``symmetry_score`` paths import, and that no finished run conflicts with its cell.
+    """
+    import gymnasium
+
+    import penguin_envs  # noqa: F401 - registers the IDs
+    from sb3_penguin.train import CONFIG_DIR, load_hyperparams
+
+    config_dir = config_dir or CONFIG_DIR
+    problems: list[str] = []
+    for env_id in sorted({run.env_id for run in runs}):
+        if env_id not in gymnasium.registry:
+            problems.append(
+                f"{env_id!r} is not a registered Gymnasium ID (is its package imported by penguin_envs?)"
+            )
+    for policy, env_id in sorted({(run.policy, run.env_id) for run in runs}):
+        try:
+            load_hyperparams(policy, env_id, config_dir)
+        except (ValueError, OSError) as error:
+            problems.append(f"no hyperparameters for {policy} on {env_id}: {error}")
+    for run in runs:
+        try:
+            resolve_policy_kwargs(dict(run.policy_kwargs))
+        except (ImportError, AttributeError) as error:
+            problems.append(f"{run.condition}/{run.model}: policy_kwargs do not import: {error}")
+        final = run.directory(out)
+        if is_finished(final):
+            mismatch = finished_spec_mismatch(run, final)
+            if mismatch:
+                problems.append(
+                    f"{final} holds a finished run of another cell ({mismatch}); it is never overwritten: "
+                    "use another --out, or move it away yourself"
+                )
+    return problems
+
+
+@contextlib.contextmanager
+def grid_lock(out: Path) -> Iterator[None]:
+    """Hold ``<out>/.lock`` so that two grids never write into one results folder at once."""
+    out.mkdir(parents=True, exist_ok=True)
+    with (out / ".lock").open("w") as handle:
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError as error:
+            raise PlanError(f"another grid is writing to {out} (it holds {out / '.lock'})") from error
+        handle.write(str(os.getpid()))
+        handle.flush()
+        try:
+            yield
+        finally:
+            fcntl.flock(handle, fcntl.LOCK_UN)
+
+
+THREAD_VARIABLES = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")
+
+
+@contextlib.contextmanager
+def thread_environment(threads: int) -> Iterator[None]:
+    """Set the OpenMP/MKL thread variables while the grid runs (restored afterwards).
+
+    Spawned workers inherit them, so torch sees them when it is first imported there; two
+    torch processes that each take every core slow each other down several times.
+    """
+    saved = {name: os.environ.get(name) for name in THREAD_VARIABLES}
+    os.environ.update({name: str(threads) for name in THREAD_VARIABLES})
+    try:
+        yield
+    finally:
+        for name, value in saved.items():
+            if value is None:
+                os.environ.pop(name, None)
+            else:
+                os.environ[name] = value
+
+
+class _Log:
+    def __init__(self, out: Path, total: int) -> None:
+        self.path = out / "grid.log"
+        self.total = total
+        self.count = 0
+        self.start = time.time()
+
+    def __call__(self, result: RunResult) -> None:
+        self.count += 1
+        run = result.run
+        first_line = result.message.splitlines()[0] if result.message else ""
+        line = (
+            f"[{self.count}/{self.total}] {result.status} {run.condition}/{run.model}/{run.seed}"
+            f" ({result.seconds:.0f} s) {first_line}"
+        )
+        print(line, flush=True)
+        with self.path.open("a") as handle:
+            handle.write(f"{time.strftime('%Y-%m-%d %H:%M:%S')} {line}\n")
+            if result.status == "failed":
+                handle.write(result.message + "\n")
+
+
+def _run_local(runs: Sequence[Run], out: Path, workers: int, threads: int, log: _Log) -> list[RunResult]:
+    results: list[RunResult] = []
+    if workers <= 1:
+        for run in runs:
+            result = _safe_execute(run, out, threads)
+            log(result)
+            results.append(result)
+        return results
+    # spawn: workers start clean (no forked torch/OpenMP state) and inherit the thread
+    # variables of thread_environment() before they import torch.
+    context = multiprocessing.get_context("spawn")
+    pool = ProcessPoolExecutor(workers, mp_context=context)
+    try:
+        futures = {pool.submit(_safe_execute, run, out, threads): run for run in runs}
+        for future in as_completed(futures):
+            try:
+                result = future.result()
+            except (Exception, SystemExit) as error:  # noqa: BLE001 - a crashed worker, an interrupted run
+                result = RunResult(futures[future], "failed", message=f"worker died: {error!r}")
+            log(result)
+            results.append(result)
+    except KeyboardInterrupt:
+        print("Interrupted: waiting for the running workers to save their runs...", flush=True)
+        pool.shutdown(wait=True, cancel_futures=True)
+        raise
+    pool.shutdown(wait=True)
+    return results
+
+
+def _run_ray(
+    runs: Sequence[Run],
+    out: Path,
+    workers: int,
+    threads: int,
+    log: _Log,
+    address: str | None,
+    init_kwargs: dict[str, Any] | None,
+) -> list[RunResult]:
+    try:
+        import ray
+    except ImportError as error:
+        raise PlanError("--backend ray needs Ray: pip install -e '.[ray]'") from error
+    thread_env = {name: str(threads) for name in THREAD_VARIABLES}
+    started = False
+    if not ray.is_initialized():
+        kwargs: dict[str, Any] = {
+            "include_dashboard": False,
+            "runtime_env": {"env_vars": thread_env},
+            "log_to_driver": False,
+        }
+        if address:
+            kwargs["address"] = address
+        else:
+            # No cluster address: a one-node Ray on this machine with room for `workers` runs.
+            kwargs["num_cpus"] = workers * threads
+        kwargs.update(init_kwargs or {})
+        ray.init(**kwargs)
+        started = True
+    # Each run is one Ray task; a retried task (lost node) moves its partial run aside itself.
+    task = ray.remote(num_cpus=threads, max_retries=1)(_safe_execute)
+    pending = {task.remote(run, str(out), threads): run for run in runs}
+    results: list[RunResult] = []
+    try:
+        while pending:
+            ready, _ = ray.wait(list(pending), num_returns=1)
+            run = pending.pop(ready[0])
+            try:
+                result = ray.get(ready[0])
+            except Exception as error:  # noqa: BLE001 - a lost worker or node
+                result = RunResult(run, "failed", message=f"Ray task failed: {error!r}")
+            log(result)
+            results.append(result)
+    except KeyboardInterrupt:
+        print("Interrupted: cancelling the Ray tasks (each saves its run as interrupted)...", flush=True)
+        for ref in pending:
+            ray.cancel(ref)
+        raise
+    finally:
+        if started:
+            ray.shutdown()
+    return results
+
+
+def run_grid(
+    runs: Sequence[Run],
+    out: Path,
+    workers: int = 2,
+    threads: int = 1,
+    backend: str = "local",
+    ray_address: str | None = None,
+    ray_init_kwargs: dict[str, Any] | None = None,
+    config_dir: Path | None = None,
+) -> list[RunResult]:
+    """Run every cell that is not finished yet and return what happened to each.
+
+    :param runs: the cells.
+    :param out: the results folder.
+    :param workers: runs at a time (local: processes; Ray without an address: CPUs of the
+        one-node cluster it starts).
+    :param threads: torch threads per run.
+    :param backend: ``"local"`` (process pool) or ``"ray"`` (one Ray task per run).
+    :param ray_address: a Ray cluster to join (``"auto"``, ``"ray://host:10001"``); None starts a
+        one-node Ray here. On a multi-node cluster ``out`` must be on storage every node shares.
+    :param ray_init_kwargs: extra ``ray.init`` arguments (e.g. a ``runtime_env``).
+    :param config_dir: the zoo YAML folder (default ``zoo_configs/``).
+    :raises PlanError: before anything trains, if the plan cannot run.
+    """
+    if backend not in BACKENDS:
+        raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
+    out = Path(out)
+    problems = check_plan(runs, out, config_dir)
+    if problems:
+        raise PlanError("the grid cannot start:\n  - " + "\n  - ".join(problems))
+    with grid_lock(out), thread_environment(threads):
+        (out / "plan.yml").write_text(yaml.safe_dump(_plain([run.spec() for run in runs]), sort_keys=False))
+        skipped = [
+            RunResult(run, "skipped", message="finished") for run in runs if is_finished(run.directory(out))
+        ]
+        pending = [run for run in runs if not is_finished(run.directory(out))]
+        log = _Log(out, len(runs))
+        for result in skipped:
+            log(result)
+        if not pending:
+            return skipped
+        if backend == "ray":
+            done = _run_ray(pending, out, workers, threads, log, ray_address, ray_init_kwargs)
+        else:
+            done = _run_local(pending, out, workers, threads, log)
+    return skipped + done
