@@ -110,27 +110,40 @@ def bench_ppo(updates: int = 2, n_envs: int = 8, **kwargs) -> dict:
     )
     results = {"mlp_supersuit_simple_spread": baseline}
     print(f"End-to-end PPO (paper hyperparameters, {n_envs} copies x 3 agents), agent-steps/s")
-    print(f"  MlpPolicy [32, 32] on SuperSuit simple_spread: {baseline:8.0f} (1.00x)")
-    for policy in ("PenguinPolicy", "E2GN2Policy", "GNNPolicy"):
-        env = penguin_envs.make_vec_env("SpreadBias-v0", n_envs=n_envs, seed=0)
-        rate = ppo_throughput(policy, env, updates, **kwargs)
-        results[policy] = rate
-        print(f"  {policy:<14} on SpreadBias-v0:               {rate:8.0f} ({rate / baseline:.2f}x)")
-    results["ratio_penguin_to_mlp"] = results["PenguinPolicy"] / baseline
+    print(f"  MlpPolicy [32, 32] on SuperSuit simple_spread:   {baseline:8.0f} (1.00x)")
+    runs = [("PenguinPolicy", "batched"), ("PenguinPolicy", "mpe2"), ("E2GN2Policy", "batched")]
+    runs += [("GNNPolicy", "batched"), ("MultiInputPolicy", "batched")]
+    for policy, backend in runs:
+        env = penguin_envs.make_vec_env("SpreadBias-v0", n_envs=n_envs, seed=0, backend=backend)
+        extra = {"policy_kwargs": {"net_arch": [32, 32]}} if policy == "MultiInputPolicy" else {}
+        rate = ppo_throughput(policy, env, updates, **extra, **kwargs)
+        results[f"{policy}/{backend}"] = rate
+        print(f"  {policy:<16} on SpreadBias-v0 ({backend:>7}): {rate:8.0f} ({rate / baseline:.2f}x)")
+    results["ratio_penguin_to_mlp"] = results["PenguinPolicy/batched"] / baseline
     return results
 
 
-def bench_envs(n_envs: int = 8, seconds: float = 2.0, rounds: int = 3) -> dict:
-    """Env throughput with random actions, against SuperSuit + plain mpe2 simple_spread."""
-    from penguin_envs.bench_env import measure
+def bench_envs(
+    n_envs: int = 8, seconds: float = 2.0, rounds: int = 3, batched_copies: tuple[int, ...] = (8, 64, 256)
+) -> dict:
+    """Env throughput with random actions, against SuperSuit + plain mpe2 and mpe2's parallel_env."""
+    from penguin_envs.bench_env import measure, measure_batched
 
     result = measure("SpreadBias-v0", n_envs, seconds, rounds)
-    print(f"Env throughput, random actions, {n_envs} copies (agent-steps/s)")
-    print(f"  SuperSuit + mpe2 simple_spread:          {result['supersuit']:8.0f} (1.00x)")
-    print(
-        f"  make_vec_env('SpreadBias-v0', 'mpe2'):   {result['penguin_envs']:8.0f} ({result['ratio']:.2f}x)"
-    )
-    return result
+    batched = measure_batched("SpreadBias-v0", batched_copies, seconds / 2, rounds)
+    print("Env throughput, random actions (agent-steps/s)")
+    rows = [
+        (f"SuperSuit + mpe2 simple_spread, {n_envs} copies", result["supersuit"], 1.0),
+        (f"make_vec_env('SpreadBias-v0', {n_envs}, 'mpe2')", result["penguin_envs"], result["ratio"]),
+        ("mpe2 simple_spread parallel_env", batched["mpe2_parallel_env"], 1.0),
+    ]
+    rows += [
+        (f"make_vec_env('SpreadBias-v0', {copies}, 'batched')", rate, batched["ratio"][copies])
+        for copies, rate in batched["batched"].items()
+    ]
+    for name, rate, ratio in rows:
+        print(f"  {name:<48} {rate:10.0f} ({ratio:.2f}x)")
+    return {"mpe2_backend": result, "batched_backend": batched}
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -151,7 +164,11 @@ def main(argv: list[str] | None = None) -> None:
         "command": "python -m sb3_penguin.bench " + " ".join(argv if argv is not None else sys.argv[1:]),
         "machine": {"platform": platform.platform(), "torch": str(th.__version__), "threads": args.threads},
         "layers": bench_layers(tuple(args.nodes), args.batch),
-        "envs": bench_envs(seconds=args.env_seconds, rounds=1 if args.smoke else 3),
+        "envs": bench_envs(
+            seconds=args.env_seconds,
+            rounds=1 if args.smoke else 3,
+            batched_copies=(8,) if args.smoke else (8, 64, 256),
+        ),
         "ppo": bench_ppo(
             args.ppo_updates, **({"n_steps": 4, "batch_size": 48, "n_epochs": 1} if args.smoke else {})
         ),

@@ -126,6 +126,7 @@ def train(
     progress_bar: bool = True,
     verbose: int = 1,
     threads: int | None = None,
+    backend: str | None = None,
 ) -> Path:
     """Train PPO on ``env_id`` with the YAML hyperparameters of ``policy`` and return the run folder.
 
@@ -133,6 +134,8 @@ def train(
     :param n_envs: env copies (each has one VecEnv slot per agent); default from the YAML.
     :param env_kwargs: keyword arguments of the env (for example a bias of 0.6).
     :param policy_kwargs: merged over the YAML's ``policy_kwargs``.
+    :param backend: ``"batched"`` (default for MPE IDs: bit-for-bit equal to mpe2 in
+        ``tests/test_envs_batched.py`` and far faster) or ``"mpe2"`` (the reference).
     """
     from stable_baselines3 import PPO
     from stable_baselines3.common.callbacks import CallbackList
@@ -156,6 +159,8 @@ def train(
     }
     policy_name = hyperparams["policy"]
     policy_class = resolve_class(policy_name) if "." in policy_name else policy_name
+    if backend is None:
+        backend = "batched" if env_id in penguin_envs.ENV_IDS else "mpe2"
 
     run_dir = fresh_run_dir(log_root, env_id, policy, seed)
     config = {
@@ -166,6 +171,7 @@ def train(
         "n_timesteps": total_steps,
         "n_envs": copies,
         "env_kwargs": env_kwargs,
+        "backend": backend,
         "algo": "ppo",
         "hyperparams": {k: (repr(v) if k == "policy_kwargs" else v) for k, v in algo_kwargs.items()},
         "torch_threads": n_threads,
@@ -175,7 +181,7 @@ def train(
     (run_dir / "config.yml").write_text(yaml.safe_dump(config, sort_keys=False))
 
     env = VecMonitor(
-        penguin_envs.make_vec_env(env_id, n_envs=copies, seed=seed, **env_kwargs),
+        penguin_envs.make_vec_env(env_id, n_envs=copies, seed=seed, backend=backend, **env_kwargs),
         filename=str(run_dir / "monitor.csv"),
     )
     model = PPO(policy_class, env, seed=seed, verbose=verbose, **algo_kwargs)
@@ -219,6 +225,9 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument(
         "--threads", type=int, default=None, help="torch threads (default: $OMP_NUM_THREADS or 1)"
     )
+    parser.add_argument(
+        "--backend", choices=("batched", "mpe2"), default=None, help="MPE simulator (default batched)"
+    )
     parser.add_argument("--no-progress-bar", action="store_true")
     args = parser.parse_args(argv)
     train(
@@ -231,6 +240,7 @@ def main(argv: list[str] | None = None) -> None:
         args.conf_dir,
         progress_bar=not args.no_progress_bar,
         threads=args.threads,
+        backend=args.backend,
     )
 
 

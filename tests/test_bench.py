@@ -1,0 +1,20 @@
+"""`make bench` runs end to end (tiny sizes) and writes its JSON results."""
+
+from __future__ import annotations
+
+import json
+
+from sb3_penguin.bench import main
+
+
+def test_bench_smoke_writes_every_section(tmp_path, capsys) -> None:
+    output = tmp_path / "results.json"
+    main(["--smoke", "--threads", "1", "--output", str(output)])
+    results = json.loads(output.read_text())
+    assert set(results["layers"]["6"]) == {"penguin", "e2gn2", "egnn", "gnn"}
+    assert results["layers"]["6"]["gnn"]["ratio_to_gnn"] == 1.0
+    assert results["envs"]["mpe2_backend"]["supersuit"] > 0
+    assert results["envs"]["batched_backend"]["batched"]["8"] > 0
+    assert results["ppo"]["ratio_penguin_to_mlp"] > 0
+    printed = capsys.readouterr().out
+    assert "End-to-end PPO" in printed and "(1.00x)" in printed
