@@ -381,6 +381,11 @@ def test_bad_values_name_the_kwarg(env_id, kwargs, fragment):
         CLASSES[env_id](**kwargs)
 
 
+def test_a_racetrack_too_full_to_spawn_says_so():
+    with pytest.raises(RuntimeError, match="no clear spawn point .* spawn_distance=40.0"):
+        MultiAgentRacetrackEnv(controlled_vehicles=40, spawn_distance=40.0)
+
+
 def test_config_dict_highway_style_and_kwargs_win():
     env = gym.make("Racetrack-v0", config={"controlled_vehicles": 3, "duration": 7}, duration=2).unwrapped
     assert env.n_agents == 3 and env.config["duration"] == 2 and env.max_episode_steps == 10

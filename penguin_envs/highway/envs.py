@@ -106,7 +106,7 @@ class MultiAgentHighwayMixin:
 
     def __init__(
         self, config: Mapping[str, Any] | None = None, render_mode: str | None = None, **kwargs: Any
-    ):
+    ) -> None:
         modes = AbstractEnv.metadata["render_modes"]
         if render_mode is not None and render_mode not in modes:
             raise ValueError(f"render_mode must be one of {modes} or None, got {render_mode!r}")
