@@ -1,7 +1,8 @@
 """The asymmetric multi-agent benchmarks of the PEnGUiN paper as Gymnasium IDs.
 
 Importing this package registers :data:`ENV_IDS` with Gymnasium (idempotently, as highway-env
-does), so ``gymnasium.make("SpreadBias-v0")`` and rl-zoo's ``--gym-packages penguin_envs`` work.
+does), so ``gymnasium.make("SpreadBias-v0")`` and rl-zoo's ``--gym-packages penguin_envs`` work,
+and :data:`HIGHWAY_IDS` (``Racetrack-v0``, ``Roundabout-v0``: :mod:`penguin_envs.highway`).
 The three ways in:
 
 - ``gymnasium.make(ID, **kwargs)``: the team as one ``gymnasium.Env`` (:class:`~penguin_envs.vec_env.TeamEnv`);
