@@ -16,6 +16,7 @@ for the graph observations built in :mod:`penguin_envs.mpe.core`.
 
 from __future__ import annotations
 
+from abc import ABC, abstractmethod
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -34,7 +35,7 @@ SELF, TEAMMATE, LANDMARK, EVADER = range(len(NODE_TYPES))
 _MAX_SPAWN_TRIES = 10_000
 
 
-class AsymmetricScenarioMixin:
+class AsymmetricScenarioMixin(ABC):
     """What both base scenarios share: the asymmetries and the team/non-team split.
 
     :param bias: observation bias of non-team entities (read by the observation builder).
@@ -88,13 +89,13 @@ class AsymmetricScenarioMixin:
         self.decoy_motion.step(self.decoys, np_random, world.dt, world.damping)
 
     # -- declared by each base --------------------------------------------------------------
+    @abstractmethod
     def learning_agents(self, world: World) -> list[Agent]:
         """The agents that act through the env, in slot order."""
-        raise NotImplementedError
 
+    @abstractmethod
     def other_nodes(self, world: World) -> list[tuple[Entity, int]]:
         """Every non-team entity with its node type, in node order (after the team)."""
-        raise NotImplementedError
 
 
 class SpreadScenario(AsymmetricScenarioMixin, simple_spread.Scenario):
