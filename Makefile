@@ -18,11 +18,16 @@ RUN ?=
 LOG_DIR ?= logs
 THREADS ?= 2
 PYTEST_ARGS ?=
+# make reproduce: PRESET=quick (74 runs, ~65-70 min on 2 workers) or paper (10 seeds, a cluster's
+# worth); each worker trains one run at a time with one torch thread.
+PRESET ?= quick
+WORKERS ?= 2
+REPRODUCE_ARGS ?=
 
 .PHONY: help venv test lint format train enjoy bench reproduce clean
 
 help:
-	@echo "make test | lint | format | train ENV=SpreadBias-v0 POLICY=penguin [STEPS=] [SEED=] [N_ENVS=] | enjoy | bench"
+	@echo "make test | lint | format | train ENV=SpreadBias-v0 POLICY=penguin [STEPS=] [SEED=] [N_ENVS=] | enjoy | bench | reproduce PRESET=quick|paper [WORKERS=2]"
 
 $(VENV)/.installed: setup.cfg pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -52,6 +57,10 @@ enjoy: venv
 
 bench: venv
 	$(PY) -m sb3_penguin.bench --threads $(THREADS) --output bench/results.json
+
+reproduce: venv
+	REPRODUCE_COMMAND="make reproduce PRESET=$(PRESET) WORKERS=$(WORKERS) $(REPRODUCE_ARGS)" \
+		$(PY) -m sb3_penguin.reproduce --preset $(PRESET) --workers $(WORKERS) --threads 1 $(REPRODUCE_ARGS)
 
 clean:
 	rm -rf $(VENV) .pytest_cache .ruff_cache *.egg-info

@@ -15,13 +15,16 @@ restart from scratch (moved aside, never deleted) the next time the same command
 from __future__ import annotations
 
 import argparse
+import os
 import shlex
+import signal
 import sys
+import threading
 from collections import Counter
 from pathlib import Path
 
 from sb3_penguin.reproduce.presets import PRESETS, Preset, estimate_minutes, filtered
-from sb3_penguin.reproduce.runner import BACKENDS, PlanError, run_grid
+from sb3_penguin.reproduce.runner import BACKENDS, PlanError, Terminated, run_grid
 
 
 def _list(text: str | None) -> list[str] | None:
@@ -91,9 +94,31 @@ def describe(preset: Preset, workers: int) -> str:
     return "\n".join(lines)
 
 
+def _terminate(signum: int, frame: object) -> None:
+    raise Terminated(f"signal {signum}")
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run (or resume) a preset's grid and aggregate it; returns the exit status."""
     args = build_parser().parse_args(argv)
+    if threading.current_thread() is not threading.main_thread():
+        return _run(args, argv)
+    # `kill <pid>` takes the same path as Ctrl-C: running runs are saved as interrupted.
+    previous = signal.signal(signal.SIGTERM, _terminate)
+    try:
+        return _run(args, argv)
+    except KeyboardInterrupt:
+        print(
+            "Interrupted. Finished runs are kept; interrupted ones are moved aside and restarted "
+            "when the same command runs again.",
+            file=sys.stderr,
+        )
+        return 130
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def _run(args: argparse.Namespace, argv: list[str] | None) -> int:
     preset = filtered(
         PRESETS[args.preset], _list(args.envs), _list(args.models), _seeds(args.seeds), args.steps
     )
@@ -121,7 +146,9 @@ def main(argv: list[str] | None = None) -> int:
     if not args.no_aggregate:
         from sb3_penguin.reproduce.aggregation import aggregate
 
-        command = "python -m sb3_penguin.reproduce " + " ".join(
+        command = os.environ.get(
+            "REPRODUCE_COMMAND", ""
+        ).strip() or "python -m sb3_penguin.reproduce " + " ".join(
             shlex.quote(a) for a in (argv if argv is not None else sys.argv[1:])
         )
         results_ = aggregate(out, args.preset, command, diagnostics=not args.no_diagnostics)

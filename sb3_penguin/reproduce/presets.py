@@ -21,6 +21,7 @@ speed that is ``6,308 / (2 x 0.85) = 3,711`` s = 62 min, plus ~3 min of process 
 
 from __future__ import annotations
 
+import functools
 import json
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field, replace
@@ -55,6 +56,10 @@ THROUGHPUT: dict[str, float] = {
     "gnn": 1800.0,
     "mlp": 1800.0,
 }
+#: Env-only agent-steps per second of the highway envs (``make_vec_env(ID, n_envs=8)``, from
+#: penguin_envs/highway/README_highway.md); a run's speed is estimated as ``1 / (1/policy + 1/env)``.
+#: The MPE speeds above already include the MPE env.
+ENV_THROUGHPUT: dict[str, float] = {"Racetrack-v0": 1280.0, "Roundabout-v0": 91.0}
 #: Fraction of the single-process speed that each of two workers on two cores keeps.
 PARALLEL_EFFICIENCY = 0.85
 #: Seconds of process and env start-up per run (imports, env and model construction, saving).
@@ -118,9 +123,12 @@ class Run:
             }
         )
 
-    def estimated_seconds(self) -> float:
-        """Single-process training time from :data:`THROUGHPUT` (MPE speeds)."""
-        return self.steps / THROUGHPUT.get(self.policy, min(THROUGHPUT.values())) + RUN_OVERHEAD_S
+    def estimated_seconds(self, efficiency: float = 1.0) -> float:
+        """Training time from :data:`THROUGHPUT` and :data:`ENV_THROUGHPUT` at ``efficiency``."""
+        rate = THROUGHPUT.get(self.policy, min(THROUGHPUT.values()))
+        if self.env_id in ENV_THROUGHPUT:
+            rate = 1.0 / (1.0 / rate + 1.0 / ENV_THROUGHPUT[self.env_id])
+        return self.steps / (rate * efficiency) + RUN_OVERHEAD_S
 
 
 @dataclass(frozen=True)
@@ -146,7 +154,8 @@ class Preset:
     :param envs: env IDs of the main grid.
     :param models: models of the main grid.
     :param seeds: training seeds.
-    :param steps: agent-steps per run, one number or one per env ID.
+    :param steps: agent-steps per run: one number, one per env ID, or None for each zoo YAML's
+        ``n_timesteps`` (the single place that holds the default budgets).
     :param n_envs: env copies per run (default: the YAML's).
     :param hand_alpha_envs: envs on which a PEnGUiN with the hand-designed alpha is trained.
     :param sweep: the asymmetry sweep, if any.
@@ -157,15 +166,18 @@ class Preset:
     envs: tuple[str, ...]
     models: tuple[str, ...]
     seeds: tuple[int, ...]
-    steps: int | Mapping[str, int]
+    steps: int | Mapping[str, int] | None
     n_envs: int | None = None
     hand_alpha_envs: tuple[str, ...] = ()
     sweep: Sweep | None = None
 
-    def steps_for(self, env_id: str) -> int:
-        """The budget of a run on ``env_id``."""
+    def steps_for(self, env_id: str, policy: str = "penguin") -> int:
+        """The budget of a run on ``env_id`` (0 if it comes from a YAML entry that does not exist;
+        :func:`~sb3_penguin.reproduce.runner.check_plan` then refuses the plan, naming the entry)."""
         if isinstance(self.steps, Mapping):
             return int(self.steps[env_id])
+        if self.steps is None:
+            return _yaml_steps(policy, env_id)
         return int(self.steps)
 
     def runs(self) -> list[Run]:
@@ -174,7 +186,7 @@ class Preset:
         for seed in self.seeds:
             for env_id in self.envs:
                 for model in self.models:
-                    runs.append(Run(env_id, model, seed, self.steps_for(env_id), self.n_envs))
+                    runs.append(Run(env_id, model, seed, self.steps_for(env_id, model), self.n_envs))
             for env_id in self.hand_alpha_envs:
                 runs.append(
                     Run(
@@ -195,13 +207,23 @@ class Preset:
                                 self.sweep.env_id,
                                 model,
                                 seed,
-                                self.steps_for(self.sweep.env_id),
+                                self.steps_for(self.sweep.env_id, model),
                                 self.n_envs,
                                 condition=f"{self.sweep.env_id}_bias{value:g}",
                                 env_kwargs={"obs_bias": (float(value), 0.0)},
                             )
                         )
         return deduplicate(runs)
+
+
+@functools.lru_cache(maxsize=None)
+def _yaml_steps(policy: str, env_id: str) -> int:
+    from sb3_penguin.train import load_hyperparams
+
+    try:
+        return int(load_hyperparams(policy, env_id)["n_timesteps"])
+    except (ValueError, KeyError, OSError):
+        return 0
 
 
 def resolved_env(env_id: str, env_kwargs: Mapping[str, Any]) -> tuple[str, str] | None:
@@ -249,19 +271,16 @@ def estimate_minutes(runs: Iterable[Run], workers: int) -> float:
     if not runs:
         return 0.0
     efficiency = 1.0 if workers <= 1 else PARALLEL_EFFICIENCY
-    total = sum(run.steps / (THROUGHPUT.get(run.policy, 900.0) * efficiency) + RUN_OVERHEAD_S for run in runs)
+    total = sum(run.estimated_seconds(efficiency) for run in runs)
     return total / max(1, min(workers, len(runs))) / 60.0
 
 
 # Quick preset: 2 seeds x 99,600 agent-steps (50 PPO updates of 24 slots x 83 steps); see the
 # module docstring for the arithmetic (about 65-70 minutes on 2 workers).
 QUICK_STEPS = 99_600
-# Paper preset: the YAML's default MPE budget (2M agent-steps = ~1,004 updates) and 1M agent-steps
-# on highway (the paper states no budget for either; these are ours).
-PAPER_STEPS: dict[str, int] = {
-    **{env_id: 2_000_000 for env_id in MPE_IDS},
-    **{env_id: 1_000_000 for env_id in HIGHWAY_IDS},
-}
+# Paper preset: each zoo YAML's n_timesteps, i.e. 2M agent-steps per MPE run (~1,004 updates),
+# 1M on Racetrack-v0 (~42 updates of 24,000) and 200k on Roundabout-v0 (~1,136 updates of 176).
+# The paper states no budget; these are ours.
 
 PRESETS: dict[str, Preset] = {
     "quick": Preset(
@@ -284,14 +303,15 @@ PRESETS: dict[str, Preset] = {
         name="paper",
         description=(
             "The paper's grid: 8 MPE + 2 highway conditions x {PEnGUiN, E2GN2, EGNN, GNN, MLP} x 10 "
-            "seeds, 2M agent-steps per MPE run and 1M per highway run, plus the hand-designed alpha "
-            "and the SpreadBias-v0 sweep (10 seeds). MPE alone is ~190 CPU-hours at the measured "
-            "speeds (~4 days on 2 workers): meant for a Ray cluster (--backend ray)."
+            "seeds at each zoo YAML's n_timesteps (MPE 2M, Racetrack-v0 1M, Roundabout-v0 200k "
+            "agent-steps), plus the hand-designed alpha and the SpreadBias-v0 sweep. 550 runs, about "
+            "200 CPU-hours for MPE and 55 for highway at the measured speeds (~6 days on 2 workers): "
+            "meant for a Ray cluster (--backend ray)."
         ),
         envs=MPE_IDS + HIGHWAY_IDS,
         models=(*GRAPH_MODELS, "mlp"),
         seeds=tuple(range(10)),
-        steps=PAPER_STEPS,
+        steps=None,
         hand_alpha_envs=("TagSafety-v0",),
         sweep=Sweep("SpreadBias-v0", ("penguin", "e2gn2"), (0.0, 0.1, 0.3, 0.6)),
     ),

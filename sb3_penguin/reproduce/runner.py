@@ -23,6 +23,7 @@ import fcntl
 import multiprocessing
 import os
 import shutil
+import signal
 import subprocess
 import time
 import traceback
@@ -38,6 +39,10 @@ from sb3_penguin.reproduce.presets import Run, _plain
 
 CELL_FILE = "cell.yml"
 BACKENDS = ("local", "ray")
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM of the grid's own process (which, unlike Ctrl-C, the workers did not receive)."""
 
 
 class PlanError(RuntimeError):
@@ -318,8 +323,14 @@ def _run_local(runs: Sequence[Run], out: Path, workers: int, threads: int, log: 
                 result = RunResult(futures[future], "failed", message=f"worker died: {error!r}")
             log(result)
             results.append(result)
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as interrupt:
         print("Interrupted: waiting for the running workers to save their runs...", flush=True)
+        if isinstance(interrupt, Terminated):
+            # Ctrl-C reaches the workers too (one process group), a SIGTERM of this process does
+            # not: forward it as SIGINT so that each train() saves its run as interrupted.
+            for process in list(getattr(pool, "_processes", {}).values()):
+                with contextlib.suppress(ProcessLookupError):
+                    os.kill(process.pid, signal.SIGINT)
         pool.shutdown(wait=True, cancel_futures=True)
         raise
     pool.shutdown(wait=True)
@@ -409,7 +420,8 @@ def run_grid(
     out = Path(out)
     problems = check_plan(runs, out, config_dir)
     if problems:
-        raise PlanError("the grid cannot start:\n  - " + "\n  - ".join(problems))
+        hint = "\n(nothing was trained; fix these, or run a subset with --envs/--models/--seeds)"
+        raise PlanError("the grid cannot start:\n  - " + "\n  - ".join(problems) + hint)
     with grid_lock(out), thread_environment(threads):
         (out / "plan.yml").write_text(yaml.safe_dump(_plain([run.spec() for run in runs]), sort_keys=False))
         skipped = [
