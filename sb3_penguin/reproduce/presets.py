@@ -216,7 +216,7 @@ class Preset:
         return deduplicate(runs)
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _yaml_steps(policy: str, env_id: str) -> int:
     from sb3_penguin.train import load_hyperparams
 
