@@ -131,7 +131,8 @@ def load_run(run_dir: Path) -> RunRecord:
         env_id=cell.get("env_id", config.get("env_id", run_dir.parts[-3])),
         policy=cell.get("policy", config.get("policy", run_dir.parts[-2])),
         seed=int(cell.get("seed", config.get("seed", 0))),
-        env_kwargs=dict(cell.get("env_kwargs") or config.get("env_kwargs") or {}),
+        # config.yml has what train() used (the YAML's env_kwargs merged with the cell's).
+        env_kwargs=dict(config.get("env_kwargs") or cell.get("env_kwargs") or {}),
         config=config,
     )
     if (run_dir / "monitor.csv").is_file():

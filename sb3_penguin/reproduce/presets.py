@@ -16,7 +16,7 @@ runs, i.e. ``11/900 + 10/1200 + 8/1200 + 8/1800 = 0.03167`` s per agent-step of 
 Two seeds of 99,600 agent-steps (exactly 50 PPO updates of 1,992 samples) cost
 ``2 x 99,600 x 0.03167 = 6,308`` worker-seconds; on 2 workers at ~85% of the single-process
 speed that is ``6,308 / (2 x 0.85) = 3,711`` s = 62 min, plus ~3 min of process start-up
-(~5 s per run) and ~2 min of aggregation: about 65-70 minutes.
+(~5 s per run) and ~1 min of aggregation (~0.5 s per run): about 65-70 minutes.
 """
 
 from __future__ import annotations

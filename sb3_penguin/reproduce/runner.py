@@ -149,14 +149,15 @@ def _remove_empty_parents(path: Path, stop: Path) -> None:
         path = path.parent
 
 
-def execute_run(run: Run, out: Path, threads: int = 1) -> RunResult:
+def execute_run(run: Run, out: Path, threads: int = 1, config_dir: Path | None = None) -> RunResult:
     """Train ``run`` unless it is finished; what a worker process or a Ray task executes.
 
     :param run: the grid cell.
     :param out: the results folder.
     :param threads: torch threads of this run.
+    :param config_dir: the zoo YAML folder (default ``zoo_configs/``).
     """
-    from sb3_penguin.train import train
+    from sb3_penguin.train import CONFIG_DIR, train
 
     out = Path(out)
     final = run.directory(out)
@@ -179,6 +180,7 @@ def execute_run(run: Run, out: Path, threads: int = 1) -> RunResult:
         seed=run.seed,
         n_envs=run.n_envs,
         log_root=staging,
+        config_dir=Path(config_dir) if config_dir else CONFIG_DIR,
         env_kwargs=dict(run.env_kwargs),
         policy_kwargs=resolve_policy_kwargs(dict(run.policy_kwargs)),
         progress_bar=False,
@@ -194,10 +196,10 @@ def execute_run(run: Run, out: Path, threads: int = 1) -> RunResult:
     return RunResult(run, "done", time.time() - start, f"{final}{note}")
 
 
-def _safe_execute(run: Run, out: Path, threads: int) -> RunResult:
+def _safe_execute(run: Run, out: Path, threads: int, config_dir: Path | None = None) -> RunResult:
     # Failures come back as results so that one bad cell does not stop the others.
     try:
-        return execute_run(run, out, threads)
+        return execute_run(run, out, threads, config_dir)
     except Exception as error:  # noqa: BLE001 - reported per run, the grid goes on
         return RunResult(run, "failed", message=f"{type(error).__name__}: {error}\n{traceback.format_exc()}")
 
@@ -302,11 +304,13 @@ class _Log:
                 handle.write(result.message + "\n")
 
 
-def _run_local(runs: Sequence[Run], out: Path, workers: int, threads: int, log: _Log) -> list[RunResult]:
+def _run_local(
+    runs: Sequence[Run], out: Path, workers: int, threads: int, log: _Log, config_dir: Path | None
+) -> list[RunResult]:
     results: list[RunResult] = []
     if workers <= 1:
         for run in runs:
-            result = _safe_execute(run, out, threads)
+            result = _safe_execute(run, out, threads, config_dir)
             log(result)
             results.append(result)
         return results
@@ -315,7 +319,7 @@ def _run_local(runs: Sequence[Run], out: Path, workers: int, threads: int, log: 
     context = multiprocessing.get_context("spawn")
     pool = ProcessPoolExecutor(workers, mp_context=context)
     try:
-        futures = {pool.submit(_safe_execute, run, out, threads): run for run in runs}
+        futures = {pool.submit(_safe_execute, run, out, threads, config_dir): run for run in runs}
         for future in as_completed(futures):
             try:
                 result = future.result()
@@ -345,6 +349,7 @@ def _run_ray(
     log: _Log,
     address: str | None,
     init_kwargs: dict[str, Any] | None,
+    config_dir: Path | None,
 ) -> list[RunResult]:
     try:
         import ray
@@ -368,7 +373,8 @@ def _run_ray(
         started = True
     # Each run is one Ray task; a retried task (lost node) moves its partial run aside itself.
     task = ray.remote(num_cpus=threads, max_retries=1)(_safe_execute)
-    pending = {task.remote(run, str(out), threads): run for run in runs}
+    config = str(config_dir) if config_dir else None
+    pending = {task.remote(run, str(out), threads, config): run for run in runs}
     results: list[RunResult] = []
     try:
         while pending:
@@ -434,7 +440,7 @@ def run_grid(
         if not pending:
             return skipped
         if backend == "ray":
-            done = _run_ray(pending, out, workers, threads, log, ray_address, ray_init_kwargs)
+            done = _run_ray(pending, out, workers, threads, log, ray_address, ray_init_kwargs, config_dir)
         else:
-            done = _run_local(pending, out, workers, threads, log)
+            done = _run_local(pending, out, workers, threads, log, config_dir)
     return skipped + done
