@@ -200,6 +200,7 @@ def test_claims_rule() -> None:
     assert verdict_of(Stat(-3.0, 1.0, 3))[0] == "worse"
     assert verdict_of(Stat(1.0, 1.0, 3))[0] == "tie"
     assert verdict_of(Stat(5.0, float("nan"), 1))[0] == "n/a"
+    assert verdict_of(Stat(0.01, 0.001, 2), min_effect=0.05)[0] == "tie"  # alpha: too small to count
     assert Stat.of([1.0, 3.0]).se == pytest.approx(1.0)
     finals = {}
     for cond in MPE_IDS:

@@ -5,7 +5,9 @@ means across seeds, oriented so that ``d > 0`` is what the paper claims. Its sta
 ``se = sqrt(se_a^2 + se_b^2)`` for independent runs (the s.e. of the per-seed differences for
 paired quantities, e.g. alpha at the start and at the end of the same runs). With ``z = d / se``:
 ``z > 2`` *supports* the comparison, ``z < -2`` *contradicts* it, anything between is a *tie*,
-and with fewer than 2 seeds on either side there is no s.e. and the comparison is *n/a*. A claim
+and with fewer than 2 seeds on either side there is no s.e. and the comparison is *n/a*. For
+alpha (C6-C8) a difference must also exceed 0.05 (``ALPHA_MIN_EFFECT``) to count: a paired
+s.e. can be tiny, and a consistent change of alpha by 0.01 is not what the paper describes. A claim
 **supports** when every comparison supports, **contradicts** when any comparison contradicts,
 and is **inconclusive** otherwise (ties, n/a or missing runs). "Best or tied" claims support
 when no comparison contradicts and, in every condition, at least one supports (so that noise
@@ -27,6 +29,8 @@ import numpy as np
 from sb3_penguin.reproduce.presets import HAND_ALPHA_MODEL, HIGHWAY_IDS
 
 Z_THRESHOLD = 2.0
+#: Smallest change of alpha (in [0, 1]) that a comparison of alphas counts as a difference.
+ALPHA_MIN_EFFECT = 0.05
 MODEL_NAMES: dict[str, str] = {
     "penguin": "PEnGUiN",
     "e2gn2": "E2GN2",
@@ -73,14 +77,20 @@ class Stat:
         return f"{self.mean:.{digits}f} ± {self.se:.{digits}f}"
 
 
-def verdict_of(difference: Stat) -> tuple[str, float]:
-    """``better``/``worse``/``tie``/``n/a`` and ``z`` of a difference oriented as claimed."""
+def verdict_of(difference: Stat, min_effect: float = 0.0) -> tuple[str, float]:
+    """``better``/``worse``/``tie``/``n/a`` and ``z`` of a difference oriented as claimed.
+
+    :param difference: the difference, positive when the claim holds.
+    :param min_effect: differences of at most this size are ties whatever their ``z``.
+    """
     if difference.n < 2 or not np.isfinite(difference.se):
         return "n/a", math.nan
     if difference.se == 0:
         z = math.copysign(math.inf, difference.mean) if difference.mean else 0.0
     else:
         z = difference.mean / difference.se
+    if abs(difference.mean) <= min_effect:
+        return "tie", z
     if z > Z_THRESHOLD:
         return "better", z
     if z < -Z_THRESHOLD:
@@ -151,15 +161,23 @@ class _Builder:
         metric: str,
         left: tuple[str, str],
         right: tuple[str, str],
+        min_effect: float = 0.0,
     ) -> None:
         a, b = self.stat(metric, *left), self.stat(metric, *right)
         if a is None or b is None:
             result.missing.append(label)
             return
-        self._add(result, group, label, a, b, a - b)
+        self._add(result, group, label, a, b, a - b, min_effect)
 
     def paired(
-        self, result: ClaimResult, group: str, label: str, cell: tuple[str, str], left: str, right: str
+        self,
+        result: ClaimResult,
+        group: str,
+        label: str,
+        cell: tuple[str, str],
+        left: str,
+        right: str,
+        min_effect: float = ALPHA_MIN_EFFECT,
     ) -> None:
         a, b = self.values(left, *cell), self.values(right, *cell)
         if a is None or b is None:
@@ -167,7 +185,8 @@ class _Builder:
             return
         seeds = sorted(set(a) & set(b))
         diff = Stat.of([a[s] - b[s] for s in seeds])
-        self._add(result, group, label, Stat.of([a[s] for s in seeds]), Stat.of([b[s] for s in seeds]), diff)
+        left_stat, right_stat = Stat.of([a[s] for s in seeds]), Stat.of([b[s] for s in seeds])
+        self._add(result, group, label, left_stat, right_stat, diff, min_effect)
 
     def gap_change(
         self, result: ClaimResult, group: str, label: str, model: str, base: str, other: str
@@ -181,8 +200,16 @@ class _Builder:
         self._add(result, group, label, gap_base, gap_other, gap_base - gap_other)
 
     @staticmethod
-    def _add(result: ClaimResult, group: str, label: str, left: Stat, right: Stat, diff: Stat) -> None:
-        verdict, z = verdict_of(diff)
+    def _add(
+        result: ClaimResult,
+        group: str,
+        label: str,
+        left: Stat,
+        right: Stat,
+        diff: Stat,
+        min_effect: float = 0.0,
+    ) -> None:
+        verdict, z = verdict_of(diff, min_effect)
         result.comparisons.append(Comparison(group, label, left, right, diff, verdict, z))
 
 
@@ -331,6 +358,7 @@ def _c6(b: _Builder) -> ClaimResult:
             "alpha_final_min",
             ("Tag-v0", "penguin"),
             (cond, "penguin"),
+            ALPHA_MIN_EFFECT,
         )
     return _strict(r)
 

@@ -151,8 +151,6 @@ def plot_alpha_training(results: Results, path: Path) -> Path | None:
 
 def plot_alpha_heatmap(results: Results, path: Path) -> Path | None:
     """The trained Equivariance Estimator's alpha over (x, y) for an agent node on TagSafety."""
-    from matplotlib.patches import Rectangle
-
     from sb3_penguin.reproduce.aggregation import HEATMAP_EXTENT, SAFETY_CONDITION, heatmap_axis
 
     if not results.heatmaps:
@@ -167,22 +165,16 @@ def plot_alpha_heatmap(results: Results, path: Path) -> Path | None:
     panels = [(f"learned, mean of {len(seeds)} seed(s)", mean)]
     panels += [(f"learned, seed {s}", results.heatmaps[s]) for s in seeds[:3]] if len(seeds) > 1 else []
     panels.append(("hand-designed alpha", hand))
-    fig, axes = plt.subplots(1, len(panels), figsize=(3.6 * len(panels) + 0.8, 3.4), squeeze=False)
+    fig, axes = plt.subplots(
+        1, len(panels), figsize=(3.3 * len(panels) + 1.0, 3.4), squeeze=False, layout="constrained"
+    )
     image = None
     for ax, (title, grid) in zip(axes[0], panels):
         extent = (-HEATMAP_EXTENT, HEATMAP_EXTENT, -HEATMAP_EXTENT, HEATMAP_EXTENT)
         image = ax.imshow(grid, origin="lower", extent=extent, cmap="RdBu", vmin=0.0, vmax=1.0)
-        ax.add_patch(
-            Rectangle(
-                (0, 0),
-                HEATMAP_EXTENT,
-                HEATMAP_EXTENT,
-                fill=False,
-                edgecolor="black",
-                linewidth=1.5,
-                linestyle="--",
-            )
-        )
+        # The region's two inner edges (the other two are the plot's border).
+        ax.plot([0, 0, HEATMAP_EXTENT], [HEATMAP_EXTENT, 0, 0], "k--", linewidth=1.5)
+        ax.set_aspect("equal")
         ax.set_title(title, fontsize=9)
         ax.set_xlabel("x")
         ax.set_ylabel("y")
