@@ -146,6 +146,36 @@ def bench_envs(
     return {"mpe2_backend": result, "batched_backend": batched}
 
 
+def bench_highway(seconds: float = 10.0, controlled_vehicles: int = 2) -> dict:
+    """Highway env steps/s with random actions, against upstream's single-vehicle envs."""
+    import warnings
+
+    import gymnasium as gym
+    import highway_env  # noqa: F401 - registers upstream's IDs
+
+    import penguin_envs  # noqa: F401 - registers ours
+    from penguin_envs.highway.bench import steps_per_second
+
+    results: dict = {}
+    print(f"Highway env throughput, random actions, {controlled_vehicles} controlled vehicles")
+    for env_id, upstream_id in (("Racetrack-v0", "racetrack-v0"), ("Roundabout-v0", "roundabout-v0")):
+        env = gym.make(env_id, controlled_vehicles=controlled_vehicles).unwrapped
+        rate, _ = steps_per_second(env, seconds)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # upstream's "v1 exists" notice
+            upstream_rate, _ = steps_per_second(gym.make(upstream_id).unwrapped, seconds)
+        results[env_id] = {
+            "env_steps_per_s": rate,
+            "agent_steps_per_s": rate * controlled_vehicles,
+            f"upstream_{upstream_id}_env_steps_per_s": upstream_rate,
+        }
+        print(
+            f"  {env_id:<14} {rate:7.1f} env-steps/s ({rate * controlled_vehicles:7.1f} agent-steps/s); "
+            f"upstream {upstream_id} (1 vehicle): {upstream_rate:7.1f} env-steps/s"
+        )
+    return results
+
+
 def main(argv: list[str] | None = None) -> None:
     """Run the benchmarks and write the JSON results."""
     parser = argparse.ArgumentParser(description=__doc__)
@@ -169,6 +199,7 @@ def main(argv: list[str] | None = None) -> None:
             rounds=1 if args.smoke else 3,
             batched_copies=(8,) if args.smoke else (8, 64, 256),
         ),
+        "highway": bench_highway(0.5 if args.smoke else 10.0),
         "ppo": bench_ppo(
             args.ppo_updates, **({"n_steps": 4, "batch_size": 48, "n_epochs": 1} if args.smoke else {})
         ),

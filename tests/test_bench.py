@@ -16,5 +16,6 @@ def test_bench_smoke_writes_every_section(tmp_path, capsys) -> None:
     assert results["envs"]["mpe2_backend"]["supersuit"] > 0
     assert results["envs"]["batched_backend"]["batched"]["8"] > 0
     assert results["ppo"]["ratio_penguin_to_mlp"] > 0
+    assert results["highway"]["Roundabout-v0"]["agent_steps_per_s"] > 0
     printed = capsys.readouterr().out
     assert "End-to-end PPO" in printed and "(1.00x)" in printed
