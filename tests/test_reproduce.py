@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import csv
-import importlib.util
 import json
 import os
 import signal
@@ -216,9 +215,6 @@ def test_claims_rule() -> None:
     assert verdicts["C9"] == "not tested (no runs)"
 
 
-@pytest.mark.skipif(
-    importlib.util.find_spec("ray") is None, reason="Ray is not installed: pip install -e '.[ray]'"
-)
 def test_two_run_grid_on_ray(tmp_path: Path) -> None:
     # Ray >= 2.5x removed ray.init(local_mode=True) (it raises); the grid starts a one-node Ray on
     # this machine instead, where each run is a Ray task in its own worker process.
