@@ -3,12 +3,14 @@
 A *run* is one call of :func:`sb3_penguin.train.train`: an env configuration (the *condition*),
 a model, a seed and a budget in agent-steps. A :class:`Preset` is a cross product of envs,
 models and seeds plus two optional extras of the paper: the hand-designed alpha and an
-asymmetry sweep. Budgets are documented on each preset and in ``README_reproduce.md``.
+asymmetry sweep. Budgets are documented on each preset and in README.md (Reproducing the paper).
 
 Budget arithmetic (``quick``)
 -----------------------------
-Measured single-process throughputs with the paper's PPO settings and one torch thread
-(:data:`THROUGHPUT`): PEnGUiN 900, E2GN2 1200, EGNN 1200, GNN 1800 agent-steps/s. Per seed the
+Planning throughputs with the paper's PPO settings and one torch thread (:data:`THROUGHPUT`):
+PEnGUiN 900, E2GN2 1200, EGNN 1200, GNN 1800 agent-steps/s. These were estimates made before
+the batched backend; ``bench/results.json`` (2 threads) later measured 1191, 1745 and 2765 for
+PEnGUiN, E2GN2 and GNN, and the quick grid's runs record their own wall time. Per seed the
 quick grid has 8 MPE conditions x 4 models = 32 runs, 1 hand-designed-alpha run (a PEnGUiN) and
 4 sweep runs (bias 0.1 and 0.6 x PEnGUiN, E2GN2; bias 0 *is* Spread-v0 and bias 0.3 *is*
 SpreadBias-v0, so those points reuse the main runs): 11 PEnGUiN-type, 10 E2GN2, 8 EGNN and 8 GNN
@@ -47,8 +49,8 @@ GRAPH_MODELS: tuple[str, ...] = ("penguin", "e2gn2", "egnn", "gnn")
 HAND_ALPHA_MODEL = "penguin_hand"
 HAND_ALPHA_SCORE = "sb3_penguin.networks.safety_region_score"
 
-#: Measured agent-steps per second of one training process with one torch thread (PPO with the
-#: paper's MPE settings). The MLP baseline was not measured: it is assumed as fast as the GNN.
+#: Planning estimates of agent-steps per second of one training process with one torch thread
+#: (PPO with the paper's MPE settings; see the module docstring). The MLP is assumed as fast as the GNN.
 THROUGHPUT: dict[str, float] = {
     "penguin": 900.0,
     "e2gn2": 1200.0,
@@ -56,8 +58,8 @@ THROUGHPUT: dict[str, float] = {
     "gnn": 1800.0,
     "mlp": 1800.0,
 }
-#: Env-only agent-steps per second of the highway envs (``make_vec_env(ID, n_envs=8)``, from
-#: penguin_envs/highway/README_highway.md); a run's speed is estimated as ``1 / (1/policy + 1/env)``.
+#: Env-only agent-steps per second of the highway envs (``make_vec_env(ID, n_envs=8)``, README's
+#: highway Throughput section); a run's speed is estimated as ``1 / (1/policy + 1/env)``.
 #: The MPE speeds above already include the MPE env.
 ENV_THROUGHPUT: dict[str, float] = {"Racetrack-v0": 1280.0, "Roundabout-v0": 91.0}
 #: Fraction of the single-process speed that each of two workers on two cores keeps.
