@@ -111,3 +111,8 @@ def transform(obs: Mapping[str, np.ndarray], matrix: np.ndarray) -> dict[str, np
         else:
             out[key] = np.array(value, copy=True)
     return out
+
+
+def split_by_agent(obs: Mapping[str, np.ndarray], agents: list[str]) -> dict[str, dict[str, np.ndarray]]:
+    """Split a team's stacked graph observation (leading axis = agent) into one graph per agent."""
+    return {agent: {key: value[i] for key, value in obs.items()} for i, agent in enumerate(agents)}

@@ -8,6 +8,7 @@ import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
+from penguin_envs.graph import split_by_agent
 from penguin_envs.mpe.core import MPECore
 
 
@@ -115,8 +116,7 @@ class MPEGraphParallelEnv(ParallelEnv):
     def _split(
         self, obs: dict[str, np.ndarray], agents: list[str] | None = None
     ) -> dict[str, dict[str, np.ndarray]]:
-        agents = self.possible_agents if agents is None else agents
-        return {agent: {key: value[i] for key, value in obs.items()} for i, agent in enumerate(agents)}
+        return split_by_agent(obs, self.possible_agents if agents is None else agents)
 
 
 def parallel_env(env_id: str, render_mode: str | None = None, **kwargs: Any) -> MPEGraphParallelEnv:

@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from sb3_penguin.reproduce.presets import HAND_ALPHA_MODEL, HIGHWAY_IDS
+from sb3_penguin.reproduce.presets import HAND_ALPHA_MODEL, HIGHWAY_IDS, MPE_IDS
 
 Z_THRESHOLD = 2.0
 #: Smallest change of alpha (in [0, 1]) that a comparison of alphas counts as a difference.
@@ -242,16 +242,7 @@ def _best_or_tied(result: ClaimResult) -> ClaimResult:
 
 
 NONE_IDS = ("Spread-v0", "Tag-v0")
-MPE_CONDITIONS = (
-    "Spread-v0",
-    "SpreadBias-v0",
-    "SpreadSafety-v0",
-    "SpreadDecoy-v0",
-    "Tag-v0",
-    "TagBias-v0",
-    "TagSafety-v0",
-    "TagDecoy-v0",
-)
+MPE_CONDITIONS = MPE_IDS
 BASELINES = ("e2gn2", "egnn", "gnn")
 
 

@@ -30,19 +30,13 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-#: The eight MPE conditions of the paper, in the figure's order.
-MPE_IDS: tuple[str, ...] = (
-    "Spread-v0",
-    "SpreadBias-v0",
-    "SpreadSafety-v0",
-    "SpreadDecoy-v0",
-    "Tag-v0",
-    "TagBias-v0",
-    "TagSafety-v0",
-    "TagDecoy-v0",
-)
-#: The paper's two highway-env benchmarks (registered by ``penguin_envs.highway``).
-HIGHWAY_IDS: tuple[str, ...] = ("Racetrack-v0", "Roundabout-v0")
+from penguin_envs.highway import HIGHWAY_IDS as HIGHWAY_ENV_IDS
+from penguin_envs.registry import ENV_IDS
+
+#: The eight MPE conditions of the paper, in the figure's order (the registry's table), and the
+#: paper's two highway-env benchmarks.
+MPE_IDS: tuple[str, ...] = ENV_IDS
+HIGHWAY_IDS: tuple[str, ...] = HIGHWAY_ENV_IDS
 #: The four graph models of the paper.
 GRAPH_MODELS: tuple[str, ...] = ("penguin", "e2gn2", "egnn", "gnn")
 #: Label of the hand-designed-alpha PEnGUiN (``symmetry_score = safety_region_score``).
