@@ -68,6 +68,7 @@ class GraphInputExtractor(BaseFeaturesExtractor):
         super().__init__(observation_space, features_dim=1)
 
     def forward(self, observations: dict[str, th.Tensor]) -> dict[str, th.Tensor]:  # type: ignore[override]
+        """The graph dict itself."""
         return observations
 
 
@@ -96,13 +97,16 @@ class GraphActorCriticNetworks(nn.Module):
         self.latent_dim_vf = hidden_dim
 
     def forward(self, obs: dict[str, th.Tensor]) -> tuple[th.Tensor, th.Tensor]:
+        """``(latent_pi, latent_vf)``."""
         return self.forward_actor(obs), self.forward_critic(obs)
 
     def forward_actor(self, obs: dict[str, th.Tensor]) -> th.Tensor:
+        """Node 0's ``u^L`` (equivariant actions) or ``h^L`` (invariant actions), ``(B, latent_dim_pi)``."""
         out = self.policy_net(*_graph_inputs(obs), agent_only=True)
         return out.u[:, 0] if self.equivariant_actions else out.h[:, 0]
 
     def forward_critic(self, obs: dict[str, th.Tensor]) -> th.Tensor:
+        """Node 0's ``h^L`` of the value network, ``(B, hidden_dim)``."""
         return self.value_net(*_graph_inputs(obs), agent_only=True).h[:, 0]
 
 
@@ -281,6 +285,7 @@ class PenguinExtractor(BaseFeaturesExtractor):
         self.network = GraphNetwork(n_features, n_vectors, compute_final_coordinates=False, **kwargs)
 
     def forward(self, observations: dict[str, th.Tensor]) -> th.Tensor:  # type: ignore[override]
+        """Node 0's final invariant embedding ``h^L_0``, ``(B, hidden_dim)``."""
         return self.network(*_graph_inputs(observations), agent_only=True).h[:, 0]
 
 
