@@ -176,6 +176,63 @@ def bench_highway(seconds: float = 10.0, controlled_vehicles: int = 2) -> dict:
     return results
 
 
+def to_markdown(results: dict) -> str:
+    """The tables of README's Performance section, from a results dict of :func:`main`."""
+    layers, envs, ppo = results["layers"], results["envs"], results["ppo"]
+    lines = [
+        f"`{results['command']}` ({results['machine']['threads']} torch threads, torch {results['machine']['torch']}).",
+        "",
+        "**Layer cost**: forward + backward of a policy and a value network on one minibatch, ms (ratio to GNN):",
+        "",
+        "| nodes | PEnGUiN | E2GN2 | EGNN | GNN |",
+        "|---|---|---|---|---|",
+    ]
+    for nodes, row in layers.items():
+        cells = " | ".join(f"{row[m]['ms']:.1f} ({row[m]['ratio_to_gnn']:.2f}x)" for m in MODELS)
+        lines.append(f"| {nodes} | {cells} |")
+    mpe2, batched = envs["mpe2_backend"], envs["batched_backend"]
+    lines += [
+        "",
+        "**Env throughput**, random actions:",
+        "",
+        "| env | agent-steps/s | ratio |",
+        "|---|---|---|",
+    ]
+    lines.append(
+        f"| SuperSuit + mpe2 simple_spread, 8 copies (baseline) | {mpe2['supersuit']:,.0f} | 1.00x |"
+    )
+    lines.append(
+        f"| `make_vec_env('SpreadBias-v0', 8, backend='mpe2')` | {mpe2['penguin_envs']:,.0f} | {mpe2['ratio']:.2f}x |"
+    )
+    lines.append(
+        f"| mpe2 `simple_spread_v3.parallel_env` (baseline) | {batched['mpe2_parallel_env']:,.0f} | 1.00x |"
+    )
+    for copies, rate in batched["batched"].items():
+        lines.append(
+            f"| `make_vec_env('SpreadBias-v0', {copies}, backend='batched')` | {rate:,.0f} | {batched['ratio'][copies]:.1f}x |"
+        )
+    for env_id, row in results.get("highway", {}).items():
+        upstream = next(v for k, v in row.items() if k.startswith("upstream"))
+        lines.append(
+            f"| `{env_id}`, 2 controlled vehicles (upstream single-vehicle env: {upstream:,.0f} env-steps/s) "
+            f"| {row['agent_steps_per_s']:,.0f} | - |"
+        )
+    base = ppo["mlp_supersuit_simple_spread"]
+    lines += [
+        "",
+        "**End-to-end PPO**, the paper's hyperparameters (8 copies x 3 agents x 83 steps, minibatch 996, 10 epochs):",
+        "",
+        "| policy | env | agent-steps/s | ratio |",
+        "|---|---|---|---|",
+        f"| SB3 `MlpPolicy` [32, 32] (baseline) | SuperSuit mpe2 simple_spread | {base:,.0f} | 1.00x |",
+    ]
+    for key, rate in ppo.items():
+        if "/" in key:
+            policy, backend = key.split("/")
+            lines.append(f"| `{policy}` | SpreadBias-v0 ({backend}) | {rate:,.0f} | {rate / base:.2f}x |")
+    return "\n".join(lines) + "\n"
+
+
 def main(argv: list[str] | None = None) -> None:
     """Run the benchmarks and write the JSON results."""
     parser = argparse.ArgumentParser(description=__doc__)
@@ -206,7 +263,8 @@ def main(argv: list[str] | None = None) -> None:
     }
     args.output.parent.mkdir(parents=True, exist_ok=True)
     args.output.write_text(json.dumps(results, indent=2))
-    print(f"wrote {args.output}")
+    args.output.with_suffix(".md").write_text(to_markdown(results))
+    print(f"wrote {args.output} and {args.output.with_suffix('.md')}")
 
 
 if __name__ == "__main__":

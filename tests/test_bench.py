@@ -19,3 +19,4 @@ def test_bench_smoke_writes_every_section(tmp_path, capsys) -> None:
     assert results["highway"]["Roundabout-v0"]["agent_steps_per_s"] > 0
     printed = capsys.readouterr().out
     assert "End-to-end PPO" in printed and "(1.00x)" in printed
+    assert "| 6 |" in (tmp_path / "results.md").read_text()
