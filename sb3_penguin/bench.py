@@ -20,36 +20,42 @@ from sb3_penguin.networks import build_network
 MODELS = ("penguin", "e2gn2", "egnn", "gnn")
 
 
-def layer_cost_ms(
-    model: str,
+def layer_costs_ms(
     n_nodes: int,
     batch: int = 1000,
+    models: tuple[str, ...] = MODELS,
     n_features: int = 4,
     n_vectors: int = 1,
     repeats: int = 10,
     warmup: int = 2,
-) -> float:
-    """Median forward + backward milliseconds of a policy and a value network on one minibatch.
+) -> dict[str, float]:
+    """Median forward + backward milliseconds of a policy and a value network per model.
 
     The policy network's loss uses node 0's coordinates and the value network's uses node 0's
-    ``h``, as in PPO.
+    ``h``, as in PPO. The models are timed in turn within each repeat, so that a change in the
+    machine's load affects them alike.
     """
     th.manual_seed(0)
-    policy = build_network(model, n_features, n_vectors)
-    value = build_network(model, n_features, n_vectors, compute_final_coordinates=False)
     positions = th.randn(batch, n_nodes, 2)
     vectors = th.randn(batch, n_nodes, n_vectors, 2)
     features = th.nn.functional.one_hot(th.randint(0, n_features, (batch, n_nodes)), n_features).float()
-    times = []
+    networks = {
+        model: (
+            build_network(model, n_features, n_vectors),
+            build_network(model, n_features, n_vectors, compute_final_coordinates=False),
+        )
+        for model in models
+    }
+    times: dict[str, list[float]] = {model: [] for model in models}
     for step in range(warmup + repeats):
-        start = time.perf_counter()
-        loss = policy(positions, vectors, features, agent_only=True).u[:, 0].square().sum()
-        loss = loss + value(positions, vectors, features, agent_only=True).h[:, 0].sum()
-        loss.backward()
-        if step >= warmup:
-            times.append(time.perf_counter() - start)
-    times.sort()
-    return 1000.0 * times[len(times) // 2]
+        for model, (policy, value) in networks.items():
+            start = time.perf_counter()
+            loss = policy(positions, vectors, features, agent_only=True).u[:, 0].square().sum()
+            loss = loss + value(positions, vectors, features, agent_only=True).h[:, 0].sum()
+            loss.backward()
+            if step >= warmup:
+                times[model].append(time.perf_counter() - start)
+    return {model: 1000.0 * sorted(t)[len(t) // 2] for model, t in times.items()}
 
 
 def bench_layers(node_counts: tuple[int, ...] = (6, 9, 32), batch: int = 1000) -> dict:
@@ -58,7 +64,7 @@ def bench_layers(node_counts: tuple[int, ...] = (6, 9, 32), batch: int = 1000) -
     print(f"Layer cost: forward + backward of policy + value networks, {batch} graphs (ms)")
     print(f"{'nodes':>6} " + " ".join(f"{m:>16}" for m in MODELS))
     for n_nodes in node_counts:
-        row = {model: layer_cost_ms(model, n_nodes, batch) for model in MODELS}
+        row = layer_costs_ms(n_nodes, batch, repeats=10 if n_nodes <= 16 else 4)
         results[str(n_nodes)] = {m: {"ms": row[m], "ratio_to_gnn": row[m] / row["gnn"]} for m in MODELS}
         print(f"{n_nodes:>6} " + " ".join(f"{row[m]:8.1f} ({row[m] / row['gnn']:4.2f}x)" for m in MODELS))
     return results
