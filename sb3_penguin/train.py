@@ -51,6 +51,11 @@ def load_hyperparams(policy: str, env_id: str, config_dir: Path = CONFIG_DIR) ->
     if policy not in POLICY_CHOICES:
         raise ValueError(f"unknown policy {policy!r}; valid policies are {list(POLICY_CHOICES)}")
     path = config_dir / f"{policy}.yml"
+    if not path.is_file():
+        raise FileNotFoundError(
+            f"no hyperparameter file {path}; the zoo YAML files live in the repository's zoo_configs/ "
+            "(install with `pip install -e .` from a clone, or pass --conf-dir)"
+        )
     table = yaml.safe_load(path.read_text())
     if env_id not in table:
         valid = sorted(key for key in table if not key.startswith("."))

@@ -99,6 +99,8 @@ def test_unknown_policy_and_env_errors() -> None:
         load_hyperparams("e3nn", "Spread-v0")
     with pytest.raises(ValueError, match="has no entry for 'Sprad-v0'"):
         load_hyperparams("penguin", "Sprad-v0")
+    with pytest.raises(FileNotFoundError, match="pass --conf-dir"):
+        load_hyperparams("penguin", "Spread-v0", config_dir=Path("/nonexistent"))
 
 
 def test_rl_zoo3_trains_and_enjoys(tmp_path) -> None:
