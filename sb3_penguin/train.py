@@ -100,6 +100,11 @@ def git_commit() -> str:
         return "unknown"
 
 
+#: The commit when this module was imported: a long-lived worker runs the code it imported, even
+#: if HEAD moves on later, so this, not HEAD at each run's start, is the code a run used.
+IMPORTED_AT_COMMIT = git_commit()
+
+
 def run_metadata() -> dict[str, str]:
     """Package versions, platform and git commit, stored with every run."""
     import gymnasium
@@ -114,7 +119,7 @@ def run_metadata() -> dict[str, str]:
         "torch": str(th.__version__),
         "python": sys.version.split()[0],
         "platform": platform.platform(),
-        "git_commit": git_commit(),
+        "git_commit": IMPORTED_AT_COMMIT,
     }
 
 
