@@ -1,0 +1,12 @@
+condition: SpreadDecoy-v0
+model: gnn
+env_id: SpreadDecoy-v0
+policy: gnn
+seed: 0
+steps: 99600
+n_envs: null
+env_kwargs: {}
+policy_kwargs: {}
+git_dirty: false
+torch_threads: 1
+host: vm

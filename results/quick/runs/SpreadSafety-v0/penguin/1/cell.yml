@@ -1,0 +1,12 @@
+condition: SpreadSafety-v0
+model: penguin
+env_id: SpreadSafety-v0
+policy: penguin
+seed: 1
+steps: 99600
+n_envs: null
+env_kwargs: {}
+policy_kwargs: {}
+git_dirty: false
+torch_threads: 1
+host: vm

@@ -1,0 +1,12 @@
+condition: Tag-v0
+model: penguin
+env_id: Tag-v0
+policy: penguin
+seed: 0
+steps: 99600
+n_envs: null
+env_kwargs: {}
+policy_kwargs: {}
+git_dirty: false
+torch_threads: 1
+host: vm

@@ -1,0 +1,12 @@
+condition: TagDecoy-v0
+model: e2gn2
+env_id: TagDecoy-v0
+policy: e2gn2
+seed: 1
+steps: 99600
+n_envs: null
+env_kwargs: {}
+policy_kwargs: {}
+git_dirty: false
+torch_threads: 1
+host: vm

@@ -1,0 +1,31 @@
+env_id: TagDecoy-v0
+policy: egnn
+policy_class: sb3_penguin.policies.EGNNPolicy
+seed: 1
+n_timesteps: 99600
+n_envs: 8
+env_kwargs: {}
+backend: batched
+algo: ppo
+hyperparams:
+  n_steps: 83
+  batch_size: 996
+  n_epochs: 10
+  learning_rate: 0.0003
+  gamma: 0.99
+  gae_lambda: 0.95
+  clip_range: 0.2
+  policy_kwargs: '{''n_layers'': 2, ''hidden_dim'': 32}'
+torch_threads: 1
+versions:
+  sb3_penguin: 0.1.0
+  stable_baselines3: 2.9.2
+  gymnasium: 1.4.0
+  torch: 2.13.0+cpu
+  python: 3.11.7
+  platform: Linux-6.18.44-fc-v1607-x86_64-with-glibc2.36
+  git_commit: 0f9b07f1d507df1a73f7665efba81c93bb639377
+started: '2026-12-13 12:04:34'
+finished: '2026-12-13 12:06:21'
+num_timesteps: 99600
+interrupted: false

@@ -1,0 +1,13 @@
+condition: TagSafety-v0
+model: penguin_hand
+env_id: TagSafety-v0
+policy: penguin
+seed: 1
+steps: 99600
+n_envs: null
+env_kwargs: {}
+policy_kwargs:
+  symmetry_score: sb3_penguin.networks.safety_region_score
+git_dirty: false
+torch_threads: 1
+host: vm
