@@ -5,14 +5,12 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-from gymnasium import spaces
-from pettingzoo import ParallelEnv
 
-from penguin_envs.graph import split_by_agent
 from penguin_envs.highway import env_class
+from penguin_envs.parallel import TeamParallelEnv
 
 
-class HighwayGraphParallelEnv(ParallelEnv):
+class HighwayGraphParallelEnv(TeamParallelEnv):
     """A PettingZoo ParallelEnv whose agents ``agent_0 ..`` are the controlled vehicles.
 
     Each observation is one vehicle's graph (:mod:`penguin_envs.highway.observation`); each
@@ -26,19 +24,12 @@ class HighwayGraphParallelEnv(ParallelEnv):
     :param kwargs: keyword arguments of the env.
     """
 
-    metadata: dict[str, Any] = {"render_modes": ["human", "rgb_array"], "is_parallelizable": True}
-
     def __init__(self, env_id: str, render_mode: str | None = None, **kwargs: Any) -> None:
         self.team = env_class(env_id)(render_mode=render_mode, **kwargs)
         self.metadata = {**self.metadata, "name": env_id, "render_fps": self.team.metadata.get("render_fps")}
         self.render_mode = render_mode
-        self.possible_agents = [f"agent_{i}" for i in range(self.team.n_agents)]
-        self.agents: list[str] = []
-        # the same space objects every call (PettingZoo's seeding contract)
-        self.observation_spaces = {agent: self.team.agent_observation_space for agent in self.possible_agents}
-        self.action_spaces: dict[str, spaces.Space] = {
-            agent: self.team.agent_action_space for agent in self.possible_agents
-        }
+        agents = [f"agent_{i}" for i in range(self.team.n_agents)]
+        self._set_agents(agents, self.team.agent_observation_space, self.team.agent_action_space)
 
     @property
     def max_cycles(self) -> int:
@@ -48,14 +39,6 @@ class HighwayGraphParallelEnv(ParallelEnv):
     @max_cycles.setter
     def max_cycles(self, value: int) -> None:
         self.team.config["duration"] = int(value) / self.team.config["policy_frequency"]
-
-    def observation_space(self, agent: str) -> spaces.Space:
-        """The graph observation space of ``agent``."""
-        return self.observation_spaces[agent]
-
-    def action_space(self, agent: str) -> spaces.Space:
-        """The action space of ``agent``."""
-        return self.action_spaces[agent]
 
     def reset(
         self, seed: int | None = None, options: dict[str, Any] | None = None
@@ -71,19 +54,10 @@ class HighwayGraphParallelEnv(ParallelEnv):
         :raises ValueError: for a missing or unknown agent, or a bad action.
         :raises RuntimeError: on a finished episode.
         """
-        if not self.agents:
-            raise RuntimeError("step() called on a finished episode; call reset() first")
-        if set(actions) != set(self.agents):
-            raise ValueError(
-                f"actions must have one entry per agent {self.agents}, got keys {sorted(actions)}"
-            )
+        self._check_actions(actions)
         stacked = np.stack([np.asarray(actions[agent]) for agent in self.agents])
         obs, _, terminated, truncated, info = self.team.step(stacked)
-        agents = self.agents
-        if terminated or truncated:
-            self.agents = []
-        if self.render_mode == "human":
-            self.render()
+        agents = self._end_step(terminated, truncated)
         return (
             self._split(obs, agents),
             {agent: info["agents_rewards"][i] for i, agent in enumerate(agents)},
@@ -105,8 +79,3 @@ class HighwayGraphParallelEnv(ParallelEnv):
     def close(self) -> None:
         """Close highway-env's viewer."""
         self.team.close()
-
-    def _split(
-        self, obs: dict[str, np.ndarray], agents: list[str] | None = None
-    ) -> dict[str, dict[str, np.ndarray]]:
-        return split_by_agent(obs, self.possible_agents if agents is None else agents)

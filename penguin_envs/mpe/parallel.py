@@ -6,13 +6,12 @@ from typing import Any
 
 import numpy as np
 from gymnasium import spaces
-from pettingzoo import ParallelEnv
 
-from penguin_envs.graph import split_by_agent
 from penguin_envs.mpe.core import MPECore
+from penguin_envs.parallel import TeamParallelEnv
 
 
-class MPEGraphParallelEnv(ParallelEnv):
+class MPEGraphParallelEnv(TeamParallelEnv):
     """A PettingZoo ParallelEnv whose agents are the learning agents of an MPE variant.
 
     Each observation is one agent's graph (see :mod:`penguin_envs.graph`); each action is a 2-D
@@ -35,11 +34,7 @@ class MPEGraphParallelEnv(ParallelEnv):
         self.core = MPECore(env_id, render_mode=render_mode, **kwargs)
         self.metadata = {**self.metadata, "name": env_id}
         self.render_mode = render_mode
-        self.possible_agents = list(self.core.agents)
-        self.agents: list[str] = []
-        # the same space objects every call (PettingZoo's seeding contract)
-        self.observation_spaces = {agent: self.core.observation_space for agent in self.possible_agents}
-        self.action_spaces = {agent: self.core.action_space for agent in self.possible_agents}
+        self._set_agents(list(self.core.agents), self.core.observation_space, self.core.action_space)
         n_state = 4 * len(self.core.world.entities)
         self.state_space = spaces.Box(-np.inf, np.inf, (n_state,), np.float32)
 
@@ -51,14 +46,6 @@ class MPEGraphParallelEnv(ParallelEnv):
     @max_cycles.setter
     def max_cycles(self, value: int) -> None:
         self.core.max_cycles = int(value)
-
-    def observation_space(self, agent: str) -> spaces.Space:
-        """The graph observation space of ``agent``."""
-        return self.observation_spaces[agent]
-
-    def action_space(self, agent: str) -> spaces.Space:
-        """The force action space of ``agent``."""
-        return self.action_spaces[agent]
 
     def reset(
         self, seed: int | None = None, options: dict[str, Any] | None = None
@@ -73,12 +60,7 @@ class MPEGraphParallelEnv(ParallelEnv):
 
         :raises ValueError: for a missing or unknown agent, a wrong shape or a non-finite action.
         """
-        if not self.agents:
-            raise RuntimeError("step() called on a finished episode; call reset() first")
-        if set(actions) != set(self.agents):
-            raise ValueError(
-                f"actions must have one entry per agent {self.agents}, got keys {sorted(actions)}"
-            )
+        self._check_actions(actions)
         forces = []
         for agent in self.agents:
             force = np.asarray(actions[agent], dtype=np.float64)
@@ -88,11 +70,7 @@ class MPEGraphParallelEnv(ParallelEnv):
                 )
             forces.append(force)
         obs, rewards, terminated, truncated = self.core.step(np.stack(forces))
-        agents = self.agents
-        if terminated or truncated:
-            self.agents = []
-        if self.render_mode == "human":
-            self.render()
+        agents = self._end_step(terminated, truncated)
         return (
             self._split(obs, agents),
             {agent: float(r) for agent, r in zip(agents, rewards)},
@@ -112,11 +90,6 @@ class MPEGraphParallelEnv(ParallelEnv):
     def close(self) -> None:
         """Release the renderer."""
         self.core.close()
-
-    def _split(
-        self, obs: dict[str, np.ndarray], agents: list[str] | None = None
-    ) -> dict[str, dict[str, np.ndarray]]:
-        return split_by_agent(obs, self.possible_agents if agents is None else agents)
 
 
 def parallel_env(env_id: str, render_mode: str | None = None, **kwargs: Any) -> MPEGraphParallelEnv:
