@@ -169,6 +169,21 @@ class _Builder:
             return
         self._add(result, group, label, a, b, a - b, min_effect)
 
+    def final_return_order(
+        self,
+        result: ClaimResult,
+        conditions: tuple[str, ...],
+        winners: tuple[str, ...],
+        losers: tuple[str, ...],
+        relation: str = ">",
+    ) -> None:
+        """One comparison of final return per condition and (winner, loser) pair: winner `relation` loser."""
+        for cond in conditions:
+            for winner in winners:
+                for loser in losers:
+                    label = f"{cond}: {model_name(winner)} {relation} {model_name(loser)}"
+                    self.independent(result, cond, label, "final_return", (cond, winner), (cond, loser))
+
     def paired(
         self,
         result: ClaimResult,
@@ -252,11 +267,7 @@ def _c1(b: _Builder) -> ClaimResult:
         "On the symmetric 'None' conditions EGNN and E2GN2 perform strongly (above the GNN).",
         "final return, E2GN2 > GNN and EGNN > GNN on Spread-v0 and Tag-v0",
     )
-    for cond in NONE_IDS:
-        for model in ("e2gn2", "egnn"):
-            b.independent(
-                r, cond, f"{cond}: {model_name(model)} > GNN", "final_return", (cond, model), (cond, "gnn")
-            )
+    b.final_return_order(r, NONE_IDS, ("e2gn2", "egnn"), ("gnn",))
     return _strict(r)
 
 
@@ -283,16 +294,7 @@ def _c3(b: _Builder) -> ClaimResult:
         "PEnGUiN is best or tied in every condition.",
         "final return, PEnGUiN vs E2GN2, EGNN and GNN on the 8 MPE conditions (best-or-tied rule)",
     )
-    for cond in MPE_CONDITIONS:
-        for model in BASELINES:
-            b.independent(
-                r,
-                cond,
-                f"{cond}: PEnGUiN >= {model_name(model)}",
-                "final_return",
-                (cond, "penguin"),
-                (cond, model),
-            )
+    b.final_return_order(r, MPE_CONDITIONS, ("penguin",), BASELINES, ">=")
     return _best_or_tied(r)
 
 
@@ -302,8 +304,7 @@ def _c4(b: _Builder) -> ClaimResult:
         "The GNN stays below PEnGUiN (in symmetric and asymmetric conditions alike).",
         "final return, PEnGUiN > GNN on the 8 MPE conditions",
     )
-    for cond in MPE_CONDITIONS:
-        b.independent(r, cond, f"{cond}: PEnGUiN > GNN", "final_return", (cond, "penguin"), (cond, "gnn"))
+    b.final_return_order(r, MPE_CONDITIONS, ("penguin",), ("gnn",))
     return _strict(r)
 
 
@@ -313,16 +314,7 @@ def _c5(b: _Builder) -> ClaimResult:
         "PEnGUiN is superior on the Decoy conditions.",
         "final return, PEnGUiN > E2GN2, EGNN and GNN on SpreadDecoy-v0 and TagDecoy-v0",
     )
-    for cond in ("SpreadDecoy-v0", "TagDecoy-v0"):
-        for model in BASELINES:
-            b.independent(
-                r,
-                cond,
-                f"{cond}: PEnGUiN > {model_name(model)}",
-                "final_return",
-                (cond, "penguin"),
-                (cond, model),
-            )
+    b.final_return_order(r, ("SpreadDecoy-v0", "TagDecoy-v0"), ("penguin",), BASELINES)
     return _strict(r)
 
 
@@ -412,16 +404,7 @@ def _c10(b: _Builder) -> ClaimResult:
         "On highway-env (racetrack, roundabout) PEnGUiN outperforms EGNN, E2GN2 and GNN.",
         "final return, PEnGUiN > E2GN2, EGNN and GNN on Racetrack-v0 and Roundabout-v0",
     )
-    for cond in HIGHWAY_IDS:
-        for model in BASELINES:
-            b.independent(
-                r,
-                cond,
-                f"{cond}: PEnGUiN > {model_name(model)}",
-                "final_return",
-                (cond, "penguin"),
-                (cond, model),
-            )
+    b.final_return_order(r, HIGHWAY_IDS, ("penguin",), BASELINES)
     return _strict(r)
 
 
