@@ -58,20 +58,26 @@ class PairwiseLinear(nn.Module):
         self.edge_dim = edge_dim
         self.linear = nn.Linear(2 * node_dim + edge_dim, out_dim)
 
-    def forward(self, receivers: th.Tensor, senders: th.Tensor, edge: th.Tensor | None = None) -> th.Tensor:
-        """Apply to every (receiver i, sender j) pair.
+    def forward(
+        self, receivers: th.Tensor, senders: th.Tensor, edge: th.Tensor | None = None
+    ) -> tuple[th.Tensor, th.Tensor]:
+        """Apply to every (receiver i, sender j) pair, and to each receiver's self-pair.
 
-        :param receivers: ``(B, R, node_dim)`` inputs ``x_i`` of the receiving nodes.
+        :param receivers: ``(B, R, node_dim)`` inputs ``x_i`` of the receiving nodes, which are the
+            first ``R`` senders.
         :param senders: ``(B, N, node_dim)`` inputs ``x_j`` of the sending nodes.
         :param edge: ``(B, R, N, edge_dim)`` per-edge inputs ``e_ij``.
-        :return: ``(B, R, N, out_dim)``.
+        :return: ``(B, R, N, out_dim)`` for every pair, and ``(B, R, out_dim)`` for the self-pair
+            ``(i, i)`` with a zero edge input (what a sum over all ``j`` must take back out).
         """
         d = self.node_dim
         weight = self.linear.weight
-        receiver = th.nn.functional.linear(receivers, weight[:, :d], self.linear.bias).unsqueeze(2)
-        sender = th.nn.functional.linear(senders, weight[:, d : 2 * d]).unsqueeze(1)
+        receiver = th.nn.functional.linear(receivers, weight[:, :d], self.linear.bias)
+        sender = th.nn.functional.linear(senders, weight[:, d : 2 * d])
+        self_pair = receiver + sender[:, : receiver.shape[1]]
+        receiver, sender = receiver.unsqueeze(2), sender.unsqueeze(1)
         if not self.edge_dim:
-            return receiver + sender
+            return receiver + sender, self_pair
         if edge is None:
             raise ValueError(f"PairwiseLinear expects an edge tensor with {self.edge_dim} channels")
         if self.edge_dim == 1:
@@ -79,13 +85,7 @@ class PairwiseLinear(nn.Module):
         else:
             out = receiver + th.nn.functional.linear(edge, weight[:, 2 * d :])
         # In place: neither addcmul's nor add's backward needs this output.
-        return out.add_(sender)
-
-    def self_term(self, x: th.Tensor) -> th.Tensor:
-        """``Linear([x_i, x_i, 0])``: the self-edge ``(i, i)`` with a zero edge input, per node."""
-        d = self.node_dim
-        weight = self.linear.weight
-        return th.nn.functional.linear(x, weight[:, :d] + weight[:, d : 2 * d], self.linear.bias)
+        return out.add_(sender), self_pair
 
 
 class EdgeMLP(nn.Module):
@@ -102,16 +102,19 @@ class EdgeMLP(nn.Module):
         self.first = PairwiseLinear(node_dim, edge_dim, hidden_dim)
         self.second = nn.Linear(hidden_dim, out_dim)
 
-    def hidden(self, receivers: th.Tensor, senders: th.Tensor, edge: th.Tensor | None = None) -> th.Tensor:
-        """``SiLU(W_1 [x_i, x_j, e_ij] + b_1)``, shape ``(B, R, N, hidden)``."""
-        return th.nn.functional.silu(self.first(receivers, senders, edge))
+    def hidden(
+        self, receivers: th.Tensor, senders: th.Tensor, edge: th.Tensor | None = None
+    ) -> tuple[th.Tensor, th.Tensor]:
+        """``SiLU(W_1 [x_i, x_j, e_ij] + b_1)``, ``(B, R, N, hidden)``, and its self-pair value ``(B, R, hidden)``."""
+        pairs, self_pair = self.first(receivers, senders, edge)
+        return th.nn.functional.silu(pairs), th.nn.functional.silu(self_pair)
 
     def aggregate(
         self,
         hidden: th.Tensor,
         weights: th.Tensor | None,
         n_senders: th.Tensor,
-        self_input: th.Tensor | None = None,
+        self_hidden: th.Tensor | None = None,
     ) -> th.Tensor:
         """``sum_j w_ij phi(x_ij)`` per receiver, ``(B, R, out)``.
 
@@ -119,14 +122,14 @@ class EdgeMLP(nn.Module):
         :param weights: ``(B, R, N)`` edge weights (1 for a real edge ``j != i``, else 0), or None
             for a complete graph without padding whose receivers are all ``N`` nodes.
         :param n_senders: ``(B, R, 1)``, ``sum_j w_ij``.
-        :param self_input: with ``weights=None``, the per-node input ``x_i``: the self-edge's
-            hidden value is recomputed per node and subtracted from the sum over all ``j``
-            (an edge-sized mask or diagonal gather would cost as much as the whole sum).
+        :param self_hidden: with ``weights=None``, the self-pair's hidden value from :meth:`hidden`,
+            subtracted from the sum over all ``j`` (an edge-sized mask or diagonal gather would
+            cost as much as the whole sum).
         """
         if weights is None:
-            if self_input is None:
-                raise ValueError("aggregate(weights=None) needs self_input to exclude the self-edges")
-            summed = hidden.sum(2) - th.nn.functional.silu(self.first.self_term(self_input))
+            if self_hidden is None:
+                raise ValueError("aggregate(weights=None) needs self_hidden to exclude the self-edges")
+            summed = hidden.sum(2) - self_hidden
         else:
             summed = (hidden * weights.unsqueeze(-1)).sum(2)
         return th.nn.functional.linear(summed, self.second.weight) + n_senders * self.second.bias
@@ -241,7 +244,8 @@ class PartiallyEquivariantLayer(nn.Module):
         :param vectors: extra vector channels ``(B, N, V, 2)``.
         :param symmetry_score: alpha, ``(B, N, 1)`` or a Python float.
         :param edge_weights: ``(B, N, N)``, 1 where node j sends to node i (``j != i``, both real);
-            None for a complete graph without padding (the fast path).
+            None for a complete graph without padding (the fast path: sum over every ``j`` and
+            take the self-pair back out per node).
         :param n_senders: ``(B, N, 1)`` number of real neighbours of each node.
         :param n_receivers: update only the first ``R`` nodes (the policy needs only node 0 from
             its last layer); None updates all.
@@ -254,10 +258,7 @@ class PartiallyEquivariantLayer(nn.Module):
         if n_receivers is not None:
             h, u, vectors = h[:, :n_receivers], u[:, :n_receivers], vectors[:, :n_receivers]
             n_senders = n_senders[:, :n_receivers]
-            if edge_weights is None:
-                edge_weights = 1.0 - th.eye(n_receivers, h_all.shape[1], dtype=h.dtype, device=h.device)
-                edge_weights = edge_weights.expand(h.shape[0], -1, -1)
-            else:
+            if edge_weights is not None:
                 edge_weights = edge_weights[:, :n_receivers]
             if not isinstance(alpha, float):
                 alpha = alpha[:, :n_receivers]
@@ -265,12 +266,13 @@ class PartiallyEquivariantLayer(nn.Module):
         if use_eq:
             diff = u.unsqueeze(2) - u_all.unsqueeze(1)
             dist2 = (diff * diff).sum(-1, keepdim=True)
-            hidden_eq = self.phi_m.hidden(h, h_all, dist2)
-            message_eq = self.phi_m.aggregate(hidden_eq, edge_weights, n_senders, h)
+            hidden_eq, self_eq = self.phi_m.hidden(h, h_all, dist2)
+            message_eq = self.phi_m.aggregate(hidden_eq, edge_weights, n_senders, self_eq)
         if use_neq:
             z_all = th.cat([h_all, u_all, vectors_all.flatten(2)], dim=-1)
             z = z_all if n_receivers is None else z_all[:, :n_receivers]
-            message_neq = self.phi_n.aggregate(self.phi_n.hidden(z, z_all), edge_weights, n_senders, z)
+            hidden_neq, self_neq = self.phi_n.hidden(z, z_all)
+            message_neq = self.phi_n.aggregate(hidden_neq, edge_weights, n_senders, self_neq)
         if use_eq and use_neq:
             message = alpha * message_eq + (1.0 - alpha) * message_neq
         else:

@@ -10,6 +10,7 @@ spaces (Discrete, Box steering) read an invariant head on ``h^L_0``.
 
 from __future__ import annotations
 
+import inspect
 from typing import Any, Literal
 
 import numpy as np
@@ -28,6 +29,7 @@ from sb3_penguin.networks import (
     MODEL_CONFIGS,
     GraphNetwork,
     SymmetryScore,
+    check_graph_inputs,
 )
 
 ActionHead = Literal["auto", "equivariant", "invariant"]
@@ -86,6 +88,9 @@ class GraphActorCriticNetworks(nn.Module):
     ) -> None:
         super().__init__()
         self.equivariant_actions = equivariant_actions
+        self.n_features, self.n_vectors = n_features, n_vectors
+        # Both networks read the same observation, so it is validated once per call, here.
+        network_kwargs = {**network_kwargs, "check_inputs": False}
         self.policy_net = GraphNetwork(
             n_features, n_vectors, compute_final_coordinates=equivariant_actions, **network_kwargs
         )
@@ -96,18 +101,30 @@ class GraphActorCriticNetworks(nn.Module):
         self.latent_dim_pi = 2 if equivariant_actions else hidden_dim
         self.latent_dim_vf = hidden_dim
 
+    def _inputs(self, obs: dict[str, th.Tensor]) -> tuple[th.Tensor, th.Tensor, th.Tensor, th.Tensor]:
+        inputs = _graph_inputs(obs)
+        check_graph_inputs(*inputs, self.n_features, self.n_vectors)
+        return inputs
+
     def forward(self, obs: dict[str, th.Tensor]) -> tuple[th.Tensor, th.Tensor]:
         """``(latent_pi, latent_vf)``."""
-        return self.forward_actor(obs), self.forward_critic(obs)
+        inputs = self._inputs(obs)
+        return self._actor(inputs), self._critic(inputs)
 
     def forward_actor(self, obs: dict[str, th.Tensor]) -> th.Tensor:
         """Node 0's ``u^L`` (equivariant actions) or ``h^L`` (invariant actions), ``(B, latent_dim_pi)``."""
-        out = self.policy_net(*_graph_inputs(obs), agent_only=True)
-        return out.u[:, 0] if self.equivariant_actions else out.h[:, 0]
+        return self._actor(self._inputs(obs))
 
     def forward_critic(self, obs: dict[str, th.Tensor]) -> th.Tensor:
         """Node 0's ``h^L`` of the value network, ``(B, hidden_dim)``."""
-        return self.value_net(*_graph_inputs(obs), agent_only=True).h[:, 0]
+        return self._critic(self._inputs(obs))
+
+    def _actor(self, inputs: tuple[th.Tensor, ...]) -> th.Tensor:
+        out = self.policy_net(*inputs, agent_only=True)
+        return out.u[:, 0] if self.equivariant_actions else out.h[:, 0]
+
+    def _critic(self, inputs: tuple[th.Tensor, ...]) -> th.Tensor:
+        return self.value_net(*inputs, agent_only=True).h[:, 0]
 
 
 class GraphActorCriticPolicy(ActorCriticPolicy):
@@ -130,6 +147,8 @@ class GraphActorCriticPolicy(ActorCriticPolicy):
         overwrite EGNN's small coordinate-MLP initialisation.
     :param kwargs: the remaining :class:`ActorCriticPolicy` arguments (``log_std_init``,
         ``optimizer_class``...). ``net_arch`` and ``features_extractor_class`` do not apply.
+        Optimizers that take ``foreach`` (Adam, the default) get ``foreach=True`` unless
+        ``optimizer_kwargs`` says otherwise.
     """
 
     default_model = "penguin"
@@ -166,6 +185,11 @@ class GraphActorCriticPolicy(ActorCriticPolicy):
                     f"{type(self).__name__} does not support {unsupported}={kwargs[unsupported]!r}"
                 )
         kwargs.pop("net_arch", None)
+        optimizer_class = kwargs.get("optimizer_class", th.optim.Adam)
+        if "foreach" in inspect.signature(optimizer_class).parameters:
+            # The multi-tensor step is the same update in a few kernels instead of ~10 per
+            # parameter tensor; torch turns it on by default only on GPUs.
+            kwargs["optimizer_kwargs"] = {"foreach": True, **(kwargs.get("optimizer_kwargs") or {})}
         self.model = model or self.default_model
         self.network_kwargs = graph_network_kwargs(
             self.model, n_layers, hidden_dim, symmetry_score, coordinate_update
