@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import platform
 import sys
 import time
@@ -58,6 +59,76 @@ def layer_costs_ms(
     return {model: 1000.0 * sorted(t)[len(t) // 2] for model, t in times.items()}
 
 
+MATMUL_OPS = frozenset({"aten::mm", "aten::addmm", "aten::bmm", "aten::baddbmm", "aten::mv", "aten::addmv"})
+
+
+def profile_layer(model: str = "penguin", n_nodes: int = 6, batch: int = 1000, steps: int = 3) -> dict:
+    """Where a policy + value forward and backward spends its time, by kind of tensor and op.
+
+    Self CPU time from ``torch.profiler``, per step, split into edge-sized tensors (``B x N x N``
+    pairs and up) and node-sized ones, and into matmuls and the rest (elementwise ops and
+    reductions). The profiler's own overhead inflates the total over the unprofiled time.
+    """
+    from torch.profiler import ProfilerActivity, profile
+
+    th.manual_seed(0)
+    positions, vectors = th.randn(batch, n_nodes, 2), th.randn(batch, n_nodes, 1, 2)
+    features = th.nn.functional.one_hot(th.randint(0, 4, (batch, n_nodes)), 4).float()
+    policy = build_network(model, 4, 1)
+    value = build_network(model, 4, 1, compute_final_coordinates=False)
+
+    def step() -> None:
+        loss = policy(positions, vectors, features, agent_only=True).u[:, 0].square().sum()
+        (loss + value(positions, vectors, features, agent_only=True).h[:, 0].sum()).backward()
+
+    step()
+    with profile(activities=[ProfilerActivity.CPU], record_shapes=True) as prof:
+        for _ in range(steps):
+            step()
+    edge_size = batch * n_nodes * n_nodes
+    times: dict[str, float] = {}
+    ops = 0
+    for event in prof.key_averages(group_by_input_shape=True):
+        if not event.key.startswith("aten::"):
+            continue
+        ops += event.count
+        sizes = [math.prod(shape) for shape in event.input_shapes if shape]
+        # An (E, H) matmul operand counts as edge-sized; (B, N, H) node tensors do not.
+        size = "edge" if sizes and max(sizes) >= edge_size * 2 else "node"
+        kind = "matmul" if event.key in MATMUL_OPS else "elementwise"
+        key = f"{size}_{kind}"
+        times[key] = times.get(key, 0.0) + event.self_cpu_time_total / 1000.0 / steps
+    total = sum(times.values())
+    return {
+        "model": model,
+        "nodes": n_nodes,
+        "batch": batch,
+        "aten_ops_per_step": ops // steps,
+        "self_ms_per_step": {k: times[k] for k in sorted(times)},
+        "share": {k: times[k] / total for k in sorted(times)},
+    }
+
+
+PROFILE_ROWS = {
+    "edge_elementwise": "edge-sized elementwise ops and reductions",
+    "edge_matmul": "edge-sized matmuls",
+    "node_elementwise": "node-sized elementwise ops and reductions",
+    "node_matmul": "node-sized matmuls",
+}
+
+
+def print_profile(profile: dict) -> dict:
+    """Print :func:`profile_layer`'s split and return it."""
+    print(
+        f"Profile: {profile['model']} policy + value forward + backward, {profile['batch']} graphs of "
+        f"{profile['nodes']} nodes, {profile['aten_ops_per_step']} aten ops per step (self CPU ms)"
+    )
+    for key, label in PROFILE_ROWS.items():
+        ms = profile["self_ms_per_step"].get(key, 0.0)
+        print(f"  {label:<44} {ms:7.1f} ({100 * profile['share'].get(key, 0.0):4.1f}%)")
+    return profile
+
+
 def bench_layers(node_counts: tuple[int, ...] = (6, 9, 32), batch: int = 1000) -> dict:
     """Layer cost per model and node count, with the ratio to GNN."""
     results: dict = {}
@@ -82,8 +153,11 @@ PAPER_PPO = {
 }
 
 
-def ppo_throughput(policy: str, env, updates: int, seed: int | None = 0, **kwargs) -> float:
-    """Agent-steps/s of ``PPO(policy, env).learn`` over ``updates`` rollouts + updates (after one warm-up)."""
+def ppo_throughput(policy: str, env, updates: int, seed: int | None = 0, **kwargs) -> dict[str, float]:
+    """Agent-steps/s of ``PPO(policy, env).learn`` over ``updates`` rollouts + updates (after one warm-up).
+
+    :return: ``agent_steps_per_s`` and the seconds per update spent collecting rollouts and training.
+    """
     from stable_baselines3 import PPO
 
     import sb3_penguin  # noqa: F401 - registers the aliases
@@ -92,9 +166,30 @@ def ppo_throughput(policy: str, env, updates: int, seed: int | None = 0, **kwarg
     model = PPO(policy, env, seed=seed, verbose=0, **hyperparams)
     per_update = hyperparams["n_steps"] * env.num_envs
     model.learn(per_update)
+    spent = {"rollout": 0.0, "train": 0.0}
+
+    def timed(name: str, method):
+        def wrapper(*args, **method_kwargs):
+            start = time.perf_counter()
+            result = method(*args, **method_kwargs)
+            spent[name] += time.perf_counter() - start
+            return result
+
+        return wrapper
+
+    model.collect_rollouts = timed("rollout", model.collect_rollouts)
+    model.train = timed("train", model.train)
     start = time.perf_counter()
     model.learn(per_update * updates, reset_num_timesteps=False)
-    return per_update * updates / (time.perf_counter() - start)
+    return {
+        "agent_steps_per_s": per_update * updates / (time.perf_counter() - start),
+        "rollout_s_per_update": spent["rollout"] / updates,
+        "train_s_per_update": spent["train"] / updates,
+    }
+
+
+def _split(timing: dict[str, float]) -> str:
+    return f"[rollout {timing['rollout_s_per_update']:.3f} s + train {timing['train_s_per_update']:.3f} s per update]"
 
 
 def bench_ppo(updates: int = 2, n_envs: int = 8, **kwargs) -> dict:
@@ -111,20 +206,29 @@ def bench_ppo(updates: int = 2, n_envs: int = 8, **kwargs) -> dict:
         base_class="stable_baselines3",
     )
     # SuperSuit's ConcatVecEnv has no seed(), so PPO(..., seed=0) fails on it (reference.md 5).
-    baseline = ppo_throughput(
+    timing = ppo_throughput(
         "MlpPolicy", baseline_env, updates, seed=None, policy_kwargs={"net_arch": [32, 32]}, **kwargs
     )
-    results = {"mlp_supersuit_simple_spread": baseline}
+    baseline = timing["agent_steps_per_s"]
+    results: dict = {
+        "mlp_supersuit_simple_spread": baseline,
+        "seconds_per_update": {"MlpPolicy/supersuit": timing},
+    }
     print(f"End-to-end PPO (paper hyperparameters, {n_envs} copies x 3 agents), agent-steps/s")
-    print(f"  MlpPolicy [32, 32] on SuperSuit simple_spread:   {baseline:8.0f} (1.00x)")
+    print(f"  MlpPolicy [32, 32] on SuperSuit simple_spread:   {baseline:8.0f} (1.00x)", _split(timing))
     runs = [("PenguinPolicy", "batched"), ("PenguinPolicy", "mpe2"), ("E2GN2Policy", "batched")]
     runs += [("GNNPolicy", "batched"), ("MultiInputPolicy", "batched")]
     for policy, backend in runs:
         env = penguin_envs.make_vec_env("SpreadBias-v0", n_envs=n_envs, seed=0, backend=backend)
         extra = {"policy_kwargs": {"net_arch": [32, 32]}} if policy == "MultiInputPolicy" else {}
-        rate = ppo_throughput(policy, env, updates, **extra, **kwargs)
+        timing = ppo_throughput(policy, env, updates, **extra, **kwargs)
+        rate = timing["agent_steps_per_s"]
         results[f"{policy}/{backend}"] = rate
-        print(f"  {policy:<16} on SpreadBias-v0 ({backend:>7}): {rate:8.0f} ({rate / baseline:.2f}x)")
+        results["seconds_per_update"][f"{policy}/{backend}"] = timing
+        print(
+            f"  {policy:<16} on SpreadBias-v0 ({backend:>7}): {rate:8.0f} ({rate / baseline:.2f}x)",
+            _split(timing),
+        )
     results["ratio_penguin_to_mlp"] = results["PenguinPolicy/batched"] / baseline
     return results
 
@@ -224,18 +328,41 @@ def to_markdown(results: dict) -> str:
             f"| {row['agent_steps_per_s']:,.0f} | - |"
         )
     base = ppo["mlp_supersuit_simple_spread"]
+    seconds = ppo["seconds_per_update"]
+
+    def split(key: str) -> str:
+        return f"{seconds[key]['rollout_s_per_update']:.2f} | {seconds[key]['train_s_per_update']:.2f}"
+
     lines += [
         "",
-        "**End-to-end PPO**, the paper's hyperparameters (8 copies x 3 agents x 83 steps, minibatch 996, 10 epochs):",
+        "**End-to-end PPO**, the paper's hyperparameters (8 copies x 3 agents x 83 steps, minibatch 996, "
+        "10 epochs), with the seconds of one update spent collecting the rollout and training on it:",
         "",
-        "| policy | env | agent-steps/s | ratio |",
-        "|---|---|---|---|",
-        f"| SB3 `MlpPolicy` [32, 32] (baseline) | SuperSuit mpe2 simple_spread | {base:,.0f} | 1.00x |",
+        "| policy | env | agent-steps/s | ratio | rollout s | train s |",
+        "|---|---|---|---|---|---|",
+        f"| SB3 `MlpPolicy` [32, 32] (baseline) | SuperSuit mpe2 simple_spread | {base:,.0f} | 1.00x "
+        f"| {split('MlpPolicy/supersuit')} |",
     ]
     for key, rate in ppo.items():
-        if "/" in key:
+        if key in seconds:
             policy, backend = key.split("/")
-            lines.append(f"| `{policy}` | SpreadBias-v0 ({backend}) | {rate:,.0f} | {rate / base:.2f}x |")
+            lines.append(
+                f"| `{policy}` | SpreadBias-v0 ({backend}) | {rate:,.0f} | {rate / base:.2f}x | {split(key)} |"
+            )
+    profile = results["profile"]
+    lines += [
+        "",
+        f"**Profile** of one {profile['model']} minibatch (policy + value, forward + backward, "
+        f"{profile['batch']} graphs of {profile['nodes']} nodes; {profile['aten_ops_per_step']} aten ops), "
+        "self CPU time under `torch.profiler`:",
+        "",
+        "| where | ms | share |",
+        "|---|---|---|",
+    ]
+    for key, label in PROFILE_ROWS.items():
+        lines.append(
+            f"| {label} | {profile['self_ms_per_step'].get(key, 0.0):.1f} | {100 * profile['share'].get(key, 0.0):.0f}% |"
+        )
     return "\n".join(lines) + "\n"
 
 
@@ -266,6 +393,7 @@ def main(argv: list[str] | None = None) -> None:
         "ppo": bench_ppo(
             args.ppo_updates, **({"n_steps": 4, "batch_size": 48, "n_epochs": 1} if args.smoke else {})
         ),
+        "profile": print_profile(profile_layer(batch=args.batch, steps=1 if args.smoke else 3)),
     }
     args.output.parent.mkdir(parents=True, exist_ok=True)
     args.output.write_text(json.dumps(results, indent=2))

@@ -20,3 +20,6 @@ def test_bench_smoke_writes_every_section(tmp_path, capsys) -> None:
     printed = capsys.readouterr().out
     assert "End-to-end PPO" in printed and "(1.00x)" in printed
     assert "| 6 |" in (tmp_path / "results.md").read_text()
+    assert results["ppo"]["seconds_per_update"]["PenguinPolicy/batched"]["train_s_per_update"] > 0
+    assert abs(sum(results["profile"]["share"].values()) - 1.0) < 1e-9
+    assert "Profile" in printed
