@@ -18,7 +18,9 @@ neither built nor computed.
 Every MLP is the paper's 2-layer, width-32 ``Linear -> SiLU -> Linear``. Because the message
 MLPs ``phi_m`` and ``phi_n`` end in a Linear and aggregation is a sum, ``sum_j phi(x_ij)`` is
 computed exactly as ``W_2 sum_j SiLU(W_1 x_ij + b_1) + n_i b_2``: the second Linear runs per node,
-not per edge (see :class:`EdgeMLP`). Edge-sized elementwise work dominates on CPU.
+not per edge (see :class:`EdgeMLP`). Everything edge-sized (the first Linear's per-edge sum,
+its SiLU, the sum over senders and the gate ``phi_u(m_ij)``) runs in one fused kernel,
+:func:`sb3_penguin.edge_kernel.edge_messages`, since on CPU it is memory-bound in PyTorch.
 """
 
 from __future__ import annotations
@@ -27,6 +29,8 @@ from typing import Literal
 
 import torch as th
 from torch import nn
+
+from sb3_penguin.edge_kernel import GateWeights, edge_messages
 
 CoordinateUpdate = Literal["e2gn2", "egnn"]
 COORDINATE_UPDATES: tuple[str, ...] = ("e2gn2", "egnn")
@@ -41,58 +45,47 @@ def mlp(in_dim: int, hidden_dim: int, out_dim: int, final_activation: bool = Fal
 
 
 class PairwiseLinear(nn.Module):
-    """``Linear([x_i, x_j, e_ij])`` for every ordered pair, computed from per-node terms.
+    """``Linear([x_i, x_j, e_ij])`` for every ordered pair, as per-node terms ``r_i + s_j + e_ij w_e``.
 
     The weight is stored as one ``nn.Linear(2 * node_dim + edge_dim, out_dim)``, so this is
     exactly the first layer of an edge MLP on the concatenated pair, but it costs two node-sized
-    matmuls and a broadcast add instead of an edge-sized matmul.
+    matmuls instead of an edge-sized one; :func:`~sb3_penguin.edge_kernel.edge_messages` adds the
+    terms per edge.
 
     :param node_dim: size of the per-node input ``x``.
-    :param edge_dim: size of the per-edge input ``e`` (0 for none).
+    :param edge_dim: size of the per-edge input ``e`` (0 for none, 1 for ``|u_i - u_j|^2``).
     :param out_dim: output size.
     """
 
     def __init__(self, node_dim: int, edge_dim: int, out_dim: int) -> None:
         super().__init__()
+        if edge_dim not in (0, 1):
+            raise ValueError(f"PairwiseLinear supports edge_dim 0 or 1, got {edge_dim}")
         self.node_dim = node_dim
         self.edge_dim = edge_dim
         self.linear = nn.Linear(2 * node_dim + edge_dim, out_dim)
 
-    def forward(
-        self, receivers: th.Tensor, senders: th.Tensor, edge: th.Tensor | None = None
-    ) -> tuple[th.Tensor, th.Tensor]:
-        """Apply to every (receiver i, sender j) pair, and to each receiver's self-pair.
-
-        :param receivers: ``(B, R, node_dim)`` inputs ``x_i`` of the receiving nodes, which are the
-            first ``R`` senders.
-        :param senders: ``(B, N, node_dim)`` inputs ``x_j`` of the sending nodes.
-        :param edge: ``(B, R, N, edge_dim)`` per-edge inputs ``e_ij``.
-        :return: ``(B, R, N, out_dim)`` for every pair, and ``(B, R, out_dim)`` for the self-pair
-            ``(i, i)`` with a zero edge input (what a sum over all ``j`` must take back out).
-        """
+    def node_terms(self, receivers: th.Tensor, senders: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
+        """``(r, s)``: ``r_i = W_a x_i + b`` for ``(B, R, node_dim)`` receivers, ``s_j = W_b x_j`` for senders."""
         d = self.node_dim
         weight = self.linear.weight
         receiver = th.nn.functional.linear(receivers, weight[:, :d], self.linear.bias)
-        sender = th.nn.functional.linear(senders, weight[:, d : 2 * d])
-        self_pair = receiver + sender[:, : receiver.shape[1]]
-        receiver, sender = receiver.unsqueeze(2), sender.unsqueeze(1)
-        if not self.edge_dim:
-            return receiver + sender, self_pair
-        if edge is None:
-            raise ValueError(f"PairwiseLinear expects an edge tensor with {self.edge_dim} channels")
-        if self.edge_dim == 1:
-            out = th.addcmul(receiver, edge, weight[:, 2 * d])
-        else:
-            out = receiver + th.nn.functional.linear(edge, weight[:, 2 * d :])
-        # In place: neither addcmul's nor add's backward needs this output.
-        return out.add_(sender), self_pair
+        return receiver, th.nn.functional.linear(senders, weight[:, d : 2 * d])
+
+    @property
+    def edge_weight(self) -> th.Tensor | None:
+        """``w_e``, the weight column of the edge input (None without one)."""
+        return self.linear.weight[:, 2 * self.node_dim] if self.edge_dim else None
 
 
 class EdgeMLP(nn.Module):
     """A 2-layer MLP ``phi(x_i, x_j, e_ij) = W_2 SiLU(W_1 [x_i, x_j, e_ij] + b_1) + b_2`` on every edge.
 
+    Because aggregation is a sum and ``W_2`` is linear, ``sum_j phi(x_ij)`` is computed exactly as
+    ``W_2 sum_j SiLU(W_1 x_ij + b_1) + n_i b_2``: the second Linear runs per node.
+
     :param node_dim: per-node input size.
-    :param edge_dim: per-edge input size (0 for none).
+    :param edge_dim: per-edge input size (0 or 1).
     :param hidden_dim: width of the hidden layer.
     :param out_dim: output (message) size.
     """
@@ -102,43 +95,17 @@ class EdgeMLP(nn.Module):
         self.first = PairwiseLinear(node_dim, edge_dim, hidden_dim)
         self.second = nn.Linear(hidden_dim, out_dim)
 
-    def hidden(
-        self, receivers: th.Tensor, senders: th.Tensor, edge: th.Tensor | None = None
-    ) -> tuple[th.Tensor, th.Tensor]:
-        """``SiLU(W_1 [x_i, x_j, e_ij] + b_1)``, ``(B, R, N, hidden)``, and its self-pair value ``(B, R, hidden)``."""
-        pairs, self_pair = self.first(receivers, senders, edge)
-        return th.nn.functional.silu(pairs), th.nn.functional.silu(self_pair)
+    def aggregate(self, summed_hidden: th.Tensor, n_senders: th.Tensor) -> th.Tensor:
+        """``sum_j w_ij phi(x_ij)`` from ``sum_j w_ij SiLU(W_1 x_ij + b_1)`` ``(B, R, hidden)``."""
+        return th.nn.functional.linear(summed_hidden, self.second.weight) + n_senders * self.second.bias
 
-    def aggregate(
-        self,
-        hidden: th.Tensor,
-        weights: th.Tensor | None,
-        n_senders: th.Tensor,
-        self_hidden: th.Tensor | None = None,
-    ) -> th.Tensor:
-        """``sum_j w_ij phi(x_ij)`` per receiver, ``(B, R, out)``.
-
-        :param hidden: the output of :meth:`hidden`.
-        :param weights: ``(B, R, N)`` edge weights (1 for a real edge ``j != i``, else 0), or None
-            for a complete graph without padding whose receivers are all ``N`` nodes.
-        :param n_senders: ``(B, R, 1)``, ``sum_j w_ij``.
-        :param self_hidden: with ``weights=None``, the self-pair's hidden value from :meth:`hidden`,
-            subtracted from the sum over all ``j`` (an edge-sized mask or diagonal gather would
-            cost as much as the whole sum).
-        """
-        if weights is None:
-            if self_hidden is None:
-                raise ValueError("aggregate(weights=None) needs self_hidden to exclude the self-edges")
-            summed = hidden.sum(2) - self_hidden
-        else:
-            summed = (hidden * weights.unsqueeze(-1)).sum(2)
-        return th.nn.functional.linear(summed, self.second.weight) + n_senders * self.second.bias
-
-    def per_edge_then(self, hidden: th.Tensor, linear: nn.Linear) -> th.Tensor:
-        """``linear(phi(x_ij))`` on every edge, with the two Linears folded into one matmul."""
-        weight = linear.weight @ self.second.weight
-        bias = linear.weight @ self.second.bias + linear.bias
-        return th.nn.functional.linear(hidden, weight, bias)
+    def gate_weights(self, linear: nn.Linear, out: nn.Linear) -> GateWeights:
+        """The per-edge gate ``out(SiLU(linear(phi(x_ij))))`` with ``linear`` and ``W_2`` folded into one."""
+        return GateWeights(
+            linear.weight @ self.second.weight,
+            linear.weight @ self.second.bias + linear.bias,
+            out.weight[0],
+        )
 
 
 class EquivarianceEstimator(nn.Module):
@@ -244,8 +211,7 @@ class PartiallyEquivariantLayer(nn.Module):
         :param vectors: extra vector channels ``(B, N, V, 2)``.
         :param symmetry_score: alpha, ``(B, N, 1)`` or a Python float.
         :param edge_weights: ``(B, N, N)``, 1 where node j sends to node i (``j != i``, both real);
-            None for a complete graph without padding (the fast path: sum over every ``j`` and
-            take the self-pair back out per node).
+            None for a complete graph without padding (the fast path).
         :param n_senders: ``(B, N, 1)`` number of real neighbours of each node.
         :param n_receivers: update only the first ``R`` nodes (the policy needs only node 0 from
             its last layer); None updates all.
@@ -265,14 +231,23 @@ class PartiallyEquivariantLayer(nn.Module):
 
         if use_eq:
             diff = u.unsqueeze(2) - u_all.unsqueeze(1)
-            dist2 = (diff * diff).sum(-1, keepdim=True)
-            hidden_eq, self_eq = self.phi_m.hidden(h, h_all, dist2)
-            message_eq = self.phi_m.aggregate(hidden_eq, edge_weights, n_senders, self_eq)
+            dist2 = (diff * diff).sum(-1)
+            gate_weights = (
+                self.phi_m.gate_weights(self.phi_u_in, self.phi_u_out) if self.compute_coordinates else None
+            )
+            summed_eq, gate = edge_messages(
+                *self.phi_m.first.node_terms(h, h_all),
+                dist2,
+                self.phi_m.first.edge_weight,
+                edge_weights,
+                gate_weights,
+            )
+            message_eq = self.phi_m.aggregate(summed_eq, n_senders)
         if use_neq:
             z_all = th.cat([h_all, u_all, vectors_all.flatten(2)], dim=-1)
             z = z_all if n_receivers is None else z_all[:, :n_receivers]
-            hidden_neq, self_neq = self.phi_n.hidden(z, z_all)
-            message_neq = self.phi_n.aggregate(hidden_neq, edge_weights, n_senders, self_neq)
+            summed_neq, _ = edge_messages(*self.phi_n.first.node_terms(z, z_all), mask=edge_weights)
+            message_neq = self.phi_n.aggregate(summed_neq, n_senders)
         if use_eq and use_neq:
             message = alpha * message_eq + (1.0 - alpha) * message_neq
         else:
@@ -284,11 +259,8 @@ class PartiallyEquivariantLayer(nn.Module):
             return h_new, None
 
         if use_eq:
-            # phi_u(m_ij) per edge; self-edges need no mask since u_i - u_i = 0.
-            gate = self.phi_u_out(th.nn.functional.silu(self.phi_m.per_edge_then(hidden_eq, self.phi_u_in)))
-            if edge_weights is not None:
-                gate = gate * edge_weights.unsqueeze(-1)
-            pair = (diff * gate).sum(2)
+            # gate = w_ij phi_u(m_ij), computed per edge inside edge_messages.
+            pair = (diff * gate.unsqueeze(-1)).sum(2)
             if self.coordinate_update == "egnn":
                 u_eq = u + pair / n_senders.clamp(min=1.0)
             else:

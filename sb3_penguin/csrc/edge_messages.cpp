@@ -1,0 +1,460 @@
+// Fused edge block of PartiallyEquivariantLayer, forward and backward, for float and double.
+//
+// For every edge (b, i, j) with weight m_ij != 0:
+//   pre_ij  = r_bi + s_bj + e_bij * w_e                  (H channels)
+//   a_ij    = silu(pre_ij)
+//   y_bi   += m_ij * a_ij                                (the summed message hidden state)
+//   gate_ij = m_ij * w_o . silu(W_g a_ij + b_g)          (optional: phi_u on the message, G wide)
+// No edge-sized tensor is written: the backward recomputes each edge from the node inputs.
+// Work is split over the batch, so per-sender gradients need no atomics. H = G = 32 (the paper's
+// width) is compiled with constant sizes so that a row lives in registers; other sizes use the
+// generic version.
+#include <algorithm>
+#include <cmath>
+#include <cstdint>
+#include <cstring>
+#include <thread>
+#include <vector>
+
+namespace {
+
+constexpr int64_t kMaxWidth = 512;  // the Python side falls back to PyTorch above this
+constexpr int64_t kStash = 64;      // edges whose gate gradients are batched into one W_g update
+
+template <typename T>
+struct Args {
+  const T *r, *s, *e, *we, *m, *wg, *wgt, *bg, *wo;
+  int64_t B, R, N, H, G;
+  T edge_weight(int64_t b, int64_t i, int64_t j) const {
+    if (m == nullptr) return i == j ? T(0) : T(1);  // complete graph without self-edges
+    return m[(b * R + i) * N + j];
+  }
+};
+
+template <typename T>
+struct Grads {
+  T *gr, *gs, *ge;           // per node / per edge: disjoint between batch rows
+  T *gwe, *gwg, *gbg, *gwo;  // thread-local, summed over threads at the end
+};
+
+// Clamped so that exp(-x) never overflows (the vector path assumes finite values). The clamp changes
+// sigmoid by less than exp(-80) (float) or exp(-700) (double).
+template <typename T>
+inline T sigmoid(T x) {
+  constexpr T limit = sizeof(T) == 4 ? T(80) : T(700);
+  x = std::min(std::max(x, -limit), limit);
+  return T(1) / (T(1) + std::exp(-x));
+}
+
+// t = W_g a + b_g, with W_g stored transposed so the inner loop runs over contiguous G.
+template <typename T, int64_t GC>
+inline void gate_preactivation(const Args<T>& A, int64_t H, const T* __restrict__ a, T* __restrict__ t) {
+  const int64_t G = GC ? GC : A.G;
+  for (int64_t g = 0; g < G; ++g) t[g] = A.bg[g];
+  for (int64_t h = 0; h < H; ++h) {
+    const T ah = a[h];
+    const T* __restrict__ row = A.wgt + h * G;
+    for (int64_t g = 0; g < G; ++g) t[g] += row[g] * ah;
+  }
+}
+
+template <typename T, int64_t HC, int64_t GC>
+void forward_range(const Args<T>& A, T* __restrict__ y, T* __restrict__ gate, int64_t b0, int64_t b1) {
+  const int64_t H = HC ? HC : A.H, G = GC ? GC : A.G;
+  T a[HC ? HC : kMaxWidth], t[GC ? GC : kMaxWidth];
+  for (int64_t b = b0; b < b1; ++b) {
+    for (int64_t i = 0; i < A.R; ++i) {
+      const int64_t bi = b * A.R + i;
+      const T* __restrict__ ri = A.r + bi * H;
+      T* __restrict__ yi = y + bi * H;
+      for (int64_t h = 0; h < H; ++h) yi[h] = T(0);
+      for (int64_t j = 0; j < A.N; ++j) {
+        const T mij = A.edge_weight(b, i, j);
+        if (gate) gate[bi * A.N + j] = T(0);
+        if (mij == T(0)) continue;
+        const T* __restrict__ sj = A.s + (b * A.N + j) * H;
+        const T eij = A.e ? A.e[bi * A.N + j] : T(0);
+        for (int64_t h = 0; h < H; ++h) {
+          const T p = ri[h] + sj[h] + eij * A.we[h];
+          a[h] = p * sigmoid(p);
+          yi[h] += mij * a[h];
+        }
+        if (gate) {
+          gate_preactivation<T, GC>(A, H, a, t);
+          T acc = T(0);
+          for (int64_t g = 0; g < G; ++g) acc += A.wo[g] * t[g] * sigmoid(t[g]);
+          gate[bi * A.N + j] = mij * acc;
+        }
+      }
+    }
+  }
+}
+
+// grad W_g += sum_k gt_k a_k^T over the stashed edges (a rank-k update instead of k rank-1s).
+template <typename T, int64_t HC, int64_t GC>
+inline void flush_stash(int64_t H, int64_t G, int64_t count, const T* __restrict__ gts,
+                        const T* __restrict__ as, T* __restrict__ gwg) {
+  for (int64_t g = 0; g < G; ++g) {
+    T row[HC ? HC : kMaxWidth];
+    for (int64_t h = 0; h < H; ++h) row[h] = gwg[g * H + h];
+    for (int64_t k = 0; k < count; ++k) {
+      const T gk = gts[k * G + g];
+      const T* __restrict__ ak = as + k * H;
+      for (int64_t h = 0; h < H; ++h) row[h] += gk * ak[h];
+    }
+    for (int64_t h = 0; h < H; ++h) gwg[g * H + h] = row[h];
+  }
+}
+
+template <typename T, int64_t HC, int64_t GC>
+void backward_range(const Args<T>& A, const T* __restrict__ gy, const T* __restrict__ ggate, Grads<T> out,
+                    int64_t b0, int64_t b1) {
+  const int64_t H = HC ? HC : A.H, G = GC ? GC : A.G;
+  const bool gated = ggate != nullptr && A.wg != nullptr;
+  T a[HC ? HC : kMaxWidth], da[HC ? HC : kMaxWidth], ga[HC ? HC : kMaxWidth];
+  T t[GC ? GC : kMaxWidth], gt[GC ? GC : kMaxWidth];
+  std::vector<T> stash_gt(gated ? kStash * G : 0), stash_a(gated ? kStash * H : 0);
+  int64_t stashed = 0;
+  for (int64_t b = b0; b < b1; ++b) {
+    for (int64_t x = 0; x < A.N * H; ++x) out.gs[b * A.N * H + x] = T(0);
+    for (int64_t i = 0; i < A.R; ++i) {
+      const int64_t bi = b * A.R + i;
+      const T* __restrict__ ri = A.r + bi * H;
+      const T* __restrict__ gyi = gy + bi * H;
+      T* __restrict__ gri = out.gr + bi * H;
+      for (int64_t h = 0; h < H; ++h) gri[h] = T(0);
+      for (int64_t j = 0; j < A.N; ++j) {
+        const T mij = A.edge_weight(b, i, j);
+        if (out.ge) out.ge[bi * A.N + j] = T(0);
+        if (mij == T(0)) continue;
+        const T* __restrict__ sj = A.s + (b * A.N + j) * H;
+        T* __restrict__ gsj = out.gs + (b * A.N + j) * H;
+        const T eij = A.e ? A.e[bi * A.N + j] : T(0);
+        for (int64_t h = 0; h < H; ++h) {
+          const T p = ri[h] + sj[h] + eij * A.we[h];
+          const T sg = sigmoid(p);
+          a[h] = p * sg;
+          da[h] = sg * (T(1) + p * (T(1) - sg));
+          ga[h] = mij * gyi[h];
+        }
+        const T gg = gated ? mij * ggate[bi * A.N + j] : T(0);
+        if (gg != T(0)) {
+          gate_preactivation<T, GC>(A, H, a, t);
+          for (int64_t g = 0; g < G; ++g) {
+            const T st = sigmoid(t[g]);
+            out.gwo[g] += gg * t[g] * st;
+            gt[g] = gg * A.wo[g] * st * (T(1) + t[g] * (T(1) - st));
+            out.gbg[g] += gt[g];
+          }
+          for (int64_t g = 0; g < G; ++g) {
+            const T gtg = gt[g];
+            const T* __restrict__ row = A.wg + g * H;
+            for (int64_t h = 0; h < H; ++h) ga[h] += row[h] * gtg;
+          }
+          for (int64_t g = 0; g < G; ++g) stash_gt[stashed * G + g] = gt[g];
+          for (int64_t h = 0; h < H; ++h) stash_a[stashed * H + h] = a[h];
+          if (++stashed == kStash) {
+            flush_stash<T, HC, GC>(H, G, stashed, stash_gt.data(), stash_a.data(), out.gwg);
+            stashed = 0;
+          }
+        }
+        T ge = T(0);
+        for (int64_t h = 0; h < H; ++h) {
+          const T gp = ga[h] * da[h];
+          gri[h] += gp;
+          gsj[h] += gp;
+          out.gwe[h] += gp * eij;
+          ge += gp * A.we[h];
+        }
+        if (out.ge) out.ge[bi * A.N + j] = ge;
+      }
+    }
+  }
+  if (stashed) flush_stash<T, HC, GC>(H, G, stashed, stash_gt.data(), stash_a.data(), out.gwg);
+}
+
+
+// ---------------------------------------------------------------------------------------------
+// Fast path for H = G = 32 with explicit SIMD vectors (GCC/Clang vector extensions): each row of
+// 32 channels is kRow vectors of 64 bytes, exp is an inline polynomial, and the gate's matrix
+// products are done for a block of up to kBlock edges at a time, so each weight row loaded from
+// L1 feeds kBlock fused multiply-adds.
+// ---------------------------------------------------------------------------------------------
+constexpr int64_t kWidth = 32;
+constexpr int64_t kBlock = 6;
+
+template <typename T>
+struct Simd {
+  typedef T V __attribute__((vector_size(64)));
+  static constexpr int64_t kLanes = 64 / sizeof(T);
+  static constexpr int64_t kRow = kWidth / kLanes;
+  using Row = V[kRow];
+
+  static V load(const T* p) {
+    V v;
+    std::memcpy(&v, p, sizeof(V));
+    return v;
+  }
+  static void store(T* p, V v) { std::memcpy(p, &v, sizeof(V)); }
+  static V splat(T x) { return V{} + x; }
+  static T sum(V v) {
+    T total = T(0);
+    for (int64_t l = 0; l < kLanes; ++l) total += v[l];
+    return total;
+  }
+
+  // exp(x) by Cody-Waite range reduction x = n ln2 + r, |r| <= ln2 / 2, and a Taylor polynomial
+  // (degree 7 for float, 13 for double: below 1 ulp of truncation error), times 2^n built in the
+  // exponent bits. x is clamped to +-80 (float) or +-700 (double), which changes sigmoid by less
+  // than exp(-80).
+  static V exp(V x) {
+    constexpr bool single = sizeof(T) == 4;
+    const T limit = single ? T(80) : T(700);
+    x = x < -limit ? splat(-limit) : x;
+    x = x > limit ? splat(limit) : x;
+    const T magic = single ? T(12582912.0) : T(6755399441055744.0);  // 1.5 * 2^(mantissa bits)
+    const V n = (x * T(1.4426950408889634) + magic) - magic;           // round to nearest
+    const V r = (x - n * T(0.693145751953125)) - n * T(1.4286068203094172e-06);
+    constexpr int degree = single ? 7 : 13;
+    V p = splat(T(1));
+    for (int k = degree; k >= 1; --k) p = p * r * (T(1) / T(k)) + T(1);
+    if constexpr (single) {
+      typedef int32_t I __attribute__((vector_size(64)));
+      const I bits = (__builtin_convertvector(n, I) + 127) << 23;
+      V scale;
+      std::memcpy(&scale, &bits, sizeof(V));
+      return p * scale;
+    } else {
+      typedef int64_t I __attribute__((vector_size(64)));
+      const I bits = (__builtin_convertvector(n, I) + 1023) << 52;
+      V scale;
+      std::memcpy(&scale, &bits, sizeof(V));
+      return p * scale;
+    }
+  }
+  static V sigmoid(V x) { return T(1) / (T(1) + exp(-x)); }
+};
+
+template <typename T>
+struct FastEdges {
+  using S = Simd<T>;
+  using V = typename S::V;
+  static constexpr int64_t K = S::kRow;
+  const Args<T>& A;
+
+  // a = silu(p) (and da = silu'(p)) for p = r + s + e * we.
+  void pre(const V* r, const T* s, T e, V* a, V* da) const {
+    for (int64_t k = 0; k < K; ++k) {
+      const V p = r[k] + S::load(s + k * S::kLanes) + e * S::load(A.we + k * S::kLanes);
+      const V sg = S::sigmoid(p);
+      a[k] = p * sg;
+      if (da) da[k] = sg * (T(1) + p * (T(1) - sg));
+    }
+  }
+
+  // t_n = W_g a_n + b_g for the n edges of a block (W_g transposed: row h is column h of W_g).
+  void gate_preactivation(int64_t n, const V (*a)[K], V (*t)[K]) const {
+    for (int64_t x = 0; x < n; ++x)
+      for (int64_t k = 0; k < K; ++k) t[x][k] = S::load(A.bg + k * S::kLanes);
+    for (int64_t h = 0; h < kWidth; ++h) {
+      V w[K];
+      for (int64_t k = 0; k < K; ++k) w[k] = S::load(A.wgt + h * kWidth + k * S::kLanes);
+      for (int64_t x = 0; x < n; ++x) {
+        const T ah = a[x][h / S::kLanes][h % S::kLanes];
+        for (int64_t k = 0; k < K; ++k) t[x][k] += w[k] * ah;
+      }
+    }
+  }
+
+  void forward(T* __restrict__ y, T* __restrict__ gate, int64_t b0, int64_t b1) const {
+    V a[kBlock][K], t[kBlock][K];
+    int64_t cols[kBlock];
+    T weights[kBlock];
+    for (int64_t b = b0; b < b1; ++b) {
+      for (int64_t i = 0; i < A.R; ++i) {
+        const int64_t bi = b * A.R + i;
+        V r[K], acc[K];
+        for (int64_t k = 0; k < K; ++k) {
+          r[k] = S::load(A.r + bi * kWidth + k * S::kLanes);
+          acc[k] = V{};
+        }
+        if (gate)
+          for (int64_t j = 0; j < A.N; ++j) gate[bi * A.N + j] = T(0);
+        int64_t j = 0;
+        while (j < A.N) {
+          int64_t n = 0;
+          for (; j < A.N && n < kBlock; ++j) {
+            const T mij = A.edge_weight(b, i, j);
+            if (mij == T(0)) continue;
+            const T eij = A.e ? A.e[bi * A.N + j] : T(0);
+            pre(r, A.s + (b * A.N + j) * kWidth, eij, a[n], nullptr);
+            for (int64_t k = 0; k < K; ++k) acc[k] += mij * a[n][k];
+            cols[n] = j;
+            weights[n] = mij;
+            ++n;
+          }
+          if (!gate || n == 0) continue;
+          gate_preactivation(n, a, t);
+          for (int64_t x = 0; x < n; ++x) {
+            V value{};
+            for (int64_t k = 0; k < K; ++k)
+              value += S::load(A.wo + k * S::kLanes) * t[x][k] * S::sigmoid(t[x][k]);
+            gate[bi * A.N + cols[x]] = weights[x] * S::sum(value);
+          }
+        }
+        for (int64_t k = 0; k < K; ++k) S::store(y + bi * kWidth + k * S::kLanes, acc[k]);
+      }
+    }
+  }
+
+  void backward(const T* __restrict__ gy, const T* __restrict__ ggate, const Grads<T>& out, int64_t b0,
+                int64_t b1) const {
+    const bool gated = ggate != nullptr && A.wg != nullptr;
+    V a[kBlock][K], da[kBlock][K], ga[kBlock][K], t[kBlock][K], gt[kBlock][K];
+    int64_t cols[kBlock];
+    T edges[kBlock], gates[kBlock];
+    V gwe[K] = {}, gbg[K] = {}, gwo[K] = {};
+    for (int64_t b = b0; b < b1; ++b) {
+      for (int64_t x = 0; x < A.N * kWidth; ++x) out.gs[b * A.N * kWidth + x] = T(0);
+      for (int64_t i = 0; i < A.R; ++i) {
+        const int64_t bi = b * A.R + i;
+        V r[K], gy_i[K], gr[K];
+        for (int64_t k = 0; k < K; ++k) {
+          r[k] = S::load(A.r + bi * kWidth + k * S::kLanes);
+          gy_i[k] = S::load(gy + bi * kWidth + k * S::kLanes);
+          gr[k] = V{};
+        }
+        if (out.ge)
+          for (int64_t j = 0; j < A.N; ++j) out.ge[bi * A.N + j] = T(0);
+        int64_t j = 0;
+        while (j < A.N) {
+          int64_t n = 0, n_gated = 0;
+          for (; j < A.N && n < kBlock; ++j) {
+            const T mij = A.edge_weight(b, i, j);
+            if (mij == T(0)) continue;
+            edges[n] = A.e ? A.e[bi * A.N + j] : T(0);
+            pre(r, A.s + (b * A.N + j) * kWidth, edges[n], a[n], da[n]);
+            for (int64_t k = 0; k < K; ++k) ga[n][k] = mij * gy_i[k];
+            gates[n] = gated ? mij * ggate[bi * A.N + j] : T(0);
+            n_gated += gates[n] != T(0);
+            cols[n] = j;
+            ++n;
+          }
+          if (n_gated) {
+            gate_preactivation(n, a, t);
+            for (int64_t x = 0; x < n; ++x) {
+              for (int64_t k = 0; k < K; ++k) {
+                const V st = S::sigmoid(t[x][k]);
+                gwo[k] += gates[x] * t[x][k] * st;
+                gt[x][k] = gates[x] * S::load(A.wo + k * S::kLanes) * st * (T(1) + t[x][k] * (T(1) - st));
+                gbg[k] += gt[x][k];
+              }
+            }
+            // ga_x += W_g^T gt_x and grad W_g += sum_x gt_x a_x^T, one row g of W_g at a time.
+            for (int64_t g = 0; g < kWidth; ++g) {
+              V w[K], grow[K];
+              for (int64_t k = 0; k < K; ++k) {
+                w[k] = S::load(A.wg + g * kWidth + k * S::kLanes);
+                grow[k] = S::load(out.gwg + g * kWidth + k * S::kLanes);
+              }
+              for (int64_t x = 0; x < n; ++x) {
+                const T gtg = gt[x][g / S::kLanes][g % S::kLanes];
+                for (int64_t k = 0; k < K; ++k) {
+                  ga[x][k] += w[k] * gtg;
+                  grow[k] += gtg * a[x][k];
+                }
+              }
+              for (int64_t k = 0; k < K; ++k) S::store(out.gwg + g * kWidth + k * S::kLanes, grow[k]);
+            }
+          }
+          for (int64_t x = 0; x < n; ++x) {
+            T* gs = out.gs + (b * A.N + cols[x]) * kWidth;
+            V ge{};
+            for (int64_t k = 0; k < K; ++k) {
+              const V gp = ga[x][k] * da[x][k];
+              gr[k] += gp;
+              S::store(gs + k * S::kLanes, S::load(gs + k * S::kLanes) + gp);
+              gwe[k] += gp * edges[x];
+              ge += gp * S::load(A.we + k * S::kLanes);
+            }
+            if (out.ge) out.ge[bi * A.N + cols[x]] = S::sum(ge);
+          }
+        }
+        for (int64_t k = 0; k < K; ++k) S::store(out.gr + bi * kWidth + k * S::kLanes, gr[k]);
+      }
+    }
+    for (int64_t k = 0; k < K; ++k) {
+      S::store(out.gwe + k * S::kLanes, S::load(out.gwe + k * S::kLanes) + gwe[k]);
+      if (A.wg) {
+        S::store(out.gbg + k * S::kLanes, S::load(out.gbg + k * S::kLanes) + gbg[k]);
+        S::store(out.gwo + k * S::kLanes, S::load(out.gwo + k * S::kLanes) + gwo[k]);
+      }
+    }
+  }
+};
+
+template <typename F>
+void parallel(int64_t B, int64_t n, F fn) {
+  std::vector<std::thread> workers;
+  for (int64_t k = 1; k < n; ++k) workers.emplace_back(fn, k, B * k / n, B * (k + 1) / n);
+  fn(int64_t(0), int64_t(0), B / n);
+  for (auto& w : workers) w.join();
+}
+
+template <typename T>
+void forward(const Args<T>& A, T* y, T* gate, int n_threads) {
+  const int64_t n = std::max<int64_t>(1, std::min<int64_t>(n_threads, A.B));
+  parallel(A.B, n, [&](int64_t, int64_t b0, int64_t b1) {
+    if (A.H == kWidth && (A.G == kWidth || A.wgt == nullptr))
+      FastEdges<T>{A}.forward(y, gate, b0, b1);
+    else
+      forward_range<T, 0, 0>(A, y, gate, b0, b1);
+  });
+}
+
+template <typename T>
+void backward(const Args<T>& A, const T* gy, const T* ggate, T* gr, T* gs, T* ge, T* gwe, T* gwg, T* gbg,
+              T* gwo, int n_threads) {
+  const int64_t n = std::max<int64_t>(1, std::min<int64_t>(n_threads, A.B));
+  const int64_t H = A.H, G = A.wg ? A.G : 0;
+  const int64_t width = H + G * H + 2 * G;  // per-thread gwe, gwg, gbg, gwo
+  std::vector<T> acc(n * width, T(0));
+  parallel(A.B, n, [&](int64_t k, int64_t b0, int64_t b1) {
+    T* base = acc.data() + k * width;
+    Grads<T> out{gr, gs, ge, base, base + H, base + H + G * H, base + H + G * H + G};
+    if (A.H == kWidth && (A.G == kWidth || A.wg == nullptr))
+      FastEdges<T>{A}.backward(gy, ggate, out, b0, b1);
+    else
+      backward_range<T, 0, 0>(A, gy, ggate, out, b0, b1);
+  });
+  T* outputs[4] = {gwe, gwg, gbg, gwo};
+  const int64_t sizes[4] = {H, G * H, G, G};
+  for (int64_t part = 0, offset = 0; part < 4; offset += sizes[part], ++part) {
+    for (int64_t x = 0; x < sizes[part]; ++x) {
+      T total = T(0);
+      for (int64_t k = 0; k < n; ++k) total += acc[k * width + offset + x];
+      outputs[part][x] = total;
+    }
+  }
+}
+
+}  // namespace
+
+#define EXPORT_TYPE(T, SUFFIX)                                                                          \
+  extern "C" void edge_forward_##SUFFIX(const T* r, const T* s, const T* e, const T* we, const T* m,   \
+                                        const T* wgt, const T* bg, const T* wo, T* y, T* gate,         \
+                                        int64_t B, int64_t R, int64_t N, int64_t H, int64_t G,         \
+                                        int n_threads) {                                              \
+    const Args<T> A{r, s, e, we, m, nullptr, wgt, bg, wo, B, R, N, H, G};                             \
+    forward<T>(A, y, wgt ? gate : nullptr, n_threads);                                                \
+  }                                                                                                   \
+  extern "C" void edge_backward_##SUFFIX(                                                             \
+      const T* r, const T* s, const T* e, const T* we, const T* m, const T* wg, const T* wgt,         \
+      const T* bg, const T* wo, const T* gy, const T* ggate, T* gr, T* gs, T* ge, T* gwe, T* gwg,     \
+      T* gbg, T* gwo, int64_t B, int64_t R, int64_t N, int64_t H, int64_t G, int n_threads) {         \
+    const Args<T> A{r, s, e, we, m, wg, wgt, bg, wo, B, R, N, H, G};                                  \
+    backward<T>(A, gy, ggate, gr, gs, ge, gwe, gwg, gbg, gwo, n_threads);                             \
+  }
+
+EXPORT_TYPE(float, f32)
+EXPORT_TYPE(double, f64)

@@ -1,0 +1,395 @@
+"""The edge block of :class:`~sb3_penguin.layers.PartiallyEquivariantLayer`, fused into one native kernel.
+
+For every edge ``(i, j)`` with weight ``m_ij`` (1 for a real edge ``j != i``, else 0) it computes
+
+.. math::
+
+    a_{ij} &= \\mathrm{SiLU}(r_i + s_j + e_{ij} w_e) \\\\
+    y_i &= \\sum_j m_{ij} a_{ij} \\\\
+    g_{ij} &= m_{ij}\\, w_o^\\top \\mathrm{SiLU}(W_g a_{ij} + b_g) \\quad \\text{(optional)}
+
+where ``r`` and ``s`` are the receiver and sender terms of an edge MLP's first Linear, ``e`` a
+per-edge scalar (``|u_i - u_j|^2``) and ``g`` the scalar gate ``phi_u(m_ij)`` of the coordinate
+update. On CPU the block is memory-bound in PyTorch, which writes and rereads about twenty
+``(B, R, N, H)`` tensors per layer. The native kernel (``csrc/edge_messages.cpp``) keeps each
+edge in registers and recomputes it in the backward pass, so no edge-sized tensor is stored; for
+the paper's width (``H = G = 32``) it uses explicit SIMD vectors, an inline polynomial ``exp``
+and register-blocked products over a few edges at a time.
+
+The kernel is compiled on first use with the system C++ compiler (``$CXX``, default ``c++``,
+``-O3 -march=native``) into ``~/.cache/sb3_penguin`` (or ``$SB3_PENGUIN_CACHE``), keyed by its
+source, the compiler and the CPU. It runs on one thread unless ``SB3_PENGUIN_KERNEL_THREADS``
+says otherwise. Where it cannot be built, for tensors that are not CPU float32/float64, or with
+``SB3_PENGUIN_NATIVE=0``, :func:`edge_messages` runs the PyTorch reference
+:func:`edge_messages_reference` instead; the two are tested against each other in float64,
+values and gradients (``tests/test_edge_kernel.py``).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import hashlib
+import os
+import platform
+import subprocess
+import tempfile
+import warnings
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Literal, NamedTuple
+
+import torch as th
+
+Backend = Literal["auto", "native", "torch"]
+BACKENDS = ("auto", "native", "torch")
+
+SOURCE = Path(__file__).with_name("csrc") / "edge_messages.cpp"
+#: Compile flags, tried in order (the first builds for this machine's vector width).
+COMPILE_FLAGS: tuple[tuple[str, ...], ...] = (
+    ("-O3", "-march=native", "-fPIC"),
+    ("-O3", "-fPIC"),
+)
+#: Widest ``H`` and ``G`` the kernel's stack buffers hold (``kMaxWidth`` in the source).
+MAX_WIDTH = 512
+#: Below this many edge channels a call runs on one thread (spawning threads costs more).
+PARALLEL_THRESHOLD = 32_768
+
+
+class GateWeights(NamedTuple):
+    """The per-edge gate ``w_o . SiLU(W_g a + b_g)``: ``weight`` ``(G, H)``, ``bias`` ``(G,)``, ``out`` ``(G,)``."""
+
+    weight: th.Tensor
+    bias: th.Tensor
+    out: th.Tensor
+
+
+class _State:
+    library: ctypes.CDLL | None = None
+    error: str | None = None
+    warned = False
+    backend: Backend = "auto"
+
+
+@contextlib.contextmanager
+def use_backend(backend: Backend) -> Iterator[None]:
+    """Run every :func:`edge_messages` call that does not name a backend on ``backend``.
+
+    ``with use_backend("torch"): ...`` runs graph networks on the PyTorch reference, e.g. to
+    compare it with the native kernel.
+    """
+    if backend not in BACKENDS:
+        raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
+    previous, _State.backend = _State.backend, backend
+    try:
+        yield
+    finally:
+        _State.backend = previous
+
+
+def _cache_dir() -> Path:
+    root = os.environ.get("SB3_PENGUIN_CACHE") or Path.home() / ".cache" / "sb3_penguin"
+    return Path(root) / "kernels"
+
+
+def _cpu_signature() -> str:
+    """The CPU's feature flags: ``-march=native`` binaries must not be shared across CPU models."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("flags"):
+                return line
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+def _compile(compiler: str, output: Path) -> None:
+    errors = []
+    with tempfile.TemporaryDirectory(dir=output.parent) as tmp:
+        obj = Path(tmp) / "edge_messages.o"
+        library = Path(tmp) / output.name
+        for flags in COMPILE_FLAGS:
+            steps = (
+                [compiler, *flags, "-c", str(SOURCE), "-o", str(obj)],
+                [compiler, "-shared", str(obj), "-o", str(library), "-lpthread"],
+            )
+            for step in steps:
+                result = subprocess.run(step, capture_output=True, text=True)
+                if result.returncode:
+                    errors.append(f"$ {' '.join(step)}\n{result.stderr.strip()[-2000:]}")
+                    break
+            else:
+                os.replace(library, output)  # atomic: parallel workers may build at once
+                return
+    raise RuntimeError("\n".join(errors))
+
+
+def _load() -> ctypes.CDLL | None:
+    if _State.library is not None or _State.error is not None:
+        return _State.library
+    if os.environ.get("SB3_PENGUIN_NATIVE", "1") == "0":
+        _State.error = "disabled by SB3_PENGUIN_NATIVE=0"
+        return None
+    compiler = os.environ.get("CXX", "c++")
+    try:
+        version = subprocess.run([compiler, "--version"], capture_output=True, text=True).stdout
+        key = hashlib.sha256(
+            SOURCE.read_bytes() + repr((COMPILE_FLAGS, version, _cpu_signature())).encode()
+        ).hexdigest()[:16]
+        path = _cache_dir() / f"edge_messages-{key}.so"
+        if not path.exists():
+            path.parent.mkdir(parents=True, exist_ok=True)
+            _compile(compiler, path)
+        library = ctypes.CDLL(str(path))
+    except (OSError, RuntimeError) as error:
+        _State.error = f"{type(error).__name__}: {error}"
+        return None
+    pointer, i64 = ctypes.c_void_p, ctypes.c_int64
+    for suffix in ("f32", "f64"):
+        getattr(library, f"edge_forward_{suffix}").argtypes = [pointer] * 10 + [i64] * 5 + [ctypes.c_int]
+        getattr(library, f"edge_backward_{suffix}").argtypes = [pointer] * 18 + [i64] * 5 + [ctypes.c_int]
+    _State.library = library
+    return library
+
+
+def native_available() -> bool:
+    """Whether the native kernel is built and loaded (building it on the first call)."""
+    return _load() is not None
+
+
+def native_error() -> str | None:
+    """Why the native kernel is unavailable (None if it loaded)."""
+    _load()
+    return _State.error
+
+
+def _ptr(tensor: th.Tensor | None) -> int | None:
+    return None if tensor is None else tensor.data_ptr()
+
+
+def _n_threads(work: int) -> int:
+    # One thread by default: on the 2-vCPU machine of the committed benchmark a second kernel
+    # thread competed with torch's spinning OpenMP workers and made a layer 40% slower.
+    threads = int(os.environ.get("SB3_PENGUIN_KERNEL_THREADS", "1"))
+    return max(1, threads) if work >= PARALLEL_THRESHOLD else 1
+
+
+class _NativeEdgeMessages(th.autograd.Function):
+    @staticmethod
+    def forward(ctx, receivers, senders, edge, edge_weight, mask, gate_weight, gate_bias, gate_out):  # type: ignore[override]
+        library = _State.library
+        batch, n_receivers, hidden = receivers.shape
+        n_senders = senders.shape[1]
+        gate_width = 0 if gate_weight is None else gate_weight.shape[0]
+        gate_weight_t = None if gate_weight is None else gate_weight.t().contiguous()
+        if edge_weight is None:
+            edge_weight = receivers.new_zeros(hidden)  # the kernel always reads w_e
+        summed = receivers.new_empty(batch, n_receivers, hidden)
+        gate = receivers.new_empty(batch, n_receivers, n_senders) if gate_width else None
+        suffix = "f64" if receivers.dtype == th.float64 else "f32"
+        getattr(library, f"edge_forward_{suffix}")(
+            *map(_ptr, (receivers, senders, edge, edge_weight, mask, gate_weight_t, gate_bias, gate_out)),
+            _ptr(summed),
+            _ptr(gate),
+            batch,
+            n_receivers,
+            n_senders,
+            hidden,
+            gate_width,
+            _n_threads(batch * n_receivers * n_senders * hidden),
+        )
+        ctx.save_for_backward(
+            receivers, senders, edge, edge_weight, mask, gate_weight, gate_weight_t, gate_bias, gate_out
+        )
+        ctx.edge_needs_grad = edge is not None and ctx.needs_input_grad[2]
+        if gate is None:
+            return summed
+        return summed, gate
+
+    @staticmethod
+    @th.autograd.function.once_differentiable
+    def backward(ctx, grad_summed, grad_gate=None):  # type: ignore[override]
+        receivers, senders, edge, edge_weight, mask, gate_weight, gate_weight_t, gate_bias, gate_out = (
+            ctx.saved_tensors
+        )
+        batch, n_receivers, hidden = receivers.shape
+        n_senders = senders.shape[1]
+        gate_width = 0 if gate_weight is None else gate_weight.shape[0]
+        grad_summed = grad_summed.contiguous()
+        grad_gate = None if grad_gate is None else grad_gate.contiguous()
+        grads = {
+            "receivers": th.empty_like(receivers),
+            "senders": th.empty_like(senders),
+            "edge": th.empty_like(edge) if ctx.edge_needs_grad else None,
+            "edge_weight": receivers.new_empty(hidden),
+            "gate_weight": th.empty_like(gate_weight) if gate_width else None,
+            "gate_bias": th.empty_like(gate_bias) if gate_width else None,
+            "gate_out": th.empty_like(gate_out) if gate_width else None,
+        }
+        suffix = "f64" if receivers.dtype == th.float64 else "f32"
+        getattr(_State.library, f"edge_backward_{suffix}")(
+            *map(
+                _ptr,
+                (
+                    receivers,
+                    senders,
+                    edge,
+                    edge_weight,
+                    mask,
+                    gate_weight,
+                    gate_weight_t,
+                    gate_bias,
+                    gate_out,
+                ),
+            ),
+            _ptr(grad_summed),
+            _ptr(grad_gate),
+            *map(_ptr, grads.values()),
+            batch,
+            n_receivers,
+            n_senders,
+            hidden,
+            gate_width,
+            _n_threads(batch * n_receivers * n_senders * hidden),
+        )
+        return (
+            grads["receivers"],
+            grads["senders"],
+            grads["edge"],
+            grads["edge_weight"] if edge is not None else None,
+            None,
+            grads["gate_weight"],
+            grads["gate_bias"],
+            grads["gate_out"],
+        )
+
+
+def _not_self(n_receivers: int, n_senders: int, like: th.Tensor) -> th.Tensor:
+    return 1.0 - th.eye(n_receivers, n_senders, dtype=like.dtype, device=like.device)
+
+
+def edge_messages_reference(
+    receivers: th.Tensor,
+    senders: th.Tensor,
+    edge: th.Tensor | None = None,
+    edge_weight: th.Tensor | None = None,
+    mask: th.Tensor | None = None,
+    gate: GateWeights | None = None,
+) -> tuple[th.Tensor, th.Tensor | None]:
+    """The PyTorch implementation of :func:`edge_messages` (same arguments and results)."""
+    batch, n_receivers, _ = receivers.shape
+    pre = receivers.unsqueeze(2) + senders.unsqueeze(1)
+    if edge is not None:
+        pre = th.addcmul(pre, edge.unsqueeze(-1), edge_weight)
+    hidden = th.nn.functional.silu(pre)
+    if mask is None:
+        # Sum over every j, then take the self-edge out per node: an edge-sized mask would cost as
+        # much as the sum itself.
+        self_pre = receivers + senders[:, :n_receivers]
+        if edge is not None:
+            self_pre = self_pre + edge.diagonal(dim1=1, dim2=2).unsqueeze(-1) * edge_weight
+        summed = hidden.sum(2) - th.nn.functional.silu(self_pre)
+        weights = _not_self(n_receivers, senders.shape[1], receivers)
+    else:
+        summed = (hidden * mask.unsqueeze(-1)).sum(2)
+        weights = mask
+    if gate is None:
+        return summed, None
+    inner = th.nn.functional.silu(th.nn.functional.linear(hidden, gate.weight, gate.bias))
+    return summed, th.nn.functional.linear(inner, gate.out.unsqueeze(0)).squeeze(-1) * weights
+
+
+def edge_messages(
+    receivers: th.Tensor,
+    senders: th.Tensor,
+    edge: th.Tensor | None = None,
+    edge_weight: th.Tensor | None = None,
+    mask: th.Tensor | None = None,
+    gate: GateWeights | None = None,
+    backend: Backend | None = None,
+) -> tuple[th.Tensor, th.Tensor | None]:
+    """Summed edge hidden states ``y`` and (optionally) per-edge gates ``g``; see the module docstring.
+
+    :param receivers: ``(B, R, H)`` receiver terms ``r_i`` (include the first Linear's bias here).
+    :param senders: ``(B, N, H)`` sender terms ``s_j``; receivers are the first ``R`` nodes.
+    :param edge: ``(B, R, N)`` per-edge scalar ``e_ij``, or None.
+    :param edge_weight: ``(H,)`` weight ``w_e`` of the edge scalar (needed with ``edge``).
+    :param mask: ``(B, R, N)`` edge weights ``m_ij``, or None for a complete graph without
+        self-edges (``m_ij = [i != j]``).
+    :param gate: the gate MLP's weights, or None for no gate.
+    :param backend: ``"native"``, ``"torch"``, or ``"auto"`` (native where it applies); None
+        uses the one set by :func:`use_backend` (``"auto"`` by default).
+    :return: ``y`` ``(B, R, H)`` and ``g`` ``(B, R, N)`` (None without a gate).
+    """
+    backend = _State.backend if backend is None else backend
+    if backend not in BACKENDS:
+        raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
+    _check_shapes(receivers, senders, edge, edge_weight, mask, gate)
+    tensors = [receivers, senders, edge, edge_weight, mask, *(gate or ())]
+    fits = receivers.device.type == "cpu" and receivers.dtype in (th.float32, th.float64)
+    fits = fits and receivers.shape[-1] <= MAX_WIDTH and (gate is None or gate.weight.shape[0] <= MAX_WIDTH)
+    fits = fits and all(
+        t is None or (t.dtype == receivers.dtype and t.device == receivers.device) for t in tensors
+    )
+    use_native = backend == "native" or (backend == "auto" and fits and native_available())
+    if not use_native:
+        if backend == "auto" and fits:
+            _warn_unavailable()
+        return edge_messages_reference(receivers, senders, edge, edge_weight, mask, gate)
+    if not fits:
+        raise ValueError(
+            f"the native edge kernel needs CPU float32/float64 tensors of one dtype and widths "
+            f"up to {MAX_WIDTH}, got {receivers.dtype} on {receivers.device} with width "
+            f"{receivers.shape[-1]}; use backend='torch'"
+        )
+    if not native_available():
+        raise RuntimeError(f"the native edge kernel is unavailable: {_State.error}")
+    args = [None if t is None else t.contiguous() for t in tensors]
+    if gate is None:
+        return _NativeEdgeMessages.apply(*args, None, None, None), None
+    summed, gate_values = _NativeEdgeMessages.apply(*args)
+    return summed, gate_values
+
+
+def _warn_unavailable() -> None:
+    if _State.warned or _State.error is None or "SB3_PENGUIN_NATIVE=0" in _State.error:
+        return
+    _State.warned = True
+    warnings.warn(
+        "sb3_penguin could not build its native edge kernel, so graph layers run the slower PyTorch "
+        f"version (set SB3_PENGUIN_NATIVE=0 to choose that silently):\n{_State.error}",
+        stacklevel=3,
+    )
+
+
+def _check_shapes(
+    receivers: th.Tensor,
+    senders: th.Tensor,
+    edge: th.Tensor | None,
+    edge_weight: th.Tensor | None,
+    mask: th.Tensor | None,
+    gate: GateWeights | None,
+) -> None:
+    """Raise a ValueError naming the tensor whose shape does not fit (the kernel reads raw memory)."""
+    if receivers.dim() != 3 or senders.dim() != 3:
+        raise ValueError(
+            f"receivers and senders must be (batch, nodes, width), got {tuple(receivers.shape)} "
+            f"and {tuple(senders.shape)}"
+        )
+    (batch, n_receivers, width), n_senders = receivers.shape, senders.shape[1]
+    if senders.shape[0] != batch or senders.shape[2] != width or n_receivers > n_senders:
+        raise ValueError(
+            f"senders has shape {tuple(senders.shape)}, expected ({batch}, N >= {n_receivers}, {width})"
+        )
+    if (edge is None) != (edge_weight is None):
+        raise ValueError("edge and edge_weight must be given together")
+    expected = {"edge": (edge, (batch, n_receivers, n_senders)), "edge_weight": (edge_weight, (width,))}
+    expected["mask"] = (mask, (batch, n_receivers, n_senders))
+    if gate is not None:
+        gate_width = gate.weight.shape[0]
+        expected["gate.weight"] = (gate.weight, (gate_width, width))
+        expected["gate.bias"] = (gate.bias, (gate_width,))
+        expected["gate.out"] = (gate.out, (gate_width,))
+    for name, (tensor, shape) in expected.items():
+        if tensor is not None and tuple(tensor.shape) != shape:
+            raise ValueError(f"{name} has shape {tuple(tensor.shape)}, expected {shape}")

@@ -1,0 +1,230 @@
+"""The native edge kernel matches the PyTorch reference, values and gradients, on every code path."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+
+import pytest
+import torch as th
+
+from sb3_penguin import edge_kernel
+from sb3_penguin.edge_kernel import GateWeights, edge_messages, use_backend
+from sb3_penguin.networks import MODEL_CONFIGS, build_network
+
+HAS_COMPILER = shutil.which(os.environ.get("CXX", "c++")) is not None
+
+
+def test_native_kernel_builds_where_a_compiler_exists() -> None:
+    if not HAS_COMPILER:
+        pytest.skip("no C++ compiler: graph layers use the PyTorch edge block")
+    assert edge_kernel.native_available(), edge_kernel.native_error()
+
+
+needs_native = pytest.mark.skipif(not HAS_COMPILER, reason="no C++ compiler to build the native kernel")
+
+
+def make_inputs(
+    dtype: th.dtype,
+    batch: int = 7,
+    n_receivers: int = 5,
+    n_senders: int = 5,
+    width: int = 32,
+    gate_width: int = 32,
+    edge: bool = True,
+    mask: bool = False,
+    gate: bool = True,
+    scale: float = 1.0,
+    seed: int = 0,
+):
+    generator = th.Generator().manual_seed(seed)
+
+    def randn(*shape):
+        return (scale * th.randn(*shape, generator=generator, dtype=dtype)).requires_grad_()
+
+    weights = None
+    if mask:
+        weights = (th.rand(batch, n_receivers, n_senders, generator=generator) > 0.3).to(dtype)
+        weights = weights * (1.0 - th.eye(n_receivers, n_senders, dtype=dtype))
+    gate_weights = None
+    if gate:
+        gate_weights = GateWeights(
+            (0.2 * th.randn(gate_width, width, generator=generator, dtype=dtype)).requires_grad_(),
+            randn(gate_width),
+            randn(gate_width),
+        )
+    return dict(
+        receivers=randn(batch, n_receivers, width),
+        senders=randn(batch, n_senders, width),
+        edge=th.rand(batch, n_receivers, n_senders, generator=generator, dtype=dtype).requires_grad_()
+        if edge
+        else None,
+        edge_weight=randn(width) if edge else None,
+        mask=weights,
+        gate=gate_weights,
+    )
+
+
+def leaves(inputs: dict) -> list[th.Tensor]:
+    tensors = [inputs[k] for k in ("receivers", "senders", "edge", "edge_weight")] + list(inputs["gate"] or ())
+    return [t for t in tensors if t is not None]
+
+
+def outputs_and_grads(inputs: dict, backend: str):
+    summed, gate = edge_messages(**inputs, backend=backend)
+    # Uneven output weights, so that every output element's gradient path is checked.
+    loss = (summed * th.linspace(-1.0, 2.0, summed.numel(), dtype=summed.dtype).view_as(summed)).sum()
+    if gate is not None:
+        loss = loss + (gate * th.linspace(2.0, -1.0, gate.numel(), dtype=gate.dtype).view_as(gate)).sum()
+    return summed, gate, th.autograd.grad(loss, leaves(inputs))
+
+
+@needs_native
+@pytest.mark.parametrize("dtype", [th.float64, th.float32])
+@pytest.mark.parametrize("edge", [True, False])
+@pytest.mark.parametrize("gate", [True, False])
+@pytest.mark.parametrize("mask", [False, True])
+@pytest.mark.parametrize("n_receivers", [5, 1])
+@pytest.mark.parametrize(("width", "gate_width"), [(32, 32), (8, 16)])  # vector fast path, generic path
+def test_native_matches_reference(dtype, edge, gate, mask, n_receivers, width, gate_width) -> None:
+    inputs = make_inputs(
+        dtype, n_receivers=n_receivers, width=width, gate_width=gate_width, edge=edge, mask=mask, gate=gate
+    )
+    reference = outputs_and_grads(inputs, "torch")
+    native = outputs_and_grads(inputs, "native")
+    tolerance = {"rtol": 1e-10, "atol": 1e-10} if dtype == th.float64 else {"rtol": 1e-4, "atol": 1e-4}
+    th.testing.assert_close(native[0], reference[0], **tolerance)
+    assert (native[1] is None) == (not gate)
+    if gate:
+        th.testing.assert_close(native[1], reference[1], **tolerance)
+    assert len(native[2]) == len(reference[2]) > 0
+    for got, expected in zip(native[2], reference[2]):
+        th.testing.assert_close(got, expected, **tolerance)
+
+
+@needs_native
+def test_native_gradients_pass_gradcheck() -> None:
+    inputs = make_inputs(th.float64, batch=2, n_receivers=3, n_senders=4, width=32, mask=True)
+    names = ["receivers", "senders", "edge", "edge_weight"]
+
+    def function(receivers, senders, edge, edge_weight, weight, bias, out):
+        summed, gate = edge_messages(
+            receivers, senders, edge, edge_weight, inputs["mask"], GateWeights(weight, bias, out), "native"
+        )
+        return summed, gate
+
+    assert th.autograd.gradcheck(function, [inputs[n] for n in names] + list(inputs["gate"]))
+
+
+@needs_native
+@pytest.mark.parametrize("dtype", [th.float32, th.float64])
+@pytest.mark.parametrize("scale", [30.0, 1e3, 1e6])
+def test_native_is_finite_and_matches_on_large_inputs(dtype, scale) -> None:
+    inputs = make_inputs(dtype, scale=scale, gate=False)
+    native, reference = outputs_and_grads(inputs, "native"), outputs_and_grads(inputs, "torch")
+    assert th.isfinite(native[0]).all() and all(th.isfinite(g).all() for g in native[2])
+    # Sums of terms of size ~scale cancel, so the rounding error scales with the inputs.
+    precision = 1e-6 if dtype == th.float32 else 1e-14
+    th.testing.assert_close(native[0], reference[0], rtol=10 * precision, atol=10 * precision * scale)
+
+
+@needs_native
+def test_loading_the_kernel_keeps_denormals() -> None:
+    """A library built with -ffast-math would set flush-to-zero for the whole process."""
+    edge_kernel.native_available()
+    tiny = th.tensor([1e-40], dtype=th.float32)
+    assert (tiny * 1.0).item() != 0.0
+
+
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        ({"senders": th.zeros(7, 5, 16)}, "senders has shape"),
+        ({"edge": th.zeros(7, 5, 4)}, "edge has shape"),
+        ({"mask": th.zeros(7, 4, 5)}, "mask has shape"),
+        ({"edge_weight": None}, "given together"),
+    ],
+)
+def test_bad_shapes_name_the_tensor(change, message) -> None:
+    inputs = {**make_inputs(th.float32, gate=False), **change}
+    with pytest.raises(ValueError, match=message):
+        edge_messages(**inputs)
+
+
+def test_unknown_backend_is_rejected() -> None:
+    with pytest.raises(ValueError, match="backend must be one of"):
+        edge_messages(**make_inputs(th.float32), backend="cuda")
+    with pytest.raises(ValueError, match="backend must be one of"), use_backend("fast"):
+        pass
+
+
+def test_native_refuses_what_it_cannot_run() -> None:
+    inputs = make_inputs(th.float32, gate=False)
+    inputs = {k: v.detach().half() if isinstance(v, th.Tensor) else v for k, v in inputs.items()}
+    with pytest.raises(ValueError, match="use backend='torch'"):
+        edge_messages(**inputs, backend="native")
+
+
+def test_disabled_by_environment_falls_back_without_warning(tmp_path) -> None:
+    code = (
+        "import warnings, torch as th\n"
+        "warnings.simplefilter('error')\n"
+        "from sb3_penguin import edge_kernel\n"
+        "r = th.randn(2, 3, 32); y, _ = edge_kernel.edge_messages(r, r)\n"
+        "assert not edge_kernel.native_available()\n"
+        "print(edge_kernel.native_error())\n"
+    )
+    env = {**os.environ, "SB3_PENGUIN_NATIVE": "0", "SB3_PENGUIN_CACHE": str(tmp_path)}
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
+    assert result.returncode == 0, result.stderr
+    assert "SB3_PENGUIN_NATIVE=0" in result.stdout
+
+
+def test_a_broken_compiler_warns_once_and_falls_back(tmp_path) -> None:
+    code = (
+        "import warnings, torch as th\n"
+        "from sb3_penguin import edge_kernel\n"
+        "r = th.randn(2, 3, 32)\n"
+        "with warnings.catch_warnings(record=True) as caught:\n"
+        "    warnings.simplefilter('always')\n"
+        "    y, _ = edge_kernel.edge_messages(r, r)\n"
+        "    y2, _ = edge_kernel.edge_messages(r, r)\n"
+        "assert len(caught) == 1, caught\n"
+        "assert 'could not build its native edge kernel' in str(caught[0].message)\n"
+        "ref, _ = edge_kernel.edge_messages_reference(r, r)\n"
+        "assert th.equal(y, ref)\n"
+    )
+    env = {**os.environ, "CXX": "/nonexistent/c++", "SB3_PENGUIN_CACHE": str(tmp_path)}
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
+    assert result.returncode == 0, result.stderr
+
+
+@needs_native
+@pytest.mark.parametrize("model", sorted(MODEL_CONFIGS))
+@pytest.mark.parametrize("padded", [False, True])
+def test_whole_networks_match_on_both_backends(model, padded) -> None:
+    """A graph network's outputs and every parameter gradient agree between the two edge blocks."""
+    th.manual_seed(0)
+    batch, nodes = 6, 5
+    positions, vectors = th.randn(batch, nodes, 2, dtype=th.float64), th.randn(batch, nodes, 1, 2, dtype=th.float64)
+    features = th.randn(batch, nodes, 4, dtype=th.float64)
+    mask = None
+    if padded:
+        mask = th.ones(batch, nodes, dtype=th.float64)
+        mask[::2, -2:] = 0.0
+    network = build_network(model, 4, 1).double()
+    results = []
+    for backend in ("torch", "native"):
+        with use_backend(backend):
+            out = network(positions, vectors, features, mask, agent_only=True)
+        network.zero_grad()
+        (out.u.square().sum() + out.h.sum()).backward()
+        results.append((out.h, out.u, [p.grad.clone() for p in network.parameters() if p.grad is not None]))
+    (h_ref, u_ref, g_ref), (h_nat, u_nat, g_nat) = results
+    th.testing.assert_close(h_nat, h_ref, rtol=1e-10, atol=1e-10)
+    th.testing.assert_close(u_nat, u_ref, rtol=1e-10, atol=1e-10)
+    assert len(g_nat) == len(g_ref) > 0
+    for got, expected in zip(g_nat, g_ref):
+        th.testing.assert_close(got, expected, rtol=1e-10, atol=1e-10)
