@@ -95,8 +95,13 @@ class EdgeMLP(nn.Module):
         self.first = PairwiseLinear(node_dim, edge_dim, hidden_dim)
         self.second = nn.Linear(hidden_dim, out_dim)
 
-    def aggregate(self, summed_hidden: th.Tensor, n_senders: th.Tensor) -> th.Tensor:
-        """``sum_j w_ij phi(x_ij)`` from ``sum_j w_ij SiLU(W_1 x_ij + b_1)`` ``(B, R, hidden)``."""
+    def aggregate(self, summed_hidden: th.Tensor, n_senders: th.Tensor | float) -> th.Tensor:
+        """``sum_j w_ij phi(x_ij)`` from ``sum_j w_ij SiLU(W_1 x_ij + b_1)`` ``(B, R, hidden)``.
+
+        :param n_senders: ``sum_j w_ij`` per receiver, ``(B, R, 1)``, or one number for all.
+        """
+        if isinstance(n_senders, float):
+            return th.nn.functional.linear(summed_hidden, self.second.weight, n_senders * self.second.bias)
         return th.nn.functional.linear(summed_hidden, self.second.weight) + n_senders * self.second.bias
 
     def gate_weights(self, linear: nn.Linear, out: nn.Linear) -> GateWeights:
@@ -201,7 +206,7 @@ class PartiallyEquivariantLayer(nn.Module):
         vectors: th.Tensor,
         symmetry_score: th.Tensor | float,
         edge_weights: th.Tensor | None,
-        n_senders: th.Tensor,
+        n_senders: th.Tensor | float,
         n_receivers: int | None = None,
     ) -> tuple[th.Tensor, th.Tensor | None]:
         """Apply the layer.
@@ -212,7 +217,8 @@ class PartiallyEquivariantLayer(nn.Module):
         :param symmetry_score: alpha, ``(B, N, 1)`` or a Python float.
         :param edge_weights: ``(B, N, N)``, 1 where node j sends to node i (``j != i``, both real);
             None for a complete graph without padding (the fast path).
-        :param n_senders: ``(B, N, 1)`` number of real neighbours of each node.
+        :param n_senders: ``(B, N, 1)`` number of real neighbours of each node, or one number for
+            every node (a complete graph).
         :param n_receivers: update only the first ``R`` nodes (the policy needs only node 0 from
             its last layer); None updates all.
         :return: ``(h', u')`` for the updated nodes; ``u'`` is None when ``compute_coordinates`` is False.
@@ -223,7 +229,8 @@ class PartiallyEquivariantLayer(nn.Module):
         h_all, u_all, vectors_all = h, u, vectors
         if n_receivers is not None:
             h, u, vectors = h[:, :n_receivers], u[:, :n_receivers], vectors[:, :n_receivers]
-            n_senders = n_senders[:, :n_receivers]
+            if not isinstance(n_senders, float):
+                n_senders = n_senders[:, :n_receivers]
             if edge_weights is not None:
                 edge_weights = edge_weights[:, :n_receivers]
             if not isinstance(alpha, float):
@@ -249,7 +256,7 @@ class PartiallyEquivariantLayer(nn.Module):
             summed_neq, _ = edge_messages(*self.phi_n.first.node_terms(z, z_all), mask=edge_weights)
             message_neq = self.phi_n.aggregate(summed_neq, n_senders)
         if use_eq and use_neq:
-            message = alpha * message_eq + (1.0 - alpha) * message_neq
+            message = th.lerp(message_neq, message_eq, alpha)  # alpha m_eq + (1 - alpha) m_neq
         else:
             message = message_eq if use_eq else message_neq
 
@@ -262,7 +269,8 @@ class PartiallyEquivariantLayer(nn.Module):
             # gate = w_ij phi_u(m_ij), computed per edge inside edge_messages.
             pair = (diff * gate.unsqueeze(-1)).sum(2)
             if self.coordinate_update == "egnn":
-                u_eq = u + pair / n_senders.clamp(min=1.0)
+                scale = max(n_senders, 1.0) if isinstance(n_senders, float) else n_senders.clamp(min=1.0)
+                u_eq = u + pair / scale
             else:
                 u_eq = u * self.phi_e(message) + pair
             if self.phi_v is not None:
@@ -270,7 +278,7 @@ class PartiallyEquivariantLayer(nn.Module):
         if use_neq:
             u_p = self.phi_h_coord(hidden)
         if use_eq and use_neq:
-            u_new = alpha * u_eq + (1.0 - alpha) * u_p
+            u_new = th.lerp(u_p, u_eq, alpha)
         else:
             u_new = u_eq if use_eq else u_p
         return h_new, u_new

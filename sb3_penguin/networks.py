@@ -199,7 +199,7 @@ class GraphNetwork(nn.Module):
         if mask is None or bool((mask > 0).all()):
             # Complete graph without padding: the layers exclude self-edges without a mask.
             edge_weights = None
-            n_senders = positions.new_full((batch, n_nodes, 1), float(n_nodes - 1))
+            n_senders: th.Tensor | float = float(n_nodes - 1)
         else:
             mask = (mask > 0).to(positions.dtype)
             not_self = 1.0 - th.eye(n_nodes, dtype=positions.dtype, device=positions.device)

@@ -216,8 +216,8 @@ struct Simd {
     const V n = (x * T(1.4426950408889634) + magic) - magic;           // round to nearest
     const V r = (x - n * T(0.693145751953125)) - n * T(1.4286068203094172e-06);
     constexpr int degree = single ? 7 : 13;
-    V p = splat(T(1));
-    for (int k = degree; k >= 1; --k) p = p * r * (T(1) / T(k)) + T(1);
+    V p = splat(inverse_factorial(degree));
+    for (int k = degree - 1; k >= 0; --k) p = p * r + inverse_factorial(k);  // Horner: one FMA a term
     if constexpr (single) {
       typedef int32_t I __attribute__((vector_size(64)));
       const I bits = (__builtin_convertvector(n, I) + 127) << 23;
@@ -231,6 +231,11 @@ struct Simd {
       std::memcpy(&scale, &bits, sizeof(V));
       return p * scale;
     }
+  }
+  static constexpr T inverse_factorial(int k) {
+    T value = T(1);
+    for (int i = 2; i <= k; ++i) value /= T(i);
+    return value;
   }
   static V sigmoid(V x) { return T(1) / (T(1) + exp(-x)); }
 };
