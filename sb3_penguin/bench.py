@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import platform
 import sys
 import time
@@ -16,6 +15,7 @@ from pathlib import Path
 
 import torch as th
 
+from sb3_penguin.edge_kernel import native_available, use_backend
 from sb3_penguin.networks import build_network
 
 MODELS = ("penguin", "e2gn2", "egnn", "gnn")
@@ -34,28 +34,30 @@ def layer_costs_ms(
 
     The policy network's loss uses node 0's coordinates and the value network's uses node 0's
     ``h``, as in PPO. The models are timed in turn within each repeat, so that a change in the
-    machine's load affects them alike.
+    machine's load affects them alike. A name like ``"penguin@torch"`` runs that model with the
+    PyTorch edge block instead of the native kernel.
     """
     th.manual_seed(0)
     positions = th.randn(batch, n_nodes, 2)
     vectors = th.randn(batch, n_nodes, n_vectors, 2)
     features = th.nn.functional.one_hot(th.randint(0, n_features, (batch, n_nodes)), n_features).float()
     networks = {
-        model: (
-            build_network(model, n_features, n_vectors),
-            build_network(model, n_features, n_vectors, compute_final_coordinates=False),
+        name: (
+            build_network(name.split("@")[0], n_features, n_vectors),
+            build_network(name.split("@")[0], n_features, n_vectors, compute_final_coordinates=False),
         )
-        for model in models
+        for name in models
     }
-    times: dict[str, list[float]] = {model: [] for model in models}
+    times: dict[str, list[float]] = {name: [] for name in models}
     for step in range(warmup + repeats):
-        for model, (policy, value) in networks.items():
-            start = time.perf_counter()
-            loss = policy(positions, vectors, features, agent_only=True).u[:, 0].square().sum()
-            loss = loss + value(positions, vectors, features, agent_only=True).h[:, 0].sum()
-            loss.backward()
-            if step >= warmup:
-                times[model].append(time.perf_counter() - start)
+        for name, (policy, value) in networks.items():
+            with use_backend("torch" if name.endswith("@torch") else "auto"):
+                start = time.perf_counter()
+                loss = policy(positions, vectors, features, agent_only=True).u[:, 0].square().sum()
+                loss = loss + value(positions, vectors, features, agent_only=True).h[:, 0].sum()
+                loss.backward()
+                if step >= warmup:
+                    times[name].append(time.perf_counter() - start)
     return {model: 1000.0 * sorted(t)[len(t) // 2] for model, t in times.items()}
 
 
@@ -85,18 +87,23 @@ def profile_layer(model: str = "penguin", n_nodes: int = 6, batch: int = 1000, s
     with profile(activities=[ProfilerActivity.CPU], record_shapes=True) as prof:
         for _ in range(steps):
             step()
-    edge_size = batch * n_nodes * n_nodes
+
+    def edge_sized(shape: list[int]) -> bool:
+        # (B, R, N, ...) pair tensors, or pairs flattened to (B * N * N, ...) for a matmul.
+        pairs = len(shape) >= 3 and shape[0] == batch and shape[2] == n_nodes and shape[1] in (1, n_nodes)
+        return pairs or (len(shape) >= 1 and shape[0] >= batch * n_nodes * n_nodes)
+
     times: dict[str, float] = {}
     ops = 0
     for event in prof.key_averages(group_by_input_shape=True):
-        if not event.key.startswith("aten::"):
+        if event.key.startswith("_NativeEdgeMessages"):
+            key = "edge_native"
+        elif event.key.startswith("aten::"):
+            ops += event.count
+            size = "edge" if any(edge_sized(shape) for shape in event.input_shapes if shape) else "node"
+            key = f"{size}_{'matmul' if event.key in MATMUL_OPS else 'elementwise'}"
+        else:
             continue
-        ops += event.count
-        sizes = [math.prod(shape) for shape in event.input_shapes if shape]
-        # An (E, H) matmul operand counts as edge-sized; (B, N, H) node tensors do not.
-        size = "edge" if sizes and max(sizes) >= edge_size * 2 else "node"
-        kind = "matmul" if event.key in MATMUL_OPS else "elementwise"
-        key = f"{size}_{kind}"
         times[key] = times.get(key, 0.0) + event.self_cpu_time_total / 1000.0 / steps
     total = sum(times.values())
     return {
@@ -110,6 +117,7 @@ def profile_layer(model: str = "penguin", n_nodes: int = 6, batch: int = 1000, s
 
 
 PROFILE_ROWS = {
+    "edge_native": "native edge kernel (forward and backward)",
     "edge_elementwise": "edge-sized elementwise ops and reductions",
     "edge_matmul": "edge-sized matmuls",
     "node_elementwise": "node-sized elementwise ops and reductions",
@@ -129,15 +137,26 @@ def print_profile(profile: dict) -> dict:
     return profile
 
 
+#: The models timed again with the PyTorch edge block, to show what the native kernel buys.
+TORCH_EDGE_MODELS = ("penguin@torch", "gnn@torch")
+
+
 def bench_layers(node_counts: tuple[int, ...] = (6, 9, 32), batch: int = 1000) -> dict:
-    """Layer cost per model and node count, with the ratio to GNN."""
-    results: dict = {}
+    """Layer cost per model and node count, with the ratio to GNN (and both again without the kernel)."""
+    results: dict = {"native_kernel": native_available()}
+    names = MODELS + TORCH_EDGE_MODELS
     print(f"Layer cost: forward + backward of policy + value networks, {batch} graphs (ms)")
-    print(f"{'nodes':>6} " + " ".join(f"{m:>16}" for m in MODELS))
+    print(f"{'nodes':>6} " + " ".join(f"{m:>16}" for m in names))
     for n_nodes in node_counts:
-        row = layer_costs_ms(n_nodes, batch, repeats=10 if n_nodes <= 16 else 4)
-        results[str(n_nodes)] = {m: {"ms": row[m], "ratio_to_gnn": row[m] / row["gnn"]} for m in MODELS}
-        print(f"{n_nodes:>6} " + " ".join(f"{row[m]:8.1f} ({row[m] / row['gnn']:4.2f}x)" for m in MODELS))
+        row = layer_costs_ms(n_nodes, batch, models=names, repeats=10 if n_nodes <= 16 else 4)
+        results[str(n_nodes)] = {
+            m: {"ms": row[m], "ratio_to_gnn": row[m] / row["gnn@torch" if m.endswith("@torch") else "gnn"]}
+            for m in names
+        }
+        print(
+            f"{n_nodes:>6} "
+            + " ".join(f"{row[m]:8.1f} ({results[str(n_nodes)][m]['ratio_to_gnn']:4.2f}x)" for m in names)
+        )
     return results
 
 
@@ -292,13 +311,20 @@ def to_markdown(results: dict) -> str:
     lines = [
         f"`{results['command']}` ({results['machine']['threads']} torch threads, torch {results['machine']['torch']}).",
         "",
-        "**Layer cost**: forward + backward of a policy and a value network on one minibatch, ms (ratio to GNN):",
+        "**Layer cost**: forward + backward of a policy and a value network on one minibatch, ms (ratio to GNN);",
+        "the last two columns run the same networks on the PyTorch edge block instead of the native kernel"
+        + ("" if layers.get("native_kernel") else " (**the native kernel was unavailable in this run**)")
+        + ":",
         "",
-        "| nodes | PEnGUiN | E2GN2 | EGNN | GNN |",
-        "|---|---|---|---|---|",
+        "| nodes | PEnGUiN | E2GN2 | EGNN | GNN | PEnGUiN, PyTorch edges | GNN, PyTorch edges |",
+        "|---|---|---|---|---|---|---|",
     ]
     for nodes, row in layers.items():
-        cells = " | ".join(f"{row[m]['ms']:.1f} ({row[m]['ratio_to_gnn']:.2f}x)" for m in MODELS)
+        if not isinstance(row, dict):
+            continue
+        cells = " | ".join(
+            f"{row[m]['ms']:.1f} ({row[m]['ratio_to_gnn']:.2f}x)" for m in MODELS + TORCH_EDGE_MODELS
+        )
         lines.append(f"| {nodes} | {cells} |")
     mpe2, batched = envs["mpe2_backend"], envs["batched_backend"]
     lines += [
