@@ -17,9 +17,10 @@ the paper's width (``H = G = 32``) it uses explicit SIMD vectors, an inline poly
 and register-blocked products over a few edges at a time.
 
 The kernel is compiled on first use with the system C++ compiler (``$CXX``, default ``c++``,
-``-O3 -march=native``) into ``~/.cache/sb3_penguin`` (or ``$SB3_PENGUIN_CACHE``), keyed by its
-source, the compiler and the CPU. It runs on one thread unless ``SB3_PENGUIN_KERNEL_THREADS``
-says otherwise. Where it cannot be built, for tensors that are not CPU float32/float64, or with
+``-O3 -march=native -fopenmp``) into ``~/.cache/sb3_penguin`` (or ``$SB3_PENGUIN_CACHE``), keyed
+by its source, the compiler and the CPU. It splits the batch over torch's intra-op threads
+(``torch.set_num_threads``; ``$SB3_PENGUIN_KERNEL_THREADS`` overrides) in torch's own OpenMP
+runtime. Where it cannot be built, for tensors that are not CPU float32/float64, or with
 ``SB3_PENGUIN_NATIVE=0``, :func:`edge_messages` runs the PyTorch reference
 :func:`edge_messages_reference` instead; the two are tested against each other in float64,
 values and gradients (``tests/test_edge_kernel.py``).
@@ -45,10 +46,12 @@ Backend = Literal["auto", "native", "torch"]
 BACKENDS = ("auto", "native", "torch")
 
 SOURCE = Path(__file__).with_name("csrc") / "edge_messages.cpp"
-#: Compile flags, tried in order (the first builds for this machine's vector width).
-COMPILE_FLAGS: tuple[tuple[str, ...], ...] = (
-    ("-O3", "-march=native", "-fPIC"),
-    ("-O3", "-fPIC"),
+#: (compile flags, link flags), tried in order: the first builds for this machine's vector width
+#: with OpenMP, which joins torch's OpenMP runtime (both load libgomp.so.1) and its thread count.
+BUILDS: tuple[tuple[tuple[str, ...], tuple[str, ...]], ...] = (
+    (("-O3", "-march=native", "-fopenmp", "-fPIC"), ("-fopenmp",)),
+    (("-O3", "-march=native", "-fPIC"), ("-lpthread",)),
+    (("-O3", "-fPIC"), ("-lpthread",)),
 )
 #: Widest ``H`` and ``G`` the kernel's stack buffers hold (``kMaxWidth`` in the source).
 MAX_WIDTH = 512
@@ -108,10 +111,10 @@ def _compile(compiler: str, output: Path) -> None:
     with tempfile.TemporaryDirectory(dir=output.parent) as tmp:
         obj = Path(tmp) / "edge_messages.o"
         library = Path(tmp) / output.name
-        for flags in COMPILE_FLAGS:
+        for flags, link_flags in BUILDS:
             steps = (
                 [compiler, *flags, "-c", str(SOURCE), "-o", str(obj)],
-                [compiler, "-shared", str(obj), "-o", str(library), "-lpthread"],
+                [compiler, "-shared", str(obj), "-o", str(library), *link_flags],
             )
             for step in steps:
                 result = subprocess.run(step, capture_output=True, text=True)
@@ -134,7 +137,7 @@ def _load() -> ctypes.CDLL | None:
     try:
         version = subprocess.run([compiler, "--version"], capture_output=True, text=True).stdout
         key = hashlib.sha256(
-            SOURCE.read_bytes() + repr((COMPILE_FLAGS, version, _cpu_signature())).encode()
+            SOURCE.read_bytes() + repr((BUILDS, version, _cpu_signature())).encode()
         ).hexdigest()[:16]
         path = _cache_dir() / f"edge_messages-{key}.so"
         if not path.exists():
@@ -168,10 +171,10 @@ def _ptr(tensor: th.Tensor | None) -> int | None:
 
 
 def _n_threads(work: int) -> int:
-    # One thread by default: on the 2-vCPU machine of the committed benchmark a second kernel
-    # thread competed with torch's spinning OpenMP workers and made a layer 40% slower.
-    threads = int(os.environ.get("SB3_PENGUIN_KERNEL_THREADS", "1"))
-    return max(1, threads) if work >= PARALLEL_THRESHOLD else 1
+    """torch's intra-op thread count (or ``$SB3_PENGUIN_KERNEL_THREADS``), 1 for small calls."""
+    if work < PARALLEL_THRESHOLD:
+        return 1
+    return max(1, int(os.environ.get("SB3_PENGUIN_KERNEL_THREADS", th.get_num_threads())))
 
 
 class _NativeEdgeMessages(th.autograd.Function):

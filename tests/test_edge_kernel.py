@@ -68,7 +68,9 @@ def make_inputs(
 
 
 def leaves(inputs: dict) -> list[th.Tensor]:
-    tensors = [inputs[k] for k in ("receivers", "senders", "edge", "edge_weight")] + list(inputs["gate"] or ())
+    tensors = [inputs[k] for k in ("receivers", "senders", "edge", "edge_weight")] + list(
+        inputs["gate"] or ()
+    )
     return [t for t in tensors if t is not None]
 
 
@@ -208,7 +210,10 @@ def test_whole_networks_match_on_both_backends(model, padded) -> None:
     """A graph network's outputs and every parameter gradient agree between the two edge blocks."""
     th.manual_seed(0)
     batch, nodes = 6, 5
-    positions, vectors = th.randn(batch, nodes, 2, dtype=th.float64), th.randn(batch, nodes, 1, 2, dtype=th.float64)
+    positions, vectors = (
+        th.randn(batch, nodes, 2, dtype=th.float64),
+        th.randn(batch, nodes, 1, 2, dtype=th.float64),
+    )
     features = th.randn(batch, nodes, 4, dtype=th.float64)
     mask = None
     if padded:
@@ -227,4 +232,18 @@ def test_whole_networks_match_on_both_backends(model, padded) -> None:
     th.testing.assert_close(u_nat, u_ref, rtol=1e-10, atol=1e-10)
     assert len(g_nat) == len(g_ref) > 0
     for got, expected in zip(g_nat, g_ref):
+        th.testing.assert_close(got, expected, rtol=1e-10, atol=1e-10)
+
+
+@needs_native
+@pytest.mark.parametrize("threads", ["2", "3"])
+def test_threaded_kernel_matches_reference(monkeypatch, threads) -> None:
+    """Batches big enough to be split over threads (per-thread gradient sums, then reduced)."""
+    monkeypatch.setenv("SB3_PENGUIN_KERNEL_THREADS", threads)
+    inputs = make_inputs(th.float64, batch=61, n_receivers=6, n_senders=6)
+    assert 61 * 6 * 6 * 32 >= edge_kernel.PARALLEL_THRESHOLD
+    reference, native = outputs_and_grads(inputs, "torch"), outputs_and_grads(inputs, "native")
+    th.testing.assert_close(native[0], reference[0], rtol=1e-10, atol=1e-10)
+    th.testing.assert_close(native[1], reference[1], rtol=1e-10, atol=1e-10)
+    for got, expected in zip(native[2], reference[2]):
         th.testing.assert_close(got, expected, rtol=1e-10, atol=1e-10)

@@ -13,6 +13,9 @@
 #include <cmath>
 #include <cstdint>
 #include <cstring>
+#ifdef _OPENMP
+#include <omp.h>
+#endif
 #include <thread>
 #include <vector>
 
@@ -398,12 +401,27 @@ struct FastEdges {
   }
 };
 
+// Splits the batch over n threads. Built with OpenMP, the kernel joins the process's OpenMP
+// runtime: torch's (libgomp.so.1 is loaded once), whose workers are already spinning between
+// torch's own parallel regions, so they pick the work up at once instead of competing with it.
 template <typename F>
 void parallel(int64_t B, int64_t n, F fn) {
+  if (n <= 1) {
+    fn(int64_t(0), int64_t(0), B);
+    return;
+  }
+#ifdef _OPENMP
+#pragma omp parallel num_threads(n)
+  {
+    const int64_t k = omp_get_thread_num(), threads = omp_get_num_threads();
+    fn(k, B * k / threads, B * (k + 1) / threads);
+  }
+#else
   std::vector<std::thread> workers;
   for (int64_t k = 1; k < n; ++k) workers.emplace_back(fn, k, B * k / n, B * (k + 1) / n);
   fn(int64_t(0), int64_t(0), B / n);
   for (auto& w : workers) w.join();
+#endif
 }
 
 template <typename T>
