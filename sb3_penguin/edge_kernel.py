@@ -38,7 +38,7 @@ import tempfile
 import warnings
 from collections.abc import Iterator
 from pathlib import Path
-from typing import Literal, NamedTuple
+from typing import Any, Literal, NamedTuple
 
 import torch as th
 
@@ -69,6 +69,8 @@ class GateWeights(NamedTuple):
 
 class _State:
     library: ctypes.CDLL | None = None
+    #: dtype -> (forward, backward) kernel entry points
+    kernels: dict[th.dtype, tuple[Any, Any]] = {}
     error: str | None = None
     warned = False
     backend: Backend = "auto"
@@ -148,9 +150,14 @@ def _load() -> ctypes.CDLL | None:
         _State.error = f"{type(error).__name__}: {error}"
         return None
     pointer, i64 = ctypes.c_void_p, ctypes.c_int64
-    for suffix in ("f32", "f64"):
-        getattr(library, f"edge_forward_{suffix}").argtypes = [pointer] * 10 + [i64] * 5 + [ctypes.c_int]
-        getattr(library, f"edge_backward_{suffix}").argtypes = [pointer] * 18 + [i64] * 5 + [ctypes.c_int]
+    for dtype, suffix in ((th.float32, "f32"), (th.float64, "f64")):
+        forward, backward = (
+            getattr(library, f"edge_forward_{suffix}"),
+            getattr(library, f"edge_backward_{suffix}"),
+        )
+        forward.argtypes = [pointer] * 10 + [i64] * 5 + [ctypes.c_int]
+        backward.argtypes = [pointer] * 18 + [i64] * 5 + [ctypes.c_int]
+        _State.kernels[dtype] = (forward, backward)
     _State.library = library
     return library
 
@@ -177,29 +184,42 @@ def _n_threads(work: int) -> int:
     return max(1, int(os.environ.get("SB3_PENGUIN_KERNEL_THREADS", th.get_num_threads())))
 
 
+def _native_forward(
+    receivers: th.Tensor,
+    senders: th.Tensor,
+    edge: th.Tensor | None,
+    edge_weight: th.Tensor | None,
+    mask: th.Tensor | None,
+    gate_weight: th.Tensor | None,
+    gate_bias: th.Tensor | None,
+    gate_out: th.Tensor | None,
+) -> tuple[th.Tensor, th.Tensor | None, th.Tensor | None]:
+    """Run the forward kernel: ``(summed, gate, gate_weight transposed)``."""
+    batch, n_receivers, hidden = receivers.shape
+    n_senders = senders.shape[1]
+    gate_width = 0 if gate_weight is None else gate_weight.shape[0]
+    gate_weight_t = None if gate_weight is None else gate_weight.t().contiguous()
+    summed = receivers.new_empty(batch, n_receivers, hidden)
+    gate = receivers.new_empty(batch, n_receivers, n_senders) if gate_width else None
+    _State.kernels[receivers.dtype][0](
+        *map(_ptr, (receivers, senders, edge, edge_weight, mask, gate_weight_t, gate_bias, gate_out)),
+        _ptr(summed),
+        _ptr(gate),
+        batch,
+        n_receivers,
+        n_senders,
+        hidden,
+        gate_width,
+        _n_threads(batch * n_receivers * n_senders * hidden),
+    )
+    return summed, gate, gate_weight_t
+
+
 class _NativeEdgeMessages(th.autograd.Function):
     @staticmethod
     def forward(ctx, receivers, senders, edge, edge_weight, mask, gate_weight, gate_bias, gate_out):  # type: ignore[override]
-        library = _State.library
-        batch, n_receivers, hidden = receivers.shape
-        n_senders = senders.shape[1]
-        gate_width = 0 if gate_weight is None else gate_weight.shape[0]
-        gate_weight_t = None if gate_weight is None else gate_weight.t().contiguous()
-        if edge_weight is None:
-            edge_weight = receivers.new_zeros(hidden)  # the kernel always reads w_e
-        summed = receivers.new_empty(batch, n_receivers, hidden)
-        gate = receivers.new_empty(batch, n_receivers, n_senders) if gate_width else None
-        suffix = "f64" if receivers.dtype == th.float64 else "f32"
-        getattr(library, f"edge_forward_{suffix}")(
-            *map(_ptr, (receivers, senders, edge, edge_weight, mask, gate_weight_t, gate_bias, gate_out)),
-            _ptr(summed),
-            _ptr(gate),
-            batch,
-            n_receivers,
-            n_senders,
-            hidden,
-            gate_width,
-            _n_threads(batch * n_receivers * n_senders * hidden),
+        summed, gate, gate_weight_t = _native_forward(
+            receivers, senders, edge, edge_weight, mask, gate_weight, gate_bias, gate_out
         )
         ctx.save_for_backward(
             receivers, senders, edge, edge_weight, mask, gate_weight, gate_weight_t, gate_bias, gate_out
@@ -224,13 +244,12 @@ class _NativeEdgeMessages(th.autograd.Function):
             "receivers": th.empty_like(receivers),
             "senders": th.empty_like(senders),
             "edge": th.empty_like(edge) if ctx.edge_needs_grad else None,
-            "edge_weight": receivers.new_empty(hidden),
+            "edge_weight": receivers.new_empty(hidden) if edge is not None else None,
             "gate_weight": th.empty_like(gate_weight) if gate_width else None,
             "gate_bias": th.empty_like(gate_bias) if gate_width else None,
             "gate_out": th.empty_like(gate_out) if gate_width else None,
         }
-        suffix = "f64" if receivers.dtype == th.float64 else "f32"
-        getattr(_State.library, f"edge_backward_{suffix}")(
+        _State.kernels[receivers.dtype][1](
             *map(
                 _ptr,
                 (
@@ -349,7 +368,12 @@ def edge_messages(
         raise RuntimeError(f"the native edge kernel is unavailable: {_State.error}")
     args = [None if t is None else t.contiguous() for t in tensors]
     if gate is None:
-        return _NativeEdgeMessages.apply(*args, None, None, None), None
+        args += [None, None, None]
+    if not (th.is_grad_enabled() and any(t is not None and t.requires_grad for t in args)):
+        summed, gate_values, _ = _native_forward(*args)  # inference: no autograd node to build
+        return summed, gate_values
+    if gate is None:
+        return _NativeEdgeMessages.apply(*args), None
     summed, gate_values = _NativeEdgeMessages.apply(*args)
     return summed, gate_values
 

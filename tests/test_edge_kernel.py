@@ -247,3 +247,20 @@ def test_threaded_kernel_matches_reference(monkeypatch, threads) -> None:
     th.testing.assert_close(native[1], reference[1], rtol=1e-10, atol=1e-10)
     for got, expected in zip(native[2], reference[2]):
         th.testing.assert_close(got, expected, rtol=1e-10, atol=1e-10)
+
+
+@needs_native
+@pytest.mark.parametrize("gate", [True, False])
+@pytest.mark.parametrize("edge", [True, False])
+def test_inference_path_matches_reference(gate, edge) -> None:
+    """Under no_grad the kernel runs without an autograd node; the values are the same."""
+    inputs = make_inputs(th.float64, gate=gate, edge=edge, mask=True)
+    with th.no_grad():
+        native = edge_messages(**inputs, backend="native")
+        reference = edge_messages(**inputs, backend="torch")
+    assert native[0].grad_fn is None
+    th.testing.assert_close(native[0], reference[0], rtol=1e-10, atol=1e-10)
+    if gate:
+        th.testing.assert_close(native[1], reference[1], rtol=1e-10, atol=1e-10)
+    else:
+        assert native[1] is None and reference[1] is None

@@ -26,7 +26,7 @@ constexpr int64_t kStash = 64;      // edges whose gate gradients are batched in
 
 template <typename T>
 struct Args {
-  const T *r, *s, *e, *we, *m, *wg, *wgt, *bg, *wo;
+  const T *r, *s, *e, *we, *m, *wg, *wgt, *bg, *wo;  // we may be null when e is
   int64_t B, R, N, H, G;
   T edge_weight(int64_t b, int64_t i, int64_t j) const {
     if (m == nullptr) return i == j ? T(0) : T(1);  // complete graph without self-edges
@@ -453,12 +453,20 @@ void backward(const Args<T>& A, const T* gy, const T* ggate, T* gr, T* gs, T* ge
   T* outputs[4] = {gwe, gwg, gbg, gwo};
   const int64_t sizes[4] = {H, G * H, G, G};
   for (int64_t part = 0, offset = 0; part < 4; offset += sizes[part], ++part) {
+    if (outputs[part] == nullptr) continue;  // e.g. no w_e without an edge input
     for (int64_t x = 0; x < sizes[part]; ++x) {
       T total = T(0);
       for (int64_t k = 0; k < n; ++k) total += acc[k * width + offset + x];
       outputs[part][x] = total;
     }
   }
+}
+
+// w_e = 0 when there is no edge input (the kernel reads w_e unconditionally).
+template <typename T>
+const T* zeros() {
+  static const T values[kMaxWidth] = {};
+  return values;
 }
 
 }  // namespace
@@ -468,14 +476,14 @@ void backward(const Args<T>& A, const T* gy, const T* ggate, T* gr, T* gs, T* ge
                                         const T* wgt, const T* bg, const T* wo, T* y, T* gate,         \
                                         int64_t B, int64_t R, int64_t N, int64_t H, int64_t G,         \
                                         int n_threads) {                                              \
-    const Args<T> A{r, s, e, we, m, nullptr, wgt, bg, wo, B, R, N, H, G};                             \
+    const Args<T> A{r, s, e, we ? we : zeros<T>(), m, nullptr, wgt, bg, wo, B, R, N, H, G};           \
     forward<T>(A, y, wgt ? gate : nullptr, n_threads);                                                \
   }                                                                                                   \
   extern "C" void edge_backward_##SUFFIX(                                                             \
       const T* r, const T* s, const T* e, const T* we, const T* m, const T* wg, const T* wgt,         \
       const T* bg, const T* wo, const T* gy, const T* ggate, T* gr, T* gs, T* ge, T* gwe, T* gwg,     \
       T* gbg, T* gwo, int64_t B, int64_t R, int64_t N, int64_t H, int64_t G, int n_threads) {         \
-    const Args<T> A{r, s, e, we, m, wg, wgt, bg, wo, B, R, N, H, G};                                  \
+    const Args<T> A{r, s, e, we ? we : zeros<T>(), m, wg, wgt, bg, wo, B, R, N, H, G};                \
     backward<T>(A, gy, ggate, gr, gs, ge, gwe, gwg, gbg, gwo, n_threads);                             \
   }
 
