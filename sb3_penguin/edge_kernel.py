@@ -196,15 +196,24 @@ def _native_forward(
 ) -> tuple[th.Tensor, th.Tensor | None, th.Tensor | None]:
     """Run the forward kernel: ``(summed, gate, gate_weight transposed)``."""
     batch, n_receivers, hidden = receivers.shape
-    n_senders = senders.shape[1]
-    gate_width = 0 if gate_weight is None else gate_weight.shape[0]
     gate_weight_t = None if gate_weight is None else gate_weight.t().contiguous()
     summed = receivers.new_empty(batch, n_receivers, hidden)
-    gate = receivers.new_empty(batch, n_receivers, n_senders) if gate_width else None
+    gate = None if gate_weight is None else receivers.new_empty(batch, n_receivers, senders.shape[1])
     _State.kernels[receivers.dtype][0](
         *map(_ptr, (receivers, senders, edge, edge_weight, mask, gate_weight_t, gate_bias, gate_out)),
         _ptr(summed),
         _ptr(gate),
+        *_sizes(receivers, senders, gate_weight),
+    )
+    return summed, gate, gate_weight_t
+
+
+def _sizes(receivers: th.Tensor, senders: th.Tensor, gate_weight: th.Tensor | None) -> tuple[int, ...]:
+    """The kernels' trailing arguments: ``B, R, N, H, G`` and the thread count."""
+    batch, n_receivers, hidden = receivers.shape
+    n_senders = senders.shape[1]
+    gate_width = 0 if gate_weight is None else gate_weight.shape[0]
+    return (
         batch,
         n_receivers,
         n_senders,
@@ -212,7 +221,6 @@ def _native_forward(
         gate_width,
         _n_threads(batch * n_receivers * n_senders * hidden),
     )
-    return summed, gate, gate_weight_t
 
 
 class _NativeEdgeMessages(th.autograd.Function):
@@ -235,9 +243,8 @@ class _NativeEdgeMessages(th.autograd.Function):
         receivers, senders, edge, edge_weight, mask, gate_weight, gate_weight_t, gate_bias, gate_out = (
             ctx.saved_tensors
         )
-        batch, n_receivers, hidden = receivers.shape
-        n_senders = senders.shape[1]
-        gate_width = 0 if gate_weight is None else gate_weight.shape[0]
+        hidden = receivers.shape[2]
+        gated = gate_weight is not None
         grad_summed = grad_summed.contiguous()
         grad_gate = None if grad_gate is None else grad_gate.contiguous()
         grads = {
@@ -245,9 +252,9 @@ class _NativeEdgeMessages(th.autograd.Function):
             "senders": th.empty_like(senders),
             "edge": th.empty_like(edge) if ctx.edge_needs_grad else None,
             "edge_weight": receivers.new_empty(hidden) if edge is not None else None,
-            "gate_weight": th.empty_like(gate_weight) if gate_width else None,
-            "gate_bias": th.empty_like(gate_bias) if gate_width else None,
-            "gate_out": th.empty_like(gate_out) if gate_width else None,
+            "gate_weight": th.empty_like(gate_weight) if gated else None,
+            "gate_bias": th.empty_like(gate_bias) if gated else None,
+            "gate_out": th.empty_like(gate_out) if gated else None,
         }
         _State.kernels[receivers.dtype][1](
             *map(
@@ -267,12 +274,7 @@ class _NativeEdgeMessages(th.autograd.Function):
             _ptr(grad_summed),
             _ptr(grad_gate),
             *map(_ptr, grads.values()),
-            batch,
-            n_receivers,
-            n_senders,
-            hidden,
-            gate_width,
-            _n_threads(batch * n_receivers * n_senders * hidden),
+            *_sizes(receivers, senders, gate_weight),
         )
         return (
             grads["receivers"],

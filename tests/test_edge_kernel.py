@@ -169,6 +169,15 @@ def test_native_refuses_what_it_cannot_run() -> None:
         edge_messages(**inputs, backend="native")
 
 
+def run_python(code: str, **env: str) -> subprocess.CompletedProcess:
+    """Run ``code`` in a fresh interpreter (the kernel's load state is per process)."""
+    result = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, env={**os.environ, **env}
+    )
+    assert result.returncode == 0, result.stderr
+    return result
+
+
 def test_disabled_by_environment_falls_back_without_warning(tmp_path) -> None:
     code = (
         "import warnings, torch as th\n"
@@ -178,9 +187,7 @@ def test_disabled_by_environment_falls_back_without_warning(tmp_path) -> None:
         "assert not edge_kernel.native_available()\n"
         "print(edge_kernel.native_error())\n"
     )
-    env = {**os.environ, "SB3_PENGUIN_NATIVE": "0", "SB3_PENGUIN_CACHE": str(tmp_path)}
-    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
-    assert result.returncode == 0, result.stderr
+    result = run_python(code, SB3_PENGUIN_NATIVE="0", SB3_PENGUIN_CACHE=str(tmp_path))
     assert "SB3_PENGUIN_NATIVE=0" in result.stdout
 
 
@@ -198,9 +205,7 @@ def test_a_broken_compiler_warns_once_and_falls_back(tmp_path) -> None:
         "ref, _ = edge_kernel.edge_messages_reference(r, r)\n"
         "assert th.equal(y, ref)\n"
     )
-    env = {**os.environ, "CXX": "/nonexistent/c++", "SB3_PENGUIN_CACHE": str(tmp_path)}
-    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
-    assert result.returncode == 0, result.stderr
+    run_python(code, CXX="/nonexistent/c++", SB3_PENGUIN_CACHE=str(tmp_path))
 
 
 @needs_native
