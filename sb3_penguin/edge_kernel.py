@@ -1,16 +1,17 @@
 """The edge block of :class:`~sb3_penguin.layers.PartiallyEquivariantLayer`, fused into one native kernel.
 
-For every edge ``(i, j)`` with weight ``m_ij`` (1 for a real edge ``j != i``, else 0) it computes
+For every edge ``(i, j)`` with weight ``m_ij`` (1 for a real edge ``j != i``, else 0) and
+``d_ij = u_i - u_j`` it computes
 
 .. math::
 
-    a_{ij} &= \\mathrm{SiLU}(r_i + s_j + e_{ij} w_e) \\\\
+    a_{ij} &= \\mathrm{SiLU}(r_i + s_j + \\|d_{ij}\\|^2 w_e) \\\\
     y_i &= \\sum_j m_{ij} a_{ij} \\\\
-    g_{ij} &= m_{ij}\\, w_o^\\top \\mathrm{SiLU}(W_g a_{ij} + b_g) \\quad \\text{(optional)}
+    p_i &= \\sum_j m_{ij}\\, w_o^\\top \\mathrm{SiLU}(W_g a_{ij} + b_g)\\, d_{ij} \\quad \\text{(optional)}
 
-where ``r`` and ``s`` are the receiver and sender terms of an edge MLP's first Linear, ``e`` a
-per-edge scalar (``|u_i - u_j|^2``) and ``g`` the scalar gate ``phi_u(m_ij)`` of the coordinate
-update. On CPU the block is memory-bound in PyTorch, which writes and rereads about twenty
+where ``r`` and ``s`` are the receiver and sender terms of an edge MLP's first Linear, ``u`` the
+node coordinates, and ``p`` the coordinate update's pair term ``sum_j (u_i - u_j) phi_u(m_ij)``.
+On CPU the block is memory-bound in PyTorch, which writes and rereads about twenty
 ``(B, R, N, H)`` tensors per layer. The native kernel (``csrc/edge_messages.cpp``) keeps each
 edge in registers and recomputes it in the backward pass, so no edge-sized tensor is stored; for
 the paper's width (``H = G = 32``) it uses explicit SIMD vectors, an inline polynomial ``exp``
@@ -187,25 +188,27 @@ def _n_threads(work: int) -> int:
 def _native_forward(
     receivers: th.Tensor,
     senders: th.Tensor,
-    edge: th.Tensor | None,
-    edge_weight: th.Tensor | None,
+    positions: th.Tensor | None,
+    distance_weight: th.Tensor | None,
     mask: th.Tensor | None,
     gate_weight: th.Tensor | None,
     gate_bias: th.Tensor | None,
     gate_out: th.Tensor | None,
 ) -> tuple[th.Tensor, th.Tensor | None, th.Tensor | None]:
-    """Run the forward kernel: ``(summed, gate, gate_weight transposed)``."""
+    """Run the forward kernel: ``(summed, pair, gate_weight transposed)``."""
     batch, n_receivers, hidden = receivers.shape
     gate_weight_t = None if gate_weight is None else gate_weight.t().contiguous()
     summed = receivers.new_empty(batch, n_receivers, hidden)
-    gate = None if gate_weight is None else receivers.new_empty(batch, n_receivers, senders.shape[1])
+    pair = None if gate_weight is None else receivers.new_empty(batch, n_receivers, 2)
     _State.kernels[receivers.dtype][0](
-        *map(_ptr, (receivers, senders, edge, edge_weight, mask, gate_weight_t, gate_bias, gate_out)),
+        *map(
+            _ptr, (receivers, senders, positions, distance_weight, mask, gate_weight_t, gate_bias, gate_out)
+        ),
         _ptr(summed),
-        _ptr(gate),
+        _ptr(pair),
         *_sizes(receivers, senders, gate_weight),
     )
-    return summed, gate, gate_weight_t
+    return summed, pair, gate_weight_t
 
 
 def _sizes(receivers: th.Tensor, senders: th.Tensor, gate_weight: th.Tensor | None) -> tuple[int, ...]:
@@ -225,62 +228,54 @@ def _sizes(receivers: th.Tensor, senders: th.Tensor, gate_weight: th.Tensor | No
 
 class _NativeEdgeMessages(th.autograd.Function):
     @staticmethod
-    def forward(ctx, receivers, senders, edge, edge_weight, mask, gate_weight, gate_bias, gate_out):  # type: ignore[override]
-        summed, gate, gate_weight_t = _native_forward(
-            receivers, senders, edge, edge_weight, mask, gate_weight, gate_bias, gate_out
+    def forward(ctx, receivers, senders, positions, distance_weight, mask, gate_weight, gate_bias, gate_out):  # type: ignore[override]
+        summed, pair, gate_weight_t = _native_forward(
+            receivers, senders, positions, distance_weight, mask, gate_weight, gate_bias, gate_out
         )
         ctx.save_for_backward(
-            receivers, senders, edge, edge_weight, mask, gate_weight, gate_weight_t, gate_bias, gate_out
+            receivers,
+            senders,
+            positions,
+            distance_weight,
+            mask,
+            gate_weight,
+            gate_weight_t,
+            gate_bias,
+            gate_out,
         )
-        ctx.edge_needs_grad = edge is not None and ctx.needs_input_grad[2]
-        if gate is None:
+        if pair is None:
             return summed
-        return summed, gate
+        return summed, pair
 
     @staticmethod
     @th.autograd.function.once_differentiable
-    def backward(ctx, grad_summed, grad_gate=None):  # type: ignore[override]
-        receivers, senders, edge, edge_weight, mask, gate_weight, gate_weight_t, gate_bias, gate_out = (
-            ctx.saved_tensors
-        )
-        hidden = receivers.shape[2]
+    def backward(ctx, grad_summed, grad_pair=None):  # type: ignore[override]
+        saved = ctx.saved_tensors
+        receivers, senders, positions, distance_weight, mask, gate_weight, _, gate_bias, gate_out = saved
         gated = gate_weight is not None
-        grad_summed = grad_summed.contiguous()
-        grad_gate = None if grad_gate is None else grad_gate.contiguous()
         grads = {
             "receivers": th.empty_like(receivers),
             "senders": th.empty_like(senders),
-            "edge": th.empty_like(edge) if ctx.edge_needs_grad else None,
-            "edge_weight": receivers.new_empty(hidden) if edge is not None else None,
+            "positions": th.empty_like(positions)
+            if positions is not None and ctx.needs_input_grad[2]
+            else None,
+            "distance_weight": th.empty_like(distance_weight) if distance_weight is not None else None,
             "gate_weight": th.empty_like(gate_weight) if gated else None,
             "gate_bias": th.empty_like(gate_bias) if gated else None,
             "gate_out": th.empty_like(gate_out) if gated else None,
         }
         _State.kernels[receivers.dtype][1](
-            *map(
-                _ptr,
-                (
-                    receivers,
-                    senders,
-                    edge,
-                    edge_weight,
-                    mask,
-                    gate_weight,
-                    gate_weight_t,
-                    gate_bias,
-                    gate_out,
-                ),
-            ),
-            _ptr(grad_summed),
-            _ptr(grad_gate),
+            *map(_ptr, saved),
+            _ptr(grad_summed.contiguous()),
+            _ptr(None if grad_pair is None else grad_pair.contiguous()),
             *map(_ptr, grads.values()),
             *_sizes(receivers, senders, gate_weight),
         )
         return (
             grads["receivers"],
             grads["senders"],
-            grads["edge"],
-            grads["edge_weight"] if edge is not None else None,
+            grads["positions"],
+            grads["distance_weight"],
             None,
             grads["gate_weight"],
             grads["gate_bias"],
@@ -295,24 +290,22 @@ def _not_self(n_receivers: int, n_senders: int, like: th.Tensor) -> th.Tensor:
 def edge_messages_reference(
     receivers: th.Tensor,
     senders: th.Tensor,
-    edge: th.Tensor | None = None,
-    edge_weight: th.Tensor | None = None,
+    positions: th.Tensor | None = None,
+    distance_weight: th.Tensor | None = None,
     mask: th.Tensor | None = None,
     gate: GateWeights | None = None,
 ) -> tuple[th.Tensor, th.Tensor | None]:
     """The PyTorch implementation of :func:`edge_messages` (same arguments and results)."""
-    batch, n_receivers, _ = receivers.shape
+    n_receivers = receivers.shape[1]
     pre = receivers.unsqueeze(2) + senders.unsqueeze(1)
-    if edge is not None:
-        pre = th.addcmul(pre, edge.unsqueeze(-1), edge_weight)
+    if positions is not None:
+        diff = positions[:, :n_receivers].unsqueeze(2) - positions.unsqueeze(1)
+        pre = th.addcmul(pre, (diff * diff).sum(-1, keepdim=True), distance_weight)
     hidden = th.nn.functional.silu(pre)
     if mask is None:
-        # Sum over every j, then take the self-edge out per node: an edge-sized mask would cost as
-        # much as the sum itself.
-        self_pre = receivers + senders[:, :n_receivers]
-        if edge is not None:
-            self_pre = self_pre + edge.diagonal(dim1=1, dim2=2).unsqueeze(-1) * edge_weight
-        summed = hidden.sum(2) - th.nn.functional.silu(self_pre)
+        # Sum over every j, then take the self-edge (where d_ii = 0) out per node: an edge-sized
+        # mask would cost as much as the sum itself.
+        summed = hidden.sum(2) - th.nn.functional.silu(receivers + senders[:, :n_receivers])
         weights = _not_self(n_receivers, senders.shape[1], receivers)
     else:
         summed = (hidden * mask.unsqueeze(-1)).sum(2)
@@ -320,36 +313,37 @@ def edge_messages_reference(
     if gate is None:
         return summed, None
     inner = th.nn.functional.silu(th.nn.functional.linear(hidden, gate.weight, gate.bias))
-    return summed, th.nn.functional.linear(inner, gate.out.unsqueeze(0)).squeeze(-1) * weights
+    gates = th.nn.functional.linear(inner, gate.out.unsqueeze(0)) * weights.unsqueeze(-1)
+    return summed, (diff * gates).sum(2)
 
 
 def edge_messages(
     receivers: th.Tensor,
     senders: th.Tensor,
-    edge: th.Tensor | None = None,
-    edge_weight: th.Tensor | None = None,
+    positions: th.Tensor | None = None,
+    distance_weight: th.Tensor | None = None,
     mask: th.Tensor | None = None,
     gate: GateWeights | None = None,
     backend: Backend | None = None,
 ) -> tuple[th.Tensor, th.Tensor | None]:
-    """Summed edge hidden states ``y`` and (optionally) per-edge gates ``g``; see the module docstring.
+    """Summed edge hidden states ``y`` and (optionally) the gated pair sum ``p``; see the module docstring.
 
     :param receivers: ``(B, R, H)`` receiver terms ``r_i`` (include the first Linear's bias here).
     :param senders: ``(B, N, H)`` sender terms ``s_j``; receivers are the first ``R`` nodes.
-    :param edge: ``(B, R, N)`` per-edge scalar ``e_ij``, or None.
-    :param edge_weight: ``(H,)`` weight ``w_e`` of the edge scalar (needed with ``edge``).
+    :param positions: ``(B, N, 2)`` node coordinates ``u``, or None for no distance input.
+    :param distance_weight: ``(H,)`` weight ``w_e`` of ``|u_i - u_j|^2`` (needed with ``positions``).
     :param mask: ``(B, R, N)`` edge weights ``m_ij``, or None for a complete graph without
         self-edges (``m_ij = [i != j]``).
-    :param gate: the gate MLP's weights, or None for no gate.
+    :param gate: the gate MLP's weights, or None for no pair sum (a gate needs ``positions``).
     :param backend: ``"native"``, ``"torch"``, or ``"auto"`` (native where it applies); None
         uses the one set by :func:`use_backend` (``"auto"`` by default).
-    :return: ``y`` ``(B, R, H)`` and ``g`` ``(B, R, N)`` (None without a gate).
+    :return: ``y`` ``(B, R, H)`` and ``p`` ``(B, R, 2)`` (None without a gate).
     """
     backend = _State.backend if backend is None else backend
     if backend not in BACKENDS:
         raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
-    _check_shapes(receivers, senders, edge, edge_weight, mask, gate)
-    tensors = [receivers, senders, edge, edge_weight, mask, *(gate or ())]
+    _check_shapes(receivers, senders, positions, distance_weight, mask, gate)
+    tensors = [receivers, senders, positions, distance_weight, mask, *(gate or ())]
     fits = receivers.device.type == "cpu" and receivers.dtype in (th.float32, th.float64)
     fits = fits and receivers.shape[-1] <= MAX_WIDTH and (gate is None or gate.weight.shape[0] <= MAX_WIDTH)
     fits = fits and all(
@@ -359,7 +353,7 @@ def edge_messages(
     if not use_native:
         if backend == "auto" and fits:
             _warn_unavailable()
-        return edge_messages_reference(receivers, senders, edge, edge_weight, mask, gate)
+        return edge_messages_reference(receivers, senders, positions, distance_weight, mask, gate)
     if not fits:
         raise ValueError(
             f"the native edge kernel needs CPU float32/float64 tensors of one dtype and widths "
@@ -372,12 +366,12 @@ def edge_messages(
     if gate is None:
         args += [None, None, None]
     if not (th.is_grad_enabled() and any(t is not None and t.requires_grad for t in args)):
-        summed, gate_values, _ = _native_forward(*args)  # inference: no autograd node to build
-        return summed, gate_values
+        summed, pair, _ = _native_forward(*args)  # inference: no autograd node to build
+        return summed, pair
     if gate is None:
         return _NativeEdgeMessages.apply(*args), None
-    summed, gate_values = _NativeEdgeMessages.apply(*args)
-    return summed, gate_values
+    summed, pair = _NativeEdgeMessages.apply(*args)
+    return summed, pair
 
 
 def _warn_unavailable() -> None:
@@ -394,8 +388,8 @@ def _warn_unavailable() -> None:
 def _check_shapes(
     receivers: th.Tensor,
     senders: th.Tensor,
-    edge: th.Tensor | None,
-    edge_weight: th.Tensor | None,
+    positions: th.Tensor | None,
+    distance_weight: th.Tensor | None,
     mask: th.Tensor | None,
     gate: GateWeights | None,
 ) -> None:
@@ -410,10 +404,15 @@ def _check_shapes(
         raise ValueError(
             f"senders has shape {tuple(senders.shape)}, expected ({batch}, N >= {n_receivers}, {width})"
         )
-    if (edge is None) != (edge_weight is None):
-        raise ValueError("edge and edge_weight must be given together")
-    expected = {"edge": (edge, (batch, n_receivers, n_senders)), "edge_weight": (edge_weight, (width,))}
-    expected["mask"] = (mask, (batch, n_receivers, n_senders))
+    if (positions is None) != (distance_weight is None):
+        raise ValueError("positions and distance_weight must be given together")
+    if gate is not None and positions is None:
+        raise ValueError("a gate needs positions: it weights the pair sum of u_i - u_j")
+    expected = {
+        "positions": (positions, (batch, n_senders, 2)),
+        "distance_weight": (distance_weight, (width,)),
+        "mask": (mask, (batch, n_receivers, n_senders)),
+    }
     if gate is not None:
         gate_width = gate.weight.shape[0]
         expected["gate.weight"] = (gate.weight, (gate_width, width))

@@ -237,14 +237,13 @@ class PartiallyEquivariantLayer(nn.Module):
                 alpha = alpha[:, :n_receivers]
 
         if use_eq:
-            diff = u.unsqueeze(2) - u_all.unsqueeze(1)
-            dist2 = (diff * diff).sum(-1)
             gate_weights = (
                 self.phi_m.gate_weights(self.phi_u_in, self.phi_u_out) if self.compute_coordinates else None
             )
-            summed_eq, gate = edge_messages(
+            # |u_i - u_j|^2 enters phi_m, and pair = sum_j (u_i - u_j) w_ij phi_u(m_ij), per edge in the kernel.
+            summed_eq, pair = edge_messages(
                 *self.phi_m.first.node_terms(h, h_all),
-                dist2,
+                u_all,
                 self.phi_m.first.edge_weight,
                 edge_weights,
                 gate_weights,
@@ -266,8 +265,6 @@ class PartiallyEquivariantLayer(nn.Module):
             return h_new, None
 
         if use_eq:
-            # gate = w_ij phi_u(m_ij), computed per edge inside edge_messages.
-            pair = (diff * gate.unsqueeze(-1)).sum(2)
             if self.coordinate_update == "egnn":
                 scale = max(n_senders, 1.0) if isinstance(n_senders, float) else n_senders.clamp(min=1.0)
                 u_eq = u + pair / scale

@@ -33,7 +33,7 @@ def make_inputs(
     n_senders: int = 5,
     width: int = 32,
     gate_width: int = 32,
-    edge: bool = True,
+    positions: bool = True,
     mask: bool = False,
     gate: bool = True,
     scale: float = 1.0,
@@ -58,41 +58,43 @@ def make_inputs(
     return dict(
         receivers=randn(batch, n_receivers, width),
         senders=randn(batch, n_senders, width),
-        edge=th.rand(batch, n_receivers, n_senders, generator=generator, dtype=dtype).requires_grad_()
-        if edge
-        else None,
-        edge_weight=randn(width) if edge else None,
+        positions=randn(batch, n_senders, 2) if positions else None,
+        distance_weight=randn(width) if positions else None,
         mask=weights,
         gate=gate_weights,
     )
 
 
 def leaves(inputs: dict) -> list[th.Tensor]:
-    tensors = [inputs[k] for k in ("receivers", "senders", "edge", "edge_weight")] + list(
-        inputs["gate"] or ()
-    )
+    tensors = [inputs[k] for k in ("receivers", "senders", "positions", "distance_weight")]
+    tensors += list(inputs["gate"] or ())
     return [t for t in tensors if t is not None]
 
 
 def outputs_and_grads(inputs: dict, backend: str):
-    summed, gate = edge_messages(**inputs, backend=backend)
+    summed, pair = edge_messages(**inputs, backend=backend)
     # Uneven output weights, so that every output element's gradient path is checked.
     loss = (summed * th.linspace(-1.0, 2.0, summed.numel(), dtype=summed.dtype).view_as(summed)).sum()
-    if gate is not None:
-        loss = loss + (gate * th.linspace(2.0, -1.0, gate.numel(), dtype=gate.dtype).view_as(gate)).sum()
-    return summed, gate, th.autograd.grad(loss, leaves(inputs))
+    if pair is not None:
+        loss = loss + (pair * th.linspace(2.0, -1.0, pair.numel(), dtype=pair.dtype).view_as(pair)).sum()
+    return summed, pair, th.autograd.grad(loss, leaves(inputs))
 
 
 @needs_native
 @pytest.mark.parametrize("dtype", [th.float64, th.float32])
-@pytest.mark.parametrize("edge", [True, False])
-@pytest.mark.parametrize("gate", [True, False])
+@pytest.mark.parametrize(("positions", "gate"), [(True, True), (True, False), (False, False)])
 @pytest.mark.parametrize("mask", [False, True])
 @pytest.mark.parametrize("n_receivers", [5, 1])
 @pytest.mark.parametrize(("width", "gate_width"), [(32, 32), (8, 16)])  # vector fast path, generic path
-def test_native_matches_reference(dtype, edge, gate, mask, n_receivers, width, gate_width) -> None:
+def test_native_matches_reference(dtype, positions, gate, mask, n_receivers, width, gate_width) -> None:
     inputs = make_inputs(
-        dtype, n_receivers=n_receivers, width=width, gate_width=gate_width, edge=edge, mask=mask, gate=gate
+        dtype,
+        n_receivers=n_receivers,
+        width=width,
+        gate_width=gate_width,
+        positions=positions,
+        mask=mask,
+        gate=gate,
     )
     reference = outputs_and_grads(inputs, "torch")
     native = outputs_and_grads(inputs, "native")
@@ -109,13 +111,19 @@ def test_native_matches_reference(dtype, edge, gate, mask, n_receivers, width, g
 @needs_native
 def test_native_gradients_pass_gradcheck() -> None:
     inputs = make_inputs(th.float64, batch=2, n_receivers=3, n_senders=4, width=32, mask=True)
-    names = ["receivers", "senders", "edge", "edge_weight"]
+    names = ["receivers", "senders", "positions", "distance_weight"]
 
-    def function(receivers, senders, edge, edge_weight, weight, bias, out):
-        summed, gate = edge_messages(
-            receivers, senders, edge, edge_weight, inputs["mask"], GateWeights(weight, bias, out), "native"
+    def function(receivers, senders, positions, distance_weight, weight, bias, out):
+        summed, pair = edge_messages(
+            receivers,
+            senders,
+            positions,
+            distance_weight,
+            inputs["mask"],
+            GateWeights(weight, bias, out),
+            "native",
         )
-        return summed, gate
+        return summed, pair
 
     assert th.autograd.gradcheck(function, [inputs[n] for n in names] + list(inputs["gate"]))
 
@@ -144,13 +152,15 @@ def test_loading_the_kernel_keeps_denormals() -> None:
     ("change", "message"),
     [
         ({"senders": th.zeros(7, 5, 16)}, "senders has shape"),
-        ({"edge": th.zeros(7, 5, 4)}, "edge has shape"),
+        ({"positions": th.zeros(7, 4, 2)}, "positions has shape"),
+        ({"positions": th.zeros(7, 5, 3)}, "positions has shape"),
         ({"mask": th.zeros(7, 4, 5)}, "mask has shape"),
-        ({"edge_weight": None}, "given together"),
+        ({"distance_weight": None}, "given together"),
+        ({"positions": None, "distance_weight": None}, "a gate needs positions"),
     ],
 )
 def test_bad_shapes_name_the_tensor(change, message) -> None:
-    inputs = {**make_inputs(th.float32, gate=False), **change}
+    inputs = {**make_inputs(th.float32), **change}
     with pytest.raises(ValueError, match=message):
         edge_messages(**inputs)
 
@@ -255,11 +265,10 @@ def test_threaded_kernel_matches_reference(monkeypatch, threads) -> None:
 
 
 @needs_native
-@pytest.mark.parametrize("gate", [True, False])
-@pytest.mark.parametrize("edge", [True, False])
-def test_inference_path_matches_reference(gate, edge) -> None:
+@pytest.mark.parametrize(("positions", "gate"), [(True, True), (True, False), (False, False)])
+def test_inference_path_matches_reference(positions, gate) -> None:
     """Under no_grad the kernel runs without an autograd node; the values are the same."""
-    inputs = make_inputs(th.float64, gate=gate, edge=edge, mask=True)
+    inputs = make_inputs(th.float64, gate=gate, positions=positions, mask=True)
     with th.no_grad():
         native = edge_messages(**inputs, backend="native")
         reference = edge_messages(**inputs, backend="torch")

@@ -1,14 +1,15 @@
 // Fused edge block of PartiallyEquivariantLayer, forward and backward, for float and double.
 //
-// For every edge (b, i, j) with weight m_ij != 0:
-//   pre_ij  = r_bi + s_bj + e_bij * w_e                  (H channels)
+// For every edge (b, i, j) with weight m_ij != 0, with d_ij = u_bi - u_bj:
+//   pre_ij  = r_bi + s_bj + |d_ij|^2 * w_e                (H channels)
 //   a_ij    = silu(pre_ij)
-//   y_bi   += m_ij * a_ij                                (the summed message hidden state)
-//   gate_ij = m_ij * w_o . silu(W_g a_ij + b_g)          (optional: phi_u on the message, G wide)
-// No edge-sized tensor is written: the backward recomputes each edge from the node inputs.
-// Work is split over the batch, so per-sender gradients need no atomics. H = G = 32 (the paper's
-// width) is compiled with constant sizes so that a row lives in registers; other sizes use the
-// generic version.
+//   y_bi   += m_ij * a_ij                                 (the summed message hidden state)
+//   g_ij    = m_ij * w_o . silu(W_g a_ij + b_g)           (optional: phi_u on the message, G wide)
+//   pair_bi += g_ij * d_ij                                (the coordinate update's pair sum)
+// Receivers are the first R of the N nodes. No edge-sized tensor is written: the backward
+// recomputes each edge from the node inputs. Work is split over the batch, so per-node gradients
+// need no atomics. H = G = 32 (the paper's width) has a SIMD fast path; other sizes use the
+// generic loops.
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
@@ -26,19 +27,44 @@ constexpr int64_t kStash = 64;      // edges whose gate gradients are batched in
 
 template <typename T>
 struct Args {
-  const T *r, *s, *e, *we, *m, *wg, *wgt, *bg, *wo;  // we may be null when e is
+  const T *r, *s, *u, *we, *m, *wg, *wgt, *bg, *wo;  // u, m and the gate may be null
   int64_t B, R, N, H, G;
   T edge_weight(int64_t b, int64_t i, int64_t j) const {
     if (m == nullptr) return i == j ? T(0) : T(1);  // complete graph without self-edges
     return m[(b * R + i) * N + j];
   }
+  // d = u_i - u_j; returns |d|^2 (0 without positions).
+  T geometry(int64_t b, int64_t i, int64_t j, T& d0, T& d1) const {
+    if (u == nullptr) {
+      d0 = d1 = T(0);
+      return T(0);
+    }
+    const T* ui = u + (b * N + i) * 2;
+    const T* uj = u + (b * N + j) * 2;
+    d0 = ui[0] - uj[0];
+    d1 = ui[1] - uj[1];
+    return d0 * d0 + d1 * d1;
+  }
 };
 
 template <typename T>
 struct Grads {
-  T *gr, *gs, *ge;           // per node / per edge: disjoint between batch rows
+  T *gr, *gs, *gu;           // per node: disjoint between batch rows (gu may be null)
   T *gwe, *gwg, *gbg, *gwo;  // thread-local, summed over threads at the end
 };
+
+// dL/du from dL/dd for d = u_i - u_j.
+template <typename T>
+inline void add_position_grad(const Args<T>& A, const Grads<T>& out, int64_t b, int64_t i, int64_t j, T dd0,
+                              T dd1) {
+  if (out.gu == nullptr) return;
+  T* gi = out.gu + (b * A.N + i) * 2;
+  T* gj = out.gu + (b * A.N + j) * 2;
+  gi[0] += dd0;
+  gi[1] += dd1;
+  gj[0] -= dd0;
+  gj[1] -= dd1;
+}
 
 // Clamped so that exp(-x) never overflows (the vector path assumes finite values). The clamp changes
 // sigmoid by less than exp(-80) (float) or exp(-700) (double).
@@ -49,90 +75,99 @@ inline T sigmoid(T x) {
   return T(1) / (T(1) + std::exp(-x));
 }
 
+// ---------------------------------------------------------------------------------------------
+// Generic path: any H, G up to kMaxWidth, scalar loops.
+// ---------------------------------------------------------------------------------------------
+
 // t = W_g a + b_g, with W_g stored transposed so the inner loop runs over contiguous G.
-template <typename T, int64_t GC>
-inline void gate_preactivation(const Args<T>& A, int64_t H, const T* __restrict__ a, T* __restrict__ t) {
-  const int64_t G = GC ? GC : A.G;
-  for (int64_t g = 0; g < G; ++g) t[g] = A.bg[g];
-  for (int64_t h = 0; h < H; ++h) {
+template <typename T>
+inline void gate_preactivation(const Args<T>& A, const T* __restrict__ a, T* __restrict__ t) {
+  for (int64_t g = 0; g < A.G; ++g) t[g] = A.bg[g];
+  for (int64_t h = 0; h < A.H; ++h) {
     const T ah = a[h];
-    const T* __restrict__ row = A.wgt + h * G;
-    for (int64_t g = 0; g < G; ++g) t[g] += row[g] * ah;
+    const T* __restrict__ row = A.wgt + h * A.G;
+    for (int64_t g = 0; g < A.G; ++g) t[g] += row[g] * ah;
   }
 }
 
-template <typename T, int64_t HC, int64_t GC>
-void forward_range(const Args<T>& A, T* __restrict__ y, T* __restrict__ gate, int64_t b0, int64_t b1) {
-  const int64_t H = HC ? HC : A.H, G = GC ? GC : A.G;
-  T a[HC ? HC : kMaxWidth], t[GC ? GC : kMaxWidth];
+template <typename T>
+void forward_range(const Args<T>& A, T* __restrict__ y, T* __restrict__ pair, int64_t b0, int64_t b1) {
+  const int64_t H = A.H;
+  T a[kMaxWidth], t[kMaxWidth];
   for (int64_t b = b0; b < b1; ++b) {
     for (int64_t i = 0; i < A.R; ++i) {
       const int64_t bi = b * A.R + i;
       const T* __restrict__ ri = A.r + bi * H;
       T* __restrict__ yi = y + bi * H;
       for (int64_t h = 0; h < H; ++h) yi[h] = T(0);
+      T p0 = T(0), p1 = T(0);
       for (int64_t j = 0; j < A.N; ++j) {
         const T mij = A.edge_weight(b, i, j);
-        if (gate) gate[bi * A.N + j] = T(0);
         if (mij == T(0)) continue;
+        T d0, d1;
+        const T eij = A.geometry(b, i, j, d0, d1);
         const T* __restrict__ sj = A.s + (b * A.N + j) * H;
-        const T eij = A.e ? A.e[bi * A.N + j] : T(0);
         for (int64_t h = 0; h < H; ++h) {
           const T p = ri[h] + sj[h] + eij * A.we[h];
           a[h] = p * sigmoid(p);
           yi[h] += mij * a[h];
         }
-        if (gate) {
-          gate_preactivation<T, GC>(A, H, a, t);
-          T acc = T(0);
-          for (int64_t g = 0; g < G; ++g) acc += A.wo[g] * t[g] * sigmoid(t[g]);
-          gate[bi * A.N + j] = mij * acc;
+        if (pair) {
+          gate_preactivation(A, a, t);
+          T value = T(0);
+          for (int64_t g = 0; g < A.G; ++g) value += A.wo[g] * t[g] * sigmoid(t[g]);
+          p0 += mij * value * d0;
+          p1 += mij * value * d1;
         }
+      }
+      if (pair) {
+        pair[bi * 2] = p0;
+        pair[bi * 2 + 1] = p1;
       }
     }
   }
 }
 
 // grad W_g += sum_k gt_k a_k^T over the stashed edges (a rank-k update instead of k rank-1s).
-template <typename T, int64_t HC, int64_t GC>
-inline void flush_stash(int64_t H, int64_t G, int64_t count, const T* __restrict__ gts,
-                        const T* __restrict__ as, T* __restrict__ gwg) {
+template <typename T>
+inline void flush_stash(int64_t H, int64_t G, int64_t count, const T* __restrict__ gts, const T* __restrict__ as,
+                        T* __restrict__ gwg) {
   for (int64_t g = 0; g < G; ++g) {
-    T row[HC ? HC : kMaxWidth];
-    for (int64_t h = 0; h < H; ++h) row[h] = gwg[g * H + h];
+    T* __restrict__ row = gwg + g * H;
     for (int64_t k = 0; k < count; ++k) {
       const T gk = gts[k * G + g];
       const T* __restrict__ ak = as + k * H;
       for (int64_t h = 0; h < H; ++h) row[h] += gk * ak[h];
     }
-    for (int64_t h = 0; h < H; ++h) gwg[g * H + h] = row[h];
   }
 }
 
-template <typename T, int64_t HC, int64_t GC>
-void backward_range(const Args<T>& A, const T* __restrict__ gy, const T* __restrict__ ggate, Grads<T> out,
+template <typename T>
+void backward_range(const Args<T>& A, const T* __restrict__ gy, const T* __restrict__ gpair, Grads<T> out,
                     int64_t b0, int64_t b1) {
-  const int64_t H = HC ? HC : A.H, G = GC ? GC : A.G;
-  const bool gated = ggate != nullptr && A.wg != nullptr;
-  T a[HC ? HC : kMaxWidth], da[HC ? HC : kMaxWidth], ga[HC ? HC : kMaxWidth];
-  T t[GC ? GC : kMaxWidth], gt[GC ? GC : kMaxWidth];
+  const int64_t H = A.H, G = A.G;
+  const bool gated = gpair != nullptr && A.wg != nullptr;
+  T a[kMaxWidth], da[kMaxWidth], ga[kMaxWidth], t[kMaxWidth], gt[kMaxWidth];
   std::vector<T> stash_gt(gated ? kStash * G : 0), stash_a(gated ? kStash * H : 0);
   int64_t stashed = 0;
   for (int64_t b = b0; b < b1; ++b) {
     for (int64_t x = 0; x < A.N * H; ++x) out.gs[b * A.N * H + x] = T(0);
+    if (out.gu)
+      for (int64_t x = 0; x < A.N * 2; ++x) out.gu[b * A.N * 2 + x] = T(0);
     for (int64_t i = 0; i < A.R; ++i) {
       const int64_t bi = b * A.R + i;
       const T* __restrict__ ri = A.r + bi * H;
       const T* __restrict__ gyi = gy + bi * H;
       T* __restrict__ gri = out.gr + bi * H;
       for (int64_t h = 0; h < H; ++h) gri[h] = T(0);
+      const T gp0 = gated ? gpair[bi * 2] : T(0), gp1 = gated ? gpair[bi * 2 + 1] : T(0);
       for (int64_t j = 0; j < A.N; ++j) {
         const T mij = A.edge_weight(b, i, j);
-        if (out.ge) out.ge[bi * A.N + j] = T(0);
         if (mij == T(0)) continue;
+        T d0, d1;
+        const T eij = A.geometry(b, i, j, d0, d1);
         const T* __restrict__ sj = A.s + (b * A.N + j) * H;
         T* __restrict__ gsj = out.gs + (b * A.N + j) * H;
-        const T eij = A.e ? A.e[bi * A.N + j] : T(0);
         for (int64_t h = 0; h < H; ++h) {
           const T p = ri[h] + sj[h] + eij * A.we[h];
           const T sg = sigmoid(p);
@@ -140,15 +175,20 @@ void backward_range(const Args<T>& A, const T* __restrict__ gy, const T* __restr
           da[h] = sg * (T(1) + p * (T(1) - sg));
           ga[h] = mij * gyi[h];
         }
-        const T gg = gated ? mij * ggate[bi * A.N + j] : T(0);
-        if (gg != T(0)) {
-          gate_preactivation<T, GC>(A, H, a, t);
+        T dd0 = T(0), dd1 = T(0);  // dL/dd_ij
+        if (gated && (gp0 != T(0) || gp1 != T(0))) {
+          gate_preactivation(A, a, t);
+          const T gg = mij * (gp0 * d0 + gp1 * d1);  // dL/d(w_o . silu(t))
+          T value = T(0);
           for (int64_t g = 0; g < G; ++g) {
             const T st = sigmoid(t[g]);
+            value += A.wo[g] * t[g] * st;
             out.gwo[g] += gg * t[g] * st;
             gt[g] = gg * A.wo[g] * st * (T(1) + t[g] * (T(1) - st));
             out.gbg[g] += gt[g];
           }
+          dd0 = mij * value * gp0;
+          dd1 = mij * value * gp1;
           for (int64_t g = 0; g < G; ++g) {
             const T gtg = gt[g];
             const T* __restrict__ row = A.wg + g * H;
@@ -157,7 +197,7 @@ void backward_range(const Args<T>& A, const T* __restrict__ gy, const T* __restr
           for (int64_t g = 0; g < G; ++g) stash_gt[stashed * G + g] = gt[g];
           for (int64_t h = 0; h < H; ++h) stash_a[stashed * H + h] = a[h];
           if (++stashed == kStash) {
-            flush_stash<T, HC, GC>(H, G, stashed, stash_gt.data(), stash_a.data(), out.gwg);
+            flush_stash(H, G, stashed, stash_gt.data(), stash_a.data(), out.gwg);
             stashed = 0;
           }
         }
@@ -169,13 +209,12 @@ void backward_range(const Args<T>& A, const T* __restrict__ gy, const T* __restr
           out.gwe[h] += gp * eij;
           ge += gp * A.we[h];
         }
-        if (out.ge) out.ge[bi * A.N + j] = ge;
+        add_position_grad(A, out, b, i, j, dd0 + T(2) * ge * d0, dd1 + T(2) * ge * d1);
       }
     }
   }
-  if (stashed) flush_stash<T, HC, GC>(H, G, stashed, stash_gt.data(), stash_a.data(), out.gwg);
+  if (stashed) flush_stash(H, G, stashed, stash_gt.data(), stash_a.data(), out.gwg);
 }
-
 
 // ---------------------------------------------------------------------------------------------
 // Fast path for H = G = 32 with explicit SIMD vectors (GCC/Clang vector extensions): each row of
@@ -274,10 +313,9 @@ struct FastEdges {
     }
   }
 
-  void forward(T* __restrict__ y, T* __restrict__ gate, int64_t b0, int64_t b1) const {
+  void forward(T* __restrict__ y, T* __restrict__ pair, int64_t b0, int64_t b1) const {
     V a[kBlock][K], t[kBlock][K];
-    int64_t cols[kBlock];
-    T weights[kBlock];
+    T weights[kBlock], d0[kBlock], d1[kBlock];
     for (int64_t b = b0; b < b1; ++b) {
       for (int64_t i = 0; i < A.R; ++i) {
         const int64_t bi = b * A.R + i;
@@ -286,44 +324,50 @@ struct FastEdges {
           r[k] = S::load(A.r + bi * kWidth + k * S::kLanes);
           acc[k] = V{};
         }
-        if (gate)
-          for (int64_t j = 0; j < A.N; ++j) gate[bi * A.N + j] = T(0);
+        T p0 = T(0), p1 = T(0);
         int64_t j = 0;
         while (j < A.N) {
           int64_t n = 0;
           for (; j < A.N && n < kBlock; ++j) {
             const T mij = A.edge_weight(b, i, j);
             if (mij == T(0)) continue;
-            const T eij = A.e ? A.e[bi * A.N + j] : T(0);
+            const T eij = A.geometry(b, i, j, d0[n], d1[n]);
             pre(r, A.s + (b * A.N + j) * kWidth, eij, a[n], nullptr);
             for (int64_t k = 0; k < K; ++k) acc[k] += mij * a[n][k];
-            cols[n] = j;
             weights[n] = mij;
             ++n;
           }
-          if (!gate || n == 0) continue;
+          if (!pair || n == 0) continue;
           gate_preactivation(n, a, t);
           for (int64_t x = 0; x < n; ++x) {
             V value{};
             for (int64_t k = 0; k < K; ++k)
               value += S::load(A.wo + k * S::kLanes) * t[x][k] * S::sigmoid(t[x][k]);
-            gate[bi * A.N + cols[x]] = weights[x] * S::sum(value);
+            const T gate = weights[x] * S::sum(value);
+            p0 += gate * d0[x];
+            p1 += gate * d1[x];
           }
         }
         for (int64_t k = 0; k < K; ++k) S::store(y + bi * kWidth + k * S::kLanes, acc[k]);
+        if (pair) {
+          pair[bi * 2] = p0;
+          pair[bi * 2 + 1] = p1;
+        }
       }
     }
   }
 
-  void backward(const T* __restrict__ gy, const T* __restrict__ ggate, const Grads<T>& out, int64_t b0,
+  void backward(const T* __restrict__ gy, const T* __restrict__ gpair, const Grads<T>& out, int64_t b0,
                 int64_t b1) const {
-    const bool gated = ggate != nullptr && A.wg != nullptr;
+    const bool gated = gpair != nullptr && A.wg != nullptr;
     V a[kBlock][K], da[kBlock][K], ga[kBlock][K], t[kBlock][K], gt[kBlock][K];
     int64_t cols[kBlock];
-    T edges[kBlock], gates[kBlock];
+    T edges[kBlock], weights[kBlock], d0[kBlock], d1[kBlock], dd0[kBlock], dd1[kBlock];
     V gwe[K] = {}, gbg[K] = {}, gwo[K] = {};
     for (int64_t b = b0; b < b1; ++b) {
       for (int64_t x = 0; x < A.N * kWidth; ++x) out.gs[b * A.N * kWidth + x] = T(0);
+      if (out.gu)
+        for (int64_t x = 0; x < A.N * 2; ++x) out.gu[b * A.N * 2 + x] = T(0);
       for (int64_t i = 0; i < A.R; ++i) {
         const int64_t bi = b * A.R + i;
         V r[K], gy_i[K], gr[K];
@@ -332,31 +376,38 @@ struct FastEdges {
           gy_i[k] = S::load(gy + bi * kWidth + k * S::kLanes);
           gr[k] = V{};
         }
-        if (out.ge)
-          for (int64_t j = 0; j < A.N; ++j) out.ge[bi * A.N + j] = T(0);
+        const T gp0 = gated ? gpair[bi * 2] : T(0), gp1 = gated ? gpair[bi * 2 + 1] : T(0);
+        const bool gate_this_row = gated && (gp0 != T(0) || gp1 != T(0));
         int64_t j = 0;
         while (j < A.N) {
-          int64_t n = 0, n_gated = 0;
+          int64_t n = 0;
           for (; j < A.N && n < kBlock; ++j) {
             const T mij = A.edge_weight(b, i, j);
             if (mij == T(0)) continue;
-            edges[n] = A.e ? A.e[bi * A.N + j] : T(0);
+            edges[n] = A.geometry(b, i, j, d0[n], d1[n]);
             pre(r, A.s + (b * A.N + j) * kWidth, edges[n], a[n], da[n]);
             for (int64_t k = 0; k < K; ++k) ga[n][k] = mij * gy_i[k];
-            gates[n] = gated ? mij * ggate[bi * A.N + j] : T(0);
-            n_gated += gates[n] != T(0);
+            weights[n] = mij;
+            dd0[n] = dd1[n] = T(0);
             cols[n] = j;
             ++n;
           }
-          if (n_gated) {
+          if (gate_this_row && n > 0) {
             gate_preactivation(n, a, t);
             for (int64_t x = 0; x < n; ++x) {
+              const T gg = weights[x] * (gp0 * d0[x] + gp1 * d1[x]);  // dL/d(w_o . silu(t))
+              V value{};
               for (int64_t k = 0; k < K; ++k) {
                 const V st = S::sigmoid(t[x][k]);
-                gwo[k] += gates[x] * t[x][k] * st;
-                gt[x][k] = gates[x] * S::load(A.wo + k * S::kLanes) * st * (T(1) + t[x][k] * (T(1) - st));
+                const V wo = S::load(A.wo + k * S::kLanes);
+                value += wo * t[x][k] * st;
+                gwo[k] += gg * t[x][k] * st;
+                gt[x][k] = gg * wo * st * (T(1) + t[x][k] * (T(1) - st));
                 gbg[k] += gt[x][k];
               }
+              const T gate = weights[x] * S::sum(value);
+              dd0[x] = gate * gp0;
+              dd1[x] = gate * gp1;
             }
             // ga_x += W_g^T gt_x and grad W_g += sum_x gt_x a_x^T, one row g of W_g at a time.
             for (int64_t g = 0; g < kWidth; ++g) {
@@ -385,7 +436,8 @@ struct FastEdges {
               gwe[k] += gp * edges[x];
               ge += gp * S::load(A.we + k * S::kLanes);
             }
-            if (out.ge) out.ge[bi * A.N + cols[x]] = S::sum(ge);
+            const T ge_sum = T(2) * S::sum(ge);
+            add_position_grad(A, out, b, i, cols[x], dd0[x] + ge_sum * d0[x], dd1[x] + ge_sum * d1[x]);
           }
         }
         for (int64_t k = 0; k < K; ++k) S::store(out.gr + bi * kWidth + k * S::kLanes, gr[k]);
@@ -425,18 +477,23 @@ void parallel(int64_t B, int64_t n, F fn) {
 }
 
 template <typename T>
-void forward(const Args<T>& A, T* y, T* gate, int n_threads) {
+bool fast(const Args<T>& A) {
+  return A.H == kWidth && (A.G == kWidth || A.wg == nullptr);
+}
+
+template <typename T>
+void forward(const Args<T>& A, T* y, T* pair, int n_threads) {
   const int64_t n = std::max<int64_t>(1, std::min<int64_t>(n_threads, A.B));
   parallel(A.B, n, [&](int64_t, int64_t b0, int64_t b1) {
-    if (A.H == kWidth && (A.G == kWidth || A.wgt == nullptr))
-      FastEdges<T>{A}.forward(y, gate, b0, b1);
+    if (fast(A))
+      FastEdges<T>{A}.forward(y, pair, b0, b1);
     else
-      forward_range<T, 0, 0>(A, y, gate, b0, b1);
+      forward_range<T>(A, y, pair, b0, b1);
   });
 }
 
 template <typename T>
-void backward(const Args<T>& A, const T* gy, const T* ggate, T* gr, T* gs, T* ge, T* gwe, T* gwg, T* gbg,
+void backward(const Args<T>& A, const T* gy, const T* gpair, T* gr, T* gs, T* gu, T* gwe, T* gwg, T* gbg,
               T* gwo, int n_threads) {
   const int64_t n = std::max<int64_t>(1, std::min<int64_t>(n_threads, A.B));
   const int64_t H = A.H, G = A.wg ? A.G : 0;
@@ -444,16 +501,16 @@ void backward(const Args<T>& A, const T* gy, const T* ggate, T* gr, T* gs, T* ge
   std::vector<T> acc(n * width, T(0));
   parallel(A.B, n, [&](int64_t k, int64_t b0, int64_t b1) {
     T* base = acc.data() + k * width;
-    Grads<T> out{gr, gs, ge, base, base + H, base + H + G * H, base + H + G * H + G};
-    if (A.H == kWidth && (A.G == kWidth || A.wg == nullptr))
-      FastEdges<T>{A}.backward(gy, ggate, out, b0, b1);
+    Grads<T> out{gr, gs, gu, base, base + H, base + H + G * H, base + H + G * H + G};
+    if (fast(A))
+      FastEdges<T>{A}.backward(gy, gpair, out, b0, b1);
     else
-      backward_range<T, 0, 0>(A, gy, ggate, out, b0, b1);
+      backward_range<T>(A, gy, gpair, out, b0, b1);
   });
   T* outputs[4] = {gwe, gwg, gbg, gwo};
   const int64_t sizes[4] = {H, G * H, G, G};
   for (int64_t part = 0, offset = 0; part < 4; offset += sizes[part], ++part) {
-    if (outputs[part] == nullptr) continue;  // e.g. no w_e without an edge input
+    if (outputs[part] == nullptr) continue;  // e.g. no w_e without positions
     for (int64_t x = 0; x < sizes[part]; ++x) {
       T total = T(0);
       for (int64_t k = 0; k < n; ++k) total += acc[k * width + offset + x];
@@ -462,7 +519,7 @@ void backward(const Args<T>& A, const T* gy, const T* ggate, T* gr, T* gs, T* ge
   }
 }
 
-// w_e = 0 when there is no edge input (the kernel reads w_e unconditionally).
+// w_e = 0 without positions (the kernel reads w_e unconditionally).
 template <typename T>
 const T* zeros() {
   static const T values[kMaxWidth] = {};
@@ -472,19 +529,19 @@ const T* zeros() {
 }  // namespace
 
 #define EXPORT_TYPE(T, SUFFIX)                                                                          \
-  extern "C" void edge_forward_##SUFFIX(const T* r, const T* s, const T* e, const T* we, const T* m,   \
-                                        const T* wgt, const T* bg, const T* wo, T* y, T* gate,         \
+  extern "C" void edge_forward_##SUFFIX(const T* r, const T* s, const T* u, const T* we, const T* m,   \
+                                        const T* wgt, const T* bg, const T* wo, T* y, T* pair,         \
                                         int64_t B, int64_t R, int64_t N, int64_t H, int64_t G,         \
                                         int n_threads) {                                              \
-    const Args<T> A{r, s, e, we ? we : zeros<T>(), m, nullptr, wgt, bg, wo, B, R, N, H, G};           \
-    forward<T>(A, y, wgt ? gate : nullptr, n_threads);                                                \
+    const Args<T> A{r, s, u, we ? we : zeros<T>(), m, nullptr, wgt, bg, wo, B, R, N, H, G};           \
+    forward<T>(A, y, wgt ? pair : nullptr, n_threads);                                                \
   }                                                                                                   \
   extern "C" void edge_backward_##SUFFIX(                                                             \
-      const T* r, const T* s, const T* e, const T* we, const T* m, const T* wg, const T* wgt,         \
-      const T* bg, const T* wo, const T* gy, const T* ggate, T* gr, T* gs, T* ge, T* gwe, T* gwg,     \
+      const T* r, const T* s, const T* u, const T* we, const T* m, const T* wg, const T* wgt,         \
+      const T* bg, const T* wo, const T* gy, const T* gpair, T* gr, T* gs, T* gu, T* gwe, T* gwg,     \
       T* gbg, T* gwo, int64_t B, int64_t R, int64_t N, int64_t H, int64_t G, int n_threads) {         \
-    const Args<T> A{r, s, e, we ? we : zeros<T>(), m, wg, wgt, bg, wo, B, R, N, H, G};                \
-    backward<T>(A, gy, ggate, gr, gs, ge, gwe, gwg, gbg, gwo, n_threads);                             \
+    const Args<T> A{r, s, u, we ? we : zeros<T>(), m, wg, wgt, bg, wo, B, R, N, H, G};                \
+    backward<T>(A, gy, gpair, gr, gs, gu, gwe, gwg, gbg, gwo, n_threads);                             \
   }
 
 EXPORT_TYPE(float, f32)
