@@ -56,7 +56,9 @@ BUILDS: tuple[tuple[tuple[str, ...], tuple[str, ...]], ...] = (
 )
 #: Widest ``H`` and ``G`` the kernel's stack buffers hold (``kMaxWidth`` in the source).
 MAX_WIDTH = 512
-#: Below this many edge channels a call runs on one thread (spawning threads costs more).
+#: Seconds one compiler call may take before the build counts as failed.
+COMPILE_TIMEOUT_S = 300
+#: Below this many edge channels a call runs on one thread (waking threads costs more).
 PARALLEL_THRESHOLD = 32_768
 
 
@@ -120,7 +122,7 @@ def _compile(compiler: str, output: Path) -> None:
                 [compiler, "-shared", str(obj), "-o", str(library), *link_flags],
             )
             for step in steps:
-                result = subprocess.run(step, capture_output=True, text=True)
+                result = subprocess.run(step, capture_output=True, text=True, timeout=COMPILE_TIMEOUT_S)
                 if result.returncode:
                     errors.append(f"$ {' '.join(step)}\n{result.stderr.strip()[-2000:]}")
                     break
@@ -138,7 +140,7 @@ def _load() -> ctypes.CDLL | None:
         return None
     compiler = os.environ.get("CXX", "c++")
     try:
-        version = subprocess.run([compiler, "--version"], capture_output=True, text=True).stdout
+        version = subprocess.run([compiler, "--version"], capture_output=True, text=True, timeout=60).stdout
         key = hashlib.sha256(
             SOURCE.read_bytes() + repr((BUILDS, version, _cpu_signature())).encode()
         ).hexdigest()[:16]
@@ -147,7 +149,7 @@ def _load() -> ctypes.CDLL | None:
             path.parent.mkdir(parents=True, exist_ok=True)
             _compile(compiler, path)
         library = ctypes.CDLL(str(path))
-    except (OSError, RuntimeError) as error:
+    except (OSError, RuntimeError, subprocess.SubprocessError) as error:
         _State.error = f"{type(error).__name__}: {error}"
         return None
     pointer, i64 = ctypes.c_void_p, ctypes.c_int64
