@@ -184,7 +184,12 @@ def _n_threads(work: int) -> int:
     """torch's intra-op thread count (or ``$SB3_PENGUIN_KERNEL_THREADS``), 1 for small calls."""
     if work < PARALLEL_THRESHOLD:
         return 1
-    return max(1, int(os.environ.get("SB3_PENGUIN_KERNEL_THREADS", th.get_num_threads())))
+    value = os.environ.get("SB3_PENGUIN_KERNEL_THREADS")
+    if value is None:
+        return th.get_num_threads()
+    if not value.isdigit() or int(value) < 1:
+        raise ValueError(f"SB3_PENGUIN_KERNEL_THREADS must be a positive integer, got {value!r}")
+    return int(value)
 
 
 def _native_forward(

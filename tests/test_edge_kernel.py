@@ -278,3 +278,10 @@ def test_inference_path_matches_reference(positions, gate) -> None:
         th.testing.assert_close(native[1], reference[1], rtol=1e-10, atol=1e-10)
     else:
         assert native[1] is None and reference[1] is None
+
+
+@needs_native
+def test_bad_thread_count_is_named(monkeypatch) -> None:
+    monkeypatch.setenv("SB3_PENGUIN_KERNEL_THREADS", "two")
+    with pytest.raises(ValueError, match="SB3_PENGUIN_KERNEL_THREADS must be a positive integer"):
+        edge_messages(**make_inputs(th.float32, batch=61, n_receivers=6, n_senders=6), backend="native")
