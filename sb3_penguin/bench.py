@@ -236,7 +236,7 @@ def bench_ppo(updates: int = 2, n_envs: int = 8, **kwargs) -> dict:
     print(f"End-to-end PPO (paper hyperparameters, {n_envs} copies x 3 agents), agent-steps/s")
     print(f"  MlpPolicy [32, 32] on SuperSuit simple_spread:   {baseline:8.0f} (1.00x)", _split(timing))
     runs = [("PenguinPolicy", "batched"), ("PenguinPolicy", "mpe2"), ("E2GN2Policy", "batched")]
-    runs += [("GNNPolicy", "batched"), ("MultiInputPolicy", "batched")]
+    runs += [("EGNNPolicy", "batched"), ("GNNPolicy", "batched"), ("MultiInputPolicy", "batched")]
     for policy, backend in runs:
         env = penguin_envs.make_vec_env("SpreadBias-v0", n_envs=n_envs, seed=0, backend=backend)
         extra = {"policy_kwargs": {"net_arch": [32, 32]}} if policy == "MultiInputPolicy" else {}
