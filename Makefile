@@ -18,7 +18,7 @@ RUN ?=
 LOG_DIR ?= logs
 THREADS ?= 2
 PYTEST_ARGS ?=
-# make reproduce: PRESET=quick (74 runs, ~65-70 min on 2 workers) or paper (10 seeds, a cluster's
+# make reproduce: PRESET=quick (74 runs, ~40 min on 2 workers) or paper (10 seeds, a cluster's
 # worth); each worker trains one run at a time with one torch thread.
 PRESET ?= quick
 WORKERS ?= 2

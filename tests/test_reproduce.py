@@ -74,7 +74,7 @@ def test_presets_budgets_and_deduplication() -> None:
         "SpreadBias-v0_bias0.6",
     }
     assert all(r.steps == 99_600 for r in runs)
-    assert 55 <= estimate_minutes(runs, 2) <= 75
+    assert 35 <= estimate_minutes(runs, 2) <= 45
     paper = PRESETS["paper"].runs()
     assert len(paper) == 10 * (10 * 5 + 1 + 4)
     assert {r.steps for r in paper if r.env_id == "Spread-v0"} == {2_000_000}  # the YAML's n_timesteps

@@ -7,18 +7,18 @@ asymmetry sweep. Budgets are documented on each preset and in README.md (Reprodu
 
 Budget arithmetic (``quick``)
 -----------------------------
-Planning throughputs with the paper's PPO settings and one torch thread (:data:`THROUGHPUT`):
-PEnGUiN 900, E2GN2 1200, EGNN 1200, GNN 1800 agent-steps/s. These were estimates made before
-the batched backend; ``bench/results.json`` (2 threads) later measured 1191, 1745 and 2765 for
-PEnGUiN, E2GN2 and GNN, and the quick grid's runs record their own wall time. Per seed the
-quick grid has 8 MPE conditions x 4 models = 32 runs, 1 hand-designed-alpha run (a PEnGUiN) and
-4 sweep runs (bias 0.1 and 0.6 x PEnGUiN, E2GN2; bias 0 *is* Spread-v0 and bias 0.3 *is*
+Planning throughputs with the paper's PPO settings and one torch thread (:data:`THROUGHPUT`),
+from ``python -m sb3_penguin.bench --threads 1 --output bench/results-1thread.json`` (native edge
+kernel, batched backend): PEnGUiN 1399, E2GN2 2142, EGNN 2304, GNN 3267 agent-steps/s. Per seed
+the quick grid has 8 MPE conditions x 4 models = 32 runs, 1 hand-designed-alpha run (a PEnGUiN)
+and 4 sweep runs (bias 0.1 and 0.6 x PEnGUiN, E2GN2; bias 0 *is* Spread-v0 and bias 0.3 *is*
 SpreadBias-v0, so those points reuse the main runs): 11 PEnGUiN-type, 10 E2GN2, 8 EGNN and 8 GNN
-runs, i.e. ``11/900 + 10/1200 + 8/1200 + 8/1800 = 0.03167`` s per agent-step of every run.
+runs, i.e. ``11/1399 + 10/2142 + 8/2304 + 8/3267 = 0.01845`` s per agent-step of every run.
 Two seeds of 99,600 agent-steps (exactly 50 PPO updates of 1,992 samples) cost
-``2 x 99,600 x 0.03167 = 6,308`` worker-seconds; on 2 workers at ~85% of the single-process
-speed that is ``6,308 / (2 x 0.85) = 3,711`` s = 62 min, plus ~3 min of process start-up
-(~5 s per run) and ~1 min of aggregation (~0.5 s per run): about 65-70 minutes.
+``2 x 99,600 x 0.01845 = 3,676`` worker-seconds; on 2 workers at ~85% of the single-process
+speed that is ``3,676 / (2 x 0.85) = 2,162`` s = 36 min, plus ~3 min of process start-up
+(~5 s per run) and ~1 min of aggregation (~0.5 s per run): about 40 minutes. (The committed
+``results/quick`` run predates the native kernel and took 66 minutes.)
 """
 
 from __future__ import annotations
@@ -44,13 +44,14 @@ HAND_ALPHA_MODEL = "penguin_hand"
 HAND_ALPHA_SCORE = "sb3_penguin.networks.safety_region_score"
 
 #: Planning estimates of agent-steps per second of one training process with one torch thread
-#: (PPO with the paper's MPE settings; see the module docstring). The MLP is assumed as fast as the GNN.
+#: (PPO with the paper's MPE settings; see the module docstring). The MLP is assumed as fast as the
+#: GNN (it measured faster), which keeps the estimate on the safe side.
 THROUGHPUT: dict[str, float] = {
-    "penguin": 900.0,
-    "e2gn2": 1200.0,
-    "egnn": 1200.0,
-    "gnn": 1800.0,
-    "mlp": 1800.0,
+    "penguin": 1399.0,
+    "e2gn2": 2142.0,
+    "egnn": 2304.0,
+    "gnn": 3267.0,
+    "mlp": 3267.0,
 }
 #: Env-only agent-steps per second of the highway envs (``make_vec_env(ID, n_envs=8)``, README's
 #: highway Throughput section); a run's speed is estimated as ``1 / (1/policy + 1/env)``.
@@ -272,7 +273,7 @@ def estimate_minutes(runs: Iterable[Run], workers: int) -> float:
 
 
 # Quick preset: 2 seeds x 99,600 agent-steps (50 PPO updates of 24 slots x 83 steps); see the
-# module docstring for the arithmetic (about 65-70 minutes on 2 workers).
+# module docstring for the arithmetic (about 40 minutes on 2 workers).
 QUICK_STEPS = 99_600
 # Paper preset: each zoo YAML's n_timesteps, i.e. 2M agent-steps per MPE run (~1,004 updates),
 # 1M on Racetrack-v0 (~42 updates of 24,000) and 200k on Roundabout-v0 (~1,136 updates of 176).
@@ -284,7 +285,7 @@ PRESETS: dict[str, Preset] = {
         description=(
             "Every MPE condition x {PEnGUiN, E2GN2, EGNN, GNN}, 2 seeds x 99,600 agent-steps (50 PPO "
             "updates), plus the hand-designed alpha on TagSafety-v0 and the SpreadBias-v0 sweep "
-            "(bias 0, 0.1, 0.3, 0.6; PEnGUiN and E2GN2). 74 runs, about 65-70 min on 2 workers. "
+            "(bias 0, 0.1, 0.3, 0.6; PEnGUiN and E2GN2). 74 runs, about 40 min on 2 workers. "
             "Two seeds give a standard error with one degree of freedom and 5% of the paper "
             "preset's budget: a smoke test of the claims, not a replication."
         ),
@@ -301,7 +302,7 @@ PRESETS: dict[str, Preset] = {
             "The paper's grid: 8 MPE + 2 highway conditions x {PEnGUiN, E2GN2, EGNN, GNN, MLP} x 10 "
             "seeds at each zoo YAML's n_timesteps (MPE 2M, Racetrack-v0 1M, Roundabout-v0 200k "
             "agent-steps), plus the hand-designed alpha and the SpreadBias-v0 sweep. 550 runs, about "
-            "200 CPU-hours for MPE and 55 for highway at the measured speeds (~6 days on 2 workers): "
+            "117 CPU-hours for MPE and 49 for highway at the measured speeds (~4 days on 2 workers): "
             "meant for a Ray cluster (--backend ray)."
         ),
         envs=MPE_IDS + HIGHWAY_IDS,
