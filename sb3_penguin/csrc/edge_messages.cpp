@@ -53,6 +53,13 @@ struct Grads {
   T *gwe, *gwg, *gbg, *gwo;  // thread-local, summed over threads at the end
 };
 
+// The per-sender gradients of graph b start at zero (they are summed over its receivers).
+template <typename T>
+inline void zero_graph_grads(const Args<T>& A, const Grads<T>& out, int64_t b) {
+  std::fill(out.gs + b * A.N * A.H, out.gs + (b + 1) * A.N * A.H, T(0));
+  if (out.gu) std::fill(out.gu + b * A.N * 2, out.gu + (b + 1) * A.N * 2, T(0));
+}
+
 // dL/du from dL/dd for d = u_i - u_j.
 template <typename T>
 inline void add_position_grad(const Args<T>& A, const Grads<T>& out, int64_t b, int64_t i, int64_t j, T dd0,
@@ -90,6 +97,18 @@ inline void gate_preactivation(const Args<T>& A, const T* __restrict__ a, T* __r
   }
 }
 
+// a = silu(p) (and da = silu'(p) unless null) for p = r + s + e * w_e.
+template <typename T>
+inline void pre_row(const Args<T>& A, const T* __restrict__ r, const T* __restrict__ s, T e, T* __restrict__ a,
+                    T* __restrict__ da) {
+  for (int64_t h = 0; h < A.H; ++h) {
+    const T p = r[h] + s[h] + e * A.we[h];
+    const T sg = sigmoid(p);
+    a[h] = p * sg;
+    if (da) da[h] = sg * (T(1) + p * (T(1) - sg));
+  }
+}
+
 template <typename T>
 void forward_range(const Args<T>& A, T* __restrict__ y, T* __restrict__ pair, int64_t b0, int64_t b1) {
   const int64_t H = A.H;
@@ -106,12 +125,8 @@ void forward_range(const Args<T>& A, T* __restrict__ y, T* __restrict__ pair, in
         if (mij == T(0)) continue;
         T d0, d1;
         const T eij = A.geometry(b, i, j, d0, d1);
-        const T* __restrict__ sj = A.s + (b * A.N + j) * H;
-        for (int64_t h = 0; h < H; ++h) {
-          const T p = ri[h] + sj[h] + eij * A.we[h];
-          a[h] = p * sigmoid(p);
-          yi[h] += mij * a[h];
-        }
+        pre_row<T>(A, ri, A.s + (b * A.N + j) * H, eij, a, nullptr);
+        for (int64_t h = 0; h < H; ++h) yi[h] += mij * a[h];
         if (pair) {
           gate_preactivation(A, a, t);
           T value = T(0);
@@ -151,9 +166,7 @@ void backward_range(const Args<T>& A, const T* __restrict__ gy, const T* __restr
   std::vector<T> stash_gt(gated ? kStash * G : 0), stash_a(gated ? kStash * H : 0);
   int64_t stashed = 0;
   for (int64_t b = b0; b < b1; ++b) {
-    for (int64_t x = 0; x < A.N * H; ++x) out.gs[b * A.N * H + x] = T(0);
-    if (out.gu)
-      for (int64_t x = 0; x < A.N * 2; ++x) out.gu[b * A.N * 2 + x] = T(0);
+    zero_graph_grads(A, out, b);
     for (int64_t i = 0; i < A.R; ++i) {
       const int64_t bi = b * A.R + i;
       const T* __restrict__ ri = A.r + bi * H;
@@ -166,15 +179,9 @@ void backward_range(const Args<T>& A, const T* __restrict__ gy, const T* __restr
         if (mij == T(0)) continue;
         T d0, d1;
         const T eij = A.geometry(b, i, j, d0, d1);
-        const T* __restrict__ sj = A.s + (b * A.N + j) * H;
         T* __restrict__ gsj = out.gs + (b * A.N + j) * H;
-        for (int64_t h = 0; h < H; ++h) {
-          const T p = ri[h] + sj[h] + eij * A.we[h];
-          const T sg = sigmoid(p);
-          a[h] = p * sg;
-          da[h] = sg * (T(1) + p * (T(1) - sg));
-          ga[h] = mij * gyi[h];
-        }
+        pre_row<T>(A, ri, A.s + (b * A.N + j) * H, eij, a, da);
+        for (int64_t h = 0; h < H; ++h) ga[h] = mij * gyi[h];
         T dd0 = T(0), dd1 = T(0);  // dL/dd_ij
         if (gated && (gp0 != T(0) || gp1 != T(0))) {
           gate_preactivation(A, a, t);
@@ -365,9 +372,7 @@ struct FastEdges {
     T edges[kBlock], weights[kBlock], d0[kBlock], d1[kBlock], dd0[kBlock], dd1[kBlock];
     V gwe[K] = {}, gbg[K] = {}, gwo[K] = {};
     for (int64_t b = b0; b < b1; ++b) {
-      for (int64_t x = 0; x < A.N * kWidth; ++x) out.gs[b * A.N * kWidth + x] = T(0);
-      if (out.gu)
-        for (int64_t x = 0; x < A.N * 2; ++x) out.gu[b * A.N * 2 + x] = T(0);
+      zero_graph_grads(A, out, b);
       for (int64_t i = 0; i < A.R; ++i) {
         const int64_t bi = b * A.R + i;
         V r[K], gy_i[K], gr[K];
