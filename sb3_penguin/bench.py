@@ -160,6 +160,8 @@ def bench_layers(node_counts: tuple[int, ...] = (6, 9, 32), batch: int = 1000) -
     return results
 
 
+#: Key of the MlpPolicy + SuperSuit baseline in :func:`bench_ppo`'s results.
+BASELINE_KEY = "MlpPolicy/supersuit"
 #: The paper's MPE PPO hyperparameters as laid out in zoo_configs (8 copies x 3 agents x 83 steps).
 PAPER_PPO = {
     "n_steps": 83,
@@ -172,36 +174,44 @@ PAPER_PPO = {
 }
 
 
-def ppo_throughput(policy: str, env, updates: int, seed: int | None = 0, **kwargs) -> dict[str, float]:
-    """Agent-steps/s of ``PPO(policy, env).learn`` over ``updates`` rollouts + updates (after one warm-up).
-
-    :return: ``agent_steps_per_s`` and the seconds per update spent collecting rollouts and training.
-    """
+def ppo_model(policy: str, env, seed: int | None = 0, **kwargs):
+    """``PPO(policy, env)`` with the paper's hyperparameters, warmed up by one rollout + update."""
     from stable_baselines3 import PPO
 
     import sb3_penguin  # noqa: F401 - registers the aliases
 
-    hyperparams = {**PAPER_PPO, **kwargs}
-    model = PPO(policy, env, seed=seed, verbose=0, **hyperparams)
-    per_update = hyperparams["n_steps"] * env.num_envs
-    model.learn(per_update)
-    spent = {"rollout": 0.0, "train": 0.0}
+    model = PPO(policy, env, seed=seed, verbose=0, **{**PAPER_PPO, **kwargs})
+    model.learn(model.n_steps * env.num_envs)
+    return model
 
-    def timed(name: str, method):
+
+def timed_learn(model, updates: int) -> dict[str, float]:
+    """Agent-steps/s of ``model.learn`` over ``updates`` more rollouts + updates.
+
+    :return: ``agent_steps_per_s`` and the seconds per update spent collecting rollouts and training.
+    """
+    spent = {"rollout": 0.0, "train": 0.0}
+    originals = {"rollout": model.collect_rollouts, "train": model.train}
+
+    def timed(name: str):
         def wrapper(*args, **method_kwargs):
             start = time.perf_counter()
-            result = method(*args, **method_kwargs)
+            result = originals[name](*args, **method_kwargs)
             spent[name] += time.perf_counter() - start
             return result
 
         return wrapper
 
-    model.collect_rollouts = timed("rollout", model.collect_rollouts)
-    model.train = timed("train", model.train)
-    start = time.perf_counter()
-    model.learn(per_update * updates, reset_num_timesteps=False)
+    model.collect_rollouts, model.train = timed("rollout"), timed("train")
+    try:
+        steps = model.n_steps * model.env.num_envs * updates
+        start = time.perf_counter()
+        model.learn(steps, reset_num_timesteps=False)
+        elapsed = time.perf_counter() - start
+    finally:
+        model.collect_rollouts, model.train = originals["rollout"], originals["train"]
     return {
-        "agent_steps_per_s": per_update * updates / (time.perf_counter() - start),
+        "agent_steps_per_s": steps / elapsed,
         "rollout_s_per_update": spent["rollout"] / updates,
         "train_s_per_update": spent["train"] / updates,
     }
@@ -211,8 +221,12 @@ def _split(timing: dict[str, float]) -> str:
     return f"[rollout {timing['rollout_s_per_update']:.3f} s + train {timing['train_s_per_update']:.3f} s per update]"
 
 
-def bench_ppo(updates: int = 2, n_envs: int = 8, **kwargs) -> dict:
-    """End-to-end PPO: PenguinPolicy on SpreadBias-v0 against MlpPolicy [32, 32] on SuperSuit mpe2."""
+def bench_ppo(updates: int = 2, n_envs: int = 8, rounds: int = 3, **kwargs) -> dict:
+    """End-to-end PPO: the graph policies on SpreadBias-v0 against MlpPolicy [32, 32] on SuperSuit mpe2.
+
+    Every model is built and warmed up first; then each round times every model in turn and the
+    median round per model is reported, so that a slow spell of the machine hits them alike.
+    """
     import supersuit as ss
     from mpe2 import simple_spread_v3
 
@@ -224,29 +238,41 @@ def bench_ppo(updates: int = 2, n_envs: int = 8, **kwargs) -> dict:
         num_cpus=0,
         base_class="stable_baselines3",
     )
+    mlp = {"policy_kwargs": {"net_arch": [32, 32]}}
     # SuperSuit's ConcatVecEnv has no seed(), so PPO(..., seed=0) fails on it (reference.md 5).
-    timing = ppo_throughput(
-        "MlpPolicy", baseline_env, updates, seed=None, policy_kwargs={"net_arch": [32, 32]}, **kwargs
-    )
-    baseline = timing["agent_steps_per_s"]
-    results: dict = {
-        "mlp_supersuit_simple_spread": baseline,
-        "seconds_per_update": {"MlpPolicy/supersuit": timing},
-    }
-    print(f"End-to-end PPO (paper hyperparameters, {n_envs} copies x 3 agents), agent-steps/s")
-    print(f"  MlpPolicy [32, 32] on SuperSuit simple_spread:   {baseline:8.0f} (1.00x)", _split(timing))
+    models = {BASELINE_KEY: ppo_model("MlpPolicy", baseline_env, seed=None, **mlp, **kwargs)}
     runs = [("PenguinPolicy", "batched"), ("PenguinPolicy", "mpe2"), ("E2GN2Policy", "batched")]
     runs += [("EGNNPolicy", "batched"), ("GNNPolicy", "batched"), ("MultiInputPolicy", "batched")]
     for policy, backend in runs:
         env = penguin_envs.make_vec_env("SpreadBias-v0", n_envs=n_envs, seed=0, backend=backend)
-        extra = {"policy_kwargs": {"net_arch": [32, 32]}} if policy == "MultiInputPolicy" else {}
-        timing = ppo_throughput(policy, env, updates, **extra, **kwargs)
-        rate = timing["agent_steps_per_s"]
-        results[f"{policy}/{backend}"] = rate
-        results["seconds_per_update"][f"{policy}/{backend}"] = timing
+        extra = mlp if policy == "MultiInputPolicy" else {}
+        models[f"{policy}/{backend}"] = ppo_model(policy, env, **extra, **kwargs)
+    timings: dict[str, list[dict[str, float]]] = {key: [] for key in models}
+    for _ in range(rounds):
+        for key, model in models.items():
+            timings[key].append(timed_learn(model, updates))
+    median = {
+        key: sorted(runs_of_key, key=lambda t: t["agent_steps_per_s"])[len(runs_of_key) // 2]
+        for key, runs_of_key in timings.items()
+    }
+    baseline = median[BASELINE_KEY]["agent_steps_per_s"]
+    results: dict = {"mlp_supersuit_simple_spread": baseline, "rounds": rounds, "seconds_per_update": median}
+    print(
+        f"End-to-end PPO (paper hyperparameters, {n_envs} copies x 3 agents), agent-steps/s, median of {rounds}"
+    )
+    print(
+        f"  MlpPolicy [32, 32] on SuperSuit simple_spread:   {baseline:8.0f} (1.00x)",
+        _split(median[BASELINE_KEY]),
+    )
+    for key in models:
+        if key == BASELINE_KEY:
+            continue
+        policy, backend = key.split("/")
+        rate = median[key]["agent_steps_per_s"]
+        results[key] = rate
         print(
             f"  {policy:<16} on SpreadBias-v0 ({backend:>7}): {rate:8.0f} ({rate / baseline:.2f}x)",
-            _split(timing),
+            _split(median[key]),
         )
     results["ratio_penguin_to_mlp"] = results["PenguinPolicy/batched"] / baseline
     return results
@@ -362,12 +388,13 @@ def to_markdown(results: dict) -> str:
     lines += [
         "",
         "**End-to-end PPO**, the paper's hyperparameters (8 copies x 3 agents x 83 steps, minibatch 996, "
-        "10 epochs), with the seconds of one update spent collecting the rollout and training on it:",
+        f"10 epochs), the median of {ppo.get('rounds', 1)} interleaved rounds, with the seconds of one update "
+        "spent collecting the rollout and training on it:",
         "",
         "| policy | env | agent-steps/s | ratio | rollout s | train s |",
         "|---|---|---|---|---|---|",
         f"| SB3 `MlpPolicy` [32, 32] (baseline) | SuperSuit mpe2 simple_spread | {base:,.0f} | 1.00x "
-        f"| {split('MlpPolicy/supersuit')} |",
+        f"| {split(BASELINE_KEY)} |",
     ]
     for key, rate in ppo.items():
         if key in seconds:
@@ -398,7 +425,8 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--threads", type=int, default=2, help="torch threads (set deliberately)")
     parser.add_argument("--nodes", type=int, nargs="+", default=[6, 9, 32])
     parser.add_argument("--batch", type=int, default=1000, help="graphs per layer-cost minibatch")
-    parser.add_argument("--ppo-updates", type=int, default=2, help="timed PPO updates per policy")
+    parser.add_argument("--ppo-updates", type=int, default=2, help="timed PPO updates per policy and round")
+    parser.add_argument("--ppo-rounds", type=int, default=3, help="rounds of PPO timing (the median is kept)")
     parser.add_argument("--env-seconds", type=float, default=2.0, help="length of one env-throughput round")
     parser.add_argument("--smoke", action="store_true", help="tiny sizes, to check that the benchmark runs")
     parser.add_argument("--output", type=Path, default=Path("bench/results.json"))
@@ -417,7 +445,9 @@ def main(argv: list[str] | None = None) -> None:
         ),
         "highway": bench_highway(0.5 if args.smoke else 10.0),
         "ppo": bench_ppo(
-            args.ppo_updates, **({"n_steps": 4, "batch_size": 48, "n_epochs": 1} if args.smoke else {})
+            args.ppo_updates,
+            rounds=1 if args.smoke else args.ppo_rounds,
+            **({"n_steps": 4, "batch_size": 48, "n_epochs": 1} if args.smoke else {}),
         ),
         "profile": print_profile(profile_layer(batch=args.batch, steps=1 if args.smoke else 3)),
     }
