@@ -21,6 +21,31 @@ from sb3_penguin.networks import build_network
 MODELS = ("penguin", "e2gn2", "egnn", "gnn")
 
 
+def _minibatch(
+    batch: int, n_nodes: int, n_features: int = 4, n_vectors: int = 1
+) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
+    """Seeded random graphs: positions, vectors and one-hot features."""
+    th.manual_seed(0)
+    positions = th.randn(batch, n_nodes, 2)
+    vectors = th.randn(batch, n_nodes, n_vectors, 2)
+    features = th.nn.functional.one_hot(th.randint(0, n_features, (batch, n_nodes)), n_features).float()
+    return positions, vectors, features
+
+
+def _policy_and_value(model: str, n_features: int = 4, n_vectors: int = 1) -> tuple:
+    """A model's policy network and its value network (no final coordinates), as in the policies."""
+    return (
+        build_network(model, n_features, n_vectors),
+        build_network(model, n_features, n_vectors, compute_final_coordinates=False),
+    )
+
+
+def _forward_backward(policy, value, inputs: tuple[th.Tensor, th.Tensor, th.Tensor]) -> None:
+    """PPO's use of the pair: a loss on node 0's coordinates and on node 0's ``h``, then backward."""
+    loss = policy(*inputs, agent_only=True).u[:, 0].square().sum()
+    (loss + value(*inputs, agent_only=True).h[:, 0].sum()).backward()
+
+
 def layer_costs_ms(
     n_nodes: int,
     batch: int = 1000,
@@ -37,25 +62,14 @@ def layer_costs_ms(
     machine's load affects them alike. A name like ``"penguin@torch"`` runs that model with the
     PyTorch edge block instead of the native kernel.
     """
-    th.manual_seed(0)
-    positions = th.randn(batch, n_nodes, 2)
-    vectors = th.randn(batch, n_nodes, n_vectors, 2)
-    features = th.nn.functional.one_hot(th.randint(0, n_features, (batch, n_nodes)), n_features).float()
-    networks = {
-        name: (
-            build_network(name.split("@")[0], n_features, n_vectors),
-            build_network(name.split("@")[0], n_features, n_vectors, compute_final_coordinates=False),
-        )
-        for name in models
-    }
+    inputs = _minibatch(batch, n_nodes, n_features, n_vectors)
+    networks = {name: _policy_and_value(name.split("@")[0], n_features, n_vectors) for name in models}
     times: dict[str, list[float]] = {name: [] for name in models}
     for step in range(warmup + repeats):
         for name, (policy, value) in networks.items():
             with use_backend("torch" if name.endswith("@torch") else "auto"):
                 start = time.perf_counter()
-                loss = policy(positions, vectors, features, agent_only=True).u[:, 0].square().sum()
-                loss = loss + value(positions, vectors, features, agent_only=True).h[:, 0].sum()
-                loss.backward()
+                _forward_backward(policy, value, inputs)
                 if step >= warmup:
                     times[name].append(time.perf_counter() - start)
     return {model: 1000.0 * sorted(t)[len(t) // 2] for model, t in times.items()}
@@ -73,20 +87,12 @@ def profile_layer(model: str = "penguin", n_nodes: int = 6, batch: int = 1000, s
     """
     from torch.profiler import ProfilerActivity, profile
 
-    th.manual_seed(0)
-    positions, vectors = th.randn(batch, n_nodes, 2), th.randn(batch, n_nodes, 1, 2)
-    features = th.nn.functional.one_hot(th.randint(0, 4, (batch, n_nodes)), 4).float()
-    policy = build_network(model, 4, 1)
-    value = build_network(model, 4, 1, compute_final_coordinates=False)
-
-    def step() -> None:
-        loss = policy(positions, vectors, features, agent_only=True).u[:, 0].square().sum()
-        (loss + value(positions, vectors, features, agent_only=True).h[:, 0].sum()).backward()
-
-    step()
+    inputs = _minibatch(batch, n_nodes)
+    policy, value = _policy_and_value(model)
+    _forward_backward(policy, value, inputs)
     with profile(activities=[ProfilerActivity.CPU], record_shapes=True) as prof:
         for _ in range(steps):
-            step()
+            _forward_backward(policy, value, inputs)
 
     def edge_sized(shape: list[int]) -> bool:
         # (B, R, N, ...) pair tensors, or pairs flattened to (B * N * N, ...) for a matmul.
