@@ -2,9 +2,11 @@
 PYTHON ?= python3
 VENV ?= .venv
 PY := $(VENV)/bin/python
-# torch is pinned here, not in setup.cfg, so that `pip install -e .` keeps whatever torch a
-# user already has; 2.13.0 is a CPU build on the project machines and a normal wheel elsewhere.
-TORCH_SPEC ?= torch==2.13.0
+LOCK := requirements/lock.txt
+# uv reads no pip config: hand it the local wheel folders pip uses (torch's CPU build lives there).
+FIND_LINKS ?= $(shell $(PYTHON) -m pip config get global.find-links 2>/dev/null)
+UV_COMPILE = $(VENV)/bin/uv pip compile setup.cfg --extra dev --extra plots --python-version 3.11 \
+	--constraint requirements/constraints.txt $(foreach dir,$(FIND_LINKS),--find-links $(dir)) --quiet --upgrade
 # Two torch processes on two cores that each take every core slow each other ~7x.
 export OMP_NUM_THREADS ?= 1
 
@@ -24,21 +26,43 @@ PRESET ?= quick
 WORKERS ?= 2
 REPRODUCE_ARGS ?=
 
-.PHONY: help venv test lint format train enjoy bench reproduce clean
+.PHONY: help venv lock test test-oldest test-latest lint format train enjoy bench reproduce clean
 
 help:
-	@echo "make test | lint | format | train ENV=SpreadBias-v0 POLICY=penguin [STEPS=] [SEED=] [N_ENVS=] | enjoy | bench | reproduce PRESET=quick|paper [WORKERS=2]"
+	@echo "make test | test-oldest | test-latest | lock | lint | format"
+	@echo "make train ENV=SpreadBias-v0 POLICY=penguin [STEPS=] [SEED=] [N_ENVS=] | enjoy | bench | reproduce PRESET=quick|paper [WORKERS=2]"
 
-$(VENV)/.installed: setup.cfg pyproject.toml
+# The exact versions the tests pass with: a fresh clone installs the lock, then the project itself.
+$(VENV)/.installed: $(LOCK)
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install -q "$(TORCH_SPEC)"
-	$(PY) -m pip install -q -e ".[dev,plots]"
+	$(PY) -m pip install -q -r $(LOCK)
+	$(PY) -m pip install -q --no-deps -e .
 	touch $@
 
 venv: $(VENV)/.installed
 
+# Re-resolve the lock from setup.cfg's ranges (newest versions that resolve), for Linux x86_64,
+# Python 3.11, torch as in requirements/constraints.txt. `+cpu` is dropped from torch's version
+# so that `torch==X` picks the CPU build where one is offered and the standard wheel elsewhere.
+lock: venv
+	$(UV_COMPILE) --custom-compile-command "make lock" -o $(LOCK)
+	sed -i 's/^torch==\(.*\)+cpu$$/torch==\1/' $(LOCK)
+
 test: venv
 	$(PY) -m pytest -q $(PYTEST_ARGS)
+
+# The whole suite in a separate virtualenv at one end of setup.cfg's ranges: test-oldest installs
+# the lowest version of every direct dependency, test-latest the newest. The versions used are
+# kept in requirements/<end>.txt (README: "Installs and supported versions").
+test-oldest: RESOLUTION = lowest-direct
+test-latest: RESOLUTION = highest
+test-oldest test-latest: venv
+	rm -rf .venv-$(@:test-%=%)
+	$(PYTHON) -m venv .venv-$(@:test-%=%)
+	$(UV_COMPILE) --resolution $(RESOLUTION) --custom-compile-command "make $@" -o requirements/$(@:test-%=%).txt
+	.venv-$(@:test-%=%)/bin/pip install -q -r requirements/$(@:test-%=%).txt
+	.venv-$(@:test-%=%)/bin/pip install -q --no-deps -e .
+	.venv-$(@:test-%=%)/bin/python -m pytest -q -p no:cacheprovider $(PYTEST_ARGS)
 
 lint: venv
 	$(VENV)/bin/ruff check .
@@ -63,4 +87,4 @@ reproduce: venv
 		$(PY) -m sb3_penguin.reproduce --preset $(PRESET) --workers $(WORKERS) --threads 1 $(REPRODUCE_ARGS)
 
 clean:
-	rm -rf $(VENV) .pytest_cache .ruff_cache *.egg-info
+	rm -rf $(VENV) .venv-oldest .venv-latest .pytest_cache .ruff_cache *.egg-info

@@ -4,14 +4,14 @@ Measures agent-steps per second with random actions (pre-drawn, so sampling is n
 
 - ``penguin_envs.make_vec_env(env_id, n_envs)`` (graph observations), and
 - SuperSuit's ``pettingzoo_env_to_vec_env_v1`` + ``concat_vec_envs_v1(..., base_class="stable_baselines3")``
-  on mpe2's ``simple_spread_v3.parallel_env(continuous_actions=True)`` (flat observations),
+  on mpe2's ``simple_spread_env.parallel_env(continuous_actions=True)`` (flat observations),
 
 alternating the two for a few rounds and keeping each one's best round, which is the least
 disturbed by other processes. Run ``python -m penguin_envs.bench_env [--seconds S]``.
 
 :func:`measure_batched` (``--batched``) measures the batched backend
 (``make_vec_env(env_id, n_envs, backend="batched")``) at a few copy counts against mpe2's plain
-``simple_spread_v3.parallel_env(continuous_actions=True)`` stepped with action dicts, the issue's
+``simple_spread_env.parallel_env(continuous_actions=True)`` stepped with action dicts, the issue's
 baseline for the batched target (at least 20x).
 """
 
@@ -52,11 +52,12 @@ def penguin_stepper(
 
 
 def supersuit_stepper(n_envs: int, n_actions: int = 100) -> tuple[Callable, np.ndarray]:
-    """A step function and pre-drawn random actions for SuperSuit on mpe2 simple_spread_v3."""
+    """A step function and pre-drawn random actions for SuperSuit on mpe2 simple_spread."""
     import supersuit as ss
-    from mpe2 import simple_spread_v3
 
-    env = simple_spread_v3.parallel_env(continuous_actions=True)
+    from penguin_envs.mpe.compat import simple_spread_env
+
+    env = simple_spread_env.parallel_env(continuous_actions=True)
     venv = ss.pettingzoo_env_to_vec_env_v1(env)
     venv = ss.concat_vec_envs_v1(venv, n_envs, num_cpus=0, base_class="stable_baselines3")
     venv.reset()
@@ -66,11 +67,11 @@ def supersuit_stepper(n_envs: int, n_actions: int = 100) -> tuple[Callable, np.n
 
 
 def mpe2_parallel_stepper(n_actions: int = 100) -> tuple[Callable, np.ndarray]:
-    """A step function and pre-drawn random actions for mpe2's plain ``simple_spread_v3.parallel_env``
+    """A step function and pre-drawn random actions for mpe2's plain ``simple_spread_env.parallel_env``
     (3 agents; reset when the episode ends); each batch of actions is one env step of 3 agent-steps."""
-    from mpe2 import simple_spread_v3
+    from penguin_envs.mpe.compat import simple_spread_env
 
-    env = simple_spread_v3.parallel_env(continuous_actions=True)
+    env = simple_spread_env.parallel_env(continuous_actions=True)
     env.reset(seed=0)
     agents = list(env.possible_agents)
     rng = np.random.default_rng(0)
@@ -91,7 +92,7 @@ def measure_batched(
     rounds: int = 3,
 ) -> dict:
     """Best-of-``rounds`` agent-steps/s of the batched backend at each copy count in ``n_envs``, and
-    of mpe2's plain ``simple_spread_v3.parallel_env``, each round ``seconds`` per contender
+    of mpe2's plain ``simple_spread_env.parallel_env``, each round ``seconds`` per contender
     (about ``(len(n_envs) + 1) * rounds * seconds`` in all, plus a second of set-up).
 
     :return: ``{"mpe2_parallel_env": rate, "batched": {copies: rate}, "ratio": {copies: rate / mpe2},
@@ -151,14 +152,14 @@ def main(argv: list[str] | None = None) -> None:
         f"penguin_envs.make_vec_env({args.env!r}, n_envs={args.n_envs}): {result['penguin_envs']:,.0f} agent-steps/s"
     )
     print(
-        f"supersuit pettingzoo_env_to_vec_env_v1 + concat_vec_envs_v1(simple_spread_v3, {args.n_envs}): "
+        f"supersuit pettingzoo_env_to_vec_env_v1 + concat_vec_envs_v1(simple_spread, {args.n_envs}): "
         f"{result['supersuit']:,.0f} agent-steps/s"
     )
     print(f"ratio: {result['ratio']:.2f} (target >= 0.8)")
     if args.batched is not None:
         copies = tuple(args.batched) or (64, 256)
         batched = measure_batched(args.env, copies, args.seconds, args.rounds)
-        print(f"mpe2 simple_spread_v3.parallel_env: {batched['mpe2_parallel_env']:,.0f} agent-steps/s")
+        print(f"mpe2 simple_spread_env.parallel_env: {batched['mpe2_parallel_env']:,.0f} agent-steps/s")
         for n, rate in batched["batched"].items():
             print(
                 f"make_vec_env({args.env!r}, n_envs={n}, backend='batched'): {rate:,.0f} agent-steps/s "

@@ -1,7 +1,7 @@
 """The one table of environment IDs.
 
-Every ID is a row: a base scenario (``"spread"`` or ``"tag"``, built on mpe2's ``simple_spread_v3``
-and ``simple_tag_v3``) plus the keyword arguments of its asymmetries. The defaults of a base live in
+Every ID is a row: a base scenario (``"spread"`` or ``"tag"``, built on mpe2's ``simple_spread``
+and ``simple_tag``) plus the keyword arguments of its asymmetries. The defaults of a base live in
 :data:`BASE_DEFAULTS`, the paper's values of each variant in :data:`VARIANTS`, and nowhere else.
 Any keyword argument of a base can be passed to any ID, so new variants (a bias of 0.6, a different
 penalty region, bias *and* decoys) need no new code::

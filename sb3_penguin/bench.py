@@ -234,12 +234,12 @@ def bench_ppo(updates: int = 2, n_envs: int = 8, rounds: int = 3, **kwargs) -> d
     median round per model is reported, so that a slow spell of the machine hits them alike.
     """
     import supersuit as ss
-    from mpe2 import simple_spread_v3
 
     import penguin_envs
+    from penguin_envs.mpe.compat import simple_spread_env
 
     baseline_env = ss.concat_vec_envs_v1(
-        ss.pettingzoo_env_to_vec_env_v1(simple_spread_v3.parallel_env(continuous_actions=True)),
+        ss.pettingzoo_env_to_vec_env_v1(simple_spread_env.parallel_env(continuous_actions=True)),
         n_envs,
         num_cpus=0,
         base_class="stable_baselines3",
@@ -373,7 +373,7 @@ def to_markdown(results: dict) -> str:
         f"| `make_vec_env('SpreadBias-v0', 8, backend='mpe2')` | {mpe2['penguin_envs']:,.0f} | {mpe2['ratio']:.2f}x |"
     )
     lines.append(
-        f"| mpe2 `simple_spread_v3.parallel_env` (baseline) | {batched['mpe2_parallel_env']:,.0f} | 1.00x |"
+        f"| mpe2 `simple_spread_env.parallel_env` (baseline) | {batched['mpe2_parallel_env']:,.0f} | 1.00x |"
     )
     for copies, rate in batched["batched"].items():
         lines.append(

@@ -12,9 +12,12 @@ Every run writes, under ``logs/<env>/<policy>/<seed>/`` (a fresh suffix if that 
 from __future__ import annotations
 
 import argparse
+import hashlib
 import importlib
+import importlib.metadata
 import os
 import platform
+import re
 import subprocess
 import sys
 import time
@@ -25,7 +28,13 @@ import torch as th
 import yaml
 from torch import nn
 
-CONFIG_DIR = Path(__file__).resolve().parent.parent / "zoo_configs"
+_PACKAGED_CONFIGS = Path(__file__).resolve().parent / "zoo_configs"
+#: The rl-zoo YAML files: shipped inside the package by a wheel, else a checkout's ``zoo_configs/``.
+CONFIG_DIR = (
+    _PACKAGED_CONFIGS
+    if _PACKAGED_CONFIGS.is_dir()
+    else Path(__file__).resolve().parent.parent / "zoo_configs"
+)
 POLICY_CHOICES = ("penguin", "e2gn2", "egnn", "gnn", "mlp")
 #: rl-zoo keys that configure the env or the run rather than the algorithm.
 NON_ALGO_KEYS = (
@@ -53,8 +62,8 @@ def load_hyperparams(policy: str, env_id: str, config_dir: Path = CONFIG_DIR) ->
     path = config_dir / f"{policy}.yml"
     if not path.is_file():
         raise FileNotFoundError(
-            f"no hyperparameter file {path}; the zoo YAML files live in the repository's zoo_configs/ "
-            "(install with `pip install -e .` from a clone, or pass --conf-dir)"
+            f"no hyperparameter file {path}; the zoo YAML files ship with the package (default "
+            f"{CONFIG_DIR}) and live in a clone's zoo_configs/; pass --conf-dir to a folder with {path.name}"
         )
     table = yaml.safe_load(path.read_text())
     if env_id not in table:
@@ -105,21 +114,73 @@ def git_commit() -> str:
 IMPORTED_AT_COMMIT = git_commit()
 
 
-def run_metadata() -> dict[str, str]:
-    """Package versions, platform and git commit, stored with every run."""
-    import gymnasium
-    import stable_baselines3
+#: Distributions whose versions every run records (``config.yml`` -> ``versions``).
+RECORDED_PACKAGES = (
+    "mpe2",
+    "pettingzoo",
+    "highway-env",
+    "supersuit",
+    "numpy",
+    "stable-baselines3",
+    "gymnasium",
+    "torch",
+)
+#: The committed lock, present in a checkout (an installed wheel has none).
+LOCK_FILE = Path(__file__).resolve().parent.parent / "requirements" / "lock.txt"
 
+
+def locked_versions(lock_file: Path = LOCK_FILE) -> dict[str, str]:
+    """``{distribution: version}`` of the ``name==version`` lines of a lock file (names normalised)."""
+    pins = {}
+    for line in lock_file.read_text().splitlines():
+        name, sep, pinned = line.partition("==")
+        if sep and not line.startswith((" ", "#")):
+            pins[normalize_name(name)] = pinned.strip()
+    return pins
+
+
+def normalize_name(name: str) -> str:
+    """A distribution name in PEP 503 form: ``Stable_Baselines3`` -> ``stable-baselines3``."""
+    return re.sub(r"[-_.]+", "-", name).lower()
+
+
+def lock_record(lock_file: Path = LOCK_FILE) -> dict[str, Any]:
+    """The lock's SHA-256 and the recorded packages whose installed version differs from it."""
+    if not lock_file.is_file():
+        return {"lock_sha256": None, "lock_note": f"no lock at {lock_file} (installed outside a checkout)"}
+    pins = locked_versions(lock_file)
+    differ = {}
+    for name in RECORDED_PACKAGES:
+        installed, locked = package_version(name), pins.get(name)
+        if locked is None or release_of(installed) != release_of(locked):
+            differ[name] = {"installed": installed, "locked": locked}
+    return {"lock_sha256": hashlib.sha256(lock_file.read_bytes()).hexdigest(), "differs_from_lock": differ}
+
+
+def release_of(text: str | None) -> str | None:
+    """A version without its local label: ``2.13.0+cpu`` -> ``2.13.0``."""
+    return None if text is None else text.split("+")[0]
+
+
+def package_version(name: str) -> str | None:
+    """The installed version of distribution ``name``, or None (read without importing it)."""
+    try:
+        return importlib.metadata.version(name)
+    except importlib.metadata.PackageNotFoundError:
+        return None
+
+
+def run_metadata() -> dict[str, Any]:
+    """Package versions, the lock's hash, platform and git commit, stored with every run."""
     import sb3_penguin
 
     return {
         "sb3_penguin": sb3_penguin.__version__,
-        "stable_baselines3": stable_baselines3.__version__,
-        "gymnasium": gymnasium.__version__,
-        "torch": str(th.__version__),
+        **{normalize_name(name).replace("-", "_"): package_version(name) for name in RECORDED_PACKAGES},
         "python": sys.version.split()[0],
         "platform": platform.platform(),
         "git_commit": IMPORTED_AT_COMMIT,
+        **lock_record(),
     }
 
 
@@ -210,6 +271,8 @@ def train(
         print("Interrupted: saving the model and logs before exiting.")
     finally:
         model.save(run_dir / "model.zip")
+        if model.logger.name_to_value:  # SB3 dumps an update's train/ statistics only at the next rollout
+            model.logger.dump(model.num_timesteps)
         model.logger.close()
         env.close()
         config["finished"] = time.strftime("%Y-%m-%d %H:%M:%S")

@@ -191,8 +191,9 @@ def run_python(code: str, **env: str) -> subprocess.CompletedProcess:
 def test_disabled_by_environment_falls_back_without_warning(tmp_path) -> None:
     code = (
         "import warnings, torch as th\n"
-        "warnings.simplefilter('error')\n"
         "from sb3_penguin import edge_kernel\n"
+        # after the imports: a third-party import-time deprecation is not the kernel's warning
+        "warnings.simplefilter('error')\n"
         "r = th.randn(2, 3, 32); y, _ = edge_kernel.edge_messages(r, r)\n"
         "assert not edge_kernel.native_available()\n"
         "print(edge_kernel.native_error())\n"

@@ -4,12 +4,15 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from mpe2 import simple_spread_v3, simple_tag_v3
 
 import penguin_envs
 from penguin_envs.mpe.asymmetries import PenaltyRegion
+from penguin_envs.mpe.compat import simple_spread_env, simple_tag_env
 from penguin_envs.mpe.core import forces_to_mpe_actions
 from penguin_envs.mpe.evader import EvaderPolicy, evader_force
+
+#: Agreement with mpe2's own physics, in float64.
+TOL = 1e-9
 
 
 def core_of(env_id: str, **kwargs):
@@ -313,25 +316,26 @@ def _copy_state_into(core, mpe_env) -> None:
 def test_spread_matches_mpe2_simple_spread():
     core = core_of("Spread-v0")
     core.reset(seed=0)
-    reference = simple_spread_v3.parallel_env(continuous_actions=True)
+    reference = simple_spread_env.parallel_env(continuous_actions=True)
     reference.reset(seed=0)
     _copy_state_into(core, reference)
     rng = np.random.default_rng(0)
     for _ in range(20):
         forces = rng.uniform(-0.7, 0.7, size=(3, 2))  # inside the unit disc: no clipping
         _, ours, _, _ = core.step(forces)
-        slots = forces_to_mpe_actions(forces).astype(np.float32).astype(np.float64)
+        slots = forces_to_mpe_actions(forces)
         _, theirs, _, _, _ = reference.step({f"agent_{k}": slots[k] for k in range(3)})
-        np.testing.assert_allclose(ours, [theirs[f"agent_{k}"] for k in range(3)], atol=1e-6)
+        np.testing.assert_allclose(ours, [theirs[f"agent_{k}"] for k in range(3)], rtol=0, atol=TOL)
         for a, b in zip(core.world.entities, reference.unwrapped.world.entities):
-            np.testing.assert_allclose(a.state.p_pos, b.state.p_pos, atol=1e-6)
+            np.testing.assert_allclose(a.state.p_pos, b.state.p_pos, rtol=0, atol=TOL)
+            np.testing.assert_allclose(a.state.p_vel, b.state.p_vel, rtol=0, atol=TOL)
 
 
 def test_tag_matches_mpe2_simple_tag_with_the_heuristic_as_evader_action():
     """force_scale = 4 = mpe2's evader accel: the same as feeding the heuristic to mpe2 as its action."""
     core = core_of("Tag-v0", max_cycles=100)
     core.reset(seed=1)
-    reference = simple_tag_v3.parallel_env(continuous_actions=True, max_cycles=100)
+    reference = simple_tag_env.parallel_env(continuous_actions=True, max_cycles=100)
     reference.reset(seed=1)
     _copy_state_into(core, reference)
     world = reference.unwrapped.world
@@ -341,9 +345,24 @@ def test_tag_matches_mpe2_simple_tag_with_the_heuristic_as_evader_action():
         heuristic = evader_force(evader.state.p_pos, np.array([a.state.p_pos for a in world.agents[:3]]))
         forces = rng.uniform(-0.7, 0.7, size=(3, 2))
         _, ours, _, _ = core.step(forces)
-        slots = forces_to_mpe_actions(np.vstack([forces, heuristic])).astype(np.float32)
+        slots = forces_to_mpe_actions(np.vstack([forces, heuristic]))
         actions = {f"adversary_{k}": slots[k] for k in range(3)} | {"agent_0": slots[3]}
         _, theirs, _, _, _ = reference.step(actions)
-        np.testing.assert_allclose(ours, [theirs[f"adversary_{k}"] for k in range(3)], atol=1e-6)
+        np.testing.assert_allclose(ours, [theirs[f"adversary_{k}"] for k in range(3)], rtol=0, atol=TOL)
         for a, b in zip(core.world.entities, world.entities):
-            np.testing.assert_allclose(a.state.p_pos, b.state.p_pos, atol=1e-5)
+            np.testing.assert_allclose(a.state.p_pos, b.state.p_pos, rtol=0, atol=TOL)
+            np.testing.assert_allclose(a.state.p_vel, b.state.p_vel, rtol=0, atol=TOL)
+
+
+@pytest.mark.parametrize("env_id", penguin_envs.ENV_IDS)
+def test_no_id_terminates_before_its_time_limit(env_id: str) -> None:
+    """mpe2 1.1 and 1.2 order success and the time limit differently; with no success
+    condition (``terminate_on_success`` off) both give a truncation at ``max_cycles``."""
+    core = core_of(env_id, max_cycles=30)
+    core.reset(seed=0)
+    assert core.scenario.terminate_on_success is False
+    rng = np.random.default_rng(0)
+    for step in range(1, 31):
+        assert not core.scenario.is_terminal(core.world)
+        _, _, terminated, truncated = core.step(rng.uniform(-1.0, 1.0, size=(core.n_agents, 2)))
+        assert not terminated and truncated == (step == 30)

@@ -1,8 +1,10 @@
-"""`make train`, the train driver, `make enjoy` and the rl_zoo3 path, as smoke runs."""
+"""The train entry point, the train driver, the enjoy recorder and the rl_zoo3 path, as smoke runs."""
 
 from __future__ import annotations
 
 import csv
+import hashlib
+import importlib.metadata
 import os
 import signal
 import subprocess
@@ -11,36 +13,53 @@ import time
 from pathlib import Path
 
 import pytest
+import torch as th
 import yaml
 
 from sb3_penguin.enjoy import latest_run, record
-from sb3_penguin.train import fresh_run_dir, load_hyperparams, train
+from sb3_penguin.train import LOCK_FILE, fresh_run_dir, load_hyperparams, lock_record, main, train
 
 ROOT = Path(__file__).resolve().parent.parent
 ENV = {**os.environ, "OMP_NUM_THREADS": "1"}
 
 
-def test_make_train_smoke_run_writes_every_artifact(tmp_path) -> None:
-    out = subprocess.run(
-        ["make", "-s", "train", "STEPS=100", "N_ENVS=1", "THREADS=1", f"LOG_DIR={tmp_path}"],
-        cwd=ROOT,
-        env=ENV,
-        capture_output=True,
-        text=True,
-        timeout=300,
+def test_train_entry_point_writes_every_artifact(tmp_path, capsys) -> None:
+    """The command line that ``make train`` runs, called in-process with make's default env."""
+    main(
+        ["--steps", "100", "--n-envs", "1", "--threads", "1", "--log-dir", str(tmp_path), "--no-progress-bar"]
     )
-    assert out.returncode == 0, out.stderr[-2000:]
     run = tmp_path / "SpreadBias-v0" / "penguin" / "0"
-    assert str(run) in out.stdout
+    assert str(run) in capsys.readouterr().out
     for name in ("model.zip", "config.yml", "monitor.csv", "progress.csv"):
         assert (run / name).is_file(), name
     assert list(run.glob("events.out.tfevents.*"))
     config = yaml.safe_load((run / "config.yml").read_text())
     assert config["env_id"] == "SpreadBias-v0" and config["seed"] == 0 and config["num_timesteps"] >= 100
     assert config["hyperparams"]["learning_rate"] == pytest.approx(3e-4)
-    assert config["versions"]["git_commit"]
+    versions = config["versions"]
+    assert versions["git_commit"]
+    for name in ("mpe2", "pettingzoo", "highway_env", "supersuit", "numpy", "stable_baselines3", "gymnasium"):
+        assert versions[name] == importlib.metadata.version(name.replace("_", "-")), name
+    assert versions["torch"] == th.__version__
+    assert versions["lock_sha256"] == hashlib.sha256(LOCK_FILE.read_bytes()).hexdigest()
     progress = list(csv.DictReader((run / "progress.csv").open()))
     assert "symmetry_score/mean" in progress[-1]
+    # one rollout of 249 agent-steps: its update's statistics are written, not left in the logger
+    assert progress[-1]["train/n_updates"] == "10" and progress[-1]["train/loss"]
+
+
+def test_lock_record_names_packages_that_differ_from_the_lock(tmp_path) -> None:
+    lock = tmp_path / "lock.txt"
+    lock.write_text(
+        "# a comment\nmpe2==0.9.0\n    # via sb3-penguin\ntorch==" + th.__version__.split("+")[0] + "\n"
+    )
+    record = lock_record(lock)
+    assert record["lock_sha256"] == hashlib.sha256(lock.read_bytes()).hexdigest()
+    differs = record["differs_from_lock"]
+    assert differs["mpe2"] == {"installed": importlib.metadata.version("mpe2"), "locked": "0.9.0"}
+    assert "torch" not in differs  # the local label (+cpu) is not a difference
+    assert differs["numpy"]["locked"] is None  # not in this lock at all
+    assert lock_record(tmp_path / "missing.txt")["lock_sha256"] is None
 
 
 def test_runs_are_never_overwritten(tmp_path) -> None:

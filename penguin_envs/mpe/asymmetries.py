@@ -14,7 +14,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from mpe2._mpe_utils.core import Entity
+
+from penguin_envs.mpe.compat import Entity
 
 
 @dataclass(frozen=True)

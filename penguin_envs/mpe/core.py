@@ -15,9 +15,9 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 from gymnasium.utils import seeding
-from mpe2._mpe_utils.simple_env import SimpleEnv
 
 from penguin_envs.graph import FEATURES, MASK, POSITIONS, VECTORS, graph_space
+from penguin_envs.mpe.compat import TERMINAL_BEFORE_TIME_LIMIT, SimpleEnv
 from penguin_envs.mpe.scenarios import NODE_TYPES, SELF, TEAMMATE, build_scenario
 from penguin_envs.registry import get_variant, make_config
 
@@ -170,9 +170,11 @@ class MPECore:
             positions = np.array([agent.state.p_pos for agent in self.learners])
             rewards = rewards + self.scenario.region.rewards(positions)
         self.steps += 1
-        # mpe2's precedence: the time limit is a truncation even if the scenario is also terminal
-        truncated = self.steps >= self.max_cycles
-        terminated = (not truncated) and bool(self.scenario.is_terminal(self.world))  # type: ignore[attr-defined]
+        # the installed mpe2's precedence between success and the time limit (see penguin_envs.mpe.compat)
+        out_of_time = self.steps >= self.max_cycles
+        terminal = bool(self.scenario.is_terminal(self.world))  # type: ignore[attr-defined]
+        terminated = terminal and (TERMINAL_BEFORE_TIME_LIMIT or not out_of_time)
+        truncated = out_of_time and not terminated
         return self.observe(), rewards, terminated, truncated
 
     def observe(self) -> dict[str, np.ndarray]:

@@ -18,7 +18,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from mpe2._mpe_utils.core import Action, Agent, World
+
+from penguin_envs.mpe.compat import Action, Agent, World
 
 _EPS = 1e-12
 

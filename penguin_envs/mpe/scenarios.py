@@ -21,11 +21,9 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
-from mpe2._mpe_utils.core import Agent, Entity, Landmark, World
-from mpe2.simple_spread import simple_spread
-from mpe2.simple_tag import simple_tag
 
 from penguin_envs.mpe.asymmetries import ObservationBias, PenaltyRegion, RandomWalkDecoys
+from penguin_envs.mpe.compat import Agent, Entity, Landmark, World, simple_spread, simple_tag
 from penguin_envs.mpe.evader import EvaderPolicy
 
 #: One-hot node types of the graph observations (``features[..., k]``).
