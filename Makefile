@@ -5,7 +5,7 @@ PY := $(VENV)/bin/python
 LOCK := requirements/lock.txt
 # uv reads no pip config: hand it the local wheel folders pip uses (torch's CPU build lives there).
 FIND_LINKS ?= $(shell $(PYTHON) -m pip config get global.find-links 2>/dev/null)
-UV_COMPILE = $(VENV)/bin/uv pip compile setup.cfg --extra dev --extra plots --python-version 3.11 \
+UV_COMPILE = $(VENV)/bin/uv pip compile setup.cfg --extra dev --extra plots --extra docs --python-version 3.11 \
 	--constraint requirements/constraints.txt $(foreach dir,$(FIND_LINKS),--find-links $(dir)) --quiet --upgrade
 # Two torch processes on two cores that each take every core slow each other ~7x.
 export OMP_NUM_THREADS ?= 1
@@ -26,7 +26,7 @@ PRESET ?= quick
 WORKERS ?= 2
 REPRODUCE_ARGS ?=
 
-.PHONY: help venv lock test test-oldest test-latest lint format train enjoy bench reproduce clean
+.PHONY: help venv lock test test-oldest test-latest lint format train enjoy bench reproduce docs clean
 
 help:
 	@echo "make test | test-oldest | test-latest | lock | lint | format"
@@ -73,18 +73,22 @@ format: venv
 	$(VENV)/bin/ruff format .
 
 train: venv
-	$(PY) -m sb3_penguin.train --env $(ENV) --policy $(POLICY) --seed $(SEED) --threads $(THREADS) --log-dir $(LOG_DIR) \
+	$(PY) -m sb3_penguin.experiments.train --env $(ENV) --policy $(POLICY) --seed $(SEED) --threads $(THREADS) --log-dir $(LOG_DIR) \
 		$(if $(STEPS),--steps $(STEPS)) $(if $(N_ENVS),--n-envs $(N_ENVS))
 
 enjoy: venv
-	$(PY) -m sb3_penguin.enjoy --env $(ENV) --policy $(POLICY) --log-dir $(LOG_DIR) $(if $(RUN),--run $(RUN))
+	$(PY) -m sb3_penguin.experiments.enjoy --env $(ENV) --policy $(POLICY) --log-dir $(LOG_DIR) $(if $(RUN),--run $(RUN))
 
 bench: venv
-	$(PY) -m sb3_penguin.bench --threads $(THREADS) --output bench/results.json
+	$(PY) -m sb3_penguin.experiments.bench --threads $(THREADS) --output bench/results.json
 
 reproduce: venv
 	REPRODUCE_COMMAND="make reproduce PRESET=$(PRESET) WORKERS=$(WORKERS) $(REPRODUCE_ARGS)" \
-		$(PY) -m sb3_penguin.reproduce --preset $(PRESET) --workers $(WORKERS) --threads 1 $(REPRODUCE_ARGS)
+		$(PY) -m sb3_penguin.experiments.reproduce --preset $(PRESET) --workers $(WORKERS) --threads 1 $(REPRODUCE_ARGS)
+
+# The Sphinx site (docs/), warnings as errors; open docs/_build/html/index.html.
+docs: venv
+	$(VENV)/bin/sphinx-build -W --keep-going -b html docs docs/_build/html
 
 clean:
 	rm -rf $(VENV) .venv-oldest .venv-latest .pytest_cache .ruff_cache *.egg-info

@@ -113,6 +113,17 @@ def transform(obs: Mapping[str, np.ndarray], matrix: np.ndarray) -> dict[str, np
     return out
 
 
+def stack_space(space: spaces.Space, n: int) -> spaces.Space:
+    """The space of ``n`` stacked samples of ``space`` (a Box, or a Dict of Boxes)."""
+    if isinstance(space, spaces.Dict):
+        return spaces.Dict({key: stack_space(sub, n) for key, sub in space.spaces.items()})
+    if isinstance(space, spaces.Box):
+        low = np.broadcast_to(space.low, (n, *space.shape))
+        high = np.broadcast_to(space.high, (n, *space.shape))
+        return spaces.Box(low, high, (n, *space.shape), space.dtype)
+    raise TypeError(f"can only stack Box or Dict-of-Box spaces, got {space!r}")
+
+
 def split_by_agent(obs: Mapping[str, np.ndarray], agents: list[str]) -> dict[str, dict[str, np.ndarray]]:
     """Split a team's stacked graph observation (leading axis = agent) into one graph per agent."""
     return {agent: {key: value[i] for key, value in obs.items()} for i, agent in enumerate(agents)}

@@ -1,16 +1,16 @@
-"""The team ``gymnasium.Env`` and the agent-slots SB3 VecEnv for parameter-shared PPO.
+"""The agent-slots SB3 VecEnv for parameter-shared PPO, for every env family.
 
 Data flows one way::
 
-    MPECore ──► TeamEnv (gymnasium.make(ID)) ──► DummyVecEnv / SubprocVecEnv (SB3 or rl-zoo)
-                                                   └──► AgentSlotsVecEnv: one slot per agent per copy
+    family's team env (gymnasium.make(ID)) ──► DummyVecEnv / SubprocVecEnv (SB3 or rl-zoo)
+                                                 └──► AgentSlotsVecEnv: one slot per agent per copy
 
 Why our own VecEnv and not SuperSuit's ``pettingzoo_env_to_vec_env_v1`` + ``concat_vec_envs_v1``
 (SuperSuit 3.11, read from ``supersuit/vector/``): its SB3 wrapper merges ``truncated`` into
 ``dones`` and never sets ``info["TimeLimit.truncated"]``, so SB3 treats the ``max_cycles`` cut-off
 as a true terminal and does not bootstrap; it has no ``seed()``, so ``PPO(..., seed=0)`` raises
 AttributeError; it records no episode statistics; and it goes through PettingZoo's per-agent dicts.
-SuperSuit is therefore not used at all (except as the baseline of :mod:`penguin_envs.bench_env`).
+SuperSuit is therefore not used at all (except as the baseline of :mod:`sb3_penguin.experiments.bench_envs`).
 :class:`AgentSlotsVecEnv` is instead a thin ``VecEnvWrapper`` over SB3's own VecEnvs, which already
 flag truncation and keep the terminal observation correctly; it only reshapes.
 """
@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import inspect
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from functools import partial
 from typing import Any
 
@@ -29,86 +29,7 @@ from gymnasium import spaces
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecEnvWrapper
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices, VecEnvObs, VecEnvStepReturn
 
-from penguin_envs.highway import HIGHWAY_IDS
-from penguin_envs.mpe.core import ACTION_BOUND, MPECore
-from penguin_envs.registry import make_config
-
-#: Simulation backends of :func:`make_vec_env`: mpe2's own physics, or all copies stepped at once
-#: with numpy (:mod:`penguin_envs.mpe.batched`, MPE IDs only, checked step for step against mpe2).
-BACKENDS = ("mpe2", "batched")
-
-
-def stack_space(space: spaces.Space, n: int) -> spaces.Space:
-    """The space of ``n`` stacked samples of ``space`` (a Box, or a Dict of Boxes)."""
-    if isinstance(space, spaces.Dict):
-        return spaces.Dict({key: stack_space(sub, n) for key, sub in space.spaces.items()})
-    if isinstance(space, spaces.Box):
-        low = np.broadcast_to(space.low, (n, *space.shape))
-        high = np.broadcast_to(space.high, (n, *space.shape))
-        return spaces.Box(low, high, (n, *space.shape), space.dtype)  # type: ignore[arg-type]
-    raise TypeError(f"can only stack Box or Dict-of-Box spaces, got {space!r}")
-
-
-class TeamEnv(gym.Env):
-    """The whole team of an MPE variant as one ``gymnasium.Env`` (highway-env's multi-agent style).
-
-    - observation: the agents' graphs stacked, a Dict of ``positions (A, N, 2)``,
-      ``vectors (A, N, 1, 2)``, ``features (A, N, 4)``, ``mask (A, N)`` (float32);
-    - action: ``Box(-1000, 1000, (A, 2))``, one 2-D force per agent, each clipped by its norm to 1;
-    - reward: the team reward, the mean of the agents' rewards (as highway-env's cooperative envs);
-    - info: ``"agents_rewards"`` (tuple of each agent's own reward) and ``"agents_terminated"``.
-
-    This is what ``gymnasium.make(ID)`` returns and what rl-zoo builds;
-    :class:`AgentSlotsVecEnv` turns a VecEnv of these into one SB3 slot per agent.
-
-    :param env_id: one of :data:`penguin_envs.ENV_IDS`.
-    :param render_mode: None, ``"rgb_array"`` or ``"human"``.
-    :param kwargs: keyword arguments of the variant (see :func:`penguin_envs.registry.default_config`).
-    """
-
-    metadata: dict[str, Any] = {"render_modes": ["human", "rgb_array"], "render_fps": 10}
-
-    def __init__(self, env_id: str = "Spread-v0", render_mode: str | None = None, **kwargs: Any) -> None:
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(
-                f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}"
-            )
-        self.core = MPECore(env_id, render_mode=render_mode, **kwargs)
-        self.render_mode = render_mode
-        self.n_agents = self.core.n_agents
-        self.agents = list(self.core.agents)
-        self.observation_space = stack_space(self.core.observation_space, self.n_agents)
-        self.action_space = spaces.Box(-ACTION_BOUND, ACTION_BOUND, (self.n_agents, 2), np.float32)
-
-    def reset(
-        self, *, seed: int | None = None, options: dict[str, Any] | None = None
-    ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
-        """Start an episode (seeding first if ``seed`` is given); ``options`` is ignored."""
-        obs = self.core.reset(seed=seed)
-        self._np_random = self.core.np_random  # one generator: gymnasium's is the simulator's
-        return obs, {}
-
-    def step(self, action: np.ndarray) -> tuple[dict[str, np.ndarray], float, bool, bool, dict[str, Any]]:
-        """Step the team with one force per agent (shape ``(A, 2)``).
-
-        :raises ValueError: for a wrong shape or a non-finite action.
-        """
-        obs, rewards, terminated, truncated = self.core.step(action)
-        info = {
-            "agents_rewards": tuple(float(r) for r in rewards),
-            "agents_terminated": (terminated,) * self.n_agents,
-        }
-        if self.render_mode == "human":
-            self.render()
-        return obs, float(np.mean(rewards)), terminated, truncated, info
-
-    def render(self) -> np.ndarray | None:
-        """mpe2's renderer."""
-        return self.core.render()
-
-    def close(self) -> None:
-        """Release the renderer (idempotent)."""
-        self.core.close()
+from penguin_envs.families import family_of, load
 
 
 def _slice_space(space: spaces.Space) -> spaces.Space:
@@ -116,9 +37,9 @@ def _slice_space(space: spaces.Space) -> spaces.Space:
     if isinstance(space, spaces.Dict):
         return spaces.Dict({key: _slice_space(sub) for key, sub in space.spaces.items()})
     if isinstance(space, spaces.Box):
-        return spaces.Box(space.low[0], space.high[0], space.shape[1:], space.dtype)  # type: ignore[arg-type]
+        return spaces.Box(space.low[0], space.high[0], space.shape[1:], space.dtype)
     if _is_team_multi_discrete(space):  # one Discrete(n) per agent (highway meta-actions)
-        return spaces.Discrete(int(space.nvec[0]))  # type: ignore[attr-defined]
+        return spaces.Discrete(int(space.nvec[0]))
     raise TypeError(f"AgentSlotsVecEnv needs Box or Dict-of-Box team spaces, got {space!r}")
 
 
@@ -194,7 +115,7 @@ class AgentSlotsVecEnv(VecEnvWrapper):
         self._t_start = time.time()
 
     def _subspaces(self, space: spaces.Space) -> list[spaces.Box]:
-        return [space.spaces[key] for key in self._keys] if self._keys is not None else [space]  # type: ignore
+        return [space.spaces[key] for key in self._keys] if self._keys is not None else [space]
 
     # -- observations -------------------------------------------------------------------------
     def _to_slots(self, obs: VecEnvObs) -> VecEnvObs:
@@ -203,7 +124,7 @@ class AgentSlotsVecEnv(VecEnvWrapper):
         if self._keys is None:
             arrays = [np.asarray(obs)]
         else:
-            arrays = [np.asarray(obs[key]) for key in self._keys]  # type: ignore[index]
+            arrays = [np.asarray(obs[key]) for key in self._keys]
         if self.flatten:
             return np.concatenate([a.reshape(n, -1) for a in arrays], axis=1).astype(np.float32, copy=False)
         if self._keys is None:
@@ -237,7 +158,7 @@ class AgentSlotsVecEnv(VecEnvWrapper):
         :raises ValueError: for a wrong shape.
         """
         actions = np.asarray(actions)
-        expected = (self.num_envs, *self.action_space.shape)  # type: ignore[misc]
+        expected = (self.num_envs, *self.action_space.shape)
         if actions.shape != expected:
             raise ValueError(
                 f"actions must have shape {expected} ({self.n_copies} copies x {self.n_agents} agents, "
@@ -325,7 +246,7 @@ def make_vec_env(
     n_envs: int = 1,
     seed: int | None = None,
     *,
-    backend: str = "mpe2",
+    backend: str | None = None,
     flatten_obs: bool = False,
     vec_env_cls: type[VecEnv] | None = None,
     vec_env_kwargs: dict[str, Any] | None = None,
@@ -335,51 +256,45 @@ def make_vec_env(
 
     ``num_envs`` is ``n_envs * n_agents``; SB3 counts one timestep per agent-step.
 
-    :param env_id: one of :data:`penguin_envs.ENV_IDS` or :data:`penguin_envs.HIGHWAY_IDS`.
+    :param env_id: one of :data:`penguin_envs.ENV_IDS`.
     :param n_envs: number of independent copies of the team.
     :param seed: copies are seeded ``seed, seed + 1, ...`` at the first reset (and the action
         space is seeded); None leaves them random. ``PPO(..., seed=s)`` re-seeds the same way.
-    :param backend: simulator: ``"mpe2"`` (an :class:`AgentSlotsVecEnv` over mpe2's own physics) or
-        ``"batched"`` (a :class:`~penguin_envs.mpe.batched.BatchedMPEVecEnv`: the same physics,
-        observations, rewards and infos, all copies stepped at once; MPE IDs only, without
-        ``vec_env_cls``/``vec_env_kwargs``).
+    :param backend: simulator, one of the family's ``backends`` (default: its first). MPE:
+        ``"mpe2"`` (an :class:`AgentSlotsVecEnv` over mpe2's own physics) or ``"batched"`` (a
+        :class:`~penguin_envs.mpe.batched_vec_env.BatchedMPEVecEnv`: the same physics,
+        observations, rewards and infos, all copies stepped at once, without
+        ``vec_env_cls``/``vec_env_kwargs``). Highway: ``"highway-env"``.
     :param flatten_obs: flat vector observations for ``MlpPolicy`` instead of graph dicts.
     :param vec_env_cls: VecEnv class of the copies (default ``DummyVecEnv``; ``SubprocVecEnv`` works).
     :param vec_env_kwargs: keyword arguments of ``vec_env_cls``.
-    :param kwargs: keyword arguments of the variant (see :func:`penguin_envs.registry.default_config`).
+    :param kwargs: keyword arguments of the env (see :func:`penguin_envs.default_config`).
     :raises ValueError: for an unknown ID, backend or ``n_envs < 1``.
     :raises TypeError: for an unknown keyword argument.
     """
-    if backend not in BACKENDS:
-        raise ValueError(f"unknown backend {backend!r}; available backends: {', '.join(BACKENDS)}")
+    family = family_of(env_id)
+    backend = family.default_backend if backend is None else backend
+    if backend not in family.backends:
+        raise ValueError(
+            f"unknown backend {backend!r} for {env_id}; its backends: {', '.join(family.backends)}"
+        )
     if isinstance(n_envs, bool) or not isinstance(n_envs, (int, np.integer)) or n_envs < 1:
         raise ValueError(f"n_envs must be a positive integer, got {n_envs!r}")
-    if backend == "batched":
-        if env_id in HIGHWAY_IDS:
-            raise ValueError(
-                f"backend='batched' implements only the MPE IDs; {env_id!r} needs backend='mpe2'"
-            )
+    own_vec_env = family.backends[backend]
+    if own_vec_env is not None:
         if vec_env_cls is not None or vec_env_kwargs:
-            raise ValueError("backend='batched' steps all copies in one process: vec_env_cls does not apply")
-        from penguin_envs.mpe.batched import BatchedMPEVecEnv
-
-        batched = BatchedMPEVecEnv(env_id, n_envs=int(n_envs), flatten=flatten_obs, **kwargs)
-        if seed is not None:
-            batched.seed(seed)
-            batched.action_space.seed(seed)
-        return batched
-    if env_id in HIGHWAY_IDS:  # highway-env adapters: their own team-env classes, same conventions
-        from penguin_envs.highway import env_class
-
-        env_class(env_id).make_config(**kwargs)  # fail here, not in a subprocess, on a bad kwarg
-        team_env: Callable[..., gym.Env] = env_class(env_id)
+            raise ValueError(
+                f"backend={backend!r} steps all copies in one process: vec_env_cls does not apply"
+            )
+        venv: VecEnv = load(own_vec_env)(env_id, n_envs=int(n_envs), flatten=flatten_obs, **kwargs)
     else:
-        make_config(env_id, **kwargs)  # fail here, not in a subprocess, on a bad ID or kwarg
-        team_env = partial(TeamEnv, env_id)
-    env_fns: list[Callable[[], gym.Env]] = [partial(team_env, **kwargs) for _ in range(int(n_envs))]
-    venv = (vec_env_cls or DummyVecEnv)(env_fns, **(vec_env_kwargs or {}))  # type: ignore[call-arg]
-    slots = AgentSlotsVecEnv(venv, flatten=flatten_obs)
+        family.make_config(env_id, **kwargs)  # fail here, not in a subprocess, on a bad kwarg
+        team_env = partial(family.team_env_class(env_id), **family.team_env_kwargs(env_id), **kwargs)
+        venv = AgentSlotsVecEnv(
+            (vec_env_cls or DummyVecEnv)([team_env] * int(n_envs), **(vec_env_kwargs or {})),
+            flatten=flatten_obs,
+        )
     if seed is not None:
-        slots.seed(seed)
-        slots.action_space.seed(seed)
-    return slots
+        venv.seed(seed)
+        venv.action_space.seed(seed)
+    return venv

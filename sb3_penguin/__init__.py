@@ -2,7 +2,7 @@
 
 from sb3_penguin.equivariance import assert_equivariant, equivariance_error, random_o2
 from sb3_penguin.layers import EquivarianceEstimator, PartiallyEquivariantLayer
-from sb3_penguin.networks import MODEL_CONFIGS, GraphNetwork, GraphOutput, build_network, safety_region_score
+from sb3_penguin.networks import MODEL_CONFIGS, GraphNetwork, GraphOutput, build_network
 
 __version__ = "0.1.0"
 
@@ -16,7 +16,6 @@ __all__ = [
     "build_network",
     "equivariance_error",
     "random_o2",
-    "safety_region_score",
 ]
 
 from sb3_penguin.policies import (  # noqa: E402

@@ -1,13 +1,13 @@
 """The edge block of :class:`~sb3_penguin.layers.PartiallyEquivariantLayer`, fused into one native kernel.
 
-For every edge ``(i, j)`` with weight ``m_ij`` (1 for a real edge ``j != i``, else 0) and
+For every edge ``(i, j)`` with edge mask ``w_ij`` (1 for a real edge ``j != i``, else 0) and
 ``d_ij = u_i - u_j`` it computes
 
 .. math::
 
     a_{ij} &= \\mathrm{SiLU}(r_i + s_j + \\|d_{ij}\\|^2 w_e) \\\\
-    y_i &= \\sum_j m_{ij} a_{ij} \\\\
-    p_i &= \\sum_j m_{ij}\\, w_o^\\top \\mathrm{SiLU}(W_g a_{ij} + b_g)\\, d_{ij} \\quad \\text{(optional)}
+    y_i &= \\sum_j w_{ij} a_{ij} \\\\
+    p_i &= \\sum_j w_{ij}\\, w_o^\\top \\mathrm{SiLU}(W_g a_{ij} + b_g)\\, d_{ij} \\quad \\text{(optional)}
 
 where ``r`` and ``s`` are the receiver and sender terms of an edge MLP's first Linear, ``u`` the
 node coordinates, and ``p`` the coordinate update's pair term ``sum_j (u_i - u_j) phi_u(m_ij)``.
@@ -197,7 +197,7 @@ def _native_forward(
     senders: th.Tensor,
     positions: th.Tensor | None,
     distance_weight: th.Tensor | None,
-    mask: th.Tensor | None,
+    edge_mask: th.Tensor | None,
     gate_weight: th.Tensor | None,
     gate_bias: th.Tensor | None,
     gate_out: th.Tensor | None,
@@ -209,7 +209,8 @@ def _native_forward(
     pair = None if gate_weight is None else receivers.new_empty(batch, n_receivers, 2)
     _State.kernels[receivers.dtype][0](
         *map(
-            _ptr, (receivers, senders, positions, distance_weight, mask, gate_weight_t, gate_bias, gate_out)
+            _ptr,
+            (receivers, senders, positions, distance_weight, edge_mask, gate_weight_t, gate_bias, gate_out),
         ),
         _ptr(summed),
         _ptr(pair),
@@ -235,16 +236,26 @@ def _sizes(receivers: th.Tensor, senders: th.Tensor, gate_weight: th.Tensor | No
 
 class _NativeEdgeMessages(th.autograd.Function):
     @staticmethod
-    def forward(ctx, receivers, senders, positions, distance_weight, mask, gate_weight, gate_bias, gate_out):  # type: ignore[override]
+    def forward(
+        ctx: Any,
+        receivers: th.Tensor,
+        senders: th.Tensor,
+        positions: th.Tensor | None,
+        distance_weight: th.Tensor | None,
+        edge_mask: th.Tensor | None,
+        gate_weight: th.Tensor | None,
+        gate_bias: th.Tensor | None,
+        gate_out: th.Tensor | None,
+    ) -> th.Tensor | tuple[th.Tensor, th.Tensor]:
         summed, pair, gate_weight_t = _native_forward(
-            receivers, senders, positions, distance_weight, mask, gate_weight, gate_bias, gate_out
+            receivers, senders, positions, distance_weight, edge_mask, gate_weight, gate_bias, gate_out
         )
         ctx.save_for_backward(
             receivers,
             senders,
             positions,
             distance_weight,
-            mask,
+            edge_mask,
             gate_weight,
             gate_weight_t,
             gate_bias,
@@ -256,9 +267,11 @@ class _NativeEdgeMessages(th.autograd.Function):
 
     @staticmethod
     @th.autograd.function.once_differentiable
-    def backward(ctx, grad_summed, grad_pair=None):  # type: ignore[override]
+    def backward(
+        ctx: Any, grad_summed: th.Tensor, grad_pair: th.Tensor | None = None
+    ) -> tuple[th.Tensor | None, ...]:
         saved = ctx.saved_tensors
-        receivers, senders, positions, distance_weight, mask, gate_weight, _, gate_bias, gate_out = saved
+        receivers, senders, positions, distance_weight, edge_mask, gate_weight, _, gate_bias, gate_out = saved
         gated = gate_weight is not None
         grads = {
             "receivers": th.empty_like(receivers),
@@ -299,7 +312,7 @@ def edge_messages_reference(
     senders: th.Tensor,
     positions: th.Tensor | None = None,
     distance_weight: th.Tensor | None = None,
-    mask: th.Tensor | None = None,
+    edge_mask: th.Tensor | None = None,
     gate: GateWeights | None = None,
 ) -> tuple[th.Tensor, th.Tensor | None]:
     """The PyTorch implementation of :func:`edge_messages` (same arguments and results)."""
@@ -309,14 +322,14 @@ def edge_messages_reference(
         diff = positions[:, :n_receivers].unsqueeze(2) - positions.unsqueeze(1)
         pre = th.addcmul(pre, (diff * diff).sum(-1, keepdim=True), distance_weight)
     hidden = th.nn.functional.silu(pre)
-    if mask is None:
+    if edge_mask is None:
         # Sum over every j, then take the self-edge (where d_ii = 0) out per node: an edge-sized
         # mask would cost as much as the sum itself.
         summed = hidden.sum(2) - th.nn.functional.silu(receivers + senders[:, :n_receivers])
         weights = _not_self(n_receivers, senders.shape[1], receivers)
     else:
-        summed = (hidden * mask.unsqueeze(-1)).sum(2)
-        weights = mask
+        summed = (hidden * edge_mask.unsqueeze(-1)).sum(2)
+        weights = edge_mask
     if gate is None:
         return summed, None
     inner = th.nn.functional.silu(th.nn.functional.linear(hidden, gate.weight, gate.bias))
@@ -329,7 +342,7 @@ def edge_messages(
     senders: th.Tensor,
     positions: th.Tensor | None = None,
     distance_weight: th.Tensor | None = None,
-    mask: th.Tensor | None = None,
+    edge_mask: th.Tensor | None = None,
     gate: GateWeights | None = None,
     backend: Backend | None = None,
 ) -> tuple[th.Tensor, th.Tensor | None]:
@@ -339,8 +352,8 @@ def edge_messages(
     :param senders: ``(B, N, H)`` sender terms ``s_j``; receivers are the first ``R`` nodes.
     :param positions: ``(B, N, 2)`` node coordinates ``u``, or None for no distance input.
     :param distance_weight: ``(H,)`` weight ``w_e`` of ``|u_i - u_j|^2`` (needed with ``positions``).
-    :param mask: ``(B, R, N)`` edge weights ``m_ij``, or None for a complete graph without
-        self-edges (``m_ij = [i != j]``).
+    :param edge_mask: ``(B, R, N)`` edge mask ``w_ij``, 1 where sender j sends to receiver i, or
+        None for a complete graph without self-edges (``w_ij = [i != j]``).
     :param gate: the gate MLP's weights, or None for no pair sum (a gate needs ``positions``).
     :param backend: ``"native"``, ``"torch"``, or ``"auto"`` (native where it applies); None
         uses the one set by :func:`use_backend` (``"auto"`` by default).
@@ -349,8 +362,8 @@ def edge_messages(
     backend = _State.backend if backend is None else backend
     if backend not in BACKENDS:
         raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
-    _check_shapes(receivers, senders, positions, distance_weight, mask, gate)
-    tensors = [receivers, senders, positions, distance_weight, mask, *(gate or ())]
+    _check_shapes(receivers, senders, positions, distance_weight, edge_mask, gate)
+    tensors = [receivers, senders, positions, distance_weight, edge_mask, *(gate or ())]
     fits = receivers.device.type == "cpu" and receivers.dtype in (th.float32, th.float64)
     fits = fits and receivers.shape[-1] <= MAX_WIDTH and (gate is None or gate.weight.shape[0] <= MAX_WIDTH)
     fits = fits and all(
@@ -360,7 +373,7 @@ def edge_messages(
     if not use_native:
         if backend == "auto" and fits:
             _warn_unavailable()
-        return edge_messages_reference(receivers, senders, positions, distance_weight, mask, gate)
+        return edge_messages_reference(receivers, senders, positions, distance_weight, edge_mask, gate)
     if not fits:
         raise ValueError(
             f"the native edge kernel needs CPU float32/float64 tensors of one dtype and widths "
@@ -397,7 +410,7 @@ def _check_shapes(
     senders: th.Tensor,
     positions: th.Tensor | None,
     distance_weight: th.Tensor | None,
-    mask: th.Tensor | None,
+    edge_mask: th.Tensor | None,
     gate: GateWeights | None,
 ) -> None:
     """Raise a ValueError naming the tensor whose shape does not fit (the kernel reads raw memory)."""
@@ -418,7 +431,7 @@ def _check_shapes(
     expected = {
         "positions": (positions, (batch, n_senders, 2)),
         "distance_weight": (distance_weight, (width,)),
-        "mask": (mask, (batch, n_receivers, n_senders)),
+        "edge_mask": (edge_mask, (batch, n_receivers, n_senders)),
     }
     if gate is not None:
         gate_width = gate.weight.shape[0]

@@ -12,8 +12,10 @@ One layer implements the paper's table "PEnGUiN Update Equations" for layer ``l`
     u_i' &= \\alpha u_{i,eq} + (1 - \\alpha) u_i^p
 
 E2GN2, EGNN and a plain GNN are configurations of this one layer (see
-:data:`sb3_penguin.networks.MODEL_CONFIGS`). Branches whose weight is a constant zero are
-neither built nor computed.
+:data:`sb3_penguin.networks.MODEL_CONFIGS`). The symmetry score alpha the layer is built for
+decides which branches exist: a constant 1 builds only the equivariant branch, a constant 0 only
+the non-equivariant (GNN) branch, and anything else (a constant strictly between 0 and 1,
+``"learned"``, a callable, a tensor) both.
 
 Every MLP is the paper's 2-layer, width-32 ``Linear -> SiLU -> Linear``. Because the message
 MLPs ``phi_m`` and ``phi_n`` end in a Linear and aggregation is a sum, ``sum_j phi(x_ij)`` is
@@ -25,6 +27,7 @@ its SiLU, the sum over senders and the gate ``phi_u(m_ij)``) runs in one fused k
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Literal
 
 import torch as th
@@ -34,10 +37,80 @@ from sb3_penguin.edge_kernel import GateWeights, edge_messages
 
 CoordinateUpdate = Literal["e2gn2", "egnn"]
 COORDINATE_UPDATES: tuple[str, ...] = ("e2gn2", "egnn")
+DEFAULT_COORDINATE_UPDATE: CoordinateUpdate = "e2gn2"
+
+#: ``fn(positions (B, N, 2), features (B, N, F)) -> alpha (B, N)`` with values in [0, 1].
+SymmetryScoreFn = Callable[[th.Tensor, th.Tensor], th.Tensor]
+#: ``"learned"`` (the Equivariance Estimator), a constant in [0, 1], or a :data:`SymmetryScoreFn`.
+SymmetryScore = str | float | SymmetryScoreFn
+
+_SCORE_KINDS = "'learned', a float in [0, 1] or a callable"
+
+
+def constant_symmetry_score(symmetry_score: SymmetryScore | th.Tensor) -> float | None:
+    """The constant alpha a symmetry score stands for, or None where alpha varies.
+
+    :param symmetry_score: ``"learned"``, a number in [0, 1], a callable or a tensor (the last
+        three vary from node to node, so they give None).
+    :return: alpha as a float, or None.
+    :raises ValueError: for another string, a number outside [0, 1] or a value of another type.
+    """
+    if isinstance(symmetry_score, th.Tensor) or callable(symmetry_score):
+        return None
+    if isinstance(symmetry_score, str):
+        if symmetry_score == "learned":
+            return None
+    elif isinstance(symmetry_score, (int, float)) and not isinstance(symmetry_score, bool):
+        if not 0.0 <= float(symmetry_score) <= 1.0:
+            raise ValueError(f"a constant symmetry_score must lie in [0, 1], got {symmetry_score}")
+        return float(symmetry_score)
+    raise ValueError(f"symmetry_score must be {_SCORE_KINDS}, got {symmetry_score!r}")
+
+
+def check_symmetry_score(
+    symmetry_score: th.Tensor | float, built_for: float | None, owner: str = "layer"
+) -> None:
+    """Raise a ValueError where alpha needs a branch that a module built for ``built_for`` lacks.
+
+    A module built for the constant alpha 1 has only the equivariant branch and one built for 0
+    only the non-equivariant one, so each runs only at that alpha; any other module has both.
+
+    :param symmetry_score: alpha given at forward time, a float or a tensor.
+    :param built_for: the constant alpha the module was built for, None where it varies.
+    :param owner: what the message calls the module (``"layer"``, ``"network"``).
+    """
+    if isinstance(symmetry_score, th.Tensor):
+        if built_for not in (0.0, 1.0) or symmetry_score.numel() == 0:
+            return
+        if bool((symmetry_score == built_for).all()):
+            return
+        low, high = float(symmetry_score.min()), float(symmetry_score.max())
+        given = f"a tensor alpha with values in [{low:g}, {high:g}]"
+    else:
+        value = float(symmetry_score)
+        if not 0.0 <= value <= 1.0:
+            raise ValueError(f"alpha must lie in [0, 1], got alpha = {value:g}")
+        if built_for not in (0.0, 1.0) or value == built_for:
+            return
+        given = f"alpha = {value:g}"
+    branch = "equivariant" if built_for == 1.0 else "non-equivariant (GNN)"
+    constant = 1 if built_for == 1.0 else 0
+    raise ValueError(
+        f"this {owner} has only the {branch} branch (it was built for symmetry_score={constant}), "
+        f"so alpha must be {constant} (the float {float(constant)} or a tensor of {constant}s), "
+        f"got {given}; for any other alpha build it with symmetry_score='learned', a callable "
+        f"or a float strictly between 0 and 1, which builds both branches"
+    )
 
 
 def mlp(in_dim: int, hidden_dim: int, out_dim: int, final_activation: bool = False) -> nn.Sequential:
-    """The paper's 2-layer MLP: ``Linear -> SiLU -> Linear`` (optionally a final SiLU)."""
+    """The paper's 2-layer MLP: ``Linear -> SiLU -> Linear`` (optionally a final SiLU).
+
+    :param in_dim: input size.
+    :param hidden_dim: width of the hidden layer.
+    :param out_dim: output size.
+    :param final_activation: end with a SiLU.
+    """
     modules: list[nn.Module] = [nn.Linear(in_dim, hidden_dim), nn.SiLU(), nn.Linear(hidden_dim, out_dim)]
     if final_activation:
         modules.append(nn.SiLU())
@@ -66,15 +139,19 @@ class PairwiseLinear(nn.Module):
         self.linear = nn.Linear(2 * node_dim + edge_dim, out_dim)
 
     def node_terms(self, receivers: th.Tensor, senders: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
-        """``(r, s)``: ``r_i = W_a x_i + b`` for ``(B, R, node_dim)`` receivers, ``s_j = W_b x_j`` for senders."""
+        """``(r, s)``: ``r_i = W_a x_i + b`` for the receivers, ``s_j = W_b x_j`` for the senders.
+
+        :param receivers: ``(B, R, node_dim)`` receiver inputs ``x_i``.
+        :param senders: ``(B, N, node_dim)`` sender inputs ``x_j``.
+        """
         d = self.node_dim
         weight = self.linear.weight
         receiver = th.nn.functional.linear(receivers, weight[:, :d], self.linear.bias)
         return receiver, th.nn.functional.linear(senders, weight[:, d : 2 * d])
 
     @property
-    def edge_weight(self) -> th.Tensor | None:
-        """``w_e``, the weight column of the edge input (None without one)."""
+    def distance_weight(self) -> th.Tensor | None:
+        """``w_e``, the weight column of the edge input ``|u_i - u_j|^2`` (None without one)."""
         return self.linear.weight[:, 2 * self.node_dim] if self.edge_dim else None
 
 
@@ -95,17 +172,23 @@ class EdgeMLP(nn.Module):
         self.first = PairwiseLinear(node_dim, edge_dim, hidden_dim)
         self.second = nn.Linear(hidden_dim, out_dim)
 
-    def aggregate(self, summed_hidden: th.Tensor, n_senders: th.Tensor | float) -> th.Tensor:
+    def aggregate(self, summed_hidden: th.Tensor, n_neighbours: th.Tensor | float) -> th.Tensor:
         """``sum_j w_ij phi(x_ij)`` from ``sum_j w_ij SiLU(W_1 x_ij + b_1)`` ``(B, R, hidden)``.
 
-        :param n_senders: ``sum_j w_ij`` per receiver, ``(B, R, 1)``, or one number for all.
+        :param summed_hidden: the masked sum of the hidden layer over senders.
+        :param n_neighbours: ``sum_j w_ij``, the real neighbours of each receiver, ``(B, R, 1)``,
+            or one number for all.
         """
-        if isinstance(n_senders, float):
-            return th.nn.functional.linear(summed_hidden, self.second.weight, n_senders * self.second.bias)
-        return th.nn.functional.linear(summed_hidden, self.second.weight) + n_senders * self.second.bias
+        if isinstance(n_neighbours, float):
+            return th.nn.functional.linear(summed_hidden, self.second.weight, n_neighbours * self.second.bias)
+        return th.nn.functional.linear(summed_hidden, self.second.weight) + n_neighbours * self.second.bias
 
     def gate_weights(self, linear: nn.Linear, out: nn.Linear) -> GateWeights:
-        """The per-edge gate ``out(SiLU(linear(phi(x_ij))))`` with ``linear`` and ``W_2`` folded into one."""
+        """The per-edge gate ``out(SiLU(linear(phi(x_ij))))`` with ``linear`` and ``W_2`` folded into one.
+
+        :param linear: the gate's first Linear, applied to the message ``phi(x_ij)``.
+        :param out: the gate's last Linear, to one scalar.
+        """
         return GateWeights(
             linear.weight @ self.second.weight,
             linear.weight @ self.second.bias + linear.bias,
@@ -134,7 +217,12 @@ class EquivarianceEstimator(nn.Module):
         self.net = mlp(n_features + position_dim, hidden_dim, 1)
 
     def forward(self, features: th.Tensor, positions: th.Tensor) -> th.Tensor:
-        """:return: alpha of shape ``(B, N)``."""
+        """alpha per node.
+
+        :param features: ``(B, N, F)`` input node features ``h^0``.
+        :param positions: ``(B, N, 2)`` input positions ``x^0``.
+        :return: alpha of shape ``(B, N)``.
+        """
         logits = self.net(th.cat([features, positions], dim=-1)).squeeze(-1)
         return self.eps + (1.0 - 2.0 * self.eps) * th.sigmoid(logits)
 
@@ -142,14 +230,20 @@ class EquivarianceEstimator(nn.Module):
 class PartiallyEquivariantLayer(nn.Module):
     """One PEnGUiN message-passing layer on dense, batched, complete graphs without self-edges.
 
+    The symmetry score alpha (the paper's symbol) the layer is built for decides its branches:
+    the equivariant one (``phi_m``, ``phi_u``, ``phi_e``, ``phi_v``) exists unless alpha is the
+    constant 0, the non-equivariant one (``phi_n`` and the ``u^p`` output of ``phi_h``) unless
+    it is the constant 1. At forward time a layer with one branch accepts only the alpha it was
+    built for (:func:`check_symmetry_score`).
+
     :param hidden_dim: size of the invariant node embedding ``h``.
     :param n_vectors: number of extra equivariant vector channels ``v`` (velocity, heading).
-    :param equivariant: build the equivariant branch (``phi_m``, ``phi_u``, ``phi_e``, ``phi_v``).
-        False for a constant symmetry score of 0.
-    :param non_equivariant: build the non-equivariant branch (``phi_n`` and the ``u^p`` output of
-        ``phi_h``). False for a constant symmetry score of 1.
-    :param coordinate_update: ``"e2gn2"`` for ``u_i phi_e(m_i) + sum_j (u_i - u_j) phi_u(m_ij)``,
-        or ``"egnn"`` for Satorras et al.'s ``u_i + 1/(n-1) sum_j (u_i - u_j) phi_x(m_ij)``.
+    :param symmetry_score: the alpha the layer is built for: ``1.0`` (E2GN2, EGNN), ``0.0``
+        (GNN), or anything else it may be given at forward time (``"learned"``, a float
+        strictly between 0 and 1, a callable, a tensor), which builds both branches.
+    :param coordinate_update: the equivariant branch's ``u_{i,eq}``: ``"e2gn2"`` for
+        ``u_i phi_e(m_i) + sum_j (u_i - u_j) phi_u(m_ij)``, or ``"egnn"`` for Satorras et al.'s
+        ``u_i + 1/(n-1) sum_j (u_i - u_j) phi_x(m_ij)``.
     :param message_dim: size of the messages ``m_ij`` and ``n_ij`` (defaults to ``hidden_dim``).
     :param compute_coordinates: whether to compute ``u'`` at all (the value network's last layer
         only needs ``h``).
@@ -159,15 +253,12 @@ class PartiallyEquivariantLayer(nn.Module):
         self,
         hidden_dim: int = 32,
         n_vectors: int = 1,
-        equivariant: bool = True,
-        non_equivariant: bool = True,
-        coordinate_update: CoordinateUpdate = "e2gn2",
+        symmetry_score: SymmetryScore | th.Tensor = "learned",
+        coordinate_update: CoordinateUpdate = DEFAULT_COORDINATE_UPDATE,
         message_dim: int | None = None,
         compute_coordinates: bool = True,
     ) -> None:
         super().__init__()
-        if not (equivariant or non_equivariant):
-            raise ValueError("a layer needs at least one branch: equivariant or non_equivariant")
         if coordinate_update not in COORDINATE_UPDATES:
             raise ValueError(
                 f"coordinate_update must be one of {COORDINATE_UPDATES}, got {coordinate_update!r}"
@@ -175,11 +266,11 @@ class PartiallyEquivariantLayer(nn.Module):
         message_dim = message_dim or hidden_dim
         self.hidden_dim = hidden_dim
         self.n_vectors = n_vectors
-        self.equivariant = equivariant
-        self.non_equivariant = non_equivariant
+        #: the constant alpha the layer is built for (None where alpha varies)
+        self.constant_score = constant_symmetry_score(symmetry_score)
         self.coordinate_update = coordinate_update
         self.compute_coordinates = compute_coordinates
-        if equivariant:
+        if self.has_equivariant_branch:
             # phi_m over [h_i, h_j, |u_i - u_j|^2], as in EGNN's edge MLP.
             self.phi_m = EdgeMLP(hidden_dim, 1, hidden_dim, message_dim)
             if compute_coordinates:
@@ -190,14 +281,24 @@ class PartiallyEquivariantLayer(nn.Module):
                 nn.init.xavier_uniform_(self.phi_u_out.weight, gain=0.001)
                 self.phi_e = mlp(message_dim, hidden_dim, 1) if coordinate_update == "e2gn2" else None
                 self.phi_v = mlp(hidden_dim, hidden_dim, n_vectors) if n_vectors else None
-        if non_equivariant:
+        if self.has_non_equivariant_branch:
             # phi_n sees raw coordinates and vector channels: [h_i, u_i, v_i] and [h_j, u_j, v_j].
             self.phi_n = EdgeMLP(hidden_dim + 2 + 2 * n_vectors, 0, hidden_dim, message_dim)
         # phi_h: R^{h+m} -> R^{h+n}; its final Linear is kept as two row blocks (h and u^p).
         self.phi_h_in = nn.Sequential(nn.Linear(hidden_dim + message_dim, hidden_dim), nn.SiLU())
         self.phi_h_node = nn.Linear(hidden_dim, hidden_dim)
-        if non_equivariant and compute_coordinates:
+        if self.has_non_equivariant_branch and compute_coordinates:
             self.phi_h_coord = nn.Linear(hidden_dim, 2)
+
+    @property
+    def has_equivariant_branch(self) -> bool:
+        """Whether the layer has the equivariant branch (it was not built for alpha = 0)."""
+        return self.constant_score != 0.0
+
+    @property
+    def has_non_equivariant_branch(self) -> bool:
+        """Whether the layer has the non-equivariant branch (it was not built for alpha = 1)."""
+        return self.constant_score != 1.0
 
     def forward(
         self,
@@ -205,8 +306,8 @@ class PartiallyEquivariantLayer(nn.Module):
         u: th.Tensor,
         vectors: th.Tensor,
         symmetry_score: th.Tensor | float,
-        edge_weights: th.Tensor | None,
-        n_senders: th.Tensor | float,
+        edge_mask: th.Tensor | None,
+        n_neighbours: th.Tensor | float,
         n_receivers: int | None = None,
     ) -> tuple[th.Tensor, th.Tensor | None]:
         """Apply the layer.
@@ -214,25 +315,28 @@ class PartiallyEquivariantLayer(nn.Module):
         :param h: invariant node embeddings ``(B, N, H)``.
         :param u: coordinate embeddings ``(B, N, 2)``.
         :param vectors: extra vector channels ``(B, N, V, 2)``.
-        :param symmetry_score: alpha, ``(B, N, 1)`` or a Python float.
-        :param edge_weights: ``(B, N, N)``, 1 where node j sends to node i (``j != i``, both real);
+        :param symmetry_score: alpha, ``(B, N, 1)`` or a Python float; a float 0 or 1 skips the
+            branch it weights by zero.
+        :param edge_mask: ``(B, N, N)``, 1 where node j sends to node i (``j != i``, both real);
             None for a complete graph without padding (the fast path).
-        :param n_senders: ``(B, N, 1)`` number of real neighbours of each node, or one number for
-            every node (a complete graph).
+        :param n_neighbours: ``(B, N, 1)`` number of real neighbours of each node, or one number
+            for every node (a complete graph).
         :param n_receivers: update only the first ``R`` nodes (the policy needs only node 0 from
             its last layer); None updates all.
         :return: ``(h', u')`` for the updated nodes; ``u'`` is None when ``compute_coordinates`` is False.
+        :raises ValueError: if alpha needs a branch the layer lacks (see :func:`check_symmetry_score`).
         """
-        alpha = symmetry_score
-        use_eq = self.equivariant and not (isinstance(alpha, float) and alpha == 0.0)
-        use_neq = self.non_equivariant and not (isinstance(alpha, float) and alpha == 1.0)
+        alpha = symmetry_score if isinstance(symmetry_score, th.Tensor) else float(symmetry_score)
+        check_symmetry_score(alpha, self.constant_score)
+        use_eq = self.has_equivariant_branch and not (isinstance(alpha, float) and alpha == 0.0)
+        use_neq = self.has_non_equivariant_branch and not (isinstance(alpha, float) and alpha == 1.0)
         h_all, u_all, vectors_all = h, u, vectors
         if n_receivers is not None:
             h, u, vectors = h[:, :n_receivers], u[:, :n_receivers], vectors[:, :n_receivers]
-            if not isinstance(n_senders, float):
-                n_senders = n_senders[:, :n_receivers]
-            if edge_weights is not None:
-                edge_weights = edge_weights[:, :n_receivers]
+            if not isinstance(n_neighbours, float):
+                n_neighbours = n_neighbours[:, :n_receivers]
+            if edge_mask is not None:
+                edge_mask = edge_mask[:, :n_receivers]
             if not isinstance(alpha, float):
                 alpha = alpha[:, :n_receivers]
 
@@ -243,17 +347,17 @@ class PartiallyEquivariantLayer(nn.Module):
             # |u_i - u_j|^2 enters phi_m, and pair = sum_j (u_i - u_j) w_ij phi_u(m_ij), per edge in the kernel.
             summed_eq, pair = edge_messages(
                 *self.phi_m.first.node_terms(h, h_all),
-                u_all,
-                self.phi_m.first.edge_weight,
-                edge_weights,
-                gate_weights,
+                positions=u_all,
+                distance_weight=self.phi_m.first.distance_weight,
+                edge_mask=edge_mask,
+                gate=gate_weights,
             )
-            message_eq = self.phi_m.aggregate(summed_eq, n_senders)
+            message_eq = self.phi_m.aggregate(summed_eq, n_neighbours)
         if use_neq:
             z_all = th.cat([h_all, u_all, vectors_all.flatten(2)], dim=-1)
             z = z_all if n_receivers is None else z_all[:, :n_receivers]
-            summed_neq, _ = edge_messages(*self.phi_n.first.node_terms(z, z_all), mask=edge_weights)
-            message_neq = self.phi_n.aggregate(summed_neq, n_senders)
+            summed_neq, _ = edge_messages(*self.phi_n.first.node_terms(z, z_all), edge_mask=edge_mask)
+            message_neq = self.phi_n.aggregate(summed_neq, n_neighbours)
         if use_eq and use_neq:
             message = th.lerp(message_neq, message_eq, alpha)  # alpha m_eq + (1 - alpha) m_neq
         else:
@@ -266,7 +370,9 @@ class PartiallyEquivariantLayer(nn.Module):
 
         if use_eq:
             if self.coordinate_update == "egnn":
-                scale = max(n_senders, 1.0) if isinstance(n_senders, float) else n_senders.clamp(min=1.0)
+                scale = (
+                    max(n_neighbours, 1.0) if isinstance(n_neighbours, float) else n_neighbours.clamp(min=1.0)
+                )
                 u_eq = u + pair / scale
             else:
                 u_eq = u * self.phi_e(message) + pair

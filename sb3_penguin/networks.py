@@ -1,35 +1,36 @@
 """Graph networks: an embedding, a stack of :class:`PartiallyEquivariantLayer` and the symmetry score.
 
 The four models of the paper are rows of :data:`MODEL_CONFIGS`; everything else (policies, YAML
-files, the reproduction grid) reads that one table.
+files, the reproduction grid) reads that one table through :func:`network_config`.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import torch as th
 from torch import nn
 
 from sb3_penguin.layers import (
     COORDINATE_UPDATES,
+    DEFAULT_COORDINATE_UPDATE,
     CoordinateUpdate,
     EquivarianceEstimator,
     PartiallyEquivariantLayer,
+    SymmetryScore,
+    SymmetryScoreFn,
+    check_symmetry_score,
+    constant_symmetry_score,
 )
 
-#: ``fn(positions (B, N, 2), features (B, N, F)) -> alpha (B, N)`` with values in [0, 1].
-SymmetryScoreFn = Callable[[th.Tensor, th.Tensor], th.Tensor]
-#: ``"learned"`` (the Equivariance Estimator), a constant in [0, 1], or a :data:`SymmetryScoreFn`.
-SymmetryScore = str | float | SymmetryScoreFn
-
-#: The paper's models as settings of one layer.
-MODEL_CONFIGS: dict[str, dict] = {
-    "penguin": {"symmetry_score": "learned", "coordinate_update": "e2gn2"},
-    "e2gn2": {"symmetry_score": 1.0, "coordinate_update": "e2gn2"},
+#: The paper's models, each as its symmetry score alpha, which alone decides the branches a layer
+#: builds (1: equivariant only, 0: non-equivariant only, otherwise both); ``coordinate_update``
+#: appears only where it differs from :data:`~sb3_penguin.layers.DEFAULT_COORDINATE_UPDATE`.
+MODEL_CONFIGS: dict[str, dict[str, Any]] = {
+    "penguin": {"symmetry_score": "learned"},
+    "e2gn2": {"symmetry_score": 1.0},
     "egnn": {"symmetry_score": 1.0, "coordinate_update": "egnn"},
-    "gnn": {"symmetry_score": 0.0, "coordinate_update": "e2gn2"},
+    "gnn": {"symmetry_score": 0.0},
 }
 
 DEFAULT_HIDDEN_DIM = 32
@@ -57,11 +58,19 @@ def check_graph_inputs(
     positions: th.Tensor,
     vectors: th.Tensor,
     features: th.Tensor,
-    mask: th.Tensor | None,
+    node_mask: th.Tensor | None,
     n_features: int,
     n_vectors: int,
 ) -> None:
-    """Raise a ValueError that names the tensor, its shape and the shape expected."""
+    """Raise a ValueError that names the tensor, its shape and the shape expected.
+
+    :param positions: ``(B, N, 2)`` node positions.
+    :param vectors: ``(B, N, V, 2)`` vector channels.
+    :param features: ``(B, N, F)`` invariant features.
+    :param node_mask: ``(B, N)`` node mask, or None.
+    :param n_features: the ``F`` expected.
+    :param n_vectors: the ``V`` expected.
+    """
     if positions.dim() != 3 or positions.shape[-1] != 2:
         raise _shape_error("positions", positions, "(batch, nodes, 2)")
     batch, nodes = positions.shape[:2]
@@ -69,8 +78,8 @@ def check_graph_inputs(
         "vectors": (vectors, (batch, nodes, n_vectors, 2), f"(batch={batch}, nodes={nodes}, {n_vectors}, 2)"),
         "features": (features, (batch, nodes, n_features), f"(batch={batch}, nodes={nodes}, {n_features})"),
     }
-    if mask is not None:
-        expected["mask"] = (mask, (batch, nodes), f"(batch={batch}, nodes={nodes})")
+    if node_mask is not None:
+        expected["node_mask"] = (node_mask, (batch, nodes), f"(batch={batch}, nodes={nodes})")
     for name, (tensor, shape, text) in expected.items():
         if tuple(tensor.shape) != shape:
             raise _shape_error(name, tensor, text)
@@ -83,16 +92,18 @@ class GraphNetwork(nn.Module):
     """A stack of partially equivariant layers with a shared per-node symmetry score.
 
     ``h^0 = Linear(features)``, ``u^0 = positions``; alpha is computed once from the inputs and
-    used by every layer.
+    used by every layer. Every layer is built for the network's ``symmetry_score``, so a constant
+    1 or 0 builds one branch per layer and anything else both.
 
     :param n_features: number of invariant node features ``F``.
     :param n_vectors: number of extra vector channels ``V`` (velocity, heading...).
     :param hidden_dim: width of ``h`` and of every MLP (paper: 32).
     :param n_layers: number of message-passing layers (default 2).
-    :param symmetry_score: alpha. ``"learned"`` uses the Equivariance Estimator (PEnGUiN); a
-        float in [0, 1] is a constant (1: E2GN2/EGNN, 0: GNN); a callable
+    :param symmetry_score: the paper's alpha. ``"learned"`` uses the Equivariance Estimator
+        (PEnGUiN); a float in [0, 1] is a constant (1: E2GN2/EGNN, 0: GNN); a callable
         ``fn(positions, features) -> (B, N)`` is a hand-designed alpha.
-    :param coordinate_update: ``"e2gn2"`` or ``"egnn"`` (see :class:`PartiallyEquivariantLayer`).
+    :param coordinate_update: ``"e2gn2"`` or ``"egnn"``, the equivariant branch's coordinate
+        update (see :class:`PartiallyEquivariantLayer`).
     :param compute_final_coordinates: False when only ``h^L`` is needed (value networks).
     :param check_inputs: validate shapes and finiteness of every input.
     """
@@ -104,7 +115,7 @@ class GraphNetwork(nn.Module):
         hidden_dim: int = DEFAULT_HIDDEN_DIM,
         n_layers: int = DEFAULT_N_LAYERS,
         symmetry_score: SymmetryScore = "learned",
-        coordinate_update: CoordinateUpdate = "e2gn2",
+        coordinate_update: CoordinateUpdate = DEFAULT_COORDINATE_UPDATE,
         compute_final_coordinates: bool = True,
         check_inputs: bool = True,
     ) -> None:
@@ -119,34 +130,25 @@ class GraphNetwork(nn.Module):
         self.n_vectors = n_vectors
         self.hidden_dim = hidden_dim
         self.check_inputs = check_inputs
+        if isinstance(symmetry_score, th.Tensor):
+            # A tensor alpha belongs to one batch; the network computes alpha per call.
+            raise ValueError(
+                "symmetry_score must be 'learned', a float in [0, 1] or a callable, got a tensor; "
+                "pass a tensor alpha to forward(symmetry_score=...) instead"
+            )
+        self.constant_score = constant_symmetry_score(symmetry_score)
         self.estimator: EquivarianceEstimator | None = None
         self.score_fn: SymmetryScoreFn | None = None
-        self.constant_score: float | None = None
-        if isinstance(symmetry_score, str):
-            if symmetry_score != "learned":
-                raise ValueError(
-                    f"symmetry_score must be 'learned', a float in [0, 1] or a callable, got {symmetry_score!r}"
-                )
-            self.estimator = EquivarianceEstimator(n_features, hidden_dim)
-        elif callable(symmetry_score):
+        if callable(symmetry_score):
             self.score_fn = symmetry_score
-        elif isinstance(symmetry_score, (int, float)) and not isinstance(symmetry_score, bool):
-            if not 0.0 <= float(symmetry_score) <= 1.0:
-                raise ValueError(f"a constant symmetry_score must lie in [0, 1], got {symmetry_score}")
-            self.constant_score = float(symmetry_score)
-        else:
-            raise ValueError(
-                f"symmetry_score must be 'learned', a float in [0, 1] or a callable, got {symmetry_score!r}"
-            )
-        equivariant = self.constant_score != 0.0
-        non_equivariant = self.constant_score != 1.0
+        elif self.constant_score is None:
+            self.estimator = EquivarianceEstimator(n_features, hidden_dim)
         self.embedding = nn.Linear(n_features, hidden_dim)
         self.layers = nn.ModuleList(
             PartiallyEquivariantLayer(
                 hidden_dim,
                 n_vectors,
-                equivariant=equivariant,
-                non_equivariant=non_equivariant,
+                symmetry_score=symmetry_score,
                 coordinate_update=coordinate_update,
                 compute_coordinates=compute_final_coordinates or index < n_layers - 1,
             )
@@ -154,7 +156,11 @@ class GraphNetwork(nn.Module):
         )
 
     def symmetry_scores(self, positions: th.Tensor, features: th.Tensor) -> th.Tensor:
-        """The symmetry score alpha per node, ``(B, N)``, in [0, 1]."""
+        """The symmetry score alpha per node, ``(B, N)``, in [0, 1].
+
+        :param positions: ``(B, N, 2)`` node positions.
+        :param features: ``(B, N, F)`` invariant node features.
+        """
         if self.estimator is not None:
             return self.estimator(features, positions)
         if self.score_fn is not None:
@@ -181,52 +187,85 @@ class GraphNetwork(nn.Module):
         positions: th.Tensor,
         vectors: th.Tensor,
         features: th.Tensor,
-        mask: th.Tensor | None = None,
+        node_mask: th.Tensor | None = None,
         agent_only: bool = False,
+        symmetry_score: th.Tensor | float | None = None,
     ) -> GraphOutput:
         """Run the network on a batch of dense graphs.
 
         :param positions: ``(B, N, 2)`` node positions (``u^0``).
         :param vectors: ``(B, N, V, 2)`` extra vector channels.
         :param features: ``(B, N, F)`` invariant node features.
-        :param mask: ``(B, N)``, 1 for real nodes and 0 for padding (None: all real).
+        :param node_mask: ``(B, N)``, 1 for real nodes and 0 for padding (None: all real).
         :param agent_only: compute the last layer for node 0 only (the observing agent), so
             ``h`` and ``u`` have one node; alpha is still returned for every node.
+        :param symmetry_score: alpha to use instead of the network's own, a float or ``(B, N)``;
+            None uses the network's.
+        :raises ValueError: if ``symmetry_score`` needs a branch the network lacks (a network
+            built for alpha = 1 or 0 runs only at that alpha).
         """
         if self.check_inputs:
-            check_graph_inputs(positions, vectors, features, mask, self.n_features, self.n_vectors)
+            check_graph_inputs(positions, vectors, features, node_mask, self.n_features, self.n_vectors)
         batch, n_nodes = positions.shape[:2]
-        if mask is None or bool((mask > 0).all()):
+        if node_mask is None or bool((node_mask > 0).all()):
             # Complete graph without padding: the layers exclude self-edges without a mask.
-            edge_weights = None
-            n_senders: th.Tensor | float = float(n_nodes - 1)
+            edge_mask = None
+            n_neighbours: th.Tensor | float = float(n_nodes - 1)
         else:
-            mask = (mask > 0).to(positions.dtype)
+            node_mask = (node_mask > 0).to(positions.dtype)
             not_self = 1.0 - th.eye(n_nodes, dtype=positions.dtype, device=positions.device)
-            edge_weights = mask.unsqueeze(2) * mask.unsqueeze(1) * not_self
-            n_senders = edge_weights.sum(2, keepdim=True)
+            edge_mask = node_mask.unsqueeze(2) * node_mask.unsqueeze(1) * not_self
+            n_neighbours = edge_mask.sum(2, keepdim=True)
 
-        alpha = self.symmetry_scores(positions, features)
-        score = self.constant_score if self.constant_score is not None else alpha.unsqueeze(-1)
+        score: th.Tensor | float
+        if symmetry_score is None:
+            alpha = self.symmetry_scores(positions, features)
+            score = self.constant_score if self.constant_score is not None else alpha.unsqueeze(-1)
+        else:
+            check_symmetry_score(symmetry_score, self.constant_score, owner="network")
+            if isinstance(symmetry_score, th.Tensor):
+                if tuple(symmetry_score.shape) != (batch, n_nodes):
+                    raise _shape_error("symmetry_score", symmetry_score, f"(batch={batch}, nodes={n_nodes})")
+                alpha = symmetry_score.to(positions.dtype)
+                score = alpha.unsqueeze(-1)
+            else:
+                score = float(symmetry_score)
+                alpha = positions.new_full((batch, n_nodes), score)
         h = self.embedding(features)
         u = positions
         last = len(self.layers) - 1
         for index, layer in enumerate(self.layers):
             n_receivers = 1 if agent_only and index == last else None
-            h, u = layer(h, u, vectors, score, edge_weights, n_senders, n_receivers)
+            h, u = layer(h, u, vectors, score, edge_mask, n_neighbours, n_receivers)
         return GraphOutput(h, u, alpha)
 
 
-def build_network(model: str, n_features: int, n_vectors: int = 1, **kwargs) -> GraphNetwork:
-    """Build the :class:`GraphNetwork` of a named model (``penguin``, ``e2gn2``, ``egnn``, ``gnn``).
+def network_config(model: str, **overrides: Any) -> dict[str, Any]:
+    """The :class:`GraphNetwork` keyword arguments of a named model, with every default filled in.
 
-    Keyword arguments override the model's row of :data:`MODEL_CONFIGS`.
+    :param model: ``"penguin"``, ``"e2gn2"``, ``"egnn"`` or ``"gnn"`` (a row of :data:`MODEL_CONFIGS`).
+    :param overrides: keyword arguments of :class:`GraphNetwork` over the model's row; a None
+        keeps the model's value.
+    :return: the row with ``hidden_dim``, ``n_layers`` and ``coordinate_update`` filled in, and the
+        overrides applied.
     """
     if model not in MODEL_CONFIGS:
         raise ValueError(f"unknown model {model!r}; valid models are {sorted(MODEL_CONFIGS)}")
-    return GraphNetwork(n_features, n_vectors, **{**MODEL_CONFIGS[model], **kwargs})
+    return {
+        "hidden_dim": DEFAULT_HIDDEN_DIM,
+        "n_layers": DEFAULT_N_LAYERS,
+        "coordinate_update": DEFAULT_COORDINATE_UPDATE,
+        **MODEL_CONFIGS[model],
+        **{key: value for key, value in overrides.items() if value is not None},
+    }
 
 
-def safety_region_score(positions: th.Tensor, features: th.Tensor) -> th.Tensor:
-    """The paper's hand-designed alpha: 0 inside the safety region ``x > 0, y > 0``, 1 elsewhere."""
-    return 1.0 - ((positions[..., 0] > 0) & (positions[..., 1] > 0)).to(positions.dtype)
+def build_network(model: str, n_features: int, n_vectors: int = 1, **kwargs: Any) -> GraphNetwork:
+    """Build the :class:`GraphNetwork` of a named model (``penguin``, ``e2gn2``, ``egnn``, ``gnn``).
+
+    :param model: a row of :data:`MODEL_CONFIGS`.
+    :param n_features: invariant features per node.
+    :param n_vectors: extra vector channels per node.
+    :param kwargs: :class:`GraphNetwork` arguments over the model's row (see :func:`network_config`).
+    """
+    return GraphNetwork(n_features, n_vectors, **network_config(model, **kwargs))

@@ -23,35 +23,18 @@ from stable_baselines3.common.type_aliases import Schedule
 from torch import nn
 
 from penguin_envs.graph import FEATURES, MASK, POSITIONS, VECTORS, check_graph_space
+from sb3_penguin.layers import CoordinateUpdate
 from sb3_penguin.networks import (
     DEFAULT_HIDDEN_DIM,
     DEFAULT_N_LAYERS,
-    MODEL_CONFIGS,
     GraphNetwork,
     SymmetryScore,
     check_graph_inputs,
+    network_config,
 )
 
 ActionHead = Literal["auto", "equivariant", "invariant"]
 ACTION_HEADS = ("auto", "equivariant", "invariant")
-
-
-def graph_network_kwargs(
-    model: str,
-    n_layers: int,
-    hidden_dim: int,
-    symmetry_score: SymmetryScore | None,
-    coordinate_update: str | None,
-) -> dict[str, Any]:
-    """Resolve a named model's row of :data:`MODEL_CONFIGS` with the user's overrides."""
-    if model not in MODEL_CONFIGS:
-        raise ValueError(f"unknown model {model!r}; valid models are {sorted(MODEL_CONFIGS)}")
-    config = dict(MODEL_CONFIGS[model], n_layers=n_layers, hidden_dim=hidden_dim)
-    if symmetry_score is not None:
-        config["symmetry_score"] = symmetry_score
-    if coordinate_update is not None:
-        config["coordinate_update"] = coordinate_update
-    return config
 
 
 def _graph_inputs(obs: dict[str, th.Tensor]) -> tuple[th.Tensor, th.Tensor, th.Tensor, th.Tensor]:
@@ -69,8 +52,11 @@ class GraphInputExtractor(BaseFeaturesExtractor):
         check_graph_space(observation_space)
         super().__init__(observation_space, features_dim=1)
 
-    def forward(self, observations: dict[str, th.Tensor]) -> dict[str, th.Tensor]:  # type: ignore[override]
-        """The graph dict itself."""
+    def forward(self, observations: dict[str, th.Tensor]) -> dict[str, th.Tensor]:
+        """The graph dict itself.
+
+        :param observations: the graph observation dict.
+        """
         return observations
 
 
@@ -107,16 +93,25 @@ class GraphActorCriticNetworks(nn.Module):
         return inputs
 
     def forward(self, obs: dict[str, th.Tensor]) -> tuple[th.Tensor, th.Tensor]:
-        """``(latent_pi, latent_vf)``."""
+        """``(latent_pi, latent_vf)``.
+
+        :param obs: the graph observation dict.
+        """
         inputs = self._inputs(obs)
         return self._actor(inputs), self._critic(inputs)
 
     def forward_actor(self, obs: dict[str, th.Tensor]) -> th.Tensor:
-        """Node 0's ``u^L`` (equivariant actions) or ``h^L`` (invariant actions), ``(B, latent_dim_pi)``."""
+        """Node 0's ``u^L`` (equivariant actions) or ``h^L`` (invariant actions), ``(B, latent_dim_pi)``.
+
+        :param obs: the graph observation dict.
+        """
         return self._actor(self._inputs(obs))
 
     def forward_critic(self, obs: dict[str, th.Tensor]) -> th.Tensor:
-        """Node 0's ``h^L`` of the value network, ``(B, hidden_dim)``."""
+        """Node 0's ``h^L`` of the value network, ``(B, hidden_dim)``.
+
+        :param obs: the graph observation dict.
+        """
         return self._critic(self._inputs(obs))
 
     def _actor(self, inputs: tuple[th.Tensor, ...]) -> th.Tensor:
@@ -134,12 +129,13 @@ class GraphActorCriticPolicy(ActorCriticPolicy):
     ``GNNPolicy``) or their string aliases, e.g. ``PPO("PenguinPolicy", env)``. The observation
     space must be a graph Dict (:mod:`penguin_envs.graph`).
 
-    :param model: ``"penguin"``, ``"e2gn2"``, ``"egnn"`` or ``"gnn"`` (a row of :data:`MODEL_CONFIGS`).
+    :param model: ``"penguin"``, ``"e2gn2"``, ``"egnn"`` or ``"gnn"`` (a row of
+        :data:`~sb3_penguin.networks.MODEL_CONFIGS`).
     :param n_layers: message-passing layers per network (default 2).
     :param hidden_dim: width of ``h`` and of every MLP (paper: 32).
     :param symmetry_score: override the model's alpha: ``"learned"``, a float in [0, 1], or a
-        callable ``fn(positions, features) -> (B, N)``. ``symmetry_score=1.0`` on PenguinPolicy
-        behaves as E2GN2.
+        callable ``fn(positions, features) -> (B, N)``; it decides which branches are built, so
+        ``symmetry_score=1.0`` on PenguinPolicy builds E2GN2.
     :param coordinate_update: override the model's coordinate update, ``"e2gn2"`` or ``"egnn"``.
     :param action_head: ``"equivariant"`` (mean = ``u^L_0``, isotropic std; 2-D Box only),
         ``"invariant"`` (a Linear head on ``h^L_0``), or ``"auto"`` (equivariant for 2-D Box).
@@ -162,7 +158,7 @@ class GraphActorCriticPolicy(ActorCriticPolicy):
         n_layers: int = DEFAULT_N_LAYERS,
         hidden_dim: int = DEFAULT_HIDDEN_DIM,
         symmetry_score: SymmetryScore | None = None,
-        coordinate_update: str | None = None,
+        coordinate_update: CoordinateUpdate | None = None,
         action_head: ActionHead = "auto",
         ortho_init: bool = False,
         **kwargs: Any,
@@ -191,8 +187,12 @@ class GraphActorCriticPolicy(ActorCriticPolicy):
             # parameter tensor; torch turns it on by default only on GPUs.
             kwargs["optimizer_kwargs"] = {"foreach": True, **(kwargs.get("optimizer_kwargs") or {})}
         self.model = model or self.default_model
-        self.network_kwargs = graph_network_kwargs(
-            self.model, n_layers, hidden_dim, symmetry_score, coordinate_update
+        self.network_kwargs = network_config(
+            self.model,
+            n_layers=n_layers,
+            hidden_dim=hidden_dim,
+            symmetry_score=symmetry_score,
+            coordinate_update=coordinate_update,
         )
         super().__init__(
             observation_space,
@@ -301,15 +301,24 @@ class PenguinExtractor(BaseFeaturesExtractor):
         n_layers: int = DEFAULT_N_LAYERS,
         hidden_dim: int = DEFAULT_HIDDEN_DIM,
         symmetry_score: SymmetryScore | None = None,
-        coordinate_update: str | None = None,
+        coordinate_update: CoordinateUpdate | None = None,
     ) -> None:
         _, n_features, n_vectors = check_graph_space(observation_space)
         super().__init__(observation_space, features_dim=hidden_dim)
-        kwargs = graph_network_kwargs(model, n_layers, hidden_dim, symmetry_score, coordinate_update)
+        kwargs = network_config(
+            model,
+            n_layers=n_layers,
+            hidden_dim=hidden_dim,
+            symmetry_score=symmetry_score,
+            coordinate_update=coordinate_update,
+        )
         self.network = GraphNetwork(n_features, n_vectors, compute_final_coordinates=False, **kwargs)
 
-    def forward(self, observations: dict[str, th.Tensor]) -> th.Tensor:  # type: ignore[override]
-        """Node 0's final invariant embedding ``h^L_0``, ``(B, hidden_dim)``."""
+    def forward(self, observations: dict[str, th.Tensor]) -> th.Tensor:
+        """Node 0's final invariant embedding ``h^L_0``, ``(B, hidden_dim)``.
+
+        :param observations: the graph observation dict.
+        """
         return self.network(*_graph_inputs(observations), agent_only=True).h[:, 0]
 
 

@@ -1,10 +1,11 @@
-"""`make bench` runs end to end (tiny sizes) and writes its JSON results."""
+"""`make bench` and the env bench run end to end (tiny sizes) and write their results."""
 
 from __future__ import annotations
 
 import json
 
-from sb3_penguin.bench import main
+from sb3_penguin.experiments import bench_envs
+from sb3_penguin.experiments.bench import main
 
 
 def test_bench_smoke_writes_every_section(tmp_path, capsys) -> None:
@@ -23,3 +24,9 @@ def test_bench_smoke_writes_every_section(tmp_path, capsys) -> None:
     assert results["ppo"]["seconds_per_update"]["PenguinPolicy/batched"]["train_s_per_update"] > 0
     assert abs(sum(results["profile"]["share"].values()) - 1.0) < 1e-9
     assert "Profile" in printed
+
+
+def test_env_bench_entry_point_runs(capsys) -> None:
+    bench_envs.main(["--seconds", "0.05", "--rounds", "1", "--n-envs", "2"])
+    out = capsys.readouterr().out
+    assert "agent-steps/s" in out and "ratio:" in out

@@ -56,13 +56,15 @@ def test_release_reads_pre_and_local_versions() -> None:
 
 
 @pytest.mark.parametrize("fake", ["1.0.3", "2.1.0"])
-def test_importing_penguin_envs_with_an_unsupported_mpe2_fails_at_once(fake: str) -> None:
-    """One clear error at import (not a missing attribute later), in a fresh interpreter."""
+def test_building_an_mpe_env_with_an_unsupported_mpe2_fails_at_once(fake: str) -> None:
+    """One clear error when mpe2 is first imported (not a missing attribute later), in a fresh
+    interpreter; ``import penguin_envs`` itself imports no simulator."""
     code = (
         "import importlib.metadata as m\n"
         "real = m.version\n"
         f"m.version = lambda name: {fake!r} if name == 'mpe2' else real(name)\n"
         "import penguin_envs\n"
+        "penguin_envs.parallel_env('Spread-v0')\n"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert out.returncode != 0

@@ -34,7 +34,7 @@ def make_inputs(
     width: int = 32,
     gate_width: int = 32,
     positions: bool = True,
-    mask: bool = False,
+    masked: bool = False,
     gate: bool = True,
     scale: float = 1.0,
     seed: int = 0,
@@ -44,10 +44,10 @@ def make_inputs(
     def randn(*shape):
         return (scale * th.randn(*shape, generator=generator, dtype=dtype)).requires_grad_()
 
-    weights = None
-    if mask:
-        weights = (th.rand(batch, n_receivers, n_senders, generator=generator) > 0.3).to(dtype)
-        weights = weights * (1.0 - th.eye(n_receivers, n_senders, dtype=dtype))
+    edge_mask = None
+    if masked:
+        edge_mask = (th.rand(batch, n_receivers, n_senders, generator=generator) > 0.3).to(dtype)
+        edge_mask = edge_mask * (1.0 - th.eye(n_receivers, n_senders, dtype=dtype))
     gate_weights = None
     if gate:
         gate_weights = GateWeights(
@@ -60,7 +60,7 @@ def make_inputs(
         senders=randn(batch, n_senders, width),
         positions=randn(batch, n_senders, 2) if positions else None,
         distance_weight=randn(width) if positions else None,
-        mask=weights,
+        edge_mask=edge_mask,
         gate=gate_weights,
     )
 
@@ -83,17 +83,17 @@ def outputs_and_grads(inputs: dict, backend: str):
 @needs_native
 @pytest.mark.parametrize("dtype", [th.float64, th.float32])
 @pytest.mark.parametrize(("positions", "gate"), [(True, True), (True, False), (False, False)])
-@pytest.mark.parametrize("mask", [False, True])
+@pytest.mark.parametrize("masked", [False, True])
 @pytest.mark.parametrize("n_receivers", [5, 1])
 @pytest.mark.parametrize(("width", "gate_width"), [(32, 32), (8, 16)])  # vector fast path, generic path
-def test_native_matches_reference(dtype, positions, gate, mask, n_receivers, width, gate_width) -> None:
+def test_native_matches_reference(dtype, positions, gate, masked, n_receivers, width, gate_width) -> None:
     inputs = make_inputs(
         dtype,
         n_receivers=n_receivers,
         width=width,
         gate_width=gate_width,
         positions=positions,
-        mask=mask,
+        masked=masked,
         gate=gate,
     )
     reference = outputs_and_grads(inputs, "torch")
@@ -110,7 +110,7 @@ def test_native_matches_reference(dtype, positions, gate, mask, n_receivers, wid
 
 @needs_native
 def test_native_gradients_pass_gradcheck() -> None:
-    inputs = make_inputs(th.float64, batch=2, n_receivers=3, n_senders=4, width=32, mask=True)
+    inputs = make_inputs(th.float64, batch=2, n_receivers=3, n_senders=4, width=32, masked=True)
     names = ["receivers", "senders", "positions", "distance_weight"]
 
     def function(receivers, senders, positions, distance_weight, weight, bias, out):
@@ -119,7 +119,7 @@ def test_native_gradients_pass_gradcheck() -> None:
             senders,
             positions,
             distance_weight,
-            inputs["mask"],
+            inputs["edge_mask"],
             GateWeights(weight, bias, out),
             "native",
         )
@@ -154,7 +154,7 @@ def test_loading_the_kernel_keeps_denormals() -> None:
         ({"senders": th.zeros(7, 5, 16)}, "senders has shape"),
         ({"positions": th.zeros(7, 4, 2)}, "positions has shape"),
         ({"positions": th.zeros(7, 5, 3)}, "positions has shape"),
-        ({"mask": th.zeros(7, 4, 5)}, "mask has shape"),
+        ({"edge_mask": th.zeros(7, 4, 5)}, "edge_mask has shape"),
         ({"distance_weight": None}, "given together"),
         ({"positions": None, "distance_weight": None}, "a gate needs positions"),
     ],
@@ -231,15 +231,15 @@ def test_whole_networks_match_on_both_backends(model, padded) -> None:
         th.randn(batch, nodes, 1, 2, dtype=th.float64),
     )
     features = th.randn(batch, nodes, 4, dtype=th.float64)
-    mask = None
+    node_mask = None
     if padded:
-        mask = th.ones(batch, nodes, dtype=th.float64)
-        mask[::2, -2:] = 0.0
+        node_mask = th.ones(batch, nodes, dtype=th.float64)
+        node_mask[::2, -2:] = 0.0
     network = build_network(model, 4, 1).double()
     results = []
     for backend in ("torch", "native"):
         with use_backend(backend):
-            out = network(positions, vectors, features, mask, agent_only=True)
+            out = network(positions, vectors, features, node_mask, agent_only=True)
         network.zero_grad()
         (out.u.square().sum() + out.h.sum()).backward()
         results.append((out.h, out.u, [p.grad.clone() for p in network.parameters() if p.grad is not None]))
@@ -269,7 +269,7 @@ def test_threaded_kernel_matches_reference(monkeypatch, threads) -> None:
 @pytest.mark.parametrize(("positions", "gate"), [(True, True), (True, False), (False, False)])
 def test_inference_path_matches_reference(positions, gate) -> None:
     """Under no_grad the kernel runs without an autograd node; the values are the same."""
-    inputs = make_inputs(th.float64, gate=gate, positions=positions, mask=True)
+    inputs = make_inputs(th.float64, gate=gate, positions=positions, masked=True)
     with th.no_grad():
         native = edge_messages(**inputs, backend="native")
         reference = edge_messages(**inputs, backend="torch")

@@ -20,7 +20,7 @@ from penguin_envs.graph import check_graph_space, graph_space
 from penguin_envs.graph import transform as transform_fn
 from penguin_envs.mpe.core import ACTION_BOUND
 
-IDS = penguin_envs.ENV_IDS
+IDS = penguin_envs.MPE_IDS
 # one-hot type of each node of agent 0's graph: self, teammates, then the other entities
 TYPES = {
     "Spread-v0": [0, 1, 1, 2, 2, 2],
@@ -197,13 +197,13 @@ def test_rgb_array_rendering(env_id):
 
 def test_package_exports():
     assert penguin_envs.graph.transform is transform_fn
-    for name in ("ENV_IDS", "parallel_env", "make_vec_env", "graph", "default_config"):
+    for name in (
+        "ENV_IDS",
+        "MPE_IDS",
+        "HIGHWAY_IDS",
+        "parallel_env",
+        "make_vec_env",
+        "graph",
+        "default_config",
+    ):
         assert hasattr(penguin_envs, name)
-
-
-def test_bench_env_runs(capsys):
-    from penguin_envs import bench_env
-
-    bench_env.main(["--seconds", "0.05", "--rounds", "1", "--n-envs", "2"])
-    out = capsys.readouterr().out
-    assert "agent-steps/s" in out and "ratio:" in out

@@ -20,14 +20,14 @@ import torch as th
 from stable_baselines3 import PPO
 
 import penguin_envs
-from penguin_envs.mpe.batched import BatchedMPEVecEnv
+from penguin_envs.mpe.batched_vec_env import BatchedMPEVecEnv
 from penguin_envs.vec_env import AgentSlotsVecEnv
 
 #: Agreement required in float64 (states, float64 observations, rewards).
 TOL = 1e-9
 #: Agreement of the float32 observations: at most one float32 rounding step apart.
 TOL32 = 1e-6
-IDS = penguin_envs.ENV_IDS
+IDS = penguin_envs.MPE_IDS
 
 
 def backends(env_id: str, n_envs: int, seed: int, **kwargs: Any) -> tuple[AgentSlotsVecEnv, BatchedMPEVecEnv]:
@@ -293,10 +293,10 @@ def test_bad_actions_raise(actions: np.ndarray, match: str) -> None:
 
 def test_non_mpe_ids_and_vec_env_cls_are_refused() -> None:
     for env_id in penguin_envs.HIGHWAY_IDS:
-        with pytest.raises(ValueError, match="batched.*MPE"):
+        with pytest.raises(ValueError, match="unknown backend 'batched' for .*-v0; its backends: highway-env"):
             penguin_envs.make_vec_env(env_id, backend="batched")
     with pytest.raises(ValueError, match="vec_env_cls"):
-        penguin_envs.make_vec_env("Spread-v0", backend="batched", vec_env_cls=object)  # type: ignore[arg-type]
+        penguin_envs.make_vec_env("Spread-v0", backend="batched", vec_env_cls=object)
     with pytest.raises(ValueError, match="Unknown"):
         penguin_envs.make_vec_env("Sprad-v0", backend="batched")
     with pytest.raises(TypeError, match="unknown keyword"):
@@ -343,7 +343,7 @@ def test_penguin_policy_runs_on_the_batched_backend() -> None:
 
 
 def test_benchmark_function_runs() -> None:
-    from penguin_envs.bench_env import main, measure_batched
+    from sb3_penguin.experiments.bench_envs import main, measure_batched
 
     result = measure_batched("Tag-v0", n_envs=(2,), seconds=0.02, rounds=1)
     assert set(result) == {"mpe2_parallel_env", "batched", "ratio", "best_ratio"}

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import penguin_envs
-from penguin_envs import registry
+from penguin_envs.mpe import config as mpe_config
 
 PAPER_IDS = (
     "Spread-v0",
@@ -23,15 +23,37 @@ PAPER_IDS = (
 )
 
 
-def test_env_ids_are_the_papers_eight():
-    assert penguin_envs.ENV_IDS == PAPER_IDS
+def test_mpe_ids_are_the_papers_eight():
+    assert penguin_envs.MPE_IDS == PAPER_IDS
+    assert penguin_envs.ENV_IDS == PAPER_IDS + ("Racetrack-v0", "Roundabout-v0")
+
+
+def test_every_id_belongs_to_exactly_one_family():
+    ids = [env_id for family in penguin_envs.FAMILIES for env_id in family.ids]
+    assert sorted(ids) == sorted(penguin_envs.ENV_IDS) and len(ids) == len(set(ids))
+    for family in penguin_envs.FAMILIES:
+        assert set(family.team_envs) == set(family.ids)
+        assert family.default_backend in family.backends and family.train_backend in family.backends
 
 
 @pytest.mark.parametrize("env_id", PAPER_IDS)
 def test_registered_with_gymnasium(env_id):
     spec = gym.spec(env_id)
-    assert spec.entry_point == "penguin_envs.vec_env:TeamEnv"
+    assert spec.entry_point == "penguin_envs.mpe.team:MPETeamEnv"
     assert spec.kwargs == {"env_id": env_id}
+
+
+@pytest.mark.parametrize("env_id", ["Spread-v0", "TagDecoy-v0", "Racetrack-v0", "Roundabout-v0"])
+def test_default_config_is_what_the_env_is_built_with(env_id):
+    """One config style for every family: ``default_config(ID)`` holds every knob and its default."""
+    config = penguin_envs.default_config(env_id)
+    env = gym.make(env_id).unwrapped
+    built = env.core.config if hasattr(env, "core") else env.config
+    # a default of None is resolved at construction (highway-env's offscreen_rendering)
+    assert {key: built[key] for key, value in config.items() if value is not None} == {
+        key: value for key, value in config.items() if value is not None
+    }
+    env.close()
 
 
 def test_registration_is_idempotent():
@@ -100,7 +122,7 @@ def test_tag_evader_defaults():
 )
 @pytest.mark.parametrize(
     "make",
-    [penguin_envs.parallel_env, penguin_envs.make_vec_env, registry.default_config],
+    [penguin_envs.parallel_env, penguin_envs.make_vec_env, penguin_envs.default_config],
     ids=lambda f: f.__name__,
 )
 def test_unknown_id_lists_valid_ids_and_closest_match(make, bad_id, closest):
@@ -155,10 +177,10 @@ def test_unknown_kwarg_names_the_valid_ones(make, env_id, kwargs, suggestion):
 )
 def test_bad_values_name_the_kwarg(env_id, kwargs, fragment):
     with pytest.raises(ValueError, match=fragment):
-        registry.make_config(env_id, **kwargs)
+        mpe_config.make_config(env_id, **kwargs)
 
 
-@pytest.mark.parametrize("backend", ["jax", "vmas", "", None])
+@pytest.mark.parametrize("backend", ["jax", "vmas", ""])
 def test_unknown_backend(backend):
     with pytest.raises(ValueError, match="backend.*mpe2"):
         penguin_envs.make_vec_env("Spread-v0", backend=backend)

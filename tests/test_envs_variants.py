@@ -354,7 +354,7 @@ def test_tag_matches_mpe2_simple_tag_with_the_heuristic_as_evader_action():
             np.testing.assert_allclose(a.state.p_vel, b.state.p_vel, rtol=0, atol=TOL)
 
 
-@pytest.mark.parametrize("env_id", penguin_envs.ENV_IDS)
+@pytest.mark.parametrize("env_id", penguin_envs.MPE_IDS)
 def test_no_id_terminates_before_its_time_limit(env_id: str) -> None:
     """mpe2 1.1 and 1.2 order success and the time limit differently; with no success
     condition (``terminate_on_success`` off) both give a truncation at ``max_cycles``."""

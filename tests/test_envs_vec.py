@@ -12,7 +12,8 @@ from stable_baselines3.common.env_util import make_vec_env as sb3_make_vec_env
 from stable_baselines3.common.vec_env import SubprocVecEnv
 
 import penguin_envs
-from penguin_envs.vec_env import AgentSlotsVecEnv, TeamEnv
+from penguin_envs.mpe.team import MPETeamEnv
+from penguin_envs.vec_env import AgentSlotsVecEnv
 
 
 def random_actions(venv, n_steps: int, seed: int = 0) -> np.ndarray:
@@ -23,7 +24,7 @@ def random_actions(venv, n_steps: int, seed: int = 0) -> np.ndarray:
 @pytest.mark.parametrize("n_envs", [1, 3])
 def test_one_slot_per_agent_per_copy_with_its_own_reward(env_id, n_envs):
     venv = penguin_envs.make_vec_env(env_id, n_envs=n_envs, seed=11)
-    teams = [TeamEnv(env_id) for _ in range(n_envs)]
+    teams = [MPETeamEnv(env_id) for _ in range(n_envs)]
     assert venv.num_envs == 3 * n_envs
     assert venv.observation_space == teams[0].core.observation_space
     assert venv.action_space == gym.spaces.Box(-1000, 1000, (2,), np.float32)
@@ -61,7 +62,7 @@ def test_truncation_flags_and_terminal_observation(max_cycles, flatten):
     venv = penguin_envs.make_vec_env(
         "SpreadBias-v0", n_envs=2, seed=3, max_cycles=max_cycles, flatten_obs=flatten
     )
-    reference = [TeamEnv("SpreadBias-v0", max_cycles=max_cycles) for _ in range(2)]
+    reference = [MPETeamEnv("SpreadBias-v0", max_cycles=max_cycles) for _ in range(2)]
     venv.reset()
     for k, team in enumerate(reference):
         team.reset(seed=3 + k)

@@ -17,7 +17,7 @@ from pettingzoo.test import parallel_api_test
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import penguin_envs
-from penguin_envs.highway import HIGHWAY_IDS
+from penguin_envs import HIGHWAY_IDS
 from penguin_envs.highway.envs import MultiAgentRacetrackEnv, MultiAgentRoundaboutEnv
 
 UPSTREAM = {"Racetrack-v0": ("racetrack-v0", RacetrackEnv), "Roundabout-v0": ("roundabout-v0", RoundaboutEnv)}
@@ -107,7 +107,7 @@ def test_registration_is_idempotent_and_survives_reloads():
     importlib.reload(highway_env)
     assert all(gym.spec(env_id) is spec for env_id, spec in before.items())
     assert penguin_envs.HIGHWAY_IDS == ("Racetrack-v0", "Roundabout-v0")
-    assert not set(HIGHWAY_IDS) & set(penguin_envs.ENV_IDS)
+    assert not set(HIGHWAY_IDS) & set(penguin_envs.MPE_IDS)
 
 
 # -- API checkers ------------------------------------------------------------------------------

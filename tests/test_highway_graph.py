@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 import torch as th
 
+from penguin_envs import HIGHWAY_IDS
 from penguin_envs.graph import check_graph_space, transform
-from penguin_envs.highway import HIGHWAY_IDS
 from penguin_envs.highway.envs import MultiAgentRacetrackEnv, MultiAgentRoundaboutEnv
 from penguin_envs.highway.observation import FEATURE_NAMES, lane_features, road_centre, vehicle_graphs
 from sb3_penguin.equivariance import random_o2

@@ -16,7 +16,8 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor
 
 import penguin_envs
 import sb3_penguin  # noqa: F401 - registers the policy aliases
-from penguin_envs.highway import HIGHWAY_IDS
+from penguin_envs import HIGHWAY_IDS
+from penguin_envs.highway.config import env_class
 from penguin_envs.vec_env import AgentSlotsVecEnv
 
 SHORT = {"Racetrack-v0": {"duration": 1.0}, "Roundabout-v0": {"duration": 3}}  # 5 and 3 steps
@@ -43,7 +44,7 @@ def test_one_slot_per_vehicle_per_copy_with_its_own_reward(env_id, n_envs, n_age
     # the same copies stepped by hand: copy c is seeded 0 + c, and slot c * A + i is its agent i
     expected = []
     for copy in range(n_envs):
-        env = penguin_envs.highway.make_team_env(env_id, controlled_vehicles=n_agents)
+        env = env_class(env_id)(controlled_vehicles=n_agents)
         env.reset(seed=copy)
         expected += env.step(keep_going(env_id, n_agents))[-1]["agents_rewards"]
     np.testing.assert_allclose(rewards, expected, atol=1e-6)
@@ -135,8 +136,8 @@ def test_rl_zoo_style_monitor_vec_env_of_gym_make():
 
 @pytest.mark.filterwarnings("ignore:You have specified a mini-batch size")  # 1 copy, the YAML's 44
 def test_train_and_enjoy_drivers_on_roundabout(tmp_path):
-    from sb3_penguin.enjoy import record
-    from sb3_penguin.train import train
+    from sb3_penguin.experiments.enjoy import record
+    from sb3_penguin.experiments.train import train
 
     run = train(
         "Roundabout-v0",

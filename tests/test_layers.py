@@ -5,8 +5,15 @@ from __future__ import annotations
 import pytest
 import torch as th
 
+from penguin_envs.mpe.asymmetries import safety_region_score
 from sb3_penguin.equivariance import assert_equivariant, equivariance_error, o2_samples, random_o2
-from sb3_penguin.networks import MODEL_CONFIGS, GraphNetwork, build_network, safety_region_score
+from sb3_penguin.layers import PartiallyEquivariantLayer
+from sb3_penguin.networks import (
+    MODEL_CONFIGS,
+    GraphNetwork,
+    build_network,
+    network_config,
+)
 
 N_FEATURES = 4
 N_VECTORS = 1
@@ -33,8 +40,8 @@ def network(model: str, seed: int = 0, **kwargs) -> GraphNetwork:
 
 
 def outputs(net: GraphNetwork):
-    def func(positions, vectors, features, mask=None):
-        out = net(positions, vectors, features, mask)
+    def func(positions, vectors, features, node_mask=None):
+        out = net(positions, vectors, features, node_mask)
         return out.u, out.h
 
     return func
@@ -250,9 +257,9 @@ def test_masked_nodes_do_not_change_real_nodes(model: str, n_padding: int) -> No
         th.cat([vectors, pad_vec], 1),
         th.cat([features, pad_feat], 1),
     )
-    mask = th.cat([th.ones(5, 5), th.zeros(5, n_padding)], 1).double()
+    node_mask = th.cat([th.ones(5, 5), th.zeros(5, n_padding)], 1).double()
     base = net(positions, vectors, features)
-    out = net(*padded, mask)
+    out = net(*padded, node_mask)
     assert (out.u[:, :5] - base.u).abs().max() < TOL
     assert (out.h[:, :5] - base.h).abs().max() < TOL
     # Without the mask the padding does change them: the check can fail.
@@ -280,6 +287,146 @@ def test_model_configs_build_only_the_branches_they_use(
     assert any("phi_n" in n for n in names) == has_neq
     assert any("phi_e" in n for n in names) == has_gate
     assert any(n.startswith("estimator") for n in names) == has_estimator
+
+
+def test_model_configs_are_each_models_alpha_and_only_non_default_coordinate_updates() -> None:
+    assert MODEL_CONFIGS == {
+        "penguin": {"symmetry_score": "learned"},
+        "e2gn2": {"symmetry_score": 1.0},
+        "egnn": {"symmetry_score": 1.0, "coordinate_update": "egnn"},
+        "gnn": {"symmetry_score": 0.0},
+    }
+    assert network_config("gnn") == {
+        "hidden_dim": 32,
+        "n_layers": 2,
+        "coordinate_update": "e2gn2",
+        "symmetry_score": 0.0,
+    }
+    # None keeps the model's value: the policies pass their unset overrides as None.
+    assert network_config("egnn", symmetry_score=None, coordinate_update=None, n_layers=3) == {
+        "hidden_dim": 32,
+        "n_layers": 3,
+        "coordinate_update": "egnn",
+        "symmetry_score": 1.0,
+    }
+
+
+@pytest.mark.parametrize(
+    ("symmetry_score", "has_eq", "has_neq"),
+    [
+        (1.0, True, False),
+        (1, True, False),
+        (0.0, False, True),
+        (0, False, True),
+        (0.5, True, True),
+        (1e-9, True, True),
+        ("learned", True, True),
+        (ones_score, True, True),
+        (zeros_score, True, True),
+        (th.ones(5, 6, 1), True, True),
+        (th.zeros(5, 6, 1), True, True),
+    ],
+)
+def test_layer_branches_follow_from_the_symmetry_score_alone(symmetry_score, has_eq, has_neq) -> None:
+    layer = PartiallyEquivariantLayer(16, N_VECTORS, symmetry_score=symmetry_score)
+    assert layer.has_equivariant_branch == has_eq and layer.has_non_equivariant_branch == has_neq
+    names = [name for name, _ in layer.named_parameters()]
+    assert any(n.startswith(("phi_m.", "phi_u_", "phi_e.", "phi_v.")) for n in names) == has_eq
+    assert any(n.startswith(("phi_n.", "phi_h_coord.")) for n in names) == has_neq
+    # The symmetry score the layer is built for is no parameter or buffer: the state dict is unchanged.
+    assert not any("symmetry" in n or "score" in n for n in layer.state_dict())
+
+
+def test_a_constant_alpha_strictly_between_zero_and_one_mixes_both_branches() -> None:
+    net = network("penguin", symmetry_score=0.5)
+    graph = make_graph()
+    half = net(*graph)
+    assert (half.symmetry_score == 0.5).all()
+    zero, one = net(*graph, symmetry_score=0.0), net(*graph, symmetry_score=1.0)
+    assert (half.h - zero.h).abs().max() > 1e-4 and (half.h - one.h).abs().max() > 1e-4
+    assert (half.u - zero.u).abs().max() > 1e-4 and (half.u - one.u).abs().max() > 1e-4
+    tensor = net(*graph, symmetry_score=th.full(graph[0].shape[:2], 0.5, dtype=th.float64))
+    assert (tensor.h - half.h).abs().max() < 1e-12 and (tensor.u - half.u).abs().max() < 1e-12
+
+
+def layer_inputs(batch: int = 5, nodes: int = 6, hidden_dim: int = 32):
+    generator = th.Generator().manual_seed(7)
+    h = th.randn(batch, nodes, hidden_dim, generator=generator, dtype=th.float64)
+    positions, vectors, _ = make_graph(batch, nodes)
+    return h, positions, vectors
+
+
+GNN_ONLY = r"this layer has only the non-equivariant \(GNN\) branch \(it was built for symmetry_score=0\), "
+EQ_ONLY = r"this layer has only the equivariant branch \(it was built for symmetry_score=1\), "
+REMEDY = (
+    r"; for any other alpha build it with symmetry_score='learned', a callable or a float strictly "
+    r"between 0 and 1, which builds both branches"
+)
+
+
+def half_but_one(value: float) -> th.Tensor:
+    alpha = th.full((5, 6, 1), value, dtype=th.float64)
+    alpha[0, 0] = 0.5
+    return alpha
+
+
+@pytest.mark.parametrize(
+    ("built_for", "alpha", "match"),
+    [
+        (
+            0.0,
+            0.5,
+            GNN_ONLY + r"so alpha must be 0 \(the float 0\.0 or a tensor of 0s\), got alpha = 0\.5" + REMEDY,
+        ),
+        (0.0, 1.0, GNN_ONLY + r"so alpha must be 0 .*, got alpha = 1;"),
+        (0.0, th.full((5, 6, 1), 0.5), GNN_ONLY + r".*got a tensor alpha with values in \[0\.5, 0\.5\]"),
+        (0.0, half_but_one(0.0), GNN_ONLY + r".*got a tensor alpha with values in \[0, 0\.5\]"),
+        (
+            1.0,
+            0.0,
+            EQ_ONLY + r"so alpha must be 1 \(the float 1\.0 or a tensor of 1s\), got alpha = 0" + REMEDY,
+        ),
+        (1.0, 0.25, EQ_ONLY + r".*got alpha = 0\.25;"),
+        (1.0, th.zeros(5, 6, 1), EQ_ONLY + r".*got a tensor alpha with values in \[0, 0\]"),
+        (1.0, half_but_one(1.0), EQ_ONLY + r".*got a tensor alpha with values in \[0\.5, 1\]"),
+        ("learned", 1.5, r"alpha must lie in \[0, 1\], got alpha = 1\.5"),
+        (0.0, -0.5, r"alpha must lie in \[0, 1\], got alpha = -0\.5"),
+    ],
+)
+def test_a_layer_refuses_an_alpha_its_branches_cannot_honour(built_for, alpha, match: str) -> None:
+    layer = PartiallyEquivariantLayer(32, N_VECTORS, symmetry_score=built_for).double()
+    h, u, vectors = layer_inputs()
+    with pytest.raises(ValueError, match=match):
+        layer(h, u, vectors, alpha, None, 5.0)
+
+
+@pytest.mark.parametrize("built_for", [0.0, 1.0])
+def test_a_one_branch_layer_runs_at_its_own_alpha_as_a_float_or_a_tensor(built_for: float) -> None:
+    th.manual_seed(0)
+    layer = PartiallyEquivariantLayer(32, N_VECTORS, symmetry_score=built_for).double()
+    h, u, vectors = layer_inputs()
+    h_float, u_float = layer(h, u, vectors, built_for, None, 5.0)
+    h_tensor, u_tensor = layer(h, u, vectors, th.full((5, 6, 1), built_for, dtype=th.float64), None, 5.0)
+    assert th.equal(h_float, h_tensor) and th.equal(u_float, u_tensor)
+
+
+@pytest.mark.parametrize(
+    ("model", "alpha", "match"),
+    [
+        ("gnn", 0.5, r"this network has only the non-equivariant \(GNN\) branch .*got alpha = 0\.5" + REMEDY),
+        (
+            "gnn",
+            th.full((5, 6), 0.3),
+            r"this network has only the non-equivariant .*values in \[0\.3, 0\.3\]",
+        ),
+        ("e2gn2", 0.0, r"this network has only the equivariant branch .*so alpha must be 1 .*got alpha = 0;"),
+        ("egnn", th.zeros(5, 6), r"this network has only the equivariant branch .*values in \[0, 0\]"),
+        ("penguin", th.ones(5), r"symmetry_score has shape \(5,\), expected \(batch=5, nodes=6\)"),
+    ],
+)
+def test_a_network_refuses_an_alpha_its_branches_cannot_honour(model: str, alpha, match: str) -> None:
+    with pytest.raises(ValueError, match=match):
+        network(model)(*make_graph(), symmetry_score=alpha)
 
 
 def test_value_network_skips_final_coordinates() -> None:
@@ -326,7 +473,7 @@ def test_bad_inputs_raise_named_errors(mutate, match: str) -> None:
 
 
 def test_bad_mask_shape() -> None:
-    with pytest.raises(ValueError, match=r"mask has shape \(5, 5\)"):
+    with pytest.raises(ValueError, match=r"node_mask has shape \(5, 5\)"):
         network("gnn")(*make_graph(), th.ones(5, 5, dtype=th.float64))
 
 
@@ -350,6 +497,10 @@ def test_bad_symmetry_score_callable(score, match: str) -> None:
         ({"symmetry_score": 1.5}, r"must lie in \[0, 1\]"),
         ({"n_layers": 0}, "n_layers must be >= 1"),
         ({"coordinate_update": "se3"}, "coordinate_update must be one of"),
+        (
+            {"symmetry_score": th.ones(5, 6)},
+            r"got a tensor; pass a tensor alpha to forward\(symmetry_score=\.\.\.\)",
+        ),
     ],
 )
 def test_bad_network_arguments(kwargs: dict, match: str) -> None:
@@ -367,10 +518,10 @@ def test_unknown_model_lists_valid_models() -> None:
 def test_agent_only_output_equals_node_zero_of_the_full_output(model: str, n_layers: int) -> None:
     net = network(model, n_layers=n_layers)
     positions, vectors, features = make_graph()
-    mask = th.ones(positions.shape[:2], dtype=th.float64)
-    mask[:, -1] = 0
-    full = net(positions, vectors, features, mask)
-    agent = net(positions, vectors, features, mask, agent_only=True)
+    node_mask = th.ones(positions.shape[:2], dtype=th.float64)
+    node_mask[:, -1] = 0
+    full = net(positions, vectors, features, node_mask)
+    agent = net(positions, vectors, features, node_mask, agent_only=True)
     assert agent.h.shape == (5, 1, 32) and agent.u.shape == (5, 1, 2)
     assert (agent.h[:, 0] - full.h[:, 0]).abs().max() < 1e-12
     assert (agent.u[:, 0] - full.u[:, 0]).abs().max() < 1e-12

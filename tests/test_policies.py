@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import subprocess
 import sys
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -14,9 +15,8 @@ from stable_baselines3.common.logger import configure
 
 import penguin_envs
 import sb3_penguin  # noqa: F401 - registers the aliases
-from penguin_envs.graph import transform
 from sb3_penguin.callbacks import SymmetryScoreCallback
-from sb3_penguin.equivariance import o2_samples
+from sb3_penguin.equivariance import assert_equivariant, equivariance_error, o2_samples
 from sb3_penguin.policies import (
     E2GN2Policy,
     EGNNPolicy,
@@ -75,40 +75,58 @@ def test_load_in_a_fresh_process(tmp_path) -> None:
     np.testing.assert_array_equal(np.load(tmp_path / "actions.npy"), expected)
 
 
+RESULTS = Path(__file__).resolve().parents[1] / "results" / "quick" / "runs"
+
+
+@pytest.mark.parametrize("run", ["TagSafety-v0/penguin/0", "TagSafety-v0/gnn/0", "SpreadBias-v0/egnn/0"])
+def test_committed_models_load_strictly_and_predict_deterministically(run: str) -> None:
+    path = RESULTS / run / "model.zip"
+    if not path.exists():
+        pytest.skip(f"{path} is not in this checkout")
+    model = PPO.load(path, device="cpu")
+    # PPO.load is already strict; loading the state dict again names any missing or extra key.
+    result = model.policy.load_state_dict(model.policy.state_dict(), strict=True)
+    assert not result.missing_keys and not result.unexpected_keys
+    fresh = type(model.policy)(
+        model.observation_space, model.action_space, lambda _: 0.0, **model.policy_kwargs
+    )
+    result = fresh.load_state_dict(model.policy.state_dict(), strict=True)
+    assert not result.missing_keys and not result.unexpected_keys
+    model.observation_space.seed(0)
+    obs = {key: value[None] for key, value in model.observation_space.sample().items()}
+    obs["mask"] = np.ones_like(obs["mask"])
+    first = model.predict(obs, deterministic=True)[0]
+    np.testing.assert_array_equal(model.predict(obs, deterministic=True)[0], first)
+    np.testing.assert_array_equal(fresh.predict(obs, deterministic=True)[0], first)
+    assert np.isfinite(first).all()
+
+
 # --- symmetry of the action distribution and the value ---------------------------------------
 
 
+def as_tensors(obs: dict[str, np.ndarray], dtype: th.dtype = th.float64) -> dict[str, th.Tensor]:
+    return {key: th.as_tensor(value, dtype=dtype) for key, value in obs.items()}
+
+
 def policy_outputs_float64(policy: GraphActorCriticPolicy):
-    """Action mean and value computed in float64, straight from the policy's modules."""
+    """Action mean and value of a graph observation in float64, straight from the policy's modules."""
     policy = policy.double()
 
-    def func(positions, vectors, features, mask):
-        obs = {"positions": positions, "vectors": vectors, "features": features, "mask": mask}
-        mean = policy.action_net(policy.mlp_extractor.forward_actor(obs))
-        value = policy.value_net(policy.mlp_extractor.forward_critic(obs))
+    def func(obs: dict[str, np.ndarray]) -> tuple[th.Tensor, th.Tensor]:
+        obs_t = as_tensors(obs)
+        mean = policy.action_net(policy.mlp_extractor.forward_actor(obs_t))
+        value = policy.value_net(policy.mlp_extractor.forward_critic(obs_t))
         return mean, value
 
     return func
 
 
 def equivariance_errors(policy: GraphActorCriticPolicy, obs: dict[str, np.ndarray]) -> tuple[float, float]:
-    func = policy_outputs_float64(policy)
-
-    def as_tensors(o):
-        return [th.as_tensor(o[k], dtype=th.float64) for k in ("positions", "vectors", "features", "mask")]
-
-    with th.no_grad():
-        return _errors(func, as_tensors, obs)
-
-
-def _errors(func, as_tensors, obs) -> tuple[float, float]:
-    mean, value = func(*as_tensors(obs))
-    mean_err = value_err = 0.0
-    for g in o2_samples(6, seed=1):
-        moved_mean, moved_value = func(*as_tensors(transform(obs, g.numpy())))
-        mean_err = max(mean_err, float((moved_mean - mean @ g.T).abs().max()))
-        value_err = max(value_err, float((moved_value - value).abs().max()))
-    return mean_err, value_err
+    """Largest error of the mean (a vector) and of the value (a scalar) under rotations and reflections."""
+    errors = equivariance_error(
+        policy_outputs_float64(policy), [obs], ["graph"], ["vector", "scalar"], o2_samples(6, seed=1)
+    )
+    return float(errors[0]), float(errors[1])
 
 
 @pytest.mark.parametrize(
@@ -148,13 +166,14 @@ def test_std_is_isotropic_and_mean_has_no_linear() -> None:
 def test_equivariance_through_the_public_sb3_api_in_float32() -> None:
     env, obs = slot_observations()
     policy = PPO("E2GN2Policy", env, seed=0, **FAST_PPO).policy
-    obs_t = policy.obs_to_tensor(obs)[0]
-    mean = policy.get_distribution(obs_t).distribution.mean
-    value = policy.predict_values(obs_t)
-    for g in o2_samples(4, seed=2):
-        moved = policy.obs_to_tensor(transform(obs, g.numpy().astype(np.float32)))[0]
-        assert (policy.get_distribution(moved).distribution.mean - mean @ g.float().T).abs().max() < 1e-4
-        assert (policy.predict_values(moved) - value).abs().max() < 1e-4
+
+    def mean_and_value(graph: dict[str, np.ndarray]) -> tuple[th.Tensor, th.Tensor]:
+        obs_t = policy.obs_to_tensor(graph)[0]
+        return policy.get_distribution(obs_t).distribution.mean, policy.predict_values(obs_t)
+
+    matrices = o2_samples(4, seed=2, dtype=th.float32)
+    errors = equivariance_error(mean_and_value, [obs], ["graph"], ["vector", "scalar"], matrices)
+    assert errors[0] < 1e-4 and errors[1] < 1e-4
 
 
 def test_symmetry_score_one_on_penguin_policy_builds_e2gn2() -> None:
@@ -245,14 +264,15 @@ def test_penguin_extractor_features_are_invariant_for_e2gn2() -> None:
     obs = {k: v.astype(np.float64) for k, v in obs.items()}
     space = penguin_envs.make_vec_env("Spread-v0").observation_space
     extractor = PenguinExtractor(space, model="e2gn2").double()
-    as_t = lambda o: {k: th.as_tensor(v, dtype=th.float64) for k, v in o.items()}  # noqa: E731
-    base = extractor(as_t(obs))
-    assert base.shape == (obs["mask"].shape[0], 32)
-    for g in o2_samples(4):
-        assert (extractor(as_t(transform(obs, g.numpy()))) - base).abs().max() < 1e-9
+    assert extractor(as_tensors(obs)).shape == (obs["mask"].shape[0], 32)
+    assert_equivariant(
+        lambda graph: extractor(as_tensors(graph)), [obs], ["graph"], ["scalar"], n_samples=4, tolerance=1e-9
+    )
     gnn = PenguinExtractor(space, model="gnn").double()
-    g = o2_samples(1)[0]
-    assert (gnn(as_t(transform(obs, g.numpy()))) - gnn(as_t(obs))).abs().max() > 1e-4
+    error = equivariance_error(
+        lambda graph: gnn(as_tensors(graph)), [obs], ["graph"], ["scalar"], o2_samples(1)
+    )
+    assert error.max() > 1e-4
 
 
 # --- reproducibility --------------------------------------------------------------------------

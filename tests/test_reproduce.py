@@ -15,11 +15,20 @@ import numpy as np
 import pytest
 import yaml
 
-from sb3_penguin.reproduce import PRESETS, PlanError, Preset, Run, Sweep, check_plan, main, run_grid
-from sb3_penguin.reproduce.claims import Stat, check_claims, verdict_of
-from sb3_penguin.reproduce.presets import HAND_ALPHA_MODEL, MPE_IDS, estimate_minutes, filtered
-from sb3_penguin.reproduce.runner import is_finished
-from sb3_penguin.train import CONFIG_DIR
+from sb3_penguin.experiments.reproduce import (
+    PRESETS,
+    PlanError,
+    Preset,
+    Run,
+    Sweep,
+    check_plan,
+    main,
+    run_grid,
+)
+from sb3_penguin.experiments.reproduce.claims import Stat, check_claims, verdict_of
+from sb3_penguin.experiments.reproduce.presets import HAND_ALPHA_MODEL, MPE_IDS, estimate_minutes, filtered
+from sb3_penguin.experiments.reproduce.runner import is_finished
+from sb3_penguin.experiments.train import CONFIG_DIR
 
 #: 2 envs x {PEnGUiN, GNN} + the hand-designed alpha + one sweep point (bias 0 is Spread-v0): 6 runs
 #: of one rollout each (249 agent-steps with n_envs=1).
@@ -52,7 +61,7 @@ def _fake_partial(folder: Path, **config: object) -> None:
 @pytest.fixture(scope="module")
 def grid(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, list]:
     out = tmp_path_factory.mktemp("tiny")
-    # A run killed mid-way under the first runner's layout (written in place) and one saved by
+    # A run killed mid-way, written in place under runs/, and one saved by
     # Ctrl-C in the staging area (finished but interrupted): both must be moved aside, not lost.
     _fake_partial(out / "runs" / "Spread-v0" / "gnn" / "0")
     staged = out / "staging" / "TagSafety-v0" / "penguin" / "0" / "TagSafety-v0" / "penguin" / "0"
@@ -78,7 +87,7 @@ def test_presets_budgets_and_deduplication() -> None:
     paper = PRESETS["paper"].runs()
     assert len(paper) == 10 * (10 * 5 + 1 + 4)
     assert {r.steps for r in paper if r.env_id == "Spread-v0"} == {2_000_000}  # the YAML's n_timesteps
-    # The first runner's presets keep its layout, so results/learning-check resumes.
+    # The learning-check preset keeps the layout of results/learning-check, so it resumes.
     check = PRESETS["learning-check"].runs()
     assert Path("o/runs/Spread-v0/penguin/0") in [r.directory(Path("o")) for r in check]
     assert len(filtered(quick, envs=["Tag-v0"], seeds=[0]).runs()) == 4
@@ -166,7 +175,7 @@ def test_second_invocation_skips_and_aggregates(
 def test_hand_designed_alpha_survives_save_and_load(grid: tuple[Path, list]) -> None:
     from stable_baselines3 import PPO
 
-    from sb3_penguin.networks import safety_region_score
+    from penguin_envs.mpe.asymmetries import safety_region_score
 
     out, _ = grid
     model = PPO.load(out / "runs" / "TagSafety-v0" / HAND_ALPHA_MODEL / "0" / "model.zip", device="cpu")
@@ -184,7 +193,7 @@ def test_policy_equivariance_error_separates_e2gn2_from_gnn() -> None:
     from stable_baselines3 import PPO
 
     import penguin_envs
-    from sb3_penguin.reproduce.diagnostics import collect_observations, policy_equivariance_error
+    from sb3_penguin.experiments.reproduce.diagnostics import collect_observations, policy_equivariance_error
 
     errors = {}
     for policy in ("E2GN2Policy", "GNNPolicy"):
@@ -227,7 +236,15 @@ def test_two_run_grid_on_ray(tmp_path: Path) -> None:
 
 def test_terminated_grid_saves_running_runs_as_interrupted_and_resumes(tmp_path: Path) -> None:
     # SIGTERM reaches only the grid's process; it forwards SIGINT so that each train() saves.
-    command = [sys.executable, "-m", "sb3_penguin.reproduce", "--preset", "smoke", "--out", str(tmp_path)]
+    command = [
+        sys.executable,
+        "-m",
+        "sb3_penguin.experiments.reproduce",
+        "--preset",
+        "smoke",
+        "--out",
+        str(tmp_path),
+    ]
     command += ["--steps", "30000", "--no-aggregate"]
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
     process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)

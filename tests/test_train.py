@@ -16,8 +16,9 @@ import pytest
 import torch as th
 import yaml
 
-from sb3_penguin.enjoy import latest_run, record
-from sb3_penguin.train import LOCK_FILE, fresh_run_dir, load_hyperparams, lock_record, main, train
+from sb3_penguin.experiments.enjoy import latest_run, record
+from sb3_penguin.experiments.provenance import LOCK_FILE, lock_record
+from sb3_penguin.experiments.train import fresh_run_dir, load_hyperparams, main, train
 
 ROOT = Path(__file__).resolve().parent.parent
 ENV = {**os.environ, "OMP_NUM_THREADS": "1"}
@@ -85,7 +86,7 @@ def test_ctrl_c_saves_the_model_and_logs(tmp_path) -> None:
         [
             sys.executable,
             "-m",
-            "sb3_penguin.train",
+            "sb3_penguin.experiments.train",
             "--env",
             "Spread-v0",
             "--policy",

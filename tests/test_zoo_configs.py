@@ -8,13 +8,12 @@ from pathlib import Path
 import pytest
 import yaml
 
-from penguin_envs import ENV_IDS
-from sb3_penguin.train import resolve_class, resolve_policy_kwargs
+from penguin_envs import MPE_IDS
+from sb3_penguin.experiments.train import resolve_class, resolve_policy_kwargs
 
 CONFIG_DIR = Path(__file__).resolve().parent.parent / "zoo_configs"
 MODELS = ("penguin", "e2gn2", "egnn", "gnn", "mlp")
 #: The paper's eight MPE conditions (tests/test_envs_registry.py pins this list).
-MPE_IDS = ENV_IDS
 #: The paper's Table "hyperparameters for MPE".
 PAPER_MPE = {
     "train_batch": 2000,
@@ -92,7 +91,7 @@ def test_classes_named_in_the_yaml_import(model: str) -> None:
 @pytest.mark.parametrize("model", MODELS)
 @pytest.mark.parametrize("env_id", HIGHWAY_IDS)
 def test_highway_entries_match_the_paper(model: str, env_id: str) -> None:
-    from penguin_envs.highway import env_class
+    from penguin_envs.highway.config import env_class
     from penguin_envs.highway.envs import episode_length
 
     entry = load(model)[env_id]

@@ -115,7 +115,7 @@ class MultiAgentHighwayMixin:
         self._road_centre: np.ndarray | None = None
         self.road_origin = np.zeros(2)
         self.policy_steps = 0
-        super().__init__(overrides, render_mode)  # type: ignore[call-arg]  # AbstractEnv resets here
+        super().__init__(overrides, render_mode)  # AbstractEnv resets here
 
     # -- configuration ------------------------------------------------------------------------
     @classmethod
@@ -125,7 +125,7 @@ class MultiAgentHighwayMixin:
         :raises TypeError: for an unknown key, naming the valid ones.
         :raises ValueError: for a bad value, naming the key.
         """
-        config = cls.default_config()  # type: ignore[attr-defined]
+        config = cls.default_config()
         valid = sorted(key for key in config if key not in FIXED_KEYS)
         unknown = sorted(set(kwargs) - set(valid))
         if unknown:
@@ -191,9 +191,9 @@ class MultiAgentHighwayMixin:
 
     def define_spaces(self) -> None:
         """Graph observations and per-agent actions; the space objects are kept while their shapes hold."""
-        self.observation_type = VehicleGraphObservation(self)  # type: ignore[arg-type]
-        self.action_type = MultiAgentAction(self, action_config=dict(self.config["action"]))  # type: ignore[arg-type]
-        agent_action_space = action_factory(self, self.config["action"]).space()  # type: ignore[arg-type]
+        self.observation_type = VehicleGraphObservation(self)
+        self.action_type = MultiAgentAction(self, action_config=dict(self.config["action"]))
+        agent_action_space = action_factory(self, self.config["action"]).space()
         key = (self.n_agents, self.observation_type.n_nodes, repr(agent_action_space))
         if key != self._space_key:  # the same objects across resets, so that seeding them sticks
             self._space_key = key
@@ -205,7 +205,7 @@ class MultiAgentHighwayMixin:
     # -- episode ------------------------------------------------------------------------------
     def _reset(self) -> None:
         self.policy_steps = 0
-        super()._reset()  # type: ignore[misc]  # upstream: _make_road, then _make_vehicles
+        super()._reset()  # upstream: _make_road, then _make_vehicles
         if self.config["origin"] is not None:
             self.road_origin = np.asarray(self.config["origin"], dtype=np.float64)
         else:
@@ -233,7 +233,7 @@ class MultiAgentHighwayMixin:
             raise RuntimeError("step() called before reset()")
         actions = self.split_actions(action)
         self.time += 1 / self.config["policy_frequency"]
-        self._simulate(actions)  # type: ignore[attr-defined]
+        self._simulate(actions)
         self.policy_steps += 1
         obs = self.observation_type.observe()
         rewards = tuple(self._agent_reward(a, v) for a, v in zip(actions, self.controlled_vehicles))
@@ -246,8 +246,8 @@ class MultiAgentHighwayMixin:
         info["agents_reward_terms"] = tuple(
             self._agent_reward_terms(a, v) for a, v in zip(actions, self.controlled_vehicles)
         )
-        if self.render_mode == "human":  # type: ignore[attr-defined]
-            self.render()  # type: ignore[attr-defined]
+        if self.render_mode == "human":
+            self.render()
         return obs, float(np.mean(rewards)), terminated, truncated, info
 
     def split_actions(self, action: Any) -> tuple[Any, ...]:
@@ -266,7 +266,7 @@ class MultiAgentHighwayMixin:
                 raise ValueError(f"{self.env_id} actions must lie in [0, {space.n}), got {array.tolist()}")
             return tuple(int(a) for a in array)
         array = np.asarray(action, dtype=np.float32)
-        expected = (n, *space.shape)  # type: ignore[misc]
+        expected = (n, *space.shape)
         if array.shape != expected:
             raise ValueError(
                 f"{self.env_id} actions must have shape {expected} (one row per agent), got {array.shape}"
@@ -294,12 +294,12 @@ class MultiAgentHighwayMixin:
 
     def render(self) -> np.ndarray | None:
         """highway-env's renderer (``rgb_array`` frames also under ``SDL_VIDEODRIVER=dummy``)."""
-        if self.render_mode == "rgb_array" and self.viewer is None:  # type: ignore[attr-defined]
-            self.viewer = EnvViewer(self)  # type: ignore[arg-type]
+        if self.render_mode == "rgb_array" and self.viewer is None:
+            self.viewer = EnvViewer(self)
             # highway-env stops drawing when SDL_VIDEODRIVER=dummy (headless setups and mpe2's
             # tests set it), yet off-screen surfaces draw fine there: a blank GIF otherwise
             self.viewer.enabled = True
-        return super().render()  # type: ignore[misc]
+        return super().render()
 
     # -- per-agent upstream terms -------------------------------------------------------------
     @contextmanager
@@ -319,17 +319,17 @@ class MultiAgentHighwayMixin:
     def _agent_reward(self, action: Any, vehicle: Vehicle) -> float:
         """Upstream's reward with ``vehicle`` as the ego and ``action`` as its action."""
         with self.as_ego(vehicle):
-            return float(super()._reward(action))  # type: ignore[misc]
+            return float(super()._reward(action))
 
     def _agent_reward_terms(self, action: Any, vehicle: Vehicle) -> dict[str, float]:
         """Upstream's reward terms (``_rewards``) of ``vehicle``."""
         with self.as_ego(vehicle):
-            return {name: float(value) for name, value in super()._rewards(action).items()}  # type: ignore[misc]
+            return {name: float(value) for name, value in super()._rewards(action).items()}
 
     def _agent_is_terminal(self, vehicle: Vehicle) -> bool:
         """Upstream's terminal condition of ``vehicle``."""
         with self.as_ego(vehicle):
-            return bool(super()._is_terminated())  # type: ignore[misc]
+            return bool(super()._is_terminated())
 
 
 def episode_length(config: Mapping[str, Any]) -> int:
@@ -346,7 +346,7 @@ def team_action_space(agent_space: spaces.Space, n_agents: int) -> spaces.Space:
     if isinstance(agent_space, spaces.Box):
         low = np.broadcast_to(agent_space.low, (n_agents, *agent_space.shape))
         high = np.broadcast_to(agent_space.high, (n_agents, *agent_space.shape))
-        return spaces.Box(low, high, (n_agents, *agent_space.shape), agent_space.dtype)  # type: ignore[arg-type]
+        return spaces.Box(low, high, (n_agents, *agent_space.shape), agent_space.dtype)
     if isinstance(agent_space, spaces.Discrete) and agent_space.start == 0:
         return spaces.MultiDiscrete(np.full(n_agents, agent_space.n, dtype=np.int64))
     raise TypeError(f"per-agent action space must be a Box or a Discrete starting at 0, got {agent_space!r}")

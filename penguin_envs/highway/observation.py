@@ -49,8 +49,7 @@ import numpy as np
 from gymnasium import spaces
 from highway_env.envs.common.observation import ObservationType
 
-from penguin_envs.graph import FEATURES, MASK, POSITIONS, VECTORS, graph_space
-from penguin_envs.vec_env import stack_space
+from penguin_envs.graph import FEATURES, MASK, POSITIONS, VECTORS, graph_space, stack_space
 
 if TYPE_CHECKING:
     from highway_env.envs.common.abstract import AbstractEnv
@@ -203,7 +202,7 @@ class VehicleGraphObservation(ObservationType):
 
     def space(self) -> spaces.Dict:
         """The stacked graphs of all agents: a leading agent axis on every key."""
-        return stack_space(self.agent_space(), self.n_agents)  # type: ignore[return-value]
+        return stack_space(self.agent_space(), self.n_agents)
 
     def observe(self) -> dict[str, np.ndarray]:
         """Every controlled vehicle's graph of the current scene."""

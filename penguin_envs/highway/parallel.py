@@ -6,8 +6,8 @@ from typing import Any
 
 import numpy as np
 
-from penguin_envs.highway import env_class
-from penguin_envs.parallel import TeamParallelEnv
+from penguin_envs.highway.config import env_class
+from penguin_envs.team import TeamParallelEnv
 
 
 class HighwayGraphParallelEnv(TeamParallelEnv):

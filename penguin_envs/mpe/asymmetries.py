@@ -12,10 +12,13 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
+import torch as th
 
-from penguin_envs.mpe.compat import Entity
+if TYPE_CHECKING:
+    from penguin_envs.mpe.compat import Entity
 
 
 @dataclass(frozen=True)
@@ -61,6 +64,21 @@ class PenaltyRegion:
     def rewards(self, positions: np.ndarray) -> np.ndarray:
         """The exact reward (``penalty`` or 0) of each position, shape ``positions.shape[:-1]``."""
         return np.where(self.contains(positions), self.penalty, 0.0)
+
+
+def safety_region_score(positions: th.Tensor, features: th.Tensor) -> th.Tensor:
+    """The paper's hand-designed symmetry score for the Safety variants: alpha = 0 inside the
+    penalty region ``x > 0, y > 0`` (the default :class:`PenaltyRegion`), 1 elsewhere.
+
+    A ``symmetry_score`` callable of the graph policies (``policy_kwargs=dict(symmetry_score=
+    safety_region_score)``): the network is non-equivariant exactly where the region breaks the
+    symmetry.
+
+    :param positions: ``(B, N, 2)`` node positions.
+    :param features: ``(B, N, F)`` node features (unused).
+    :return: ``(B, N)`` alpha per node.
+    """
+    return 1.0 - ((positions[..., 0] > 0) & (positions[..., 1] > 0)).to(positions.dtype)
 
 
 @dataclass(frozen=True)

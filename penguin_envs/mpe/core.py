@@ -18,8 +18,8 @@ from gymnasium.utils import seeding
 
 from penguin_envs.graph import FEATURES, MASK, POSITIONS, VECTORS, graph_space
 from penguin_envs.mpe.compat import TERMINAL_BEFORE_TIME_LIMIT, SimpleEnv
+from penguin_envs.mpe.config import get_variant, make_config
 from penguin_envs.mpe.scenarios import NODE_TYPES, SELF, TEAMMATE, build_scenario
-from penguin_envs.registry import get_variant, make_config
 
 #: Half-width ``B`` of the per-axis action Box ``[-B, B]^2``.
 #: The force actually applied is the action clipped by its *norm* to :data:`MAX_FORCE` (norm
@@ -84,9 +84,9 @@ class MPECore:
     teammates in agent order, then the non-team entities (landmarks/obstacles, evader, decoys).
     Positions are absolute world positions (plus the Bias shift on non-team entities).
 
-    :param env_id: one of :data:`penguin_envs.ENV_IDS`.
+    :param env_id: one of :data:`penguin_envs.MPE_IDS`.
     :param render_mode: None, ``"rgb_array"`` or ``"human"`` (mpe2's renderer).
-    :param kwargs: keyword arguments of the variant (see :func:`penguin_envs.registry.default_config`).
+    :param kwargs: keyword arguments of the variant (see :func:`penguin_envs.mpe.config.default_config`).
     """
 
     def __init__(self, env_id: str = "Spread-v0", render_mode: str | None = None, **kwargs: Any) -> None:
@@ -96,7 +96,7 @@ class MPECore:
         self.scenario, self.world = build_scenario(self.variant.base, self.config)
         # SimpleEnv supplies mpe2's action mapping, accel scaling, reward mixing and renderer
         self._mpe = SimpleEnv(
-            scenario=self.scenario,  # type: ignore[arg-type]
+            scenario=self.scenario,
             world=self.world,
             max_cycles=self.config["max_cycles"],
             render_mode=render_mode,
@@ -172,7 +172,7 @@ class MPECore:
         self.steps += 1
         # the installed mpe2's precedence between success and the time limit (see penguin_envs.mpe.compat)
         out_of_time = self.steps >= self.max_cycles
-        terminal = bool(self.scenario.is_terminal(self.world))  # type: ignore[attr-defined]
+        terminal = bool(self.scenario.is_terminal(self.world))
         terminated = terminal and (TERMINAL_BEFORE_TIME_LIMIT or not out_of_time)
         truncated = out_of_time and not terminated
         return self.observe(), rewards, terminated, truncated

@@ -8,7 +8,7 @@ import numpy as np
 from gymnasium import spaces
 
 from penguin_envs.mpe.core import MPECore
-from penguin_envs.parallel import TeamParallelEnv
+from penguin_envs.team import TeamParallelEnv
 
 
 class MPEGraphParallelEnv(TeamParallelEnv):
@@ -19,7 +19,7 @@ class MPEGraphParallelEnv(TeamParallelEnv):
     scripted evader is part of the world but not an agent here. All agents end together, at
     ``max_cycles``, with ``truncated`` set.
 
-    :param env_id: one of :data:`penguin_envs.ENV_IDS`.
+    :param env_id: one of :data:`penguin_envs.MPE_IDS`.
     :param render_mode: None, ``"rgb_array"`` or ``"human"``.
     :param kwargs: keyword arguments of the variant.
     """
@@ -90,13 +90,3 @@ class MPEGraphParallelEnv(TeamParallelEnv):
     def close(self) -> None:
         """Release the renderer."""
         self.core.close()
-
-
-def parallel_env(env_id: str, render_mode: str | None = None, **kwargs: Any) -> MPEGraphParallelEnv:
-    """A PettingZoo ParallelEnv of ``env_id`` with graph observations.
-
-    :param env_id: one of :data:`penguin_envs.ENV_IDS`.
-    :param render_mode: None, ``"rgb_array"`` or ``"human"``.
-    :param kwargs: keyword arguments of the variant (see :func:`penguin_envs.registry.default_config`).
-    """
-    return MPEGraphParallelEnv(env_id, render_mode=render_mode, **kwargs)

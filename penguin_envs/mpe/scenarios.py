@@ -221,7 +221,7 @@ class TagScenario(AsymmetricScenarioMixin, simple_tag.Scenario):
 
 
 def build_scenario(base: str, config: Mapping[str, Any]) -> tuple[AsymmetricScenarioMixin, World]:
-    """Build the scenario and world of a validated configuration (see :mod:`penguin_envs.registry`)."""
+    """Build the scenario and world of a validated configuration (see :mod:`penguin_envs.mpe.config`)."""
     common: dict[str, Any] = dict(
         bias=ObservationBias(tuple(config["obs_bias"])),
         region=PenaltyRegion(config["safety_penalty"], tuple(config["safety_region"])),
@@ -233,7 +233,7 @@ def build_scenario(base: str, config: Mapping[str, Any]) -> tuple[AsymmetricScen
     )
     if base == "spread":
         scenario: AsymmetricScenarioMixin = SpreadScenario(**common)
-        world = scenario.make_world(config["n_agents"])  # type: ignore[attr-defined]
+        world = scenario.make_world(config["n_agents"])
     elif base == "tag":
         evader = EvaderPolicy(
             force_scale=config["evader_force_scale"],
@@ -243,7 +243,7 @@ def build_scenario(base: str, config: Mapping[str, Any]) -> tuple[AsymmetricScen
             centre_weight=config["evader_centre_weight"],
         )
         scenario = TagScenario(evader=evader, **common)
-        world = scenario.make_world(1, config["n_agents"], config["n_obstacles"])  # type: ignore[attr-defined]
+        world = scenario.make_world(1, config["n_agents"], config["n_obstacles"])
     else:
         raise ValueError(f"unknown MPE base scenario {base!r}; expected 'spread' or 'tag'")
     return scenario, world

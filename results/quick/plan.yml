@@ -295,7 +295,7 @@
   n_envs: null
   env_kwargs: {}
   policy_kwargs:
-    symmetry_score: sb3_penguin.networks.safety_region_score
+    symmetry_score: penguin_envs.mpe.asymmetries.safety_region_score
 - condition: SpreadBias-v0_bias0.1
   model: penguin
   env_id: SpreadBias-v0
@@ -641,7 +641,7 @@
   n_envs: null
   env_kwargs: {}
   policy_kwargs:
-    symmetry_score: sb3_penguin.networks.safety_region_score
+    symmetry_score: penguin_envs.mpe.asymmetries.safety_region_score
 - condition: SpreadBias-v0_bias0.1
   model: penguin
   env_id: SpreadBias-v0

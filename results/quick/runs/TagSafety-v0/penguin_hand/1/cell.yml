@@ -7,7 +7,7 @@ steps: 99600
 n_envs: null
 env_kwargs: {}
 policy_kwargs:
-  symmetry_score: sb3_penguin.networks.safety_region_score
+  symmetry_score: penguin_envs.mpe.asymmetries.safety_region_score
 git_dirty: false
 torch_threads: 1
 host: vm

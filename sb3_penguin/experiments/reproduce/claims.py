@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from sb3_penguin.reproduce.presets import HAND_ALPHA_MODEL, HIGHWAY_IDS, MPE_IDS
+from sb3_penguin.experiments.reproduce.presets import HAND_ALPHA_MODEL, HIGHWAY_IDS, MPE_IDS
 
 Z_THRESHOLD = 2.0
 #: Smallest change of alpha (in [0, 1]) that a comparison of alphas counts as a difference.

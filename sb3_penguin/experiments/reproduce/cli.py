@@ -2,11 +2,11 @@
 
 Examples::
 
-    python -m sb3_penguin.reproduce --preset quick --workers 2          # make reproduce PRESET=quick
-    python -m sb3_penguin.reproduce --preset paper --dry-run            # list the runs and the budget
-    python -m sb3_penguin.reproduce --preset paper --envs Spread-v0,Tag-v0 --seeds 0-2
-    python -m sb3_penguin.reproduce --preset paper --backend ray --ray-address auto
-    python -m sb3_penguin.reproduce --preset quick --aggregate-only     # redo tables and figures
+    python -m sb3_penguin.experiments.reproduce --preset quick --workers 2          # make reproduce PRESET=quick
+    python -m sb3_penguin.experiments.reproduce --preset paper --dry-run            # list the runs and the budget
+    python -m sb3_penguin.experiments.reproduce --preset paper --envs Spread-v0,Tag-v0 --seeds 0-2
+    python -m sb3_penguin.experiments.reproduce --preset paper --backend ray --ray-address auto
+    python -m sb3_penguin.experiments.reproduce --preset quick --aggregate-only     # redo tables and figures
 
 Interrupt at any time (Ctrl-C): finished runs stay, running ones are saved as interrupted and
 restart from scratch (moved aside, never deleted) the next time the same command runs.
@@ -23,8 +23,9 @@ import threading
 from collections import Counter
 from pathlib import Path
 
-from sb3_penguin.reproduce.presets import PRESETS, Preset, estimate_minutes, filtered
-from sb3_penguin.reproduce.runner import BACKENDS, PlanError, Terminated, run_grid
+from sb3_penguin.experiments.reproduce.presets import PRESETS, Preset, estimate_minutes, filtered
+from sb3_penguin.experiments.reproduce.publish import aggregate
+from sb3_penguin.experiments.reproduce.runner import BACKENDS, PlanError, Terminated, run_grid
 
 
 def _list(text: str | None) -> list[str] | None:
@@ -44,7 +45,7 @@ def _seeds(text: str | None) -> list[int] | None:
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of :func:`main`."""
     parser = argparse.ArgumentParser(
-        prog="python -m sb3_penguin.reproduce",
+        prog="python -m sb3_penguin.experiments.reproduce",
         description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
@@ -144,11 +145,9 @@ def _run(args: argparse.Namespace, argv: list[str] | None) -> int:
             return 2
         failed = sum(result.status == "failed" for result in results)
     if not args.no_aggregate:
-        from sb3_penguin.reproduce.aggregation import aggregate
-
         command = os.environ.get(
             "REPRODUCE_COMMAND", ""
-        ).strip() or "python -m sb3_penguin.reproduce " + " ".join(
+        ).strip() or "python -m sb3_penguin.experiments.reproduce " + " ".join(
             shlex.quote(a) for a in (argv if argv is not None else sys.argv[1:])
         )
         results_ = aggregate(out, args.preset, command, diagnostics=not args.no_diagnostics)

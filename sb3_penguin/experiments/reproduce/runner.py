@@ -1,4 +1,4 @@
-"""Run a grid of :class:`~sb3_penguin.reproduce.presets.Run` resumably, on a process pool or on Ray.
+"""Run a grid of :class:`~sb3_penguin.experiments.reproduce.presets.Run` resumably, on a process pool or on Ray.
 
 Layout of a results folder ``<out>``:
 
@@ -6,7 +6,7 @@ Layout of a results folder ``<out>``:
   the resolved hyperparameters, versions and git commit, ``cell.yml`` with the grid cell,
   ``monitor.csv``, ``progress.csv``, tensorboard events);
 - ``staging/<condition>/<model>/<seed>/``: runs in progress. A run trains here and is renamed
-  into ``runs/`` (an atomic rename on one filesystem) only once :func:`~sb3_penguin.train.train`
+  into ``runs/`` (an atomic rename on one filesystem) only once :func:`~sb3_penguin.experiments.train.train`
   has returned normally;
 - ``incomplete/<condition>/<model>/<seed>-<time>/``: what an interrupted or failed run left
   behind, moved aside (never deleted) before the run restarts;
@@ -24,7 +24,6 @@ import multiprocessing
 import os
 import shutil
 import signal
-import subprocess
 import time
 import traceback
 from collections.abc import Iterator, Sequence
@@ -35,7 +34,8 @@ from typing import Any
 
 import yaml
 
-from sb3_penguin.reproduce.presets import Run, _plain
+from sb3_penguin.experiments.provenance import git_dirty
+from sb3_penguin.experiments.reproduce.presets import Run, _plain
 
 CELL_FILE = "cell.yml"
 BACKENDS = ("local", "ray")
@@ -113,24 +113,9 @@ def move_aside(path: Path, out: Path) -> Path:
     return target
 
 
-def _git_state() -> dict[str, Any]:
-    root = Path(__file__).resolve().parents[2]
-    try:
-        status = subprocess.run(
-            ["git", "status", "--porcelain", "--untracked-files=no"],
-            cwd=root,
-            capture_output=True,
-            text=True,
-            timeout=10,
-        )
-        return {"git_dirty": bool(status.stdout.strip())} if status.returncode == 0 else {}
-    except (OSError, subprocess.SubprocessError):
-        return {}
-
-
 def resolve_policy_kwargs(policy_kwargs: dict[str, Any]) -> dict[str, Any]:
-    """Import a ``symmetry_score`` given as a dotted path (``"sb3_penguin.networks.safety_region_score"``)."""
-    from sb3_penguin.train import resolve_class
+    """Import a ``symmetry_score`` given as a dotted path (``"penguin_envs.mpe.asymmetries.safety_region_score"``)."""
+    from sb3_penguin.experiments.train import resolve_class
 
     resolved = dict(policy_kwargs)
     score = resolved.get("symmetry_score")
@@ -157,7 +142,7 @@ def execute_run(run: Run, out: Path, threads: int = 1, config_dir: Path | None =
     :param threads: torch threads of this run.
     :param config_dir: the zoo YAML folder (default ``zoo_configs/``).
     """
-    from sb3_penguin.train import CONFIG_DIR, train
+    from sb3_penguin.experiments.train import CONFIG_DIR, train
 
     out = Path(out)
     final = run.directory(out)
@@ -171,7 +156,7 @@ def execute_run(run: Run, out: Path, threads: int = 1, config_dir: Path | None =
     if staging.exists():
         moved.append(move_aside(staging, out))
     staging.mkdir(parents=True)
-    cell = {**run.spec(), **_git_state(), "torch_threads": threads, "host": os.uname().nodename}
+    cell = {**run.spec(), "git_dirty": git_dirty(), "torch_threads": threads, "host": os.uname().nodename}
     (staging / CELL_FILE).write_text(yaml.safe_dump(cell, sort_keys=False))
     made = train(
         run.env_id,
@@ -213,7 +198,7 @@ def check_plan(runs: Sequence[Run], out: Path, config_dir: Path | None = None) -
     import gymnasium
 
     import penguin_envs  # noqa: F401 - registers the IDs
-    from sb3_penguin.train import CONFIG_DIR, load_hyperparams
+    from sb3_penguin.experiments.train import CONFIG_DIR, load_hyperparams
 
     config_dir = config_dir or CONFIG_DIR
     problems: list[str] = []

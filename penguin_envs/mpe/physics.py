@@ -1,12 +1,11 @@
-"""The batched MPE backend: every copy of a variant stepped at once with numpy array operations.
+"""The batched MPE physics: every copy of a variant stepped at once with numpy array operations.
 
-:class:`BatchedMPEVecEnv` is ``make_vec_env(ID, n_envs, backend="batched")``. It is a second
-implementation of what the ``"mpe2"`` backend (:class:`~penguin_envs.mpe.core.MPECore` on mpe2's
-``SimpleEnv``) computes, with the state of all copies held as ``(copies, entities, 2)`` float64
-arrays. A step has no Python loop over copies or entities, only short loops over the terms of a
-contact-force or pursuer sum, which keep mpe2's summation order; resets loop over the copies that
-reset, since each copy draws from its own generator. What it re-implements, each against the
-source it must match:
+:class:`BatchedMPEWorld` is a second implementation of what the ``"mpe2"`` backend
+(:class:`~penguin_envs.mpe.core.MPECore` on mpe2's ``SimpleEnv``) computes, with the state of all
+copies held as ``(copies, entities, 2)`` float64 arrays. A step has no Python loop over copies or
+entities, only short loops over the terms of a contact-force or pursuer sum, which keep mpe2's
+summation order; resets loop over the copies that reset, since each copy draws from its own
+generator. What it re-implements, each against the source it must match:
 
 - mpe2's ``World.step`` (``mpe2/_mpe_utils/core.py``): action force ``u = accel * a`` (SimpleEnv's
   sensitivity, 5 when ``accel`` is unset), the scripted evader's force (not scaled by accel), the
@@ -23,9 +22,7 @@ source it must match:
   global term over the real landmarks and ``-1`` per colliding teammate; simple_tag's ``+10`` per
   (evader, pursuer) contact to every pursuer; the Safety penalty added after the mixing;
 - the graph observations of :meth:`MPECore.observe <penguin_envs.mpe.core.MPECore.observe>`
-  (same node order, Bias shift, float32 cast), and the slot layout, ``TimeLimit.truncated``,
-  ``terminal_observation`` and ``episode`` infos of
-  :class:`~penguin_envs.vec_env.AgentSlotsVecEnv` over SB3's ``DummyVecEnv``.
+  (same node order, Bias shift, float32 cast).
 
 Static entity properties (sizes, ``movable``, ``collide``, ``accel``, ``max_speed``, mass) and
 world constants (``dt``, damping, contact parameters) are read from the same mpe2 scenario objects
@@ -43,26 +40,23 @@ draws from it in the same order, so a seeded ``make_vec_env`` gives the same epi
 backends. The decoys' random forces for a whole episode are drawn at its reset, in one call per copy
 (the stream is the same as one draw per step, since nothing else draws during an episode); a reset
 before the time limit rewinds the generator so that the next placement still matches.
+
+The SB3 view of a world, one slot per agent per copy, is
+:class:`~penguin_envs.mpe.batched_vec_env.BatchedMPEVecEnv`.
 """
 
 from __future__ import annotations
 
-import time
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import Any
 
-import gymnasium as gym
 import numpy as np
-from gymnasium import spaces
 from gymnasium.utils import seeding
-from stable_baselines3.common.vec_env import VecEnv
-from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices, VecEnvObs, VecEnvStepReturn
 
-from penguin_envs.graph import FEATURES, MASK, POSITIONS, VECTORS, graph_space
-from penguin_envs.mpe.core import ACTION_BOUND, clip_by_norm
+from penguin_envs.graph import FEATURES, MASK, POSITIONS, VECTORS
+from penguin_envs.mpe.core import clip_by_norm
 from penguin_envs.mpe.evader import _EPS as EVADER_EPS
 from penguin_envs.mpe.scenarios import NODE_TYPES, SELF, TEAMMATE, build_scenario
-from penguin_envs.registry import get_variant, make_config
 
 #: The base scenarios this backend implements.
 BATCHED_BASES = ("spread", "tag")
@@ -92,88 +86,31 @@ def _index(indices: Sequence[int]) -> slice | np.ndarray:
     return np.asarray(indices, dtype=np.intp)
 
 
-class BatchedCopy:
-    """One copy of a :class:`BatchedMPEVecEnv`, as ``get_attr`` and ``env_method`` see it.
+class BatchedMPEWorld:
+    """The state and physics of ``n_copies`` copies of one MPE variant, stepped at once.
 
-    It answers like a :class:`~penguin_envs.vec_env.TeamEnv`: ``reset(seed=...)`` returns the copy's
-    stacked team observation and ``{}``; ``get_state``/``set_state`` use the ``(E, 2)`` arrays of
-    :meth:`MPECore.get_state <penguin_envs.mpe.core.MPECore.get_state>`. Any other attribute is the
-    batched env's own.
+    Positions and velocities are ``(n_copies, n_entities, 2)`` float64 arrays in mpe2's
+    ``world.entities`` order; each copy has its own generator and step counter. The entity layout
+    and every constant are read from the mpe2 scenario that :func:`~penguin_envs.mpe.scenarios.build_scenario`
+    builds for ``base`` and ``config``, as the ``"mpe2"`` backend does.
 
-    :param venv: the batched env.
-    :param index: the copy.
+    :param base: the variant's base scenario, one of :data:`BATCHED_BASES`.
+    :param config: the variant's complete config (:func:`penguin_envs.mpe.config.make_config`).
+    :param n_copies: number of copies.
+    :raises ValueError: for a base scenario this backend does not implement, or a config that asks
+        for mpe2's action noise.
     """
 
-    render_mode: str | None = None
-
-    def __init__(self, venv: BatchedMPEVecEnv, index: int) -> None:
-        self.venv = venv
-        self.index = index
-
-    def reset(
-        self, *, seed: int | None = None, options: dict[str, Any] | None = None
-    ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
-        """Reset this copy only (seeding its generator first if ``seed`` is given)."""
-        return self.venv.reset_copy(self.index, seed=seed), {}
-
-    def get_state(self) -> dict[str, np.ndarray]:
-        """Copy of this copy's ``p_pos`` and ``p_vel``, shape ``(E, 2)`` each."""
-        return self.venv.get_state(self.index)
-
-    def set_state(self, state: dict[str, np.ndarray]) -> None:
-        """Overwrite this copy's state."""
-        self.venv.set_state(state, self.index)
-
-    def render(self) -> None:
-        """The batched backend does not render (use ``backend="mpe2"``)."""
-        return None
-
-    def close(self) -> None:
-        """Nothing to release."""
-
-    def __getattr__(self, name: str) -> Any:
-        return getattr(self.venv, name)
-
-
-class BatchedMPEVecEnv(VecEnv):
-    """All copies of an MPE variant in one SB3 VecEnv, one slot per agent per copy, stepped at once.
-
-    The interface is that of ``make_vec_env(ID, n_envs, backend="mpe2")`` (an
-    :class:`~penguin_envs.vec_env.AgentSlotsVecEnv` over a ``DummyVecEnv`` of
-    :class:`~penguin_envs.vec_env.TeamEnv`): ``num_envs = n_envs * n_agents``, slot
-    ``k = copy * n_agents + agent``; observations are graph dicts (or flat vectors with
-    ``flatten=True``); each slot's reward is its agent's own reward; all slots of a copy are done
-    together at ``max_cycles`` with ``info["TimeLimit.truncated"] = True``, the slot's
-    ``terminal_observation`` and an ``episode`` entry ``{"r", "l", "t"}``; copies reset
-    automatically; ``seed(s)`` seeds copy ``c`` with ``s + c`` at the next reset.
-
-    :param env_id: one of the MPE IDs of :data:`penguin_envs.ENV_IDS`.
-    :param n_envs: number of copies.
-    :param flatten: flat float32 observations (for ``MlpPolicy``), as ``make_vec_env(flatten_obs=True)``.
-    :param kwargs: keyword arguments of the variant (see :func:`penguin_envs.registry.default_config`).
-    :raises ValueError: for an ID whose base scenario this backend does not implement, or a bad kwarg.
-    """
-
-    def __init__(
-        self, env_id: str = "Spread-v0", n_envs: int = 1, flatten: bool = False, **kwargs: Any
-    ) -> None:
-        variant = get_variant(env_id)
-        if variant.base not in BATCHED_BASES:
+    def __init__(self, base: str, config: Mapping[str, Any], n_copies: int) -> None:
+        if base not in BATCHED_BASES:
             raise ValueError(
-                f"backend='batched' implements only the MPE scenarios {BATCHED_BASES}; {env_id!r} has base "
-                f"{variant.base!r}: use backend='mpe2' or the ID's own backend"
+                f"the batched physics implements the MPE scenarios {BATCHED_BASES}, not {base!r}"
             )
-        if isinstance(n_envs, bool) or not isinstance(n_envs, (int, np.integer)) or n_envs < 1:
-            raise ValueError(f"n_envs must be a positive integer, got {n_envs!r}")
-        self.env_id = env_id
-        self.variant = variant
-        self.base = variant.base
-        self.config = make_config(env_id, **kwargs)
-        self.n_copies = int(n_envs)
-        self.flatten = bool(flatten)
-        self._max_cycles = int(self.config["max_cycles"])
+        self.base = base
+        self.config = config
+        self.n_copies = int(n_copies)
+        self._max_cycles = int(config["max_cycles"])
         self._read_scenario()
-        self._init_spaces()
 
         b, e = self.n_copies, self.n_entities
         self._pos = np.zeros((b, e, 2))
@@ -183,16 +120,8 @@ class BatchedMPEVecEnv(VecEnv):
         # decoy noise of the current episode, drawn at reset; generator state before that draw
         self._noise = np.zeros((b, self._max_cycles, self.n_decoys, 2))
         self._noise_state: list[dict[str, Any] | None] = [None] * b
-        self._returns = np.zeros((b, self.n_agents))
-        self._lengths = np.zeros(b, dtype=np.int64)
-        self._t_start = time.time()
-        self._actions: np.ndarray | None = None
-        self._copy_seeds: list[int | None] = [None] * b
-        self._copies = [BatchedCopy(self, k) for k in range(b)]
         for k in range(b):  # a valid state before the first reset, as SimpleEnv.__init__ gives
-            self._place(k)
-        super().__init__(self.n_copies * self.n_agents, self._slot_space, self._action_space)
-        self.reset_infos = [{} for _ in range(self.num_envs)]
+            self.place(k)
 
     # -- construction -------------------------------------------------------------------------
     def _read_scenario(self) -> None:
@@ -319,22 +248,10 @@ class BatchedMPEVecEnv(VecEnv):
         self._features = np.eye(len(NODE_TYPES), dtype=np.float32)[types]
         self._mask = np.ones(n, dtype=np.float32)
 
-    def _init_spaces(self) -> None:
-        agent_space = graph_space(self.n_nodes, len(NODE_TYPES), n_vectors=1)
-        self._agent_obs_space = agent_space
-        self._keys = list(agent_space.spaces)
-        if self.flatten:
-            low = np.concatenate([np.ravel(agent_space.spaces[key].low) for key in self._keys])
-            high = np.concatenate([np.ravel(agent_space.spaces[key].high) for key in self._keys])
-            self._slot_space: spaces.Space = spaces.Box(low, high, low.shape, np.float32)
-        else:
-            self._slot_space = agent_space
-        self._action_space = spaces.Box(-ACTION_BOUND, ACTION_BOUND, (2,), np.float32)
-
     # -- properties ---------------------------------------------------------------------------
     @property
     def max_cycles(self) -> int:
-        """Episode length (fixed at construction: pass ``max_cycles=`` to ``make_vec_env``)."""
+        """Episode length, the config's ``max_cycles`` (the decoy noise of an episode is drawn for it)."""
         return self._max_cycles
 
     @property
@@ -343,7 +260,7 @@ class BatchedMPEVecEnv(VecEnv):
         return self._steps.copy()
 
     # -- placement ----------------------------------------------------------------------------
-    def _place(self, k: int, seed: int | None = None) -> None:
+    def place(self, k: int, seed: int | None = None) -> None:
         """mpe2's ``reset_world`` plus our scenario's additions for copy ``k``, with its generator.
 
         The draws are those of the ``"mpe2"`` backend, in its order: one ``uniform`` per agent,
@@ -492,15 +409,18 @@ class BatchedMPEVecEnv(VecEnv):
         return rewards
 
     # -- observations -------------------------------------------------------------------------
-    def observe(self, dtype: type = np.float32, flatten: bool | None = None) -> VecEnvObs:
-        """Slot observations of the current state of every copy (fresh arrays).
+    def observe(self, dtype: type = np.float32) -> dict[str, np.ndarray]:
+        """Graph observations of the current state of every copy (fresh arrays).
 
-        :param dtype: dtype of ``positions`` and ``vectors`` (float32 as returned by :meth:`step`;
-            float64 gives the un-rounded values, for equivalence tests).
-        :param flatten: flat vectors (default: as constructed).
+        Row ``copy * n_agents + agent`` holds that agent's graph; the keys are those of
+        :func:`~penguin_envs.graph.graph_space`.
+
+        :param dtype: dtype of ``positions`` and ``vectors`` (float32 as :meth:`MPECore.observe
+            <penguin_envs.mpe.core.MPECore.observe>` returns them; float64 gives the un-rounded
+            values, for equivalence tests).
         """
         b, a, n = self.n_copies, self.n_agents, self.n_nodes
-        obs = {
+        return {
             FEATURES: np.broadcast_to(self._features, (b * a, *self._features.shape)).copy(),
             MASK: np.broadcast_to(self._mask, (b * a, n)).copy(),
             # np.take along an axis is several times faster than the equivalent fancy index
@@ -509,136 +429,36 @@ class BatchedMPEVecEnv(VecEnv):
             .astype(dtype),
             VECTORS: np.take(self._vel, self._node_entity, axis=1).reshape(b * a, n, 1, 2).astype(dtype),
         }
-        if self.flatten if flatten is None else flatten:
-            return np.concatenate([obs[key].reshape(b * a, -1) for key in self._keys], axis=1).astype(
-                np.float32, copy=False
-            )
-        return {key: obs[key] for key in self._keys}
 
-    def _slot_obs(self, obs: VecEnvObs, slot: int) -> Any:
-        if isinstance(obs, dict):
-            return {key: value[slot] for key, value in obs.items()}
-        return obs[slot]
+    # -- stepping and resetting ---------------------------------------------------------------
+    def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Advance every copy by one step, as :meth:`MPECore.step <penguin_envs.mpe.core.MPECore.step>`.
 
-    # -- VecEnv API ---------------------------------------------------------------------------
-    def reset(self) -> VecEnvObs:
-        """Reset every copy (with the seeds set by :meth:`seed` before, if any)."""
-        for k in range(self.n_copies):
-            self._place(k, seed=self._copy_seeds[k])
-        self._copy_seeds = [None] * self.n_copies  # seeds are used once, as DummyVecEnv's
-        self._returns[:] = 0.0
-        self._lengths[:] = 0
-        self._reset_options()
-        self.reset_infos = [{} for _ in range(self.num_envs)]
-        return self.observe()
-
-    def reset_copy(self, index: int, seed: int | None = None) -> dict[str, np.ndarray]:
-        """Reset copy ``index`` only and return its team observation (``(A, ...)`` graph arrays).
-
-        As with ``env_method("reset")`` on the ``"mpe2"`` backend, the slots' running episode
-        statistics are not restarted; only :meth:`reset` restarts them.
+        :param actions: one force per learner, ``(n_copies, n_agents, 2)`` float64, finite; each is
+            clipped by its norm to 1.
+        :return: each learner's reward, ``(n_copies, n_agents)`` float64, and for each copy whether
+            it has reached ``max_cycles`` (no scenario here terminates early: mpe2's
+            ``terminate_on_success`` is off).
         """
-        self._place(index, seed=seed)
-        obs = self.observe(flatten=False)
-        a = self.n_agents
-        return {key: value[index * a : (index + 1) * a] for key, value in obs.items()}  # type: ignore[union-attr]
-
-    def step_async(self, actions: np.ndarray) -> None:
-        """Send one 2-D force per slot, shape ``(num_envs, 2)``; each is clipped by its norm to 1.
-
-        :raises ValueError: for a wrong shape.
-        """
-        actions = np.asarray(actions)
-        if actions.shape != (self.num_envs, 2):
-            raise ValueError(
-                f"actions must have shape ({self.num_envs}, 2) ({self.n_copies} copies x {self.n_agents} "
-                f"agents, one force each), got {actions.shape}"
-            )
-        self._actions = actions
-
-    def step_wait(self) -> VecEnvStepReturn:
-        """Step every copy, reset the copies that reached ``max_cycles``, and return slot arrays.
-
-        :raises ValueError: for a non-finite action.
-        """
-        if self._actions is None:
-            raise RuntimeError("step_wait() called without step_async()")
-        forces = np.asarray(self._actions, dtype=np.float64).reshape(self.n_copies, self.n_agents, 2)
-        self._actions = None
-        if not np.all(np.isfinite(forces)):
-            raise ValueError(f"actions must be finite, got {forces.reshape(-1, 2).tolist()}")
-        self._world_step(clip_by_norm(forces))
+        self._world_step(clip_by_norm(actions))
+        # mpe2 computes the rewards inside its world step, before the decoys move
         rewards = self._rewards()
         self._move_decoys()
         self._steps += 1
-        self._returns += rewards
-        self._lengths += 1
-        # no scenario here terminates early (mpe2's terminate_on_success is off): only the time limit
-        truncated = self._steps >= self._max_cycles
+        return rewards, self._steps >= self._max_cycles
+
+    def reset_copy(self, index: int, seed: int | None = None) -> dict[str, np.ndarray]:
+        """Place copy ``index`` anew and return its team observation (``(A, ...)`` graph arrays).
+
+        :param index: the copy.
+        :param seed: seed its generator first (``None``: go on with its current stream).
+        """
+        self.place(index, seed=seed)
         obs = self.observe()
         a = self.n_agents
-        slot_truncated = np.repeat(truncated, a)
-        infos: list[dict[str, Any]] = [{"TimeLimit.truncated": flag} for flag in slot_truncated.tolist()]
-        if truncated.any():
-            stamp = round(time.time() - self._t_start, 6)
-            for k in np.flatnonzero(truncated).tolist():
-                for agent in range(a):
-                    slot = k * a + agent
-                    infos[slot]["terminal_observation"] = self._slot_obs(obs, slot)
-                    infos[slot]["episode"] = {
-                        "r": float(self._returns[k, agent]),
-                        "l": int(self._lengths[k]),
-                        "t": stamp,
-                    }
-                self._place(k)
-                self._returns[k] = 0.0
-                self._lengths[k] = 0
-            obs = self.observe()
-            self.reset_infos = [{} for _ in range(self.num_envs)]
-        return obs, rewards.astype(np.float32).reshape(-1), slot_truncated, infos
+        return {key: value[index * a : (index + 1) * a] for key, value in obs.items()}
 
-    def seed(self, seed: int | None = None) -> list[int | None]:
-        """Seed the copies (``seed + copy``) for the next reset; returns one seed per copy."""
-        if seed is None:
-            # as SB3's VecEnv.seed: numpy's global generator, which set_random_seed seeds
-            seed = int(np.random.randint(0, np.iinfo(np.uint32).max, dtype=np.uint32))  # noqa: NPY002
-        self._copy_seeds = [seed + k for k in range(self.n_copies)]
-        return list(self._copy_seeds)
-
-    def close(self) -> None:
-        """Nothing to release."""
-
-    def get_images(self) -> Sequence[np.ndarray | None]:
-        """The batched backend does not render."""
-        return [None] * self.n_copies
-
-    def _copy_indices(self, indices: VecEnvIndices) -> list[int]:
-        return sorted({slot // self.n_agents for slot in self._get_indices(indices)})
-
-    def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
-        """An attribute of each slot's copy (see :class:`BatchedCopy`)."""
-        return [
-            getattr(self._copies[slot // self.n_agents], attr_name) for slot in self._get_indices(indices)
-        ]
-
-    def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
-        """Set an attribute of the env; the copies share their configuration, so all of them see it."""
-        setattr(self, attr_name, value)
-
-    def env_method(
-        self, method_name: str, *method_args: Any, indices: VecEnvIndices = None, **method_kwargs: Any
-    ) -> list[Any]:
-        """Call a :class:`BatchedCopy` method once per copy of the given slots; one value per copy."""
-        return [
-            getattr(self._copies[k], method_name)(*method_args, **method_kwargs)
-            for k in self._copy_indices(indices)
-        ]
-
-    def env_is_wrapped(self, wrapper_class: type[gym.Wrapper], indices: VecEnvIndices = None) -> list[bool]:
-        """No copy is a wrapped gymnasium env."""
-        return [False] * len(self._get_indices(indices))
-
-    # -- state access (tests, diagnostics) ----------------------------------------------------
+    # -- state access -------------------------------------------------------------------------
     def get_state(self, index: int | None = None) -> dict[str, np.ndarray]:
         """Copy of the world state in ``world.entities`` order (as :meth:`MPECore.get_state
         <penguin_envs.mpe.core.MPECore.get_state>`): ``(E, 2)`` arrays for copy ``index``,

@@ -1,4 +1,4 @@
-"""Read every finished run of a results folder into tables, figures, ``results.md`` and the claims check.
+"""Read every finished run of a results folder into tables and the claims check.
 
 Definitions used everywhere (and in ``results.md``):
 
@@ -12,7 +12,7 @@ Definitions used everywhere (and in ``results.md``):
 - **alpha statistics**: ``symmetry_score/{mean,min,max}`` of ``progress.csv`` (the policy
   network's alpha over every node of each rollout); *initial* is the first rollout, *final* the
   mean over the last 10% of rollouts;
-- **equivariance error**: :func:`~sb3_penguin.reproduce.diagnostics.policy_equivariance_error`
+- **equivariance error**: :func:`~sb3_penguin.experiments.reproduce.diagnostics.policy_equivariance_error`
   on observations of the trained policy's own env.
 """
 
@@ -29,8 +29,15 @@ from typing import Any
 import numpy as np
 import yaml
 
-from sb3_penguin.reproduce.claims import ClaimResult, Stat, check_claims
-from sb3_penguin.reproduce.runner import CELL_FILE, is_finished
+from penguin_envs.mpe.config import default_config, get_variant, make_config
+from sb3_penguin.experiments.reproduce.claims import ClaimResult, Stat, check_claims
+from sb3_penguin.experiments.reproduce.diagnostics import (
+    alpha_grid,
+    collect_observations,
+    policy_equivariance_error,
+    random_action_return,
+)
+from sb3_penguin.experiments.reproduce.runner import CELL_FILE, is_finished
 
 N_BINS = 20
 FINAL_FRACTION = 0.1
@@ -186,7 +193,6 @@ def _load_model(record: RunRecord) -> Any:
 
 def equivariance_of(out: Path, record: RunRecord) -> dict[str, float]:
     """Equivariance error of a trained policy on its env's observations (cached)."""
-    from sb3_penguin.reproduce.diagnostics import collect_observations, policy_equivariance_error
 
     def compute() -> dict[str, float]:
         model = _load_model(record)
@@ -202,7 +208,6 @@ def equivariance_of(out: Path, record: RunRecord) -> dict[str, float]:
 
 def heatmap_of(out: Path, record: RunRecord) -> list[list[float]]:
     """The trained Equivariance Estimator's alpha for an agent node over the (x, y) grid (cached)."""
-    from sb3_penguin.reproduce.diagnostics import alpha_grid
 
     axis = np.linspace(-HEATMAP_EXTENT, HEATMAP_EXTENT, HEATMAP_POINTS)
     return _cached(
@@ -215,7 +220,6 @@ def sweep_points(records: list[RunRecord], env_id: str = "SpreadBias-v0") -> dic
 
     Found from the runs' resolved env configs, so ``Spread-v0`` is the bias-0 point.
     """
-    from penguin_envs.registry import default_config, get_variant, make_config
 
     reference = default_config(env_id)
     points: dict[float, str] = {}
@@ -240,7 +244,6 @@ def heatmap_axis() -> np.ndarray:
 
 def random_returns(out: Path, records: list[RunRecord]) -> dict[str, float]:
     """Random-action return of every condition (cached in ``<out>/cache/random_actions.json``)."""
-    from sb3_penguin.reproduce.diagnostics import random_action_return
 
     path = Path(out) / "cache" / "random_actions.json"
     cache = json.loads(path.read_text()) if path.is_file() else {}
@@ -412,25 +415,3 @@ def collect(out: Path, diagnostics: bool = True) -> Results:
     metrics = _metrics(records, heatmaps)
     randoms = random_returns(out, records) if diagnostics else {}
     return Results(out, records, metrics, heatmaps, randoms, check_claims(metrics))
-
-
-def aggregate(
-    out: Path, preset_name: str | None = None, command: str | None = None, diagnostics: bool = True
-) -> Results:
-    """Write every table, figure and ``results.md`` for the finished runs under ``out``.
-
-    :param out: the results folder.
-    :param preset_name: shown in ``results.md``.
-    :param command: the command that made the folder, shown in ``results.md``.
-    :param diagnostics: compute equivariance errors, heatmaps and random-action returns (slow-ish:
-        each loads the trained model).
-    """
-    from sb3_penguin.reproduce.plots import plot_all
-    from sb3_penguin.reproduce.report import write_legacy_summary, write_report
-
-    results = collect(out, diagnostics)
-    write_tables(results)
-    figures = plot_all(results)
-    write_report(results, figures, preset_name, command)
-    write_legacy_summary(results)
-    return results

@@ -7,12 +7,11 @@ Measures agent-steps per second with random actions (pre-drawn, so sampling is n
   on mpe2's ``simple_spread_env.parallel_env(continuous_actions=True)`` (flat observations),
 
 alternating the two for a few rounds and keeping each one's best round, which is the least
-disturbed by other processes. Run ``python -m penguin_envs.bench_env [--seconds S]``.
+disturbed by other processes. Run ``python -m sb3_penguin.experiments.bench_envs [--seconds S]``.
 
 :func:`measure_batched` (``--batched``) measures the batched backend
 (``make_vec_env(env_id, n_envs, backend="batched")``) at a few copy counts against mpe2's plain
-``simple_spread_env.parallel_env(continuous_actions=True)`` stepped with action dicts, the issue's
-baseline for the batched target (at least 20x).
+``simple_spread_env.parallel_env(continuous_actions=True)`` stepped with action dicts.
 """
 
 from __future__ import annotations

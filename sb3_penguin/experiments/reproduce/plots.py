@@ -1,4 +1,4 @@
-"""The figures of the paper (and two beyond it) from aggregated :class:`~sb3_penguin.reproduce.aggregation.Results`.
+"""The figures of the paper (and two beyond it) from aggregated :class:`~sb3_penguin.experiments.reproduce.aggregation.Results`.
 
 Every function writes one PNG and returns its path, or None (with the reason printed) when the
 results folder has no runs for it.
@@ -8,15 +8,20 @@ from __future__ import annotations
 
 from collections import defaultdict
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
-from sb3_penguin.reproduce.claims import Stat, model_name
-from sb3_penguin.reproduce.presets import HAND_ALPHA_MODEL
-
-if TYPE_CHECKING:
-    from sb3_penguin.reproduce.aggregation import Results, RunRecord
+from sb3_penguin.experiments.reproduce.aggregation import (
+    HEATMAP_EXTENT,
+    SAFETY_CONDITION,
+    Results,
+    RunRecord,
+    heatmap_axis,
+    sweep_points,
+)
+from sb3_penguin.experiments.reproduce.claims import Stat, model_name
+from sb3_penguin.experiments.reproduce.presets import HAND_ALPHA_MODEL
 
 #: The paper's figure: one row per scenario, one column per asymmetry.
 LAYOUT: tuple[tuple[str, ...], ...] = (
@@ -151,7 +156,6 @@ def plot_alpha_training(results: Results, path: Path) -> Path | None:
 
 def plot_alpha_heatmap(results: Results, path: Path) -> Path | None:
     """The trained Equivariance Estimator's alpha over (x, y) for an agent node on TagSafety."""
-    from sb3_penguin.reproduce.aggregation import HEATMAP_EXTENT, SAFETY_CONDITION, heatmap_axis
 
     if not results.heatmaps:
         print(f"no alpha heatmap: no PEnGUiN runs on {SAFETY_CONDITION}")
@@ -189,7 +193,6 @@ def plot_alpha_heatmap(results: Results, path: Path) -> Path | None:
 
 def plot_hand_alpha(results: Results, path: Path) -> Path | None:
     """Hand-designed against learned alpha on TagSafety: returns and alpha over training."""
-    from sb3_penguin.reproduce.aggregation import SAFETY_CONDITION
 
     cells = results.cells()
     if (SAFETY_CONDITION, HAND_ALPHA_MODEL) not in cells:
@@ -234,7 +237,6 @@ def plot_hand_alpha(results: Results, path: Path) -> Path | None:
 
 def plot_asymmetry_sweep(results: Results, path: Path) -> Path | None:
     """Final return of PEnGUiN and E2GN2, and PEnGUiN's mean alpha, against the observation bias."""
-    from sb3_penguin.reproduce.aggregation import sweep_points
 
     points = sweep_points(results.records)
     if len(points) < 2:

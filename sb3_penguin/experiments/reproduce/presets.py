@@ -1,24 +1,18 @@
 """Named experiment grids (presets), the runs they expand to, and their compute budgets.
 
-A *run* is one call of :func:`sb3_penguin.train.train`: an env configuration (the *condition*),
+A *run* is one call of :func:`sb3_penguin.experiments.train.train`: an env configuration (the *condition*),
 a model, a seed and a budget in agent-steps. A :class:`Preset` is a cross product of envs,
 models and seeds plus two optional extras of the paper: the hand-designed alpha and an
 asymmetry sweep. Budgets are documented on each preset and in README.md (Reproducing the paper).
 
-Budget arithmetic (``quick``)
------------------------------
-Planning throughputs with the paper's PPO settings and one torch thread (:data:`THROUGHPUT`),
-from ``python -m sb3_penguin.bench --threads 1 --output bench/results-1thread.json`` (native edge
-kernel, batched backend): PEnGUiN 1399, E2GN2 2142, EGNN 2304, GNN 3267 agent-steps/s. Per seed
-the quick grid has 8 MPE conditions x 4 models = 32 runs, 1 hand-designed-alpha run (a PEnGUiN)
-and 4 sweep runs (bias 0.1 and 0.6 x PEnGUiN, E2GN2; bias 0 *is* Spread-v0 and bias 0.3 *is*
-SpreadBias-v0, so those points reuse the main runs): 11 PEnGUiN-type, 10 E2GN2, 8 EGNN and 8 GNN
-runs, i.e. ``11/1399 + 10/2142 + 8/2304 + 8/3267 = 0.01845`` s per agent-step of every run.
-Two seeds of 99,600 agent-steps (exactly 50 PPO updates of 1,992 samples) cost
-``2 x 99,600 x 0.01845 = 3,676`` worker-seconds; on 2 workers at ~85% of the single-process
-speed that is ``3,676 / (2 x 0.85) = 2,162`` s = 36 min, plus ~3 min of process start-up
-(~5 s per run) and ~1 min of aggregation (~0.5 s per run): about 40 minutes. (The committed
-``results/quick`` run predates the native kernel and took 66 minutes.)
+Budget arithmetic
+-----------------
+:func:`estimate_minutes` (what ``--dry-run`` prints) divides each run's agent-steps by the
+planning throughput of its model (:data:`THROUGHPUT`, agent-steps per second of one training
+process with one torch thread, from the committed one-thread bench run
+``bench/results-1thread.json``; highway runs also pay for their env, :data:`ENV_THROUGHPUT`),
+adds :data:`RUN_OVERHEAD_S` per run and spreads the total over the workers at
+:data:`PARALLEL_EFFICIENCY`.
 """
 
 from __future__ import annotations
@@ -30,22 +24,20 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-from penguin_envs.highway import HIGHWAY_IDS as HIGHWAY_ENV_IDS
-from penguin_envs.registry import ENV_IDS
+from penguin_envs.families import HIGHWAY_IDS, MPE_IDS
 
 #: The eight MPE conditions of the paper, in the figure's order (the registry's table), and the
 #: paper's two highway-env benchmarks.
-MPE_IDS: tuple[str, ...] = ENV_IDS
-HIGHWAY_IDS: tuple[str, ...] = HIGHWAY_ENV_IDS
 #: The four graph models of the paper.
 GRAPH_MODELS: tuple[str, ...] = ("penguin", "e2gn2", "egnn", "gnn")
 #: Label of the hand-designed-alpha PEnGUiN (``symmetry_score = safety_region_score``).
 HAND_ALPHA_MODEL = "penguin_hand"
-HAND_ALPHA_SCORE = "sb3_penguin.networks.safety_region_score"
+HAND_ALPHA_SCORE = "penguin_envs.mpe.asymmetries.safety_region_score"
 
 #: Planning estimates of agent-steps per second of one training process with one torch thread
-#: (PPO with the paper's MPE settings; see the module docstring). The MLP is assumed as fast as the
-#: GNN (it measured faster), which keeps the estimate on the safe side.
+#: (PPO with the paper's MPE settings), from ``python -m sb3_penguin.experiments.bench --threads 1
+#: --output bench/results-1thread.json``. The MLP is assumed as fast as the GNN (it measured
+#: faster), which keeps the estimate on the safe side.
 THROUGHPUT: dict[str, float] = {
     "penguin": 1399.0,
     "e2gn2": 2142.0,
@@ -53,8 +45,8 @@ THROUGHPUT: dict[str, float] = {
     "gnn": 3267.0,
     "mlp": 3267.0,
 }
-#: Env-only agent-steps per second of the highway envs (``make_vec_env(ID, n_envs=8)``, README's
-#: highway Throughput section); a run's speed is estimated as ``1 / (1/policy + 1/env)``.
+#: Env-only agent-steps per second of the highway envs (``make_vec_env(ID, n_envs=8)``, from the
+#: same bench run); a run's speed is estimated as ``1 / (1/policy + 1/env)``.
 #: The MPE speeds above already include the MPE env.
 ENV_THROUGHPUT: dict[str, float] = {"Racetrack-v0": 1280.0, "Roundabout-v0": 91.0}
 #: Fraction of the single-process speed that each of two workers on two cores keeps.
@@ -170,7 +162,7 @@ class Preset:
 
     def steps_for(self, env_id: str, policy: str = "penguin") -> int:
         """The budget of a run on ``env_id`` (0 if it comes from a YAML entry that does not exist;
-        :func:`~sb3_penguin.reproduce.runner.check_plan` then refuses the plan, naming the entry)."""
+        :func:`~sb3_penguin.experiments.reproduce.runner.check_plan` then refuses the plan, naming the entry)."""
         if isinstance(self.steps, Mapping):
             return int(self.steps[env_id])
         if self.steps is None:
@@ -215,7 +207,7 @@ class Preset:
 
 @functools.cache
 def _yaml_steps(policy: str, env_id: str) -> int:
-    from sb3_penguin.train import load_hyperparams
+    from sb3_penguin.experiments.train import load_hyperparams
 
     try:
         return int(load_hyperparams(policy, env_id)["n_timesteps"])
@@ -229,7 +221,7 @@ def resolved_env(env_id: str, env_kwargs: Mapping[str, Any]) -> tuple[str, str] 
     Two runs with the same key train on the same environment, whatever their IDs say.
     """
     try:
-        from penguin_envs.registry import get_variant, make_config
+        from penguin_envs.mpe.config import get_variant, make_config
 
         base = get_variant(env_id).base
         config = make_config(env_id, **dict(env_kwargs))
@@ -272,8 +264,7 @@ def estimate_minutes(runs: Iterable[Run], workers: int) -> float:
     return total / max(1, min(workers, len(runs))) / 60.0
 
 
-# Quick preset: 2 seeds x 99,600 agent-steps (50 PPO updates of 24 slots x 83 steps); see the
-# module docstring for the arithmetic (about 40 minutes on 2 workers).
+# Quick preset: 2 seeds x 99,600 agent-steps (50 PPO updates of 24 slots x 83 steps).
 QUICK_STEPS = 99_600
 # Paper preset: each zoo YAML's n_timesteps, i.e. 2M agent-steps per MPE run (~1,004 updates),
 # 1M on Racetrack-v0 (~42 updates of 24,000) and 200k on Roundabout-v0 (~1,136 updates of 176).
@@ -285,7 +276,7 @@ PRESETS: dict[str, Preset] = {
         description=(
             "Every MPE condition x {PEnGUiN, E2GN2, EGNN, GNN}, 2 seeds x 99,600 agent-steps (50 PPO "
             "updates), plus the hand-designed alpha on TagSafety-v0 and the SpreadBias-v0 sweep "
-            "(bias 0, 0.1, 0.3, 0.6; PEnGUiN and E2GN2). 74 runs, about 40 min on 2 workers. "
+            "(bias 0, 0.1, 0.3, 0.6; PEnGUiN and E2GN2): 74 runs. "
             "Two seeds give a standard error with one degree of freedom and 5% of the paper "
             "preset's budget: a smoke test of the claims, not a replication."
         ),
@@ -301,9 +292,8 @@ PRESETS: dict[str, Preset] = {
         description=(
             "The paper's grid: 8 MPE + 2 highway conditions x {PEnGUiN, E2GN2, EGNN, GNN, MLP} x 10 "
             "seeds at each zoo YAML's n_timesteps (MPE 2M, Racetrack-v0 1M, Roundabout-v0 200k "
-            "agent-steps), plus the hand-designed alpha and the SpreadBias-v0 sweep. 550 runs, about "
-            "117 CPU-hours for MPE and 49 for highway at the measured speeds (~4 days on 2 workers): "
-            "meant for a Ray cluster (--backend ray)."
+            "agent-steps), plus the hand-designed alpha and the SpreadBias-v0 sweep: 550 runs, "
+            "meant for a Ray cluster (--backend ray; --dry-run prints the estimated time)."
         ),
         envs=MPE_IDS + HIGHWAY_IDS,
         models=(*GRAPH_MODELS, "mlp"),
@@ -312,7 +302,7 @@ PRESETS: dict[str, Preset] = {
         hand_alpha_envs=("TagSafety-v0",),
         sweep=Sweep("SpreadBias-v0", ("penguin", "e2gn2"), (0.0, 0.1, 0.3, 0.6)),
     ),
-    # The policy issue's learning check (kept as it was: results/learning-check/ uses this layout).
+    # The layout of results/learning-check/ (one seed, a fixed budget per run).
     "learning-check": Preset(
         name="learning-check",
         description="Spread-v0 and SpreadBias-v0 x {PEnGUiN, E2GN2, GNN, MLP}, 1 seed x 150k agent-steps.",

@@ -2,21 +2,17 @@
 
 from __future__ import annotations
 
-import json
 import time
 from collections import Counter
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import numpy as np
 
-from sb3_penguin.reproduce import claims as claims_module
-from sb3_penguin.reproduce.claims import Stat, model_name
-from sb3_penguin.reproduce.plots import LAYOUT, MODEL_ORDER
-from sb3_penguin.reproduce.presets import HAND_ALPHA_MODEL
-
-if TYPE_CHECKING:
-    from sb3_penguin.reproduce.aggregation import Results
+from sb3_penguin.experiments.reproduce import claims as claims_module
+from sb3_penguin.experiments.reproduce.aggregation import SAFETY_CONDITION, Results, sweep_points
+from sb3_penguin.experiments.reproduce.claims import Stat, model_name
+from sb3_penguin.experiments.reproduce.plots import LAYOUT, MODEL_ORDER
+from sb3_penguin.experiments.reproduce.presets import HAND_ALPHA_MODEL
 
 FIGURE_TEXT = {
     "learning_curves.png": "learning curves, one panel per condition, mean ± s.e. across seeds (dotted: random actions)",
@@ -149,14 +145,13 @@ def _provenance(results: Results) -> list[str]:
 
 
 def _hand_alpha_section(results: Results) -> list[str]:
-    from sb3_penguin.reproduce.aggregation import SAFETY_CONDITION
 
     if (SAFETY_CONDITION, HAND_ALPHA_MODEL) not in results.cells():
         return []
     lines = [
         "## Hand-designed alpha (TagSafety-v0)",
         "",
-        "alpha = 0 where x > 0 and y > 0, 1 elsewhere (`sb3_penguin.networks.safety_region_score`), against the "
+        "alpha = 0 where x > 0 and y > 0, 1 elsewhere (`penguin_envs.mpe.asymmetries.safety_region_score`), against the "
         "learned Equivariance Estimator.",
         "",
         "| model | seeds | final return | AUC |",
@@ -170,7 +165,6 @@ def _hand_alpha_section(results: Results) -> list[str]:
 
 
 def _sweep_section(results: Results) -> list[str]:
-    from sb3_penguin.reproduce.aggregation import sweep_points
 
     points = sweep_points(results.records)
     if len(points) < 2:
@@ -264,45 +258,10 @@ def write_report(
         "",
         "`curves.csv` (condition, env, model, policy, seed, step, return: the binned curves), `alpha.csv` "
         "(alpha mean/min/max per rollout), `runs.csv` (one row per run), `summary.csv` (mean and s.e. per cell), "
-        "`alpha_heatmap.csv` (seed, x, y, alpha), `claims.json`, `summary.md` (per-run table), `plan.yml` (the "
+        "`alpha_heatmap.csv` (seed, x, y, alpha), `claims.json`, `plan.yml` (the "
         "grid), `grid.log` (what the runner did).",
         "",
     ]
     path = out / "results.md"
     path.write_text("\n".join(lines))
     return path
-
-
-def write_legacy_summary(results: Results) -> None:
-    """``summary.md``/``summary.json``: the per-run table of the first grid runner (kept for its users)."""
-    out = results.out
-    lines = [
-        "| env | policy | seed | agent-steps | return, first 10% | return, last 10% | mean over run |",
-        "|---|---|---|---|---|---|---|",
-    ]
-    rows = []
-    for r in results.records:
-        label = r.condition if r.model == r.policy else f"{r.condition} ({r.model})"
-        lines.append(
-            f"| {label} | {r.policy} | {r.seed} | {r.agent_steps} | {r.first_return:.2f} | "
-            f"{r.final_return:.2f} | {r.mean_return:.2f} |"
-        )
-        rows.append(
-            {
-                "env": r.condition,
-                "policy": r.model,
-                "seed": r.seed,
-                "agent_steps": r.agent_steps,
-                "first_10pct": r.first_return,
-                "last_10pct": r.final_return,
-                "mean_over_run": r.mean_return,
-            }
-        )
-    for condition, value in results.random.items():
-        lines.append(f"| {condition} | random actions | - | - | - | {value:.2f} | {value:.2f} |")
-    (out / "summary.md").write_text(
-        "Mean episode return per agent (higher is better), from each run's monitor.csv.\n\n"
-        + "\n".join(lines)
-        + "\n"
-    )
-    (out / "summary.json").write_text(json.dumps({"runs": rows, "random_actions": results.random}, indent=2))

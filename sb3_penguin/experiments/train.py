@@ -2,7 +2,7 @@
 
 Example::
 
-    python -m sb3_penguin.train --env SpreadBias-v0 --policy penguin --steps 50000 --seed 0
+    python -m sb3_penguin.experiments.train --env SpreadBias-v0 --policy penguin --steps 50000 --seed 0
 
 Every run writes, under ``logs/<env>/<policy>/<seed>/`` (a fresh suffix if that exists already):
 ``model.zip``, ``config.yml`` (the resolved hyperparameters, versions and git commit),
@@ -12,14 +12,9 @@ Every run writes, under ``logs/<env>/<policy>/<seed>/`` (a fresh suffix if that 
 from __future__ import annotations
 
 import argparse
-import hashlib
 import importlib
 import importlib.metadata
 import os
-import platform
-import re
-import subprocess
-import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -28,13 +23,10 @@ import torch as th
 import yaml
 from torch import nn
 
-_PACKAGED_CONFIGS = Path(__file__).resolve().parent / "zoo_configs"
+from sb3_penguin.experiments.provenance import PACKAGED_CONFIGS, REPOSITORY, run_metadata
+
 #: The rl-zoo YAML files: shipped inside the package by a wheel, else a checkout's ``zoo_configs/``.
-CONFIG_DIR = (
-    _PACKAGED_CONFIGS
-    if _PACKAGED_CONFIGS.is_dir()
-    else Path(__file__).resolve().parent.parent / "zoo_configs"
-)
+CONFIG_DIR = PACKAGED_CONFIGS if PACKAGED_CONFIGS.is_dir() else REPOSITORY / "zoo_configs"
 POLICY_CHOICES = ("penguin", "e2gn2", "egnn", "gnn", "mlp")
 #: rl-zoo keys that configure the env or the run rather than the algorithm.
 NON_ALGO_KEYS = (
@@ -98,92 +90,6 @@ def fresh_run_dir(root: Path, env_id: str, policy: str, seed: int) -> Path:
     return candidate
 
 
-def git_commit() -> str:
-    """The current git commit of the project (``unknown`` outside a checkout)."""
-    try:
-        out = subprocess.run(
-            ["git", "rev-parse", "HEAD"], cwd=Path(__file__).parent, capture_output=True, text=True, timeout=5
-        )
-        return out.stdout.strip() or "unknown"
-    except (OSError, subprocess.SubprocessError):
-        return "unknown"
-
-
-#: The commit when this module was imported: a long-lived worker runs the code it imported, even
-#: if HEAD moves on later, so this, not HEAD at each run's start, is the code a run used.
-IMPORTED_AT_COMMIT = git_commit()
-
-
-#: Distributions whose versions every run records (``config.yml`` -> ``versions``).
-RECORDED_PACKAGES = (
-    "mpe2",
-    "pettingzoo",
-    "highway-env",
-    "supersuit",
-    "numpy",
-    "stable-baselines3",
-    "gymnasium",
-    "torch",
-)
-#: The committed lock, present in a checkout (an installed wheel has none).
-LOCK_FILE = Path(__file__).resolve().parent.parent / "requirements" / "lock.txt"
-
-
-def locked_versions(lock_file: Path = LOCK_FILE) -> dict[str, str]:
-    """``{distribution: version}`` of the ``name==version`` lines of a lock file (names normalised)."""
-    pins = {}
-    for line in lock_file.read_text().splitlines():
-        name, sep, pinned = line.partition("==")
-        if sep and not line.startswith((" ", "#")):
-            pins[normalize_name(name)] = pinned.strip()
-    return pins
-
-
-def normalize_name(name: str) -> str:
-    """A distribution name in PEP 503 form: ``Stable_Baselines3`` -> ``stable-baselines3``."""
-    return re.sub(r"[-_.]+", "-", name).lower()
-
-
-def lock_record(lock_file: Path = LOCK_FILE) -> dict[str, Any]:
-    """The lock's SHA-256 and the recorded packages whose installed version differs from it."""
-    if not lock_file.is_file():
-        return {"lock_sha256": None, "lock_note": f"no lock at {lock_file} (installed outside a checkout)"}
-    pins = locked_versions(lock_file)
-    differ = {}
-    for name in RECORDED_PACKAGES:
-        installed, locked = package_version(name), pins.get(name)
-        if locked is None or release_of(installed) != release_of(locked):
-            differ[name] = {"installed": installed, "locked": locked}
-    return {"lock_sha256": hashlib.sha256(lock_file.read_bytes()).hexdigest(), "differs_from_lock": differ}
-
-
-def release_of(text: str | None) -> str | None:
-    """A version without its local label: ``2.13.0+cpu`` -> ``2.13.0``."""
-    return None if text is None else text.split("+")[0]
-
-
-def package_version(name: str) -> str | None:
-    """The installed version of distribution ``name``, or None (read without importing it)."""
-    try:
-        return importlib.metadata.version(name)
-    except importlib.metadata.PackageNotFoundError:
-        return None
-
-
-def run_metadata() -> dict[str, Any]:
-    """Package versions, the lock's hash, platform and git commit, stored with every run."""
-    import sb3_penguin
-
-    return {
-        "sb3_penguin": sb3_penguin.__version__,
-        **{normalize_name(name).replace("-", "_"): package_version(name) for name in RECORDED_PACKAGES},
-        "python": sys.version.split()[0],
-        "platform": platform.platform(),
-        "git_commit": IMPORTED_AT_COMMIT,
-        **lock_record(),
-    }
-
-
 def train(
     env_id: str = "SpreadBias-v0",
     policy: str = "penguin",
@@ -205,8 +111,8 @@ def train(
     :param n_envs: env copies (each has one VecEnv slot per agent); default from the YAML.
     :param env_kwargs: keyword arguments of the env (for example a bias of 0.6).
     :param policy_kwargs: merged over the YAML's ``policy_kwargs``.
-    :param backend: ``"batched"`` (default for MPE IDs: bit-for-bit equal to mpe2 in
-        ``tests/test_envs_batched.py`` and far faster) or ``"mpe2"`` (the reference).
+    :param backend: the simulator (default: the family's ``train_backend``; for the MPE IDs
+        ``"batched"``, checked step for step against ``"mpe2"`` in ``tests/test_envs_batched.py``).
     """
     from stable_baselines3 import PPO
     from stable_baselines3.common.callbacks import CallbackList
@@ -231,7 +137,7 @@ def train(
     policy_name = hyperparams["policy"]
     policy_class = resolve_class(policy_name) if "." in policy_name else policy_name
     if backend is None:
-        backend = "batched" if env_id in penguin_envs.ENV_IDS else "mpe2"
+        backend = penguin_envs.family_of(env_id).train_backend
 
     run_dir = fresh_run_dir(log_root, env_id, policy, seed)
     config = {
@@ -299,7 +205,7 @@ def main(argv: list[str] | None = None) -> None:
         "--threads", type=int, default=None, help="torch threads (default: $OMP_NUM_THREADS or 1)"
     )
     parser.add_argument(
-        "--backend", choices=("batched", "mpe2"), default=None, help="MPE simulator (default batched)"
+        "--backend", default=None, help="simulator (MPE: batched (default) or mpe2; highway: highway-env)"
     )
     parser.add_argument("--no-progress-bar", action="store_true")
     args = parser.parse_args(argv)

@@ -1,6 +1,6 @@
 """Env steps per second of the highway team envs with random actions (and upstream's for reference).
 
-Run ``python -m penguin_envs.highway.bench [--seconds S] [--controlled-vehicles N]``. Each env is
+Run ``python -m sb3_penguin.experiments.bench_highway [--seconds S] [--controlled-vehicles N]``. Each env is
 stepped with pre-drawn random actions for ``S`` seconds, resetting when an episode ends (reset
 time included: random drivers crash often). One env step moves every controlled vehicle, so
 agent-steps/s is env steps/s times N.

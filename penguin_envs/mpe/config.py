@@ -1,4 +1,4 @@
-"""The one table of environment IDs.
+"""The configuration of the MPE IDs: one table of variants, HighwayEnv-style ``default_config``.
 
 Every ID is a row: a base scenario (``"spread"`` or ``"tag"``, built on mpe2's ``simple_spread``
 and ``simple_tag``) plus the keyword arguments of its asymmetries. The defaults of a base live in
@@ -20,6 +20,8 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+
+from penguin_envs.families import MPE_IDS
 
 INF = math.inf
 
@@ -85,16 +87,13 @@ class Variant:
     :param env_id: the Gymnasium ID.
     :param base: key into :data:`BASE_DEFAULTS`.
     :param overrides: keyword arguments that differ from the base defaults.
-    :param summary: one line for the README and error messages.
-    :param entry_point: the Gymnasium entry point that builds the team env of this row (other
-        simulators, e.g. highway-env adapters, can add rows with their own).
+    :param summary: one line for the docs and error messages.
     """
 
     env_id: str
     base: str
     overrides: Mapping[str, Any] = field(default_factory=dict)
     summary: str = ""
-    entry_point: str = "penguin_envs.vec_env:TeamEnv"
 
 
 #: The eight IDs of the paper's MPE suite.
@@ -126,8 +125,9 @@ VARIANTS: tuple[Variant, ...] = (
     ),
 )
 
-ENV_IDS: tuple[str, ...] = tuple(variant.env_id for variant in VARIANTS)
 _BY_ID: dict[str, Variant] = {variant.env_id: variant for variant in VARIANTS}
+if tuple(_BY_ID) != MPE_IDS:
+    raise RuntimeError(f"the variant table {tuple(_BY_ID)} and the MPE family {MPE_IDS} disagree")
 
 
 def get_variant(env_id: str) -> Variant:
@@ -137,9 +137,9 @@ def get_variant(env_id: str) -> Variant:
     """
     if env_id in _BY_ID:
         return _BY_ID[env_id]
-    close = difflib.get_close_matches(str(env_id), ENV_IDS, n=1, cutoff=0.0)
+    close = difflib.get_close_matches(str(env_id), MPE_IDS, n=1, cutoff=0.0)
     hint = f" Did you mean {close[0]!r}?" if close else ""
-    raise ValueError(f"Unknown penguin_envs ID {env_id!r}.{hint} Valid IDs: {', '.join(ENV_IDS)}.")
+    raise ValueError(f"Unknown MPE ID {env_id!r}.{hint} Valid MPE IDs: {', '.join(MPE_IDS)}.")
 
 
 def default_config(env_id: str) -> dict[str, Any]:

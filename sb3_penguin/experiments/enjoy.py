@@ -2,8 +2,8 @@
 
 Example::
 
-    python -m sb3_penguin.enjoy --env SpreadBias-v0 --policy penguin          # latest run
-    python -m sb3_penguin.enjoy --run logs/SpreadBias-v0/penguin/0 --episodes 2
+    python -m sb3_penguin.experiments.enjoy --env SpreadBias-v0 --policy penguin          # latest run
+    python -m sb3_penguin.experiments.enjoy --run logs/SpreadBias-v0/penguin/0 --episodes 2
 """
 
 from __future__ import annotations

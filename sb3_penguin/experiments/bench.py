@@ -288,7 +288,7 @@ def bench_envs(
     n_envs: int = 8, seconds: float = 2.0, rounds: int = 3, batched_copies: tuple[int, ...] = (8, 64, 256)
 ) -> dict:
     """Env throughput with random actions, against SuperSuit + plain mpe2 and mpe2's parallel_env."""
-    from penguin_envs.bench_env import measure, measure_batched
+    from sb3_penguin.experiments.bench_envs import measure, measure_batched
 
     result = measure("SpreadBias-v0", n_envs, seconds, rounds)
     batched = measure_batched("SpreadBias-v0", batched_copies, seconds / 2, rounds)
@@ -315,7 +315,7 @@ def bench_highway(seconds: float = 10.0, controlled_vehicles: int = 2) -> dict:
     import highway_env  # noqa: F401 - registers upstream's IDs
 
     import penguin_envs  # noqa: F401 - registers ours
-    from penguin_envs.highway.bench import steps_per_second
+    from sb3_penguin.experiments.bench_highway import steps_per_second
 
     results: dict = {}
     print(f"Highway env throughput, random actions, {controlled_vehicles} controlled vehicles")
@@ -441,7 +441,8 @@ def main(argv: list[str] | None = None) -> None:
     if args.smoke:
         args.nodes, args.batch, args.ppo_updates, args.env_seconds = [6], 20, 1, 0.1
     results = {
-        "command": "python -m sb3_penguin.bench " + " ".join(argv if argv is not None else sys.argv[1:]),
+        "command": "python -m sb3_penguin.experiments.bench "
+        + " ".join(argv if argv is not None else sys.argv[1:]),
         "machine": {"platform": platform.platform(), "torch": str(th.__version__), "threads": args.threads},
         "layers": bench_layers(tuple(args.nodes), args.batch),
         "envs": bench_envs(

@@ -1,0 +1,154 @@
+"""The one registry of env families: every Gymnasium ID of the package, and how to build it.
+
+A family (MPE, highway) is described by one :class:`EnvFamily`: its IDs, the team env that
+``gymnasium.make`` builds, its ``default_config``, its PettingZoo view and its simulation backends.
+Everything is named by ``"module:attribute"`` strings and imported only when used (HighwayEnv's
+style), so importing this module imports no simulator. Adding a family is one new subpackage and
+one entry of :data:`FAMILIES`; nothing else branches on the ID.
+"""
+
+from __future__ import annotations
+
+import difflib
+import importlib
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+#: The IDs of the paper's MPE suite, in the paper's order.
+MPE_IDS: tuple[str, ...] = (
+    "Spread-v0",
+    "SpreadBias-v0",
+    "SpreadSafety-v0",
+    "SpreadDecoy-v0",
+    "Tag-v0",
+    "TagBias-v0",
+    "TagSafety-v0",
+    "TagDecoy-v0",
+)
+#: The IDs of the paper's highway suite.
+HIGHWAY_IDS: tuple[str, ...] = ("Racetrack-v0", "Roundabout-v0")
+
+
+def load(entry_point: str) -> Any:
+    """The object named by ``"package.module:attribute"`` (imported on demand)."""
+    module, _, attribute = entry_point.partition(":")
+    return getattr(importlib.import_module(module), attribute)
+
+
+@dataclass(frozen=True)
+class EnvFamily:
+    """How to build every ID of one family.
+
+    :param name: the family's name (``"mpe"``, ``"highway"``).
+    :param ids: its Gymnasium IDs.
+    :param team_envs: ``{ID: "module:Class"}``, the team ``gymnasium.Env`` of each ID: the whole
+        team as one env, observations and actions with a leading agent axis and
+        ``info["agents_rewards"]`` (what ``gymnasium.make(ID)`` returns).
+    :param team_env_takes_id: whether the team env class is shared by the IDs and takes
+        ``env_id=ID`` as its first argument.
+    :param config: ``"module"`` with ``default_config(env_id) -> dict`` (every keyword argument of
+        the ID and its default) and ``make_config(env_id, **kwargs) -> dict`` (validated, naming
+        the valid keys on an unknown one).
+    :param parallel_env: ``"module:Class"`` of the PettingZoo ParallelEnv view,
+        ``Class(env_id, render_mode=None, **kwargs)``.
+    :param backends: ``{name: "module:Class" or None}``; the first is the default. None means
+        the family's team envs stepped by an SB3 VecEnv; a class is a VecEnv of its own,
+        ``Class(env_id, n_envs=..., flatten=..., **kwargs)``, with one slot per agent per copy.
+    :param train_backend: the backend training uses by default (the fastest one that is checked
+        against the reference).
+    """
+
+    name: str
+    ids: tuple[str, ...]
+    team_envs: Mapping[str, str]
+    team_env_takes_id: bool
+    config: str
+    parallel_env: str
+    backends: Mapping[str, str | None] = field(default_factory=dict)
+    train_backend: str = ""
+
+    def team_env_class(self, env_id: str) -> type:
+        """The team-env class of ``env_id`` (imports the simulator)."""
+        return load(self.team_envs[env_id])
+
+    def team_env_kwargs(self, env_id: str) -> dict[str, Any]:
+        """The keyword arguments that select ``env_id`` in its team-env class."""
+        return {"env_id": env_id} if self.team_env_takes_id else {}
+
+    def default_config(self, env_id: str) -> dict[str, Any]:
+        """Every keyword argument of ``env_id`` with its default (a fresh copy)."""
+        return importlib.import_module(self.config).default_config(env_id)
+
+    def make_config(self, env_id: str, **kwargs: Any) -> dict[str, Any]:
+        """The configuration of ``env_id`` with ``kwargs`` applied, validated."""
+        return importlib.import_module(self.config).make_config(env_id, **kwargs)
+
+    @property
+    def default_backend(self) -> str:
+        """The backend :func:`penguin_envs.make_vec_env` uses unless told otherwise."""
+        return next(iter(self.backends))
+
+
+#: The families of this package.
+FAMILIES: tuple[EnvFamily, ...] = (
+    EnvFamily(
+        name="mpe",
+        ids=MPE_IDS,
+        team_envs=dict.fromkeys(MPE_IDS, "penguin_envs.mpe.team:MPETeamEnv"),
+        team_env_takes_id=True,
+        config="penguin_envs.mpe.config",
+        parallel_env="penguin_envs.mpe.parallel:MPEGraphParallelEnv",
+        backends={"mpe2": None, "batched": "penguin_envs.mpe.batched_vec_env:BatchedMPEVecEnv"},
+        train_backend="batched",
+    ),
+    EnvFamily(
+        name="highway",
+        ids=HIGHWAY_IDS,
+        team_envs={
+            "Racetrack-v0": "penguin_envs.highway.envs:MultiAgentRacetrackEnv",
+            "Roundabout-v0": "penguin_envs.highway.envs:MultiAgentRoundaboutEnv",
+        },
+        team_env_takes_id=False,
+        config="penguin_envs.highway.config",
+        parallel_env="penguin_envs.highway.parallel:HighwayGraphParallelEnv",
+        backends={"highway-env": None},
+        train_backend="highway-env",
+    ),
+)
+
+#: Every Gymnasium ID of the package.
+ENV_IDS: tuple[str, ...] = tuple(env_id for family in FAMILIES for env_id in family.ids)
+_BY_ID: dict[str, EnvFamily] = {env_id: family for family in FAMILIES for env_id in family.ids}
+
+
+def family_of(env_id: str) -> EnvFamily:
+    """The family of ``env_id``.
+
+    :raises ValueError: for an unknown ID, naming the closest valid one and listing them all.
+    """
+    if env_id in _BY_ID:
+        return _BY_ID[env_id]
+    close = difflib.get_close_matches(str(env_id), ENV_IDS, n=1, cutoff=0.0)
+    hint = f" Did you mean {close[0]!r}?" if close else ""
+    raise ValueError(f"Unknown penguin_envs ID {env_id!r}.{hint} Valid IDs: {', '.join(ENV_IDS)}.")
+
+
+def default_config(env_id: str) -> dict[str, Any]:
+    """Every keyword argument of ``env_id`` with its default, as HighwayEnv's ``default_config()``.
+
+    :raises ValueError: for an unknown ID.
+    """
+    return family_of(env_id).default_config(env_id)
+
+
+def register_envs() -> None:
+    """Register every ID with Gymnasium by string entry point; IDs already registered are left alone."""
+    import gymnasium
+
+    for family in FAMILIES:
+        for env_id in family.ids:
+            if env_id not in gymnasium.registry:
+                gymnasium.register(
+                    id=env_id, entry_point=family.team_envs[env_id], kwargs=family.team_env_kwargs(env_id)
+                )

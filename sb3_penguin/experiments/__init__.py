@@ -1,0 +1,10 @@
+"""The experiment tools, kept apart from the library as rl-zoo keeps its scripts apart from SB3.
+
+- :mod:`~sb3_penguin.experiments.train`: train one run from the zoo YAML files (``make train``);
+- :mod:`~sb3_penguin.experiments.enjoy`: replay a run and record a GIF (``make enjoy``);
+- :mod:`~sb3_penguin.experiments.bench`: layer, env and PPO throughput (``make bench``);
+- :mod:`~sb3_penguin.experiments.reproduce`: the resumable reproduction grid (``make reproduce``);
+- :mod:`~sb3_penguin.experiments.provenance`: the commit, versions and lock hash of every run.
+
+Nothing in :mod:`sb3_penguin`'s library modules imports this package.
+"""

@@ -1,8 +1,0 @@
-"""``python -m sb3_penguin.reproduce``: see :mod:`sb3_penguin.reproduce.cli`."""
-
-import sys
-
-from sb3_penguin.reproduce.cli import main
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -1,0 +1,114 @@
+"""The package's shape: a light library import and an import graph without cycles."""
+
+from __future__ import annotations
+
+import ast
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+PACKAGES = ("sb3_penguin", "penguin_envs")
+SIMULATORS = ("mpe2", "pettingzoo", "highway_env", "supersuit")
+
+
+@pytest.mark.parametrize(
+    "statement", ["import sb3_penguin", "import penguin_envs", "import sb3_penguin, penguin_envs"]
+)
+def test_the_library_imports_no_simulator(statement: str) -> None:
+    """A user who brings their own graph env pays for none of ours (fresh interpreter)."""
+    code = f"import sys\n{statement}\nprint(sorted(m for m in {SIMULATORS!r} if m in sys.modules))"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, cwd=ROOT)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "[]"
+
+
+def test_building_an_env_does_import_its_simulator() -> None:
+    """Negative control of the test above: the check sees a simulator when one is imported."""
+    code = "import sys, penguin_envs\npenguin_envs.parallel_env('Spread-v0')\nprint('mpe2' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, cwd=ROOT)
+    assert out.stdout.strip() == "True", out.stderr
+
+
+def module_name(path: Path) -> str:
+    parts = list(path.relative_to(ROOT).with_suffix("").parts)
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def import_graph() -> dict[str, set[str]]:
+    """Every import between the package's modules, at any depth (function-local ones included)."""
+    modules = {module_name(p): p for package in PACKAGES for p in (ROOT / package).rglob("*.py")}
+    graph: dict[str, set[str]] = {name: set() for name in modules}
+    for name, path in modules.items():
+        package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+        for node in ast.walk(ast.parse(path.read_text())):
+            targets: list[str] = []
+            if isinstance(node, ast.Import):
+                targets = [alias.name for alias in node.names]
+            elif isinstance(node, ast.ImportFrom):
+                base = node.module or ""
+                if node.level:
+                    base = ".".join(
+                        package.split(".")[: len(package.split(".")) - node.level + 1]
+                        + ([base] if base else [])
+                    )
+                targets = [
+                    f"{base}.{alias.name}" if f"{base}.{alias.name}" in modules else base
+                    for alias in node.names
+                ]
+            graph[name] |= {t for t in targets if t in modules and t != name}
+    return graph
+
+
+def cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """The strongly connected components with more than one module (Tarjan)."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    found: list[list[str]] = []
+
+    def visit(node: str) -> None:
+        index[node] = low[node] = len(index)
+        stack.append(node)
+        for target in sorted(graph[node]):
+            if target not in index:
+                visit(target)
+                low[node] = min(low[node], low[target])
+            elif target in stack:
+                low[node] = min(low[node], index[target])
+        if low[node] == index[node]:
+            component = []
+            while True:
+                member = stack.pop()
+                component.append(member)
+                if member == node:
+                    break
+            if len(component) > 1:
+                found.append(sorted(component))
+
+    for node in sorted(graph):
+        if node not in index:
+            visit(node)
+    return found
+
+
+def test_no_import_cycles() -> None:
+    graph = import_graph()
+    assert "penguin_envs.families" in graph["penguin_envs.vec_env"]  # the graph is really read
+    assert cycles(graph) == []
+
+
+def test_the_cycle_finder_finds_a_cycle() -> None:
+    """Negative control: a -> b -> c -> a, with a function-local-style extra edge."""
+    assert cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [["a", "b", "c"]]
+
+
+def test_the_library_never_imports_the_experiments() -> None:
+    graph = import_graph()
+    library = [name for name in graph if not name.startswith("sb3_penguin.experiments")]
+    leaks = {
+        name: sorted(t for t in graph[name] if t.startswith("sb3_penguin.experiments")) for name in library
+    }
+    assert {name: targets for name, targets in leaks.items() if targets} == {}
