@@ -26,10 +26,10 @@ PRESET ?= quick
 WORKERS ?= 2
 REPRODUCE_ARGS ?=
 
-.PHONY: help venv lock test test-oldest test-latest lint format train enjoy bench reproduce docs clean
+.PHONY: help venv lock test test-fast test-oldest test-latest lint format train enjoy bench reproduce docs clean
 
 help:
-	@echo "make test | test-oldest | test-latest | lock | lint | format"
+	@echo "make test | test-fast | test-oldest | test-latest | lock | lint | format | docs"
 	@echo "make train ENV=SpreadBias-v0 POLICY=penguin [STEPS=] [SEED=] [N_ENVS=] | enjoy | bench | reproduce PRESET=quick|paper [WORKERS=2]"
 
 # The exact versions the tests pass with: a fresh clone installs the lock, then the project itself.
@@ -50,6 +50,10 @@ lock: venv
 
 test: venv
 	$(PY) -m pytest -q $(PYTEST_ARGS)
+
+# Everything but the tests marked `expensive` (rl-zoo, Ray, grids, subprocesses), on two workers.
+test-fast: venv
+	$(PY) -m pytest -q -m "not expensive" -n 2 $(PYTEST_ARGS)
 
 # The whole suite in a separate virtualenv at one end of setup.cfg's ranges: test-oldest installs
 # the lowest version of every direct dependency, test-latest the newest. The versions used are

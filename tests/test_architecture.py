@@ -8,8 +8,8 @@ import sys
 from pathlib import Path
 
 import pytest
+from conftest import ROOT
 
-ROOT = Path(__file__).resolve().parent.parent
 PACKAGES = ("sb3_penguin", "penguin_envs")
 SIMULATORS = ("mpe2", "pettingzoo", "highway_env", "supersuit")
 

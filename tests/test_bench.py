@@ -4,10 +4,13 @@ from __future__ import annotations
 
 import json
 
+import pytest
+
 from sb3_penguin.experiments import bench_envs
 from sb3_penguin.experiments.bench import main
 
 
+@pytest.mark.expensive
 def test_bench_smoke_writes_every_section(tmp_path, capsys) -> None:
     output = tmp_path / "results.json"
     main(["--smoke", "--threads", "1", "--output", str(output)])

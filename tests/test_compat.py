@@ -7,13 +7,11 @@ import configparser
 import re
 import subprocess
 import sys
-from pathlib import Path
 
 import pytest
+from conftest import ROOT
 
 from penguin_envs.mpe import compat
-
-ROOT = Path(__file__).resolve().parent.parent
 
 
 def setup_cfg_ranges() -> dict[str, str]:

@@ -17,16 +17,14 @@ from typing import Any
 import numpy as np
 import pytest
 import torch as th
+from conftest import TOL, TOL32
+from conftest import random_forces as random_actions
 from stable_baselines3 import PPO
 
 import penguin_envs
 from penguin_envs.mpe.batched_vec_env import BatchedMPEVecEnv
 from penguin_envs.vec_env import AgentSlotsVecEnv
 
-#: Agreement required in float64 (states, float64 observations, rewards).
-TOL = 1e-9
-#: Agreement of the float32 observations: at most one float32 rounding step apart.
-TOL32 = 1e-6
 IDS = penguin_envs.MPE_IDS
 
 
@@ -105,11 +103,6 @@ class Tracker:
                 self.compare_obs(a["terminal_observation"], b["terminal_observation"])
         self.compare_state()
         return out_ref
-
-
-def random_actions(venv, n_steps: int, seed: int = 0) -> np.ndarray:
-    # beyond the unit disc too, so that norm clipping is exercised
-    return np.random.default_rng(seed).uniform(-1.5, 1.5, (n_steps, venv.num_envs, 2)).astype(np.float32)
 
 
 @pytest.mark.parametrize(
@@ -293,7 +286,9 @@ def test_bad_actions_raise(actions: np.ndarray, match: str) -> None:
 
 def test_non_mpe_ids_and_vec_env_cls_are_refused() -> None:
     for env_id in penguin_envs.HIGHWAY_IDS:
-        with pytest.raises(ValueError, match="unknown backend 'batched' for .*-v0; its backends: highway-env"):
+        with pytest.raises(
+            ValueError, match="unknown backend 'batched' for .*-v0; its backends: highway-env"
+        ):
             penguin_envs.make_vec_env(env_id, backend="batched")
     with pytest.raises(ValueError, match="vec_env_cls"):
         penguin_envs.make_vec_env("Spread-v0", backend="batched", vec_env_cls=object)

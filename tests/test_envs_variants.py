@@ -4,15 +4,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from conftest import TOL
 
 import penguin_envs
 from penguin_envs.mpe.asymmetries import PenaltyRegion
 from penguin_envs.mpe.compat import simple_spread_env, simple_tag_env
 from penguin_envs.mpe.core import forces_to_mpe_actions
 from penguin_envs.mpe.evader import EvaderPolicy, evader_force
-
-#: Agreement with mpe2's own physics, in float64.
-TOL = 1e-9
 
 
 def core_of(env_id: str, **kwargs):

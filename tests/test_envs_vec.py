@@ -7,6 +7,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch as th
+from conftest import random_forces as random_actions
 from stable_baselines3 import PPO
 from stable_baselines3.common.env_util import make_vec_env as sb3_make_vec_env
 from stable_baselines3.common.vec_env import SubprocVecEnv
@@ -14,10 +15,6 @@ from stable_baselines3.common.vec_env import SubprocVecEnv
 import penguin_envs
 from penguin_envs.mpe.team import MPETeamEnv
 from penguin_envs.vec_env import AgentSlotsVecEnv
-
-
-def random_actions(venv, n_steps: int, seed: int = 0) -> np.ndarray:
-    return np.random.default_rng(seed).uniform(-1.5, 1.5, (n_steps, venv.num_envs, 2)).astype(np.float32)
 
 
 @pytest.mark.parametrize("env_id", ["Spread-v0", "SpreadDecoy-v0", "TagSafety-v0"])
@@ -206,6 +203,7 @@ def test_wraps_rl_zoo_style_monitor_vec_env():
     np.testing.assert_allclose(per_agent.mean(axis=1), team_returns, rtol=1e-5)
 
 
+@pytest.mark.expensive
 def test_subproc_vec_env():
     venv = penguin_envs.make_vec_env("Tag-v0", n_envs=2, seed=0, vec_env_cls=SubprocVecEnv)
     try:

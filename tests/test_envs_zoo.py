@@ -7,11 +7,9 @@ import os
 import subprocess
 import sys
 import zipfile
-from pathlib import Path
 
 import pytest
-
-ROOT = Path(__file__).resolve().parents[1]
+from conftest import ROOT
 
 YAML = """
 SpreadBias-v0:
@@ -30,6 +28,7 @@ SpreadBias-v0:
 """
 
 
+@pytest.mark.expensive
 @pytest.mark.parametrize(("policy", "flatten"), [("MlpPolicy", "true"), ("MultiInputPolicy", "false")])
 def test_rl_zoo_trains_with_agent_slots(tmp_path, policy, flatten):
     conf = tmp_path / "conf.yml"

@@ -10,6 +10,7 @@ import gymnasium as gym
 import highway_env  # noqa: F401 - registers highway-env's own lowercase IDs
 import numpy as np
 import pytest
+from conftest import highway_team
 from gymnasium.utils.env_checker import check_env
 from highway_env.envs.racetrack_env import RacetrackEnv
 from highway_env.envs.roundabout_env import RoundaboutEnv
@@ -27,9 +28,7 @@ SHORT = {"Racetrack-v0": {"duration": 1.0}, "Roundabout-v0": {"duration": 5}}
 
 
 def team(env_id: str, seed: int = 0, **kwargs):
-    env = CLASSES[env_id](**kwargs)
-    env.reset(seed=seed)
-    return env
+    return highway_team(CLASSES[env_id], seed, **kwargs)
 
 
 def place(vehicle, position, heading) -> None:

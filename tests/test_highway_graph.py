@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch as th
+from conftest import highway_team
 
 from penguin_envs import HIGHWAY_IDS
 from penguin_envs.graph import check_graph_space, transform
@@ -18,9 +19,7 @@ OBS_TOL = 1e-5
 
 
 def team(env_id: str, seed: int = 0, **kwargs):
-    env = CLASSES[env_id](**kwargs)
-    env.reset(seed=seed)
-    return env
+    return highway_team(CLASSES[env_id], seed, **kwargs)
 
 
 def g_matrix(seed: int, reflection: bool) -> np.ndarray:

@@ -119,7 +119,12 @@ def test_ppo_trains_every_graph_policy(env_id, policy):
 def test_sb3_mlp_baseline(env_id, flatten):
     venv = penguin_envs.make_vec_env(env_id, n_envs=1, seed=0, flatten_obs=flatten, **SHORT[env_id])
     policy = "MlpPolicy" if flatten else "MultiInputPolicy"
-    PPO(policy, venv, n_steps=4, batch_size=8, n_epochs=1, seed=0, policy_kwargs={"net_arch": [8]}).learn(8)
+    model = PPO(policy, venv, n_steps=4, batch_size=8, n_epochs=1, seed=0, policy_kwargs={"net_arch": [8]})
+    model.learn(8)
+    assert model.num_timesteps == 8
+    actions, _ = model.predict(venv.reset(), deterministic=True)
+    assert actions.shape == (venv.num_envs, *venv.action_space.shape)
+    assert all(action in venv.action_space for action in actions)
 
 
 def test_rl_zoo_style_monitor_vec_env_of_gym_make():
@@ -156,6 +161,7 @@ def test_train_and_enjoy_drivers_on_roundabout(tmp_path):
     assert gif.exists() and gif.stat().st_size > 0 and len(returns) == 1
 
 
+@pytest.mark.expensive
 def test_rl_zoo_trains_roundabout_with_the_real_yaml(tmp_path):
     """rl-zoo with zoo_configs/penguin.yml: 8 copies x 2 vehicles x 11 steps = one 176-sample update."""
     root = Path(__file__).resolve().parents[1]

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import pytest
 import torch as th
+from conftest import TOL
 
 from penguin_envs.mpe.asymmetries import safety_region_score
 from sb3_penguin.equivariance import assert_equivariant, equivariance_error, o2_samples, random_o2
@@ -17,7 +18,6 @@ from sb3_penguin.networks import (
 
 N_FEATURES = 4
 N_VECTORS = 1
-TOL = 1e-9
 
 
 def make_graph(batch: int = 5, nodes: int = 6, seed: int = 0, n_vectors: int = N_VECTORS, dtype=th.float64):

@@ -58,6 +58,7 @@ def test_policy_learns_saves_and_loads(policy: str, env_id: str, tmp_path) -> No
     )
 
 
+@pytest.mark.expensive
 def test_load_in_a_fresh_process(tmp_path) -> None:
     env, obs = slot_observations()
     model = PPO("PenguinPolicy", env, seed=0, **FAST_PPO)

@@ -109,6 +109,7 @@ def test_paper_preset_refuses_to_start_without_highway_hyperparameters(tmp_path:
     assert not (tmp_path / "out" / "runs").exists()
 
 
+@pytest.mark.expensive
 def test_grid_runs_every_cell_and_moves_partial_runs_aside(grid: tuple[Path, list]) -> None:
     out, results = grid
     assert [r.status for r in results] == ["done"] * 6, [r.message for r in results]
@@ -131,6 +132,7 @@ def test_grid_runs_every_cell_and_moves_partial_runs_aside(grid: tuple[Path, lis
     assert bias["env_kwargs"]["obs_bias"] == [0.6, 0.0]
 
 
+@pytest.mark.expensive
 def test_second_invocation_skips_and_aggregates(
     grid: tuple[Path, list], monkeypatch: pytest.MonkeyPatch
 ) -> None:
@@ -172,6 +174,7 @@ def test_second_invocation_skips_and_aggregates(
     assert all(c["verdict"] in ("inconclusive", "not tested (no runs)") for c in claims)  # one seed: no s.e.
 
 
+@pytest.mark.expensive
 def test_hand_designed_alpha_survives_save_and_load(grid: tuple[Path, list]) -> None:
     from stable_baselines3 import PPO
 
@@ -182,6 +185,7 @@ def test_hand_designed_alpha_survives_save_and_load(grid: tuple[Path, list]) -> 
     assert model.policy.mlp_extractor.policy_net.score_fn is safety_region_score
 
 
+@pytest.mark.expensive
 def test_a_finished_run_of_another_cell_is_never_overwritten(grid: tuple[Path, list]) -> None:
     out, _ = grid
     other = [Run("Spread-v0", "gnn", 0, 200, 1)]
@@ -224,6 +228,7 @@ def test_claims_rule() -> None:
     assert verdicts["C9"] == "not tested (no runs)"
 
 
+@pytest.mark.expensive
 def test_two_run_grid_on_ray(tmp_path: Path) -> None:
     # Ray >= 2.5x removed ray.init(local_mode=True) (it raises); the grid starts a one-node Ray on
     # this machine instead, where each run is a Ray task in its own worker process.
@@ -234,6 +239,7 @@ def test_two_run_grid_on_ray(tmp_path: Path) -> None:
     assert [r.status for r in run_grid(runs, tmp_path, workers=2, backend="ray")] == ["skipped", "skipped"]
 
 
+@pytest.mark.expensive
 def test_terminated_grid_saves_running_runs_as_interrupted_and_resumes(tmp_path: Path) -> None:
     # SIGTERM reaches only the grid's process; it forwards SIGINT so that each train() saves.
     command = [

@@ -15,12 +15,12 @@ from pathlib import Path
 import pytest
 import torch as th
 import yaml
+from conftest import ROOT
 
 from sb3_penguin.experiments.enjoy import latest_run, record
 from sb3_penguin.experiments.provenance import LOCK_FILE, lock_record
 from sb3_penguin.experiments.train import fresh_run_dir, load_hyperparams, main, train
 
-ROOT = Path(__file__).resolve().parent.parent
 ENV = {**os.environ, "OMP_NUM_THREADS": "1"}
 
 
@@ -81,6 +81,7 @@ def test_train_on_tag_and_enjoy_renders_a_gif(policy: str, tmp_path) -> None:
     assert Image.open(gif).n_frames >= 20
 
 
+@pytest.mark.expensive
 def test_ctrl_c_saves_the_model_and_logs(tmp_path) -> None:
     proc = subprocess.Popen(
         [
@@ -123,6 +124,7 @@ def test_unknown_policy_and_env_errors() -> None:
         load_hyperparams("penguin", "Spread-v0", config_dir=Path("/nonexistent"))
 
 
+@pytest.mark.expensive
 def test_rl_zoo3_trains_and_enjoys(tmp_path) -> None:
     train_cmd = [sys.executable, "-m", "rl_zoo3.train", "--algo", "ppo", "--env", "Spread-v0"]
     train_cmd += ["--gym-packages", "penguin_envs", "--conf-file", str(ROOT / "zoo_configs" / "gnn.yml")]
