@@ -16,7 +16,7 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 project = "sb3-penguin"
 author = "sb3-penguin contributors"
-copyright = "2025, sb3-penguin contributors"
+copyright = "sb3-penguin contributors"
 try:
     from importlib.metadata import version as _version
 
@@ -46,7 +46,9 @@ myst_heading_anchors = 3
 # autodoc: the docstrings are reST with :param x: fields; members in source order.
 autodoc_member_order = "bysource"
 autodoc_typehints = "description"
-autodoc_default_options = {"members": True, "show-inheritance": True}
+# ignore-module-all: document each object once, in the module that defines it (a package's
+# __all__ re-exports names from its submodules, and penguin_envs.mpe.compat re-exports mpe2's).
+autodoc_default_options = {"members": True, "show-inheritance": True, "ignore-module-all": True}
 
 html_theme = "furo"
 html_title = f"sb3-penguin {release}".strip()
@@ -59,13 +61,20 @@ pygments_dark_style = "monokai"
 # Module docstrings that docutils cannot parse, left out (with a note) until they are fixed: the
 # simple table in penguin_envs.highway.observation has a first column one character narrower than
 # ``vectors (N, 2, 2)`` ("Malformed table"). Empty this set once that table's borders are widened.
-BROKEN_MODULE_DOCSTRINGS = {"penguin_envs.highway.observation"}
+def _check_results_page(app):
+    """Warn (an error under -W) when a committed results report is missing from results.md."""
+    page = (DOCS / "results.md").read_text()
+    for report in sorted(ROOT.glob("results/**/results.md")):
+        if "cache" in report.parts:
+            continue
+        include = "../" + report.relative_to(ROOT).as_posix()
+        if include not in page:
+            from sphinx.util import logging
 
-
-def _skip_broken_module_docstring(app, what, name, obj, options, lines):
-    if what == "module" and name in BROKEN_MODULE_DOCSTRINGS:
-        lines[:] = ["(The module docstring is left out here until its table is fixed; see the source.)"]
+            logging.getLogger(__name__).warning(
+                f"{include} is not shown on the results page: add an include of it to docs/results.md"
+            )
 
 
 def setup(app):
-    app.connect("autodoc-process-docstring", _skip_broken_module_docstring)
+    app.connect("builder-inited", _check_results_page)

@@ -36,39 +36,6 @@ from sphinx.util.docutils import SphinxDirective
 _INLINE_LIMIT = 60
 
 
-def _all_ids(penguin_envs: Any) -> list[str]:
-    """Every registered ID: ``ENV_IDS`` plus any ``HIGHWAY_IDS`` not in it, in registry order."""
-    ids = list(penguin_envs.ENV_IDS)
-    ids += [env_id for env_id in getattr(penguin_envs, "HIGHWAY_IDS", ()) if env_id not in ids]
-    return ids
-
-
-def _family_ids(penguin_envs: Any, family: str) -> list[str]:
-    """The IDs of one family (``mpe`` or ``highway``)."""
-    highway = list(getattr(penguin_envs, "HIGHWAY_IDS", ()))
-    if family == "highway":
-        return highway
-    mpe = getattr(penguin_envs, "MPE_IDS", None)
-    if mpe is None:
-        mpe = [env_id for env_id in penguin_envs.ENV_IDS if env_id not in highway]
-    return list(mpe)
-
-
-def _legacy_highway_config(penguin_envs: Any, env_id: str) -> dict[str, Any]:
-    """Transitional fallback for highway IDs. DELETE once ``penguin_envs.default_config`` takes
-    every ID (then :func:`_default_config` is simply ``penguin_envs.default_config``)."""
-    from penguin_envs.highway import env_class
-
-    return dict(env_class(env_id).default_config())
-
-
-def _default_config(penguin_envs: Any, env_id: str) -> dict[str, Any]:
-    try:
-        return dict(penguin_envs.default_config(env_id))
-    except ValueError:
-        return _legacy_highway_config(penguin_envs, env_id)
-
-
 def format_value(value: Any) -> str:
     """A default value as Python source, readably: ``(0.3, 0.0)``, ``inf``, ``None``, ``1/3`` as
     its float, nested dicts as ``{key: value, ...}``."""
@@ -131,11 +98,12 @@ class EnvTableDirective(SphinxDirective):
     def run(self) -> list[nodes.Node]:
         import penguin_envs
 
-        every = _all_ids(penguin_envs)
+        every = list(penguin_envs.ENV_IDS)
+        families = {family.name: list(family.ids) for family in penguin_envs.FAMILIES}
         if not self.arguments:
             ids = every
-        elif self.arguments in (["mpe"], ["highway"]):
-            ids = _family_ids(penguin_envs, self.arguments[0])
+        elif len(self.arguments) == 1 and self.arguments[0] in families:
+            ids = families[self.arguments[0]]
         else:
             unknown = [a for a in self.arguments if a not in every]
             if unknown:
@@ -151,7 +119,7 @@ class EnvTableDirective(SphinxDirective):
                 f"Defaults of {_code(env_id)}; every key is a keyword argument of "
                 "`gymnasium.make`, `penguin_envs.parallel_env` and `penguin_envs.make_vec_env`:",
                 "",
-                *config_table(env_id, _default_config(penguin_envs, env_id)),
+                *config_table(env_id, penguin_envs.default_config(env_id)),
                 "",
             ]
         # Rendered by the page's own parser (MyST) with headings allowed, so that each ID is a

@@ -5,16 +5,16 @@ vehicle ``i`` itself, then up to ``observed_vehicles`` other vehicles (controlle
 traffic alike) within ``perception_distance`` metres, nearest first, then padding (``mask = 0``
 and all zeros). The channels are:
 
-==================== =========================================================================
-``positions (N, 2)`` ``(p - origin) / length_scale``: world positions, centred on the road's
-                     centre and scaled by **one isotropic length**, so that a rotation or a
-                     reflection of the world about the road centre acts on them as ``x -> g x``
+===================== =========================================================================
+``positions (N, 2)``  ``(p - origin) / length_scale``: world positions, centred on the road's
+                      centre and scaled by **one isotropic length**, so that a rotation or a
+                      reflection of the world about the road centre acts on them as ``x -> g x``
 ``vectors (N, 2, 2)`` channel 0: velocity ``speed * (cos h, sin h) / velocity_scale`` (one
-                     isotropic velocity scale; highway-env's own ``velocity``, no slip angle);
-                     channel 1: the heading unit vector ``(cos h, sin h)``
-``features (N, 8)``  invariant: :data:`FEATURE_NAMES`
-``mask (N,)``        1 for a real node, 0 for padding
-==================== =========================================================================
+                      isotropic velocity scale; highway-env's own ``velocity``, no slip angle);
+                      channel 1: the heading unit vector ``(cos h, sin h)``
+``features (N, 8)``   invariant: :data:`FEATURE_NAMES`
+``mask (N,)``         1 for a real node, 0 for padding
+===================== =========================================================================
 
 Why these invariant features. The road is what breaks the O(2) symmetry here (the paper's
 "regional equivariance"): the same relative configuration of vehicles calls for a different
