@@ -129,9 +129,14 @@ def family_of(env_id: str) -> EnvFamily:
     """
     if env_id in _BY_ID:
         return _BY_ID[env_id]
-    close = difflib.get_close_matches(str(env_id), ENV_IDS, n=1, cutoff=0.0)
+    raise unknown_id_error(env_id, ENV_IDS, "penguin_envs ID")
+
+
+def unknown_id_error(env_id: str, valid: tuple[str, ...], kind: str) -> ValueError:
+    """The error for an unknown ID: the closest valid one and all of them."""
+    close = difflib.get_close_matches(str(env_id), valid, n=1, cutoff=0.0)
     hint = f" Did you mean {close[0]!r}?" if close else ""
-    raise ValueError(f"Unknown penguin_envs ID {env_id!r}.{hint} Valid IDs: {', '.join(ENV_IDS)}.")
+    return ValueError(f"Unknown {kind} {env_id!r}.{hint} Valid {kind}s: {', '.join(valid)}.")
 
 
 def default_config(env_id: str) -> dict[str, Any]:

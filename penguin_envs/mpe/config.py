@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from penguin_envs.families import MPE_IDS
+from penguin_envs.families import MPE_IDS, unknown_id_error
 
 INF = math.inf
 
@@ -137,9 +137,7 @@ def get_variant(env_id: str) -> Variant:
     """
     if env_id in _BY_ID:
         return _BY_ID[env_id]
-    close = difflib.get_close_matches(str(env_id), MPE_IDS, n=1, cutoff=0.0)
-    hint = f" Did you mean {close[0]!r}?" if close else ""
-    raise ValueError(f"Unknown MPE ID {env_id!r}.{hint} Valid MPE IDs: {', '.join(MPE_IDS)}.")
+    raise unknown_id_error(env_id, MPE_IDS, "MPE ID")
 
 
 def default_config(env_id: str) -> dict[str, Any]:
