@@ -11,6 +11,7 @@ UV_COMPILE = $(VENV)/bin/uv pip compile setup.cfg --extra dev --extra plots --ex
 export OMP_NUM_THREADS ?= 1
 
 ENV ?= SpreadBias-v0
+# POLICY: penguin, e2gn2, egnn, gnn, mlp, or the ablations blend and rpp (zoo_configs/<POLICY>.yml).
 POLICY ?= penguin
 # 100k agent-steps of PEnGUiN on SpreadBias-v0 take a few minutes on 2 cores.
 STEPS ?= 100000
@@ -31,6 +32,7 @@ REPRODUCE_ARGS ?=
 help:
 	@echo "make test | test-fast | test-oldest | test-latest | lock | lint | format | docs"
 	@echo "make train ENV=SpreadBias-v0 POLICY=penguin [STEPS=] [SEED=] [N_ENVS=] | enjoy | bench | reproduce PRESET=quick|paper [WORKERS=2]"
+	@echo "  POLICY=penguin|e2gn2|egnn|gnn|mlp|blend|rpp (blend, rpp: the ablations)"
 
 # The exact versions the tests pass with: a fresh clone installs the lock, then the project itself.
 $(VENV)/.installed: $(LOCK)

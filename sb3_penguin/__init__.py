@@ -19,21 +19,25 @@ __all__ = [
 ]
 
 from sb3_penguin.policies import (  # noqa: E402
+    BlendPolicy,
     E2GN2Policy,
     EGNNPolicy,
     GNNPolicy,
     GraphActorCriticPolicy,
     PenguinExtractor,
     PenguinPolicy,
+    RPPPolicy,
     register_policy_aliases,
 )
 
 register_policy_aliases()
 __all__ += [
+    "BlendPolicy",
     "E2GN2Policy",
     "EGNNPolicy",
     "GNNPolicy",
     "GraphActorCriticPolicy",
     "PenguinExtractor",
     "PenguinPolicy",
+    "RPPPolicy",
 ]

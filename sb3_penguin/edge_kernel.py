@@ -1,21 +1,28 @@
 """The edge block of :class:`~sb3_penguin.layers.PartiallyEquivariantLayer`, fused into one native kernel.
 
 For every edge ``(i, j)`` with edge mask ``w_ij`` (1 for a real edge ``j != i``, else 0) and
-``d_ij = u_i - u_j`` it computes
+``d_ij = u_i - u_j`` it computes the edge's hidden state ``a_ij``, its message ``c_ij`` in one of
+two forms, and their sums
 
 .. math::
 
     a_{ij} &= \\mathrm{SiLU}(r_i + s_j + \\|d_{ij}\\|^2 w_e) \\\\
-    y_i &= \\sum_j w_{ij} a_{ij} \\\\
-    p_i &= \\sum_j w_{ij}\\, w_o^\\top \\mathrm{SiLU}(W_g a_{ij} + b_g)\\, d_{ij} \\quad \\text{(optional)}
+    c_{ij} &= a_{ij} \\quad \\text{(affine form)} \\qquad
+        c_{ij} = \\mathrm{SiLU}(W_m a_{ij} + b_m) \\quad \\text{(reference form)} \\\\
+    y_i &= \\sum_j w_{ij} c_{ij} \\\\
+    p_i &= \\sum_j w_{ij}\\, w_o^\\top \\mathrm{SiLU}(W_g c_{ij} + b_g)\\, d_{ij} \\quad \\text{(optional)}
 
 where ``r`` and ``s`` are the receiver and sender terms of an edge MLP's first Linear, ``u`` the
 node coordinates, and ``p`` the coordinate update's pair term ``sum_j (u_i - u_j) phi_u(m_ij)``.
+In the affine form the edge MLP ``phi(x_ij) = W_2 SiLU(W_1 x_ij + b_1) + b_2`` ends in a Linear,
+which is applied once per node to ``y`` (and folded into the gate's ``W_g``). The reference form
+is the edge MLP of EGNN (``Linear -> SiLU -> Linear -> SiLU``), whose second layer ``W_m, b_m``
+(``message_weight``, ``message_bias``) runs on every edge, and ``W_g`` acts on ``c`` directly.
 On CPU the block is memory-bound in PyTorch, which writes and rereads about twenty
 ``(B, R, N, H)`` tensors per layer. The native kernel (``csrc/edge_messages.cpp``) keeps each
 edge in registers and recomputes it in the backward pass, so no edge-sized tensor is stored; for
-the paper's width (``H = G = 32``) it uses explicit SIMD vectors, an inline polynomial ``exp``
-and register-blocked products over a few edges at a time.
+the paper's width (``H = G = 32``, either form) it uses explicit SIMD vectors, an inline
+polynomial ``exp`` and register-blocked products over a few edges at a time.
 
 The kernel is compiled on first use with the system C++ compiler (``$CXX``, default ``c++``,
 ``-O3 -march=native -fopenmp``) into ``~/.cache/sb3_penguin`` (or ``$SB3_PENGUIN_CACHE``), keyed
@@ -158,8 +165,8 @@ def _load() -> ctypes.CDLL | None:
             getattr(library, f"edge_forward_{suffix}"),
             getattr(library, f"edge_backward_{suffix}"),
         )
-        forward.argtypes = [pointer] * 10 + [i64] * 5 + [ctypes.c_int]
-        backward.argtypes = [pointer] * 18 + [i64] * 5 + [ctypes.c_int]
+        forward.argtypes = [pointer] * 12 + [i64] * 5 + [ctypes.c_int]
+        backward.argtypes = [pointer] * 23 + [i64] * 5 + [ctypes.c_int]
         _State.kernels[dtype] = (forward, backward)
     _State.library = library
     return library
@@ -201,22 +208,25 @@ def _native_forward(
     gate_weight: th.Tensor | None,
     gate_bias: th.Tensor | None,
     gate_out: th.Tensor | None,
-) -> tuple[th.Tensor, th.Tensor | None, th.Tensor | None]:
-    """Run the forward kernel: ``(summed, pair, gate_weight transposed)``."""
+    message_weight: th.Tensor | None,
+    message_bias: th.Tensor | None,
+) -> tuple[th.Tensor, th.Tensor | None, th.Tensor | None, th.Tensor | None]:
+    """Run the forward kernel: ``(summed, pair, gate_weight transposed, message_weight transposed)``."""
     batch, n_receivers, hidden = receivers.shape
     gate_weight_t = None if gate_weight is None else gate_weight.t().contiguous()
+    message_weight_t = None if message_weight is None else message_weight.t().contiguous()
     summed = receivers.new_empty(batch, n_receivers, hidden)
     pair = None if gate_weight is None else receivers.new_empty(batch, n_receivers, 2)
+    inputs = (receivers, senders, positions, distance_weight, edge_mask, gate_weight_t, gate_bias, gate_out)
     _State.kernels[receivers.dtype][0](
-        *map(
-            _ptr,
-            (receivers, senders, positions, distance_weight, edge_mask, gate_weight_t, gate_bias, gate_out),
-        ),
+        *map(_ptr, inputs),
+        _ptr(message_weight_t),
+        _ptr(message_bias),
         _ptr(summed),
         _ptr(pair),
         *_sizes(receivers, senders, gate_weight),
     )
-    return summed, pair, gate_weight_t
+    return summed, pair, gate_weight_t, message_weight_t
 
 
 def _sizes(receivers: th.Tensor, senders: th.Tensor, gate_weight: th.Tensor | None) -> tuple[int, ...]:
@@ -246,9 +256,20 @@ class _NativeEdgeMessages(th.autograd.Function):
         gate_weight: th.Tensor | None,
         gate_bias: th.Tensor | None,
         gate_out: th.Tensor | None,
+        message_weight: th.Tensor | None,
+        message_bias: th.Tensor | None,
     ) -> th.Tensor | tuple[th.Tensor, th.Tensor]:
-        summed, pair, gate_weight_t = _native_forward(
-            receivers, senders, positions, distance_weight, edge_mask, gate_weight, gate_bias, gate_out
+        summed, pair, gate_weight_t, message_weight_t = _native_forward(
+            receivers,
+            senders,
+            positions,
+            distance_weight,
+            edge_mask,
+            gate_weight,
+            gate_bias,
+            gate_out,
+            message_weight,
+            message_bias,
         )
         ctx.save_for_backward(
             receivers,
@@ -260,6 +281,9 @@ class _NativeEdgeMessages(th.autograd.Function):
             gate_weight_t,
             gate_bias,
             gate_out,
+            message_weight,
+            message_weight_t,
+            message_bias,
         )
         if pair is None:
             return summed
@@ -271,8 +295,12 @@ class _NativeEdgeMessages(th.autograd.Function):
         ctx: Any, grad_summed: th.Tensor, grad_pair: th.Tensor | None = None
     ) -> tuple[th.Tensor | None, ...]:
         saved = ctx.saved_tensors
-        receivers, senders, positions, distance_weight, edge_mask, gate_weight, _, gate_bias, gate_out = saved
-        gated = gate_weight is not None
+        receivers, senders, positions, distance_weight, _, gate_weight, _, gate_bias, gate_out = saved[:9]
+        message_weight, _, message_bias = saved[9:]
+        gated, second = gate_weight is not None, message_weight is not None
+        # Named, so that the contiguous copies outlive the kernel call that reads them.
+        grad_summed = grad_summed.contiguous()
+        grad_pair = None if grad_pair is None else grad_pair.contiguous()
         grads = {
             "receivers": th.empty_like(receivers),
             "senders": th.empty_like(senders),
@@ -283,11 +311,13 @@ class _NativeEdgeMessages(th.autograd.Function):
             "gate_weight": th.empty_like(gate_weight) if gated else None,
             "gate_bias": th.empty_like(gate_bias) if gated else None,
             "gate_out": th.empty_like(gate_out) if gated else None,
+            "message_weight": th.empty_like(message_weight) if second else None,
+            "message_bias": th.empty_like(message_bias) if second else None,
         }
         _State.kernels[receivers.dtype][1](
             *map(_ptr, saved),
-            _ptr(grad_summed.contiguous()),
-            _ptr(None if grad_pair is None else grad_pair.contiguous()),
+            _ptr(grad_summed),
+            _ptr(grad_pair),
             *map(_ptr, grads.values()),
             *_sizes(receivers, senders, gate_weight),
         )
@@ -300,11 +330,17 @@ class _NativeEdgeMessages(th.autograd.Function):
             grads["gate_weight"],
             grads["gate_bias"],
             grads["gate_out"],
+            grads["message_weight"],
+            grads["message_bias"],
         )
 
 
 def _not_self(n_receivers: int, n_senders: int, like: th.Tensor) -> th.Tensor:
     return 1.0 - th.eye(n_receivers, n_senders, dtype=like.dtype, device=like.device)
+
+
+def _second_layer(hidden: th.Tensor, weight: th.Tensor, bias: th.Tensor | None) -> th.Tensor:
+    return th.nn.functional.silu(th.nn.functional.linear(hidden, weight, bias))
 
 
 def edge_messages_reference(
@@ -314,18 +350,27 @@ def edge_messages_reference(
     distance_weight: th.Tensor | None = None,
     edge_mask: th.Tensor | None = None,
     gate: GateWeights | None = None,
+    *,
+    message_weight: th.Tensor | None = None,
+    message_bias: th.Tensor | None = None,
 ) -> tuple[th.Tensor, th.Tensor | None]:
     """The PyTorch implementation of :func:`edge_messages` (same arguments and results)."""
+    _check_second_layer(message_weight, message_bias)
     n_receivers = receivers.shape[1]
     pre = receivers.unsqueeze(2) + senders.unsqueeze(1)
     if positions is not None:
         diff = positions[:, :n_receivers].unsqueeze(2) - positions.unsqueeze(1)
         pre = th.addcmul(pre, (diff * diff).sum(-1, keepdim=True), distance_weight)
     hidden = th.nn.functional.silu(pre)
+    if message_weight is not None:  # the reference form: c_ij = SiLU(W_m a_ij + b_m)
+        hidden = _second_layer(hidden, message_weight, message_bias)
     if edge_mask is None:
         # Sum over every j, then take the self-edge (where d_ii = 0) out per node: an edge-sized
         # mask would cost as much as the sum itself.
-        summed = hidden.sum(2) - th.nn.functional.silu(receivers + senders[:, :n_receivers])
+        self_edge = th.nn.functional.silu(receivers + senders[:, :n_receivers])
+        if message_weight is not None:
+            self_edge = _second_layer(self_edge, message_weight, message_bias)
+        summed = hidden.sum(2) - self_edge
         weights = _not_self(n_receivers, senders.shape[1], receivers)
     else:
         summed = (hidden * edge_mask.unsqueeze(-1)).sum(2)
@@ -345,8 +390,11 @@ def edge_messages(
     edge_mask: th.Tensor | None = None,
     gate: GateWeights | None = None,
     backend: Backend | None = None,
+    *,
+    message_weight: th.Tensor | None = None,
+    message_bias: th.Tensor | None = None,
 ) -> tuple[th.Tensor, th.Tensor | None]:
-    """Summed edge hidden states ``y`` and (optionally) the gated pair sum ``p``; see the module docstring.
+    """Summed edge messages ``y`` and (optionally) the gated pair sum ``p``; see the module docstring.
 
     :param receivers: ``(B, R, H)`` receiver terms ``r_i`` (include the first Linear's bias here).
     :param senders: ``(B, N, H)`` sender terms ``s_j``; receivers are the first ``R`` nodes.
@@ -354,16 +402,25 @@ def edge_messages(
     :param distance_weight: ``(H,)`` weight ``w_e`` of ``|u_i - u_j|^2`` (needed with ``positions``).
     :param edge_mask: ``(B, R, N)`` edge mask ``w_ij``, 1 where sender j sends to receiver i, or
         None for a complete graph without self-edges (``w_ij = [i != j]``).
-    :param gate: the gate MLP's weights, or None for no pair sum (a gate needs ``positions``).
+    :param gate: the gate MLP's weights, or None for no pair sum (a gate needs ``positions``). Its
+        ``weight`` acts on the message ``c_ij``: ``a_ij`` in the affine form, the second layer's
+        output in the reference form.
     :param backend: ``"native"``, ``"torch"``, or ``"auto"`` (native where it applies); None
         uses the one set by :func:`use_backend` (``"auto"`` by default).
+    :param message_weight: ``(H, H)`` weight ``W_m`` of the per-edge second layer
+        ``c_ij = SiLU(W_m a_ij + b_m)`` (``nn.Linear`` layout), or None for the affine form
+        ``c_ij = a_ij``.
+    :param message_bias: ``(H,)`` its bias ``b_m``; given exactly when ``message_weight`` is.
     :return: ``y`` ``(B, R, H)`` and ``p`` ``(B, R, 2)`` (None without a gate).
     """
     backend = _State.backend if backend is None else backend
     if backend not in BACKENDS:
         raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
-    _check_shapes(receivers, senders, positions, distance_weight, edge_mask, gate)
-    tensors = [receivers, senders, positions, distance_weight, edge_mask, *(gate or ())]
+    _check_shapes(
+        receivers, senders, positions, distance_weight, edge_mask, gate, message_weight, message_bias
+    )
+    tensors = [receivers, senders, positions, distance_weight, edge_mask, *(gate or (None,) * 3)]
+    tensors += [message_weight, message_bias]
     fits = receivers.device.type == "cpu" and receivers.dtype in (th.float32, th.float64)
     fits = fits and receivers.shape[-1] <= MAX_WIDTH and (gate is None or gate.weight.shape[0] <= MAX_WIDTH)
     fits = fits and all(
@@ -373,7 +430,16 @@ def edge_messages(
     if not use_native:
         if backend == "auto" and fits:
             _warn_unavailable()
-        return edge_messages_reference(receivers, senders, positions, distance_weight, edge_mask, gate)
+        return edge_messages_reference(
+            receivers,
+            senders,
+            positions,
+            distance_weight,
+            edge_mask,
+            gate,
+            message_weight=message_weight,
+            message_bias=message_bias,
+        )
     if not fits:
         raise ValueError(
             f"the native edge kernel needs CPU float32/float64 tensors of one dtype and widths "
@@ -383,10 +449,8 @@ def edge_messages(
     if not native_available():
         raise RuntimeError(f"the native edge kernel is unavailable: {_State.error}")
     args = [None if t is None else t.contiguous() for t in tensors]
-    if gate is None:
-        args += [None, None, None]
     if not (th.is_grad_enabled() and any(t is not None and t.requires_grad for t in args)):
-        summed, pair, _ = _native_forward(*args)  # inference: no autograd node to build
+        summed, pair, _, _ = _native_forward(*args)  # inference: no autograd node to build
         return summed, pair
     if gate is None:
         return _NativeEdgeMessages.apply(*args), None
@@ -412,8 +476,11 @@ def _check_shapes(
     distance_weight: th.Tensor | None,
     edge_mask: th.Tensor | None,
     gate: GateWeights | None,
+    message_weight: th.Tensor | None = None,
+    message_bias: th.Tensor | None = None,
 ) -> None:
     """Raise a ValueError naming the tensor whose shape does not fit (the kernel reads raw memory)."""
+    _check_second_layer(message_weight, message_bias)
     if receivers.dim() != 3 or senders.dim() != 3:
         raise ValueError(
             f"receivers and senders must be (batch, nodes, width), got {tuple(receivers.shape)} "
@@ -432,6 +499,8 @@ def _check_shapes(
         "positions": (positions, (batch, n_senders, 2)),
         "distance_weight": (distance_weight, (width,)),
         "edge_mask": (edge_mask, (batch, n_receivers, n_senders)),
+        "message_weight": (message_weight, (width, width)),
+        "message_bias": (message_bias, (width,)),
     }
     if gate is not None:
         gate_width = gate.weight.shape[0]
@@ -441,3 +510,9 @@ def _check_shapes(
     for name, (tensor, shape) in expected.items():
         if tensor is not None and tuple(tensor.shape) != shape:
             raise ValueError(f"{name} has shape {tuple(tensor.shape)}, expected {shape}")
+
+
+def _check_second_layer(message_weight: th.Tensor | None, message_bias: th.Tensor | None) -> None:
+    """The reference form needs both of the second layer's tensors, the affine form neither."""
+    if (message_weight is None) != (message_bias is None):
+        raise ValueError("message_weight and message_bias must be given together (or neither)")

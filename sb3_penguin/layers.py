@@ -17,17 +17,19 @@ decides which branches exist: a constant 1 builds only the equivariant branch, a
 the non-equivariant (GNN) branch, and anything else (a constant strictly between 0 and 1,
 ``"learned"``, a callable, a tensor) both.
 
-Every MLP is the paper's 2-layer, width-32 ``Linear -> SiLU -> Linear``. Because the message
-MLPs ``phi_m`` and ``phi_n`` end in a Linear and aggregation is a sum, ``sum_j phi(x_ij)`` is
-computed exactly as ``W_2 sum_j SiLU(W_1 x_ij + b_1) + n_i b_2``: the second Linear runs per node,
-not per edge (see :class:`EdgeMLP`). Everything edge-sized (the first Linear's per-edge sum,
-its SiLU, the sum over senders and the gate ``phi_u(m_ij)``) runs in one fused kernel,
-:func:`sb3_penguin.edge_kernel.edge_messages`, since on CPU it is memory-bound in PyTorch.
+Every MLP is the paper's 2-layer, width-32 ``Linear -> SiLU -> Linear``, except the message MLPs
+``phi_m`` and ``phi_n``, which follow the code the models were built on: EGNN's edge MLP
+(vgsatorras/egnn, ``E_GCL``) ends in a SiLU, ``Linear -> SiLU -> Linear -> SiLU``. The option
+``edge_mlp="affine"`` drops that final SiLU, so that the second Linear can run once per node
+instead of once per edge (see :class:`EdgeMLP`). Everything edge-sized (the first Linear's
+per-edge sum, its SiLU, the reference form's second Linear and SiLU, the sum over senders and
+the gate ``phi_u(m_ij)``) runs in one fused kernel, :func:`sb3_penguin.edge_kernel.edge_messages`,
+since on CPU it is memory-bound in PyTorch.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from typing import Literal
 
 import torch as th
@@ -36,6 +38,10 @@ from torch import nn
 from sb3_penguin.edge_kernel import GateWeights, edge_messages
 
 CoordinateUpdate = Literal["e2gn2", "egnn"]
+#: The message MLP's form: EGNN's reference edge MLP, or the faster affine message.
+EdgeMLPForm = Literal["reference", "affine"]
+EDGE_MLPS: tuple[str, ...] = ("reference", "affine")
+DEFAULT_EDGE_MLP: EdgeMLPForm = "reference"
 COORDINATE_UPDATES: tuple[str, ...] = ("e2gn2", "egnn")
 DEFAULT_COORDINATE_UPDATE: CoordinateUpdate = "e2gn2"
 
@@ -156,44 +162,94 @@ class PairwiseLinear(nn.Module):
 
 
 class EdgeMLP(nn.Module):
-    """A 2-layer MLP ``phi(x_i, x_j, e_ij) = W_2 SiLU(W_1 [x_i, x_j, e_ij] + b_1) + b_2`` on every edge.
+    """The message MLP on every edge, ``phi(x_i, x_j, e_ij)``, summed over senders.
 
-    Because aggregation is a sum and ``W_2`` is linear, ``sum_j phi(x_ij)`` is computed exactly as
-    ``W_2 sum_j SiLU(W_1 x_ij + b_1) + n_i b_2``: the second Linear runs per node.
+    Two forms (``edge_mlp``):
+
+    - ``"reference"`` (the default): EGNN's edge MLP (vgsatorras/egnn, ``E_GCL.edge_mlp``),
+      ``SiLU(W_2 SiLU(W_1 [x_i, x_j, e_ij] + b_1) + b_2)``, its second Linear and final SiLU
+      applied per edge (by the kernel, without storing edge-sized tensors);
+    - ``"affine"``: ``W_2 SiLU(W_1 [x_i, x_j, e_ij] + b_1) + b_2`` without the final SiLU. Because
+      aggregation is a sum and the message is then affine in the hidden layer, ``sum_j phi(x_ij)``
+      is computed exactly as ``W_2 sum_j SiLU(W_1 x_ij + b_1) + n_i b_2``: the second Linear runs
+      per node, which is faster but a shallower function class.
+
+    The second Linear is ``out`` in the reference form and ``second`` in the affine form, so a
+    state dict tells which form it was saved with (:func:`edge_mlp_of_state_dict`).
 
     :param node_dim: per-node input size.
     :param edge_dim: per-edge input size (0 or 1).
     :param hidden_dim: width of the hidden layer.
     :param out_dim: output (message) size.
+    :param edge_mlp: ``"reference"`` or ``"affine"``.
     """
 
-    def __init__(self, node_dim: int, edge_dim: int, hidden_dim: int, out_dim: int) -> None:
+    def __init__(
+        self, node_dim: int, edge_dim: int, hidden_dim: int, out_dim: int, edge_mlp: EdgeMLPForm = "reference"
+    ) -> None:
         super().__init__()
+        if edge_mlp not in EDGE_MLPS:
+            raise ValueError(f"edge_mlp must be one of {EDGE_MLPS}, got {edge_mlp!r}")
+        self.edge_mlp = edge_mlp
         self.first = PairwiseLinear(node_dim, edge_dim, hidden_dim)
-        self.second = nn.Linear(hidden_dim, out_dim)
+        if edge_mlp == "reference":
+            self.out = nn.Linear(hidden_dim, out_dim)
+        else:
+            self.second = nn.Linear(hidden_dim, out_dim)
 
-    def aggregate(self, summed_hidden: th.Tensor, n_neighbours: th.Tensor | float) -> th.Tensor:
-        """``sum_j w_ij phi(x_ij)`` from ``sum_j w_ij SiLU(W_1 x_ij + b_1)`` ``(B, R, hidden)``.
+    def summed_messages(
+        self,
+        receivers: th.Tensor,
+        senders: th.Tensor,
+        n_neighbours: th.Tensor | float,
+        positions: th.Tensor | None = None,
+        edge_mask: th.Tensor | None = None,
+        gate: tuple[nn.Linear, nn.Linear] | None = None,
+    ) -> tuple[th.Tensor, th.Tensor | None]:
+        """``sum_j w_ij phi(x_ij)`` and, with a gate, ``sum_j w_ij (u_i - u_j) gate(phi(x_ij))``.
 
-        :param summed_hidden: the masked sum of the hidden layer over senders.
+        :param receivers: ``(B, R, node_dim)`` receiver inputs ``x_i``.
+        :param senders: ``(B, N, node_dim)`` sender inputs ``x_j``.
         :param n_neighbours: ``sum_j w_ij``, the real neighbours of each receiver, ``(B, R, 1)``,
             or one number for all.
+        :param positions: ``(B, N, 2)`` coordinates ``u`` (for ``|u_i - u_j|^2`` and the gate).
+        :param edge_mask: ``(B, R, N)`` edge mask ``w_ij``, or None for a complete graph.
+        :param gate: ``(linear, out)``, the gate ``out(SiLU(linear(phi(x_ij))))`` to one scalar.
+        :return: ``(messages (B, R, out_dim), pair (B, R, 2) or None)``.
         """
+        r, s = self.first.node_terms(receivers, senders)
+        common = {
+            "positions": positions,
+            "distance_weight": self.first.distance_weight,
+            "edge_mask": edge_mask,
+        }
+        if self.edge_mlp == "reference":
+            weights = None if gate is None else GateWeights(gate[0].weight, gate[0].bias, gate[1].weight[0])
+            return edge_messages(
+                r, s, **common, gate=weights, message_weight=self.out.weight, message_bias=self.out.bias
+            )
+        weights = None
+        if gate is not None:  # the gate's first Linear folded through W_2
+            weights = GateWeights(
+                gate[0].weight @ self.second.weight,
+                gate[0].weight @ self.second.bias + gate[0].bias,
+                gate[1].weight[0],
+            )
+        summed, pair = edge_messages(r, s, **common, gate=weights)
         if isinstance(n_neighbours, float):
-            return th.nn.functional.linear(summed_hidden, self.second.weight, n_neighbours * self.second.bias)
-        return th.nn.functional.linear(summed_hidden, self.second.weight) + n_neighbours * self.second.bias
+            return th.nn.functional.linear(summed, self.second.weight, n_neighbours * self.second.bias), pair
+        return th.nn.functional.linear(summed, self.second.weight) + n_neighbours * self.second.bias, pair
 
-    def gate_weights(self, linear: nn.Linear, out: nn.Linear) -> GateWeights:
-        """The per-edge gate ``out(SiLU(linear(phi(x_ij))))`` with ``linear`` and ``W_2`` folded into one.
 
-        :param linear: the gate's first Linear, applied to the message ``phi(x_ij)``.
-        :param out: the gate's last Linear, to one scalar.
-        """
-        return GateWeights(
-            linear.weight @ self.second.weight,
-            linear.weight @ self.second.bias + linear.bias,
-            out.weight[0],
-        )
+def edge_mlp_of_state_dict(state_dict: Mapping[str, th.Tensor]) -> EdgeMLPForm | None:
+    """The edge MLP form a state dict of these layers was saved with, or None if it has none.
+
+    Models saved before the reference form became the default have the affine one.
+    """
+    names = {key.rsplit(".", 2)[-2] for key in state_dict if ".phi_m." in key or ".phi_n." in key}
+    if "out" in names:
+        return "reference"
+    return "affine" if "second" in names else None
 
 
 class EquivarianceEstimator(nn.Module):
@@ -247,6 +303,8 @@ class PartiallyEquivariantLayer(nn.Module):
     :param message_dim: size of the messages ``m_ij`` and ``n_ij`` (defaults to ``hidden_dim``).
     :param compute_coordinates: whether to compute ``u'`` at all (the value network's last layer
         only needs ``h``).
+    :param edge_mlp: the form of ``phi_m`` and ``phi_n``: ``"reference"`` (EGNN's, ending in a
+        SiLU) or ``"affine"`` (see :class:`EdgeMLP`).
     """
 
     def __init__(
@@ -257,6 +315,7 @@ class PartiallyEquivariantLayer(nn.Module):
         coordinate_update: CoordinateUpdate = DEFAULT_COORDINATE_UPDATE,
         message_dim: int | None = None,
         compute_coordinates: bool = True,
+        edge_mlp: EdgeMLPForm = DEFAULT_EDGE_MLP,
     ) -> None:
         super().__init__()
         if coordinate_update not in COORDINATE_UPDATES:
@@ -269,10 +328,11 @@ class PartiallyEquivariantLayer(nn.Module):
         #: the constant alpha the layer is built for (None where alpha varies)
         self.constant_score = constant_symmetry_score(symmetry_score)
         self.coordinate_update = coordinate_update
+        self.edge_mlp = edge_mlp
         self.compute_coordinates = compute_coordinates
         if self.has_equivariant_branch:
             # phi_m over [h_i, h_j, |u_i - u_j|^2], as in EGNN's edge MLP.
-            self.phi_m = EdgeMLP(hidden_dim, 1, hidden_dim, message_dim)
+            self.phi_m = EdgeMLP(hidden_dim, 1, hidden_dim, message_dim, edge_mlp)
             if compute_coordinates:
                 # phi_u's first Linear and its SiLU act per edge; the last maps to one scalar.
                 self.phi_u_in = nn.Linear(message_dim, hidden_dim)
@@ -283,7 +343,7 @@ class PartiallyEquivariantLayer(nn.Module):
                 self.phi_v = mlp(hidden_dim, hidden_dim, n_vectors) if n_vectors else None
         if self.has_non_equivariant_branch:
             # phi_n sees raw coordinates and vector channels: [h_i, u_i, v_i] and [h_j, u_j, v_j].
-            self.phi_n = EdgeMLP(hidden_dim + 2 + 2 * n_vectors, 0, hidden_dim, message_dim)
+            self.phi_n = EdgeMLP(hidden_dim + 2 + 2 * n_vectors, 0, hidden_dim, message_dim, edge_mlp)
         # phi_h: R^{h+m} -> R^{h+n}; its final Linear is kept as two row blocks (h and u^p).
         self.phi_h_in = nn.Sequential(nn.Linear(hidden_dim + message_dim, hidden_dim), nn.SiLU())
         self.phi_h_node = nn.Linear(hidden_dim, hidden_dim)
@@ -341,23 +401,15 @@ class PartiallyEquivariantLayer(nn.Module):
                 alpha = alpha[:, :n_receivers]
 
         if use_eq:
-            gate_weights = (
-                self.phi_m.gate_weights(self.phi_u_in, self.phi_u_out) if self.compute_coordinates else None
-            )
             # |u_i - u_j|^2 enters phi_m, and pair = sum_j (u_i - u_j) w_ij phi_u(m_ij), per edge in the kernel.
-            summed_eq, pair = edge_messages(
-                *self.phi_m.first.node_terms(h, h_all),
-                positions=u_all,
-                distance_weight=self.phi_m.first.distance_weight,
-                edge_mask=edge_mask,
-                gate=gate_weights,
+            gate = (self.phi_u_in, self.phi_u_out) if self.compute_coordinates else None
+            message_eq, pair = self.phi_m.summed_messages(
+                h, h_all, n_neighbours, positions=u_all, edge_mask=edge_mask, gate=gate
             )
-            message_eq = self.phi_m.aggregate(summed_eq, n_neighbours)
         if use_neq:
             z_all = th.cat([h_all, u_all, vectors_all.flatten(2)], dim=-1)
             z = z_all if n_receivers is None else z_all[:, :n_receivers]
-            summed_neq, _ = edge_messages(*self.phi_n.first.node_terms(z, z_all), edge_mask=edge_mask)
-            message_neq = self.phi_n.aggregate(summed_neq, n_neighbours)
+            message_neq, _ = self.phi_n.summed_messages(z, z_all, n_neighbours, edge_mask=edge_mask)
         if use_eq and use_neq:
             message = th.lerp(message_neq, message_eq, alpha)  # alpha m_eq + (1 - alpha) m_neq
         else:

@@ -1,7 +1,7 @@
 """Graph networks: an embedding, a stack of :class:`PartiallyEquivariantLayer` and the symmetry score.
 
-The four models of the paper are rows of :data:`MODEL_CONFIGS`; everything else (policies, YAML
-files, the reproduction grid) reads that one table through :func:`network_config`.
+The four models of the paper and two ablations are rows of :data:`MODEL_CONFIGS`; everything else
+(policies, YAML files, the reproduction grid) reads that one table through :func:`network_config`.
 """
 
 from __future__ import annotations
@@ -14,7 +14,9 @@ from torch import nn
 from sb3_penguin.layers import (
     COORDINATE_UPDATES,
     DEFAULT_COORDINATE_UPDATE,
+    DEFAULT_EDGE_MLP,
     CoordinateUpdate,
+    EdgeMLPForm,
     EquivarianceEstimator,
     PartiallyEquivariantLayer,
     SymmetryScore,
@@ -23,14 +25,19 @@ from sb3_penguin.layers import (
     constant_symmetry_score,
 )
 
-#: The paper's models, each as its symmetry score alpha, which alone decides the branches a layer
-#: builds (1: equivariant only, 0: non-equivariant only, otherwise both); ``coordinate_update``
-#: appears only where it differs from :data:`~sb3_penguin.layers.DEFAULT_COORDINATE_UPDATE`.
+#: The paper's models and two ablations, each as its symmetry score alpha, which alone decides the
+#: branches a layer builds (1: equivariant only, 0: non-equivariant only, otherwise both);
+#: ``coordinate_update`` appears only where it differs from
+#: :data:`~sb3_penguin.layers.DEFAULT_COORDINATE_UPDATE`.
 MODEL_CONFIGS: dict[str, dict[str, Any]] = {
     "penguin": {"symmetry_score": "learned"},
     "e2gn2": {"symmetry_score": 1.0},
     "egnn": {"symmetry_score": 1.0, "coordinate_update": "egnn"},
     "gnn": {"symmetry_score": 0.0},
+    # Ablations: both branches at a fixed alpha = 0.5 and no Equivariance Estimator. RPP's prior
+    # (stronger weight decay on the non-equivariant branch) is in RPPPolicy's optimizer.
+    "blend": {"symmetry_score": 0.5},
+    "rpp": {"symmetry_score": 0.5},
 }
 
 DEFAULT_HIDDEN_DIM = 32
@@ -104,6 +111,9 @@ class GraphNetwork(nn.Module):
         ``fn(positions, features) -> (B, N)`` is a hand-designed alpha.
     :param coordinate_update: ``"e2gn2"`` or ``"egnn"``, the equivariant branch's coordinate
         update (see :class:`PartiallyEquivariantLayer`).
+    :param edge_mlp: ``"reference"`` (EGNN's edge MLP, ending in a SiLU; the default) or
+        ``"affine"`` (faster, no final SiLU) for ``phi_m`` and ``phi_n`` (see
+        :class:`~sb3_penguin.layers.EdgeMLP`).
     :param compute_final_coordinates: False when only ``h^L`` is needed (value networks).
     :param check_inputs: validate shapes and finiteness of every input.
     """
@@ -116,6 +126,7 @@ class GraphNetwork(nn.Module):
         n_layers: int = DEFAULT_N_LAYERS,
         symmetry_score: SymmetryScore = "learned",
         coordinate_update: CoordinateUpdate = DEFAULT_COORDINATE_UPDATE,
+        edge_mlp: EdgeMLPForm = DEFAULT_EDGE_MLP,
         compute_final_coordinates: bool = True,
         check_inputs: bool = True,
     ) -> None:
@@ -151,6 +162,7 @@ class GraphNetwork(nn.Module):
                 symmetry_score=symmetry_score,
                 coordinate_update=coordinate_update,
                 compute_coordinates=compute_final_coordinates or index < n_layers - 1,
+                edge_mlp=edge_mlp,
             )
             for index in range(n_layers)
         )
@@ -243,10 +255,11 @@ class GraphNetwork(nn.Module):
 def network_config(model: str, **overrides: Any) -> dict[str, Any]:
     """The :class:`GraphNetwork` keyword arguments of a named model, with every default filled in.
 
-    :param model: ``"penguin"``, ``"e2gn2"``, ``"egnn"`` or ``"gnn"`` (a row of :data:`MODEL_CONFIGS`).
+    :param model: ``"penguin"``, ``"e2gn2"``, ``"egnn"``, ``"gnn"``, ``"blend"`` or ``"rpp"`` (a row of
+        :data:`MODEL_CONFIGS`).
     :param overrides: keyword arguments of :class:`GraphNetwork` over the model's row; a None
         keeps the model's value.
-    :return: the row with ``hidden_dim``, ``n_layers`` and ``coordinate_update`` filled in, and the
+    :return: the row with ``hidden_dim``, ``n_layers``, ``coordinate_update`` and ``edge_mlp`` filled in, and the
         overrides applied.
     """
     if model not in MODEL_CONFIGS:
@@ -255,13 +268,14 @@ def network_config(model: str, **overrides: Any) -> dict[str, Any]:
         "hidden_dim": DEFAULT_HIDDEN_DIM,
         "n_layers": DEFAULT_N_LAYERS,
         "coordinate_update": DEFAULT_COORDINATE_UPDATE,
+        "edge_mlp": DEFAULT_EDGE_MLP,
         **MODEL_CONFIGS[model],
         **{key: value for key, value in overrides.items() if value is not None},
     }
 
 
 def build_network(model: str, n_features: int, n_vectors: int = 1, **kwargs: Any) -> GraphNetwork:
-    """Build the :class:`GraphNetwork` of a named model (``penguin``, ``e2gn2``, ``egnn``, ``gnn``).
+    """Build the :class:`GraphNetwork` of a named model (a row of :data:`MODEL_CONFIGS`).
 
     :param model: a row of :data:`MODEL_CONFIGS`.
     :param n_features: invariant features per node.

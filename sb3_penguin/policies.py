@@ -11,6 +11,7 @@ spaces (Discrete, Box steering) read an invariant head on ``h^L_0``.
 from __future__ import annotations
 
 import inspect
+from collections.abc import Mapping
 from typing import Any, Literal
 
 import numpy as np
@@ -23,7 +24,12 @@ from stable_baselines3.common.type_aliases import Schedule
 from torch import nn
 
 from penguin_envs.graph import FEATURES, MASK, POSITIONS, VECTORS, check_graph_space
-from sb3_penguin.layers import CoordinateUpdate
+from sb3_penguin.layers import (
+    CoordinateUpdate,
+    EdgeMLPForm,
+    PartiallyEquivariantLayer,
+    edge_mlp_of_state_dict,
+)
 from sb3_penguin.networks import (
     DEFAULT_HIDDEN_DIM,
     DEFAULT_N_LAYERS,
@@ -126,17 +132,20 @@ class GraphActorCriticPolicy(ActorCriticPolicy):
     """Actor-critic policy with separate graph networks for the policy and the value function.
 
     Use through the named subclasses (``PenguinPolicy``, ``E2GN2Policy``, ``EGNNPolicy``,
-    ``GNNPolicy``) or their string aliases, e.g. ``PPO("PenguinPolicy", env)``. The observation
-    space must be a graph Dict (:mod:`penguin_envs.graph`).
+    ``GNNPolicy``, and the ablations ``BlendPolicy`` and ``RPPPolicy``) or their string aliases,
+    e.g. ``PPO("PenguinPolicy", env)``. The observation space must be a graph Dict
+    (:mod:`penguin_envs.graph`).
 
-    :param model: ``"penguin"``, ``"e2gn2"``, ``"egnn"`` or ``"gnn"`` (a row of
-        :data:`~sb3_penguin.networks.MODEL_CONFIGS`).
+    :param model: ``"penguin"``, ``"e2gn2"``, ``"egnn"``, ``"gnn"``, ``"blend"`` or ``"rpp"`` (a row
+        of :data:`~sb3_penguin.networks.MODEL_CONFIGS`).
     :param n_layers: message-passing layers per network (default 2).
     :param hidden_dim: width of ``h`` and of every MLP (paper: 32).
     :param symmetry_score: override the model's alpha: ``"learned"``, a float in [0, 1], or a
         callable ``fn(positions, features) -> (B, N)``; it decides which branches are built, so
         ``symmetry_score=1.0`` on PenguinPolicy builds E2GN2.
     :param coordinate_update: override the model's coordinate update, ``"e2gn2"`` or ``"egnn"``.
+    :param edge_mlp: ``"reference"`` (default: EGNN's edge MLP, ending in a SiLU) or ``"affine"``
+        (faster: no final SiLU, so the second Linear runs per node); see :class:`~sb3_penguin.layers.EdgeMLP`.
     :param action_head: ``"equivariant"`` (mean = ``u^L_0``, isotropic std; 2-D Box only),
         ``"invariant"`` (a Linear head on ``h^L_0``), or ``"auto"`` (equivariant for 2-D Box).
     :param ortho_init: SB3's orthogonal re-initialisation; off by default because it would
@@ -159,6 +168,7 @@ class GraphActorCriticPolicy(ActorCriticPolicy):
         hidden_dim: int = DEFAULT_HIDDEN_DIM,
         symmetry_score: SymmetryScore | None = None,
         coordinate_update: CoordinateUpdate | None = None,
+        edge_mlp: EdgeMLPForm | None = None,
         action_head: ActionHead = "auto",
         ortho_init: bool = False,
         **kwargs: Any,
@@ -193,7 +203,9 @@ class GraphActorCriticPolicy(ActorCriticPolicy):
             hidden_dim=hidden_dim,
             symmetry_score=symmetry_score,
             coordinate_update=coordinate_update,
+            edge_mlp=edge_mlp,
         )
+        self._lr_schedule = lr_schedule
         super().__init__(
             observation_space,
             action_space,
@@ -232,9 +244,27 @@ class GraphActorCriticPolicy(ActorCriticPolicy):
             hidden_dim=self.network_kwargs["hidden_dim"],
             symmetry_score=self.network_kwargs["symmetry_score"],
             coordinate_update=self.network_kwargs["coordinate_update"],
+            edge_mlp=self.network_kwargs["edge_mlp"],
             action_head=self.action_head,
         )
         return data
+
+    def load_state_dict(
+        self, state_dict: Mapping[str, Any], strict: bool = True, assign: bool = False
+    ) -> Any:
+        """Load parameters; a state dict of the other edge MLP form rebuilds the networks in it.
+
+        Models saved before the reference edge MLP became the default have the affine form and
+        no ``edge_mlp`` in their saved ``policy_kwargs``; their parameter names say so
+        (:func:`~sb3_penguin.layers.edge_mlp_of_state_dict`), and they load and predict as before.
+        """
+        saved = edge_mlp_of_state_dict(state_dict)
+        if saved is not None and saved != self.network_kwargs["edge_mlp"]:
+            self.network_kwargs["edge_mlp"] = saved
+            device = self.device
+            self._build(self._lr_schedule)
+            self.to(device)
+        return super().load_state_dict(state_dict, strict=strict, assign=assign)
 
     def symmetry_scores(self, obs: dict[str, np.ndarray]) -> np.ndarray:
         """The policy network's symmetry score alpha per node, ``(batch, nodes)`` or ``(nodes,)``.
@@ -272,11 +302,182 @@ class GNNPolicy(GraphActorCriticPolicy):
     default_model = "gnn"
 
 
+class BlendPolicy(GraphActorCriticPolicy):
+    """Ablation: both branches mixed at the fixed alpha = 0.5, without an Equivariance Estimator.
+
+    The layer is PEnGUiN's with ``m_i = (sum_j m_ij + sum_j n_ij) / 2`` and
+    ``u' = (u_eq + u^p) / 2`` at every node; against :class:`PenguinPolicy` it separates what the
+    learned, per-node alpha adds from simply having two branches.
+    """
+
+    default_model = "blend"
+
+
+#: The equivariant branch's modules of a :class:`~sb3_penguin.layers.PartiallyEquivariantLayer`:
+#: ``m_ij``, the gate ``phi_u``, ``phi_e`` and ``phi_v``.
+EQUIVARIANT_MODULES: tuple[str, ...] = ("phi_m", "phi_u_in", "phi_u_out", "phi_e", "phi_v")
+#: The non-equivariant branch's modules: ``n_ij`` and ``phi_h``'s coordinate output ``u^p``.
+NON_EQUIVARIANT_MODULES: tuple[str, ...] = ("phi_n", "phi_h_coord")
+#: The modules both branches share: ``phi_h``'s hidden layer and its ``h`` output.
+SHARED_LAYER_MODULES: tuple[str, ...] = ("phi_h_in", "phi_h_node")
+#: The branches of :func:`branch_parameters`, in the order of RPPPolicy's parameter groups.
+BRANCHES: tuple[str, ...] = ("non_equivariant", "equivariant", "shared")
+
+#: RPP's ``basic_wd``, the L2 coefficient of the non-equivariant branch in RPP's convention (the
+#: loss gains ``wd * sum w^2``); see :class:`RPPPolicy`.
+RPP_BASIC_WEIGHT_DECAY = 1.0
+#: RPP's ``equiv_wd``, the L2 coefficient of the equivariant branch (same convention).
+RPP_EQUIV_WEIGHT_DECAY = 1e-4
+
+
+def branch_parameters(module: nn.Module) -> dict[str, list[tuple[str, nn.Parameter]]]:
+    """The named parameters of ``module``, split by the branch of the layer they belong to.
+
+    Parameters inside a :class:`~sb3_penguin.layers.PartiallyEquivariantLayer` go to
+    ``"equivariant"`` (:data:`EQUIVARIANT_MODULES`) or ``"non_equivariant"``
+    (:data:`NON_EQUIVARIANT_MODULES`); every other parameter (the layers'
+    :data:`SHARED_LAYER_MODULES`, the embedding, an estimator, the heads, ``log_std``) goes to
+    ``"shared"``.
+
+    :param module: a policy, a :class:`~sb3_penguin.networks.GraphNetwork` or a layer.
+    :return: ``{branch: [(name, parameter), ...]}`` for every branch of :data:`BRANCHES`, each
+        parameter in exactly one list.
+    :raises ValueError: if a layer has a module in no branch (a new module must be assigned one).
+    """
+    branch_of: dict[int, str] = {}
+    for prefix, layer in module.named_modules():
+        if not isinstance(layer, PartiallyEquivariantLayer):
+            continue
+        if any(True for _ in layer.parameters(recurse=False)):
+            raise ValueError(f"{prefix or type(layer).__name__} has parameters outside its modules")
+        for name, child in layer.named_children():
+            if name in EQUIVARIANT_MODULES:
+                branch = "equivariant"
+            elif name in NON_EQUIVARIANT_MODULES:
+                branch = "non_equivariant"
+            elif name in SHARED_LAYER_MODULES:
+                continue
+            else:
+                raise ValueError(
+                    f"{prefix}.{name} is in no branch: add it to EQUIVARIANT_MODULES, "
+                    "NON_EQUIVARIANT_MODULES or SHARED_LAYER_MODULES"
+                )
+            for parameter in child.parameters():
+                branch_of[id(parameter)] = branch
+    groups: dict[str, list[tuple[str, nn.Parameter]]] = {branch: [] for branch in BRANCHES}
+    for name, parameter in module.named_parameters():
+        groups[branch_of.get(id(parameter), "shared")].append((name, parameter))
+    return groups
+
+
+class RPPPolicy(GraphActorCriticPolicy):
+    """Ablation: Residual Pathway Priors (Finzi, Benton and Wilson, NeurIPS 2021) on the same layer.
+
+    RPP sums an equivariant and a non-equivariant path without a gate and puts a stronger L2 prior
+    on the non-equivariant path's weights, so that it is used only where the data need it. Here
+    the two paths are the layer's two branches at the fixed alpha = 0.5 (summed and halved, no
+    Equivariance Estimator: the network of :class:`BlendPolicy`), and the prior is weight decay
+    by optimizer parameter group (:func:`branch_parameters`):
+
+    - ``non_equivariant`` (``phi_n``, ``phi_h_coord``): ``basic_weight_decay``;
+    - ``equivariant`` (``phi_m``, ``phi_u_in``, ``phi_u_out``, ``phi_e``, ``phi_v``):
+      ``equiv_weight_decay``;
+    - ``shared`` (the embedding, ``phi_h_in``, ``phi_h_node``, the value and action heads,
+      ``log_std``): no decay. These belong to neither path, and no other model of the grid decays
+      them, so RPP differs from Blend by the two branch priors alone; decaying ``log_std`` would
+      also pull the policy's standard deviation towards 1.
+
+    Weights and biases of a branch are both decayed, as RPP's regularizer decays every parameter
+    of a path, and both networks (policy and value) carry the prior, since both are built of
+    these layers. An all-zero non-equivariant branch leaves an O(2)-equivariant network, so the
+    prior pulls towards equivariance.
+
+    **Convention.** ``basic_weight_decay`` and ``equiv_weight_decay`` are RPP's ``basic_wd`` and
+    ``equiv_wd``: the loss gains ``equiv_wd * sum w^2 + basic_wd * sum w^2`` (RPP's
+    ``RL/RPPRegularizer.py`` and the ``loss`` of its ``experiments/*`` scripts). Torch's
+    ``weight_decay=c`` adds ``c * w`` to the gradient, the gradient of ``(c / 2) * sum w^2``, so
+    each group gets ``weight_decay = 2 * wd``. That is coupled L2 for Adam (the default), RMSprop
+    (A2C's) and SGD, the same as RPP's loss term, except that SB3 clips the loss gradient
+    (``max_grad_norm``) before the optimizer adds the decay.
+
+    **Defaults.** ``basic_wd = 1.0`` and ``equiv_wd = 1e-4``, the defaults of RPP's
+    ``experiments/perfect-symmetry/pendulum_runner.py`` (lines 108-116) and
+    ``experiments/Ensembles/modified_inertia.py`` (lines 150-158) in mfinzi/residual-pathway-priors:
+    a basic prior 10^4 times stronger than the equivariant one. RPP's RL code defaults to equal
+    coefficients, which express no preference for the equivariant path: ``RL/train_rpp.py``
+    (lines 35-36) 1e-6 and 1e-6; ``RL/RPPRegularizer.py`` (line 18, commit 071b08b, since
+    removed) 1e-3 and 1e-3; ``RL/tilted_cartpole_runner.py`` (commit 5bb631c) 1e-4 and 1e-4,
+    each swept over {1, 1e-2, 1e-4, 1e-6, 0} by ``RL/tilted_runner.sh``. Pass other values to
+    sweep them here.
+
+    :param basic_weight_decay: RPP's ``basic_wd``, on the non-equivariant branch.
+    :param equiv_weight_decay: RPP's ``equiv_wd``, on the equivariant branch.
+    :param kwargs: :class:`GraphActorCriticPolicy` arguments; ``optimizer_kwargs`` may not set a
+        non-zero ``weight_decay`` (the groups set their own).
+    """
+
+    default_model = "rpp"
+
+    def __init__(
+        self,
+        observation_space: spaces.Space,
+        action_space: spaces.Space,
+        lr_schedule: Schedule,
+        basic_weight_decay: float = RPP_BASIC_WEIGHT_DECAY,
+        equiv_weight_decay: float = RPP_EQUIV_WEIGHT_DECAY,
+        **kwargs: Any,
+    ) -> None:
+        for name, value in (
+            ("basic_weight_decay", basic_weight_decay),
+            ("equiv_weight_decay", equiv_weight_decay),
+        ):
+            if not (np.isfinite(value) and value >= 0):
+                raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
+        if (kwargs.get("optimizer_kwargs") or {}).get("weight_decay"):
+            raise ValueError(
+                "RPPPolicy sets weight_decay per parameter group; pass basic_weight_decay and "
+                f"equiv_weight_decay instead of optimizer_kwargs={kwargs['optimizer_kwargs']!r}"
+            )
+        self.basic_weight_decay = float(basic_weight_decay)
+        self.equiv_weight_decay = float(equiv_weight_decay)
+        super().__init__(observation_space, action_space, lr_schedule, **kwargs)
+
+    def weight_decays(self) -> dict[str, float]:
+        """Torch's ``weight_decay`` of each parameter group (``2 * wd``: see the class docstring)."""
+        return {
+            "non_equivariant": 2.0 * self.basic_weight_decay,
+            "equivariant": 2.0 * self.equiv_weight_decay,
+            "shared": 0.0,
+        }
+
+    def parameter_groups(self) -> list[dict[str, Any]]:
+        """The optimizer's parameter groups: ``{"name", "params", "weight_decay"}`` per branch."""
+        decays = self.weight_decays()
+        return [
+            {"name": branch, "params": [p for _, p in named], "weight_decay": decays[branch]}
+            for branch, named in branch_parameters(self).items()
+            if named
+        ]
+
+    def _build(self, lr_schedule: Schedule) -> None:
+        super()._build(lr_schedule)
+        self.optimizer = self.optimizer_class(
+            self.parameter_groups(), lr=lr_schedule(1), **self.optimizer_kwargs
+        )
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        data = super()._get_constructor_parameters()
+        data.update(basic_weight_decay=self.basic_weight_decay, equiv_weight_decay=self.equiv_weight_decay)
+        return data
+
+
 POLICIES: dict[str, type[GraphActorCriticPolicy]] = {
     "penguin": PenguinPolicy,
     "e2gn2": E2GN2Policy,
     "egnn": EGNNPolicy,
     "gnn": GNNPolicy,
+    "blend": BlendPolicy,
+    "rpp": RPPPolicy,
 }
 
 
@@ -287,11 +488,13 @@ class PenguinExtractor(BaseFeaturesExtractor):
     action head, or DQN a graph network; its output is O(2)-invariant for E2GN2 and EGNN.
 
     :param observation_space: a graph Dict observation space.
-    :param model: ``"penguin"``, ``"e2gn2"``, ``"egnn"`` or ``"gnn"``.
+    :param model: a row of :data:`~sb3_penguin.networks.MODEL_CONFIGS` (``"rpp"`` is Blend's
+        network here: RPP's prior lives in :class:`RPPPolicy`'s optimizer).
     :param n_layers: message-passing layers.
     :param hidden_dim: width, which is also ``features_dim``.
     :param symmetry_score: override the model's alpha.
     :param coordinate_update: override the model's coordinate update.
+    :param edge_mlp: ``"reference"`` (default) or ``"affine"`` message MLPs.
     """
 
     def __init__(
@@ -302,6 +505,7 @@ class PenguinExtractor(BaseFeaturesExtractor):
         hidden_dim: int = DEFAULT_HIDDEN_DIM,
         symmetry_score: SymmetryScore | None = None,
         coordinate_update: CoordinateUpdate | None = None,
+        edge_mlp: EdgeMLPForm | None = None,
     ) -> None:
         _, n_features, n_vectors = check_graph_space(observation_space)
         super().__init__(observation_space, features_dim=hidden_dim)
@@ -311,6 +515,7 @@ class PenguinExtractor(BaseFeaturesExtractor):
             hidden_dim=hidden_dim,
             symmetry_score=symmetry_score,
             coordinate_update=coordinate_update,
+            edge_mlp=edge_mlp,
         )
         self.network = GraphNetwork(n_features, n_vectors, compute_final_coordinates=False, **kwargs)
 

@@ -15,8 +15,15 @@ def test_bench_smoke_writes_every_section(tmp_path, capsys) -> None:
     output = tmp_path / "results.json"
     main(["--smoke", "--threads", "1", "--output", str(output)])
     results = json.loads(output.read_text())
-    assert set(results["layers"]["6"]) == {"penguin", "e2gn2", "egnn", "gnn", "penguin@torch", "gnn@torch"}
+    models = ("penguin", "e2gn2", "egnn", "gnn")
+    assert set(results["layers"]["6"]) == {
+        *models,
+        *(f"{m}+affine" for m in models),
+        "penguin@torch",
+        "gnn@torch",
+    }
     assert results["layers"]["6"]["gnn"]["ratio_to_gnn"] == 1.0
+    assert results["layers"]["6"]["gnn+affine"]["ratio_to_gnn"] == 1.0
     assert results["envs"]["mpe2_backend"]["supersuit"] > 0
     assert results["envs"]["batched_backend"]["batched"]["8"] > 0
     assert results["ppo"]["ratio_penguin_to_mlp"] > 0

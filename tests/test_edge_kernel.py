@@ -11,7 +11,7 @@ import pytest
 import torch as th
 
 from sb3_penguin import edge_kernel
-from sb3_penguin.edge_kernel import GateWeights, edge_messages, use_backend
+from sb3_penguin.edge_kernel import GateWeights, edge_messages, edge_messages_reference, use_backend
 from sb3_penguin.networks import MODEL_CONFIGS, build_network
 
 HAS_COMPILER = shutil.which(os.environ.get("CXX", "c++")) is not None
@@ -26,6 +26,10 @@ def test_native_kernel_builds_where_a_compiler_exists() -> None:
 needs_native = pytest.mark.skipif(not HAS_COMPILER, reason="no C++ compiler to build the native kernel")
 
 
+#: The edge MLP's forms: ``c_ij = a_ij`` (affine), ``c_ij = SiLU(W_m a_ij + b_m)`` (reference).
+FORMS = ("affine", "reference")
+
+
 def make_inputs(
     dtype: th.dtype,
     batch: int = 7,
@@ -38,7 +42,9 @@ def make_inputs(
     gate: bool = True,
     scale: float = 1.0,
     seed: int = 0,
+    form: str = "affine",
 ):
+    """Random inputs; ``form="reference"`` adds the per-edge second layer (``message_weight``, ``message_bias``)."""
     generator = th.Generator().manual_seed(seed)
 
     def randn(*shape):
@@ -55,7 +61,7 @@ def make_inputs(
             randn(gate_width),
             randn(gate_width),
         )
-    return dict(
+    inputs = dict(
         receivers=randn(batch, n_receivers, width),
         senders=randn(batch, n_senders, width),
         positions=randn(batch, n_senders, 2) if positions else None,
@@ -63,11 +69,21 @@ def make_inputs(
         edge_mask=edge_mask,
         gate=gate_weights,
     )
+    assert form in FORMS
+    reference = form == "reference"  # drawn last, so the other inputs do not depend on the form
+    inputs["message_weight"] = (
+        (0.3 * th.randn(width, width, generator=generator, dtype=dtype)).requires_grad_()
+        if reference
+        else None
+    )
+    inputs["message_bias"] = randn(width) if reference else None
+    return inputs
 
 
 def leaves(inputs: dict) -> list[th.Tensor]:
     tensors = [inputs[k] for k in ("receivers", "senders", "positions", "distance_weight")]
     tensors += list(inputs["gate"] or ())
+    tensors += [inputs["message_weight"], inputs["message_bias"]]
     return [t for t in tensors if t is not None]
 
 
@@ -81,12 +97,16 @@ def outputs_and_grads(inputs: dict, backend: str):
 
 
 @needs_native
+@pytest.mark.parametrize("form", FORMS)
 @pytest.mark.parametrize("dtype", [th.float64, th.float32])
 @pytest.mark.parametrize(("positions", "gate"), [(True, True), (True, False), (False, False)])
 @pytest.mark.parametrize("masked", [False, True])
 @pytest.mark.parametrize("n_receivers", [5, 1])
-@pytest.mark.parametrize(("width", "gate_width"), [(32, 32), (8, 16)])  # vector fast path, generic path
-def test_native_matches_reference(dtype, positions, gate, masked, n_receivers, width, gate_width) -> None:
+# vector fast path, generic path, and H = 32 with a gate width the fast path does not take
+@pytest.mark.parametrize(("width", "gate_width"), [(32, 32), (8, 16), (32, 16)])
+def test_native_matches_reference(
+    form, dtype, positions, gate, masked, n_receivers, width, gate_width
+) -> None:
     inputs = make_inputs(
         dtype,
         n_receivers=n_receivers,
@@ -95,6 +115,7 @@ def test_native_matches_reference(dtype, positions, gate, masked, n_receivers, w
         positions=positions,
         masked=masked,
         gate=gate,
+        form=form,
     )
     reference = outputs_and_grads(inputs, "torch")
     native = outputs_and_grads(inputs, "native")
@@ -103,17 +124,30 @@ def test_native_matches_reference(dtype, positions, gate, masked, n_receivers, w
     assert (native[1] is None) == (not gate)
     if gate:
         th.testing.assert_close(native[1], reference[1], **tolerance)
-    assert len(native[2]) == len(reference[2]) > 0
+    assert len(native[2]) == len(reference[2]) == len(leaves(inputs)) > 0
     for got, expected in zip(native[2], reference[2]):
         th.testing.assert_close(got, expected, **tolerance)
 
 
 @needs_native
-def test_native_gradients_pass_gradcheck() -> None:
-    inputs = make_inputs(th.float64, batch=2, n_receivers=3, n_senders=4, width=32, masked=True)
+@pytest.mark.parametrize(
+    ("form", "width", "gate_width"), [("affine", 32, 32), ("reference", 32, 32), ("reference", 8, 16)]
+)
+def test_native_gradients_pass_gradcheck(form, width, gate_width) -> None:
+    inputs = make_inputs(
+        th.float64,
+        batch=2,
+        n_receivers=3,
+        n_senders=4,
+        width=width,
+        gate_width=gate_width,
+        masked=True,
+        form=form,
+    )
     names = ["receivers", "senders", "positions", "distance_weight"]
+    second = ["message_weight", "message_bias"] if form == "reference" else []
 
-    def function(receivers, senders, positions, distance_weight, weight, bias, out):
+    def function(receivers, senders, positions, distance_weight, weight, bias, out, *message):
         summed, pair = edge_messages(
             receivers,
             senders,
@@ -122,17 +156,20 @@ def test_native_gradients_pass_gradcheck() -> None:
             inputs["edge_mask"],
             GateWeights(weight, bias, out),
             "native",
+            **dict(zip(second, message)),
         )
         return summed, pair
 
-    assert th.autograd.gradcheck(function, [inputs[n] for n in names] + list(inputs["gate"]))
+    tensors = [inputs[n] for n in names] + list(inputs["gate"]) + [inputs[n] for n in second]
+    assert th.autograd.gradcheck(function, tensors)
 
 
 @needs_native
+@pytest.mark.parametrize("form", FORMS)
 @pytest.mark.parametrize("dtype", [th.float32, th.float64])
 @pytest.mark.parametrize("scale", [30.0, 1e3, 1e6])
-def test_native_is_finite_and_matches_on_large_inputs(dtype, scale) -> None:
-    inputs = make_inputs(dtype, scale=scale, gate=False)
+def test_native_is_finite_and_matches_on_large_inputs(form, dtype, scale) -> None:
+    inputs = make_inputs(dtype, scale=scale, gate=False, form=form)
     native, reference = outputs_and_grads(inputs, "native"), outputs_and_grads(inputs, "torch")
     assert th.isfinite(native[0]).all() and all(th.isfinite(g).all() for g in native[2])
     # Sums of terms of size ~scale cancel, so the rounding error scales with the inputs.
@@ -157,12 +194,85 @@ def test_loading_the_kernel_keeps_denormals() -> None:
         ({"edge_mask": th.zeros(7, 4, 5)}, "edge_mask has shape"),
         ({"distance_weight": None}, "given together"),
         ({"positions": None, "distance_weight": None}, "a gate needs positions"),
+        (
+            {"message_weight": th.zeros(32, 16), "message_bias": th.zeros(32)},
+            r"message_weight has shape \(32, 16\), expected \(32, 32\)",
+        ),
+        (
+            {"message_weight": th.zeros(16, 32), "message_bias": th.zeros(32)},
+            r"message_weight has shape \(16, 32\), expected \(32, 32\)",
+        ),
+        (
+            {"message_weight": th.zeros(32, 32), "message_bias": th.zeros(16)},
+            r"message_bias has shape \(16,\), expected \(32,\)",
+        ),
+        ({"message_weight": th.zeros(32, 32)}, "message_weight and message_bias must be given together"),
+        ({"message_bias": th.zeros(32)}, "message_weight and message_bias must be given together"),
     ],
 )
-def test_bad_shapes_name_the_tensor(change, message) -> None:
+@pytest.mark.parametrize("backend", ["auto", "torch"])
+def test_bad_shapes_name_the_tensor(change, message, backend) -> None:
     inputs = {**make_inputs(th.float32), **change}
     with pytest.raises(ValueError, match=message):
-        edge_messages(**inputs)
+        edge_messages(**inputs, backend=backend)
+
+
+@pytest.mark.parametrize("missing", ["message_weight", "message_bias"])
+def test_reference_needs_both_tensors_of_the_second_layer(missing) -> None:
+    inputs = make_inputs(th.float64, form="reference")
+    inputs[missing] = None
+    with pytest.raises(ValueError, match="message_weight and message_bias must be given together"):
+        edge_messages_reference(**inputs)
+
+
+def naive_edge_messages(inputs: dict) -> tuple[th.Tensor, th.Tensor | None]:
+    """The edge block edge by edge, in Python loops: an independent check of the PyTorch reference."""
+    silu = th.nn.functional.silu
+    receivers, senders, positions = inputs["receivers"], inputs["senders"], inputs["positions"]
+    gate, edge_mask = inputs["gate"], inputs["edge_mask"]
+    batch, n_receivers, _ = receivers.shape
+    summed = th.zeros_like(receivers)
+    pair = None if gate is None else receivers.new_zeros(batch, n_receivers, 2)
+    for b in range(batch):
+        for i in range(n_receivers):
+            for j in range(senders.shape[1]):
+                mask = float(i != j) if edge_mask is None else edge_mask[b, i, j]
+                pre = receivers[b, i] + senders[b, j]
+                if positions is not None:
+                    diff = positions[b, i] - positions[b, j]
+                    pre = pre + diff.square().sum() * inputs["distance_weight"]
+                message = silu(pre)
+                if inputs["message_weight"] is not None:
+                    message = silu(inputs["message_weight"] @ message + inputs["message_bias"])
+                summed[b, i] += mask * message
+                if gate is not None:
+                    pair[b, i] += mask * (gate.out @ silu(gate.weight @ message + gate.bias)) * diff
+    return summed, pair
+
+
+@pytest.mark.parametrize("form", FORMS)
+@pytest.mark.parametrize(("positions", "gate"), [(True, True), (False, False)])
+@pytest.mark.parametrize("masked", [False, True])
+def test_reference_matches_the_edge_by_edge_definition(form, positions, gate, masked) -> None:
+    inputs = make_inputs(
+        th.float64,
+        batch=2,
+        n_receivers=2,
+        n_senders=4,
+        width=8,
+        gate_width=4,
+        positions=positions,
+        masked=masked,
+        gate=gate,
+        form=form,
+    )
+    summed, pair = edge_messages_reference(**inputs)
+    expected_summed, expected_pair = naive_edge_messages(inputs)
+    th.testing.assert_close(summed, expected_summed, rtol=1e-12, atol=1e-12)
+    if gate:
+        th.testing.assert_close(pair, expected_pair, rtol=1e-12, atol=1e-12)
+    else:
+        assert pair is None and expected_pair is None
 
 
 def test_unknown_backend_is_rejected() -> None:
@@ -207,14 +317,17 @@ def test_a_broken_compiler_warns_once_and_falls_back(tmp_path) -> None:
         "import warnings, torch as th\n"
         "from sb3_penguin import edge_kernel\n"
         "r = th.randn(2, 3, 32)\n"
+        "second = {'message_weight': th.randn(32, 32), 'message_bias': th.randn(32)}\n"
         "with warnings.catch_warnings(record=True) as caught:\n"
         "    warnings.simplefilter('always')\n"
         "    y, _ = edge_kernel.edge_messages(r, r)\n"
         "    y2, _ = edge_kernel.edge_messages(r, r)\n"
+        "    y3, _ = edge_kernel.edge_messages(r, r, **second)\n"
         "assert len(caught) == 1, caught\n"
         "assert 'could not build its native edge kernel' in str(caught[0].message)\n"
         "ref, _ = edge_kernel.edge_messages_reference(r, r)\n"
         "assert th.equal(y, ref)\n"
+        "assert th.equal(y3, edge_kernel.edge_messages_reference(r, r, **second)[0])\n"
     )
     run_python(code, CXX="/nonexistent/c++", SB3_PENGUIN_CACHE=str(tmp_path))
 
@@ -252,24 +365,60 @@ def test_whole_networks_match_on_both_backends(model, padded) -> None:
 
 
 @needs_native
-@pytest.mark.parametrize("threads", ["2", "3"])
-def test_threaded_kernel_matches_reference(monkeypatch, threads) -> None:
+@pytest.mark.parametrize("form", FORMS)
+@pytest.mark.parametrize("threads", ["1", "2", "3"])
+@pytest.mark.parametrize(
+    ("batch", "n_receivers", "width", "gate_width"), [(61, 6, 32, 32), (181, 2, 32, 32), (91, 6, 24, 8)]
+)
+def test_threaded_kernel_matches_reference(
+    monkeypatch, form, threads, batch, n_receivers, width, gate_width
+) -> None:
     """Batches big enough to be split over threads (per-thread gradient sums, then reduced)."""
     monkeypatch.setenv("SB3_PENGUIN_KERNEL_THREADS", threads)
-    inputs = make_inputs(th.float64, batch=61, n_receivers=6, n_senders=6)
-    assert 61 * 6 * 6 * 32 >= edge_kernel.PARALLEL_THRESHOLD
+    inputs = make_inputs(
+        th.float64,
+        batch=batch,
+        n_receivers=n_receivers,
+        n_senders=6,
+        width=width,
+        gate_width=gate_width,
+        form=form,
+    )
+    assert batch * n_receivers * 6 * width >= edge_kernel.PARALLEL_THRESHOLD
     reference, native = outputs_and_grads(inputs, "torch"), outputs_and_grads(inputs, "native")
     th.testing.assert_close(native[0], reference[0], rtol=1e-10, atol=1e-10)
     th.testing.assert_close(native[1], reference[1], rtol=1e-10, atol=1e-10)
+    assert len(native[2]) == len(reference[2]) == len(leaves(inputs))
     for got, expected in zip(native[2], reference[2]):
         th.testing.assert_close(got, expected, rtol=1e-10, atol=1e-10)
 
 
 @needs_native
+@pytest.mark.parametrize("form", FORMS)
+def test_native_backward_reads_non_contiguous_output_grads(form) -> None:
+    """Output gradients that are strided views (as from slicing ``y``) are copied and kept alive."""
+    inputs = make_inputs(th.float64, masked=True, form=form)
+    generator = th.Generator().manual_seed(1)
+    grad_summed = th.randn(7, 5, 64, generator=generator, dtype=th.float64)[..., ::2]
+    grad_pair = th.randn(7, 5, 4, generator=generator, dtype=th.float64)[..., 1::2]
+    assert not grad_summed.is_contiguous() and not grad_pair.is_contiguous()
+    grads = {}
+    for backend in ("torch", "native"):
+        outputs = edge_messages(**inputs, backend=backend)
+        grads[backend] = th.autograd.grad(outputs, leaves(inputs), (grad_summed, grad_pair))
+    for got, expected in zip(grads["native"], grads["torch"]):
+        th.testing.assert_close(got, expected, rtol=1e-10, atol=1e-10)
+
+
+@needs_native
+@pytest.mark.parametrize("form", FORMS)
 @pytest.mark.parametrize(("positions", "gate"), [(True, True), (True, False), (False, False)])
-def test_inference_path_matches_reference(positions, gate) -> None:
+@pytest.mark.parametrize(("width", "gate_width"), [(32, 32), (8, 16)])
+def test_inference_path_matches_reference(form, positions, gate, width, gate_width) -> None:
     """Under no_grad the kernel runs without an autograd node; the values are the same."""
-    inputs = make_inputs(th.float64, gate=gate, positions=positions, masked=True)
+    inputs = make_inputs(
+        th.float64, gate=gate, positions=positions, masked=True, width=width, gate_width=gate_width, form=form
+    )
     with th.no_grad():
         native = edge_messages(**inputs, backend="native")
         reference = edge_messages(**inputs, backend="torch")

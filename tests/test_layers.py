@@ -8,7 +8,7 @@ from conftest import TOL
 
 from penguin_envs.mpe.asymmetries import safety_region_score
 from sb3_penguin.equivariance import assert_equivariant, equivariance_error, o2_samples, random_o2
-from sb3_penguin.layers import PartiallyEquivariantLayer
+from sb3_penguin.layers import PartiallyEquivariantLayer, edge_mlp_of_state_dict
 from sb3_penguin.networks import (
     MODEL_CONFIGS,
     GraphNetwork,
@@ -295,11 +295,14 @@ def test_model_configs_are_each_models_alpha_and_only_non_default_coordinate_upd
         "e2gn2": {"symmetry_score": 1.0},
         "egnn": {"symmetry_score": 1.0, "coordinate_update": "egnn"},
         "gnn": {"symmetry_score": 0.0},
+        "blend": {"symmetry_score": 0.5},
+        "rpp": {"symmetry_score": 0.5},
     }
     assert network_config("gnn") == {
         "hidden_dim": 32,
         "n_layers": 2,
         "coordinate_update": "e2gn2",
+        "edge_mlp": "reference",
         "symmetry_score": 0.0,
     }
     # None keeps the model's value: the policies pass their unset overrides as None.
@@ -307,6 +310,7 @@ def test_model_configs_are_each_models_alpha_and_only_non_default_coordinate_upd
         "hidden_dim": 32,
         "n_layers": 3,
         "coordinate_update": "egnn",
+        "edge_mlp": "reference",
         "symmetry_score": 1.0,
     }
 
@@ -509,7 +513,7 @@ def test_bad_network_arguments(kwargs: dict, match: str) -> None:
 
 
 def test_unknown_model_lists_valid_models() -> None:
-    with pytest.raises(ValueError, match=r"valid models are \['e2gn2', 'egnn', 'gnn', 'penguin'\]"):
+    with pytest.raises(ValueError, match=r"valid models are \['blend', 'e2gn2', 'egnn', 'gnn', 'penguin', 'rpp'\]"):
         build_network("egnn2", N_FEATURES)
 
 
@@ -529,11 +533,18 @@ def test_agent_only_output_equals_node_zero_of_the_full_output(model: str, n_lay
 
 
 def reference_layer(layer, h, u, v, alpha):
-    """The paper's table evaluated literally, one edge at a time, for one graph."""
+    """The paper's table evaluated literally, one edge at a time, for node 0 of one graph.
+
+    The message MLPs are EGNN's ``Linear -> SiLU -> Linear -> SiLU`` in the reference form and
+    ``Linear -> SiLU -> Linear`` in the affine form; a layer built for alpha = 1 has only the
+    equivariant branch.
+    """
     n = h.shape[0]
     silu = th.nn.functional.silu
 
     def edge_mlp(mlp, x):
+        if mlp.edge_mlp == "reference":
+            return silu(mlp.out(silu(mlp.first.linear(x))))
         return mlp.second(silu(mlp.first.linear(x)))
 
     m_ij = {}
@@ -545,22 +556,29 @@ def reference_layer(layer, h, u, v, alpha):
             d2 = ((u[i] - u[j]) ** 2).sum().reshape(1)
             m_ij[i, j] = edge_mlp(layer.phi_m, th.cat([h[i], h[j], d2]))
             if i == 0:
-                z_i, z_j = th.cat([h[i], u[i], v[i].flatten()]), th.cat([h[j], u[j], v[j].flatten()])
                 m_eq = m_eq + m_ij[i, j]
-                m_neq = m_neq + edge_mlp(layer.phi_n, th.cat([z_i, z_j]))
+                if layer.has_non_equivariant_branch:
+                    z_i, z_j = th.cat([h[i], u[i], v[i].flatten()]), th.cat([h[j], u[j], v[j].flatten()])
+                    m_neq = m_neq + edge_mlp(layer.phi_n, th.cat([z_i, z_j]))
                 phi_u = layer.phi_u_out(silu(layer.phi_u_in(m_ij[i, j])))
                 pair = pair + (u[i] - u[j]) * phi_u
     m_0 = alpha[0] * m_eq + (1 - alpha[0]) * m_neq
     hidden = layer.phi_h_in(th.cat([h[0], m_0]))
     h_new = h[0] + layer.phi_h_node(hidden)
     u_eq = u[0] * layer.phi_e(m_0) + pair + (layer.phi_v(h[0]).unsqueeze(-1) * v[0]).sum(0)
+    if not layer.has_non_equivariant_branch:
+        return h_new, u_eq
     u_new = alpha[0] * u_eq + (1 - alpha[0]) * layer.phi_h_coord(hidden)
     return h_new, u_new
 
 
-def test_layer_matches_the_paper_equations_evaluated_edge_by_edge() -> None:
-    net = network("penguin", n_layers=1)
+@pytest.mark.parametrize("edge_mlp", ["reference", "affine"])
+@pytest.mark.parametrize("model", ["penguin", "e2gn2"])
+def test_layer_matches_the_paper_equations_evaluated_edge_by_edge(model: str, edge_mlp: str) -> None:
+    """PEnGUiN (learned alpha) and E2GN2 (alpha = 1) against the paper's table, both edge MLPs."""
+    net = network(model, n_layers=1, edge_mlp=edge_mlp)
     layer = net.layers[0]
+    assert layer.phi_m.edge_mlp == edge_mlp
     positions, vectors, features = make_graph(batch=2)
     h0 = net.embedding(features)
     alpha = net.symmetry_scores(positions, features)
@@ -569,3 +587,35 @@ def test_layer_matches_the_paper_equations_evaluated_edge_by_edge() -> None:
         h_ref, u_ref = reference_layer(layer, h0[b], positions[b], vectors[b], alpha[b])
         assert (out.h[b, 0] - h_ref).abs().max() < 1e-12
         assert (out.u[b, 0] - u_ref).abs().max() < 1e-12
+
+
+def test_the_edge_by_edge_oracle_sees_the_final_silu() -> None:
+    """Negative control: evaluating a reference-form layer as if it were affine must disagree."""
+    net = network("e2gn2", n_layers=1, edge_mlp="reference")
+    layer = net.layers[0]
+    positions, vectors, features = make_graph(batch=1)
+    out = net(positions, vectors, features)
+    layer.phi_m.edge_mlp = "affine"
+    layer.phi_m.second = layer.phi_m.out  # the same weights without the final SiLU
+    h_ref, u_ref = reference_layer(layer, net.embedding(features)[0], positions[0], vectors[0], th.ones(6))
+    assert (out.h[0, 0] - h_ref).abs().max() > 1e-3
+
+
+@pytest.mark.parametrize(
+    ("state_dict_keys", "form"),
+    [
+        (
+            ["policy_net.layers.0.phi_m.out.weight", "policy_net.layers.0.phi_m.first.linear.weight"],
+            "reference",
+        ),
+        (["value_net.layers.1.phi_n.second.bias"], "affine"),
+        (["policy_net.embedding.weight"], None),
+    ],
+)
+def test_the_edge_mlp_form_is_read_from_parameter_names(state_dict_keys, form) -> None:
+    assert edge_mlp_of_state_dict(dict.fromkeys(state_dict_keys, th.zeros(1))) == form
+
+
+def test_unknown_edge_mlp_is_named() -> None:
+    with pytest.raises(ValueError, match="edge_mlp must be one of \\('reference', 'affine'\\), got 'mlp'"):
+        network("penguin", edge_mlp="mlp")

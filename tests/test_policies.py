@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import subprocess
 import sys
-from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
 import pytest
 import torch as th
+from conftest import ROOT
 from stable_baselines3 import A2C, PPO
 from stable_baselines3.common.logger import configure
 
@@ -76,7 +76,7 @@ def test_load_in_a_fresh_process(tmp_path) -> None:
     np.testing.assert_array_equal(np.load(tmp_path / "actions.npy"), expected)
 
 
-RESULTS = Path(__file__).resolve().parents[1] / "results" / "quick" / "runs"
+RESULTS = ROOT / "results" / "quick" / "runs"
 
 
 @pytest.mark.parametrize("run", ["TagSafety-v0/penguin/0", "TagSafety-v0/gnn/0", "SpreadBias-v0/egnn/0"])
@@ -289,3 +289,51 @@ def test_same_seed_reproduces_the_same_learning_run() -> None:
     first, second, other = run(0), run(0), run(1)
     assert th.equal(first, second)
     assert not th.equal(first, other)
+
+
+#: Means and values of committed models, computed by the code they were saved with (the affine
+#: edge MLP, before the reference form became the default), on fixed observations.
+PREDICTIONS = ROOT / "tests" / "data" / "committed_model_predictions.npz"
+
+
+@pytest.mark.parametrize(
+    "run",
+    [
+        "TagSafety-v0/penguin/0",
+        "SpreadBias-v0/e2gn2/0",
+        "SpreadDecoy-v0/egnn/0",
+        "Tag-v0/gnn/0",
+        "TagSafety-v0/penguin_hand/0",
+    ],
+)
+def test_models_saved_with_the_affine_edge_mlp_predict_as_before(run: str) -> None:
+    expected = np.load(PREDICTIONS)
+    key = run.replace("/", "__")
+    model = PPO.load(RESULTS / run / "model.zip", device="cpu")
+    networks = model.policy.mlp_extractor
+    assert {layer.phi_m.edge_mlp for layer in networks.policy_net.layers if hasattr(layer, "phi_m")} <= {
+        "affine"
+    }
+    assert model.policy.network_kwargs["edge_mlp"] == "affine"
+    obs = {
+        name: th.as_tensor(expected[f"{key}/obs/{name}"])
+        for name in ("positions", "vectors", "features", "mask")
+    }
+    with th.no_grad():
+        mean = model.policy.get_distribution(obs).distribution.mean.numpy()
+        value = model.policy.predict_values(obs).numpy()
+    np.testing.assert_allclose(mean, expected[f"{key}/mean"], rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(value, expected[f"{key}/value"], rtol=1e-5, atol=1e-6)
+
+
+def test_a_new_model_saves_and_reloads_the_reference_edge_mlp(tmp_path) -> None:
+    env = penguin_envs.make_vec_env("Spread-v0", n_envs=1, seed=0)
+    model = PPO("PenguinPolicy", env, n_steps=8, batch_size=8, n_epochs=1, seed=0)
+    assert model.policy.network_kwargs["edge_mlp"] == "reference"
+    model.save(tmp_path / "model.zip")
+    loaded = PPO.load(tmp_path / "model.zip", device="cpu")
+    assert loaded.policy.network_kwargs["edge_mlp"] == "reference"
+    obs = env.reset()
+    np.testing.assert_array_equal(
+        model.predict(obs, deterministic=True)[0], loaded.predict(obs, deterministic=True)[0]
+    )

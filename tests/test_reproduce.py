@@ -26,7 +26,14 @@ from sb3_penguin.experiments.reproduce import (
     run_grid,
 )
 from sb3_penguin.experiments.reproduce.claims import Stat, check_claims, verdict_of
-from sb3_penguin.experiments.reproduce.presets import HAND_ALPHA_MODEL, MPE_IDS, estimate_minutes, filtered
+from sb3_penguin.experiments.reproduce.presets import (
+    ABLATION_MODELS,
+    GRAPH_MODELS,
+    HAND_ALPHA_MODEL,
+    MPE_IDS,
+    estimate_minutes,
+    filtered,
+)
 from sb3_penguin.experiments.reproduce.runner import is_finished
 from sb3_penguin.experiments.train import CONFIG_DIR
 
@@ -85,7 +92,14 @@ def test_presets_budgets_and_deduplication() -> None:
     assert all(r.steps == 99_600 for r in runs)
     assert 35 <= estimate_minutes(runs, 2) <= 45
     paper = PRESETS["paper"].runs()
-    assert len(paper) == 10 * (10 * 5 + 1 + 4)
+    # 10 envs x (4 graph models + MLP + 2 ablations) + hand alpha + 4 sweep runs, per seed.
+    assert len(paper) == 10 * (10 * 7 + 1 + 4)
+    assert ABLATION_MODELS == ("blend", "rpp")
+    assert PRESETS["paper"].models == (*GRAPH_MODELS, "mlp", *ABLATION_MODELS)
+    for model in ABLATION_MODELS:
+        assert {r.env_id for r in paper if r.model == model} == set(PRESETS["paper"].envs)
+        assert not any(r.model == model for r in runs)  # the quick preset's runs stay as committed
+    assert len(filtered(PRESETS["paper"], models=(*GRAPH_MODELS, "mlp")).runs()) == 10 * (10 * 5 + 1 + 4)
     assert {r.steps for r in paper if r.env_id == "Spread-v0"} == {2_000_000}  # the YAML's n_timesteps
     # The learning-check preset keeps the layout of results/learning-check, so it resumes.
     check = PRESETS["learning-check"].runs()

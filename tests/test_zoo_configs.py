@@ -9,10 +9,12 @@ import pytest
 import yaml
 
 from penguin_envs import MPE_IDS
-from sb3_penguin.experiments.train import resolve_class, resolve_policy_kwargs
+from sb3_penguin.experiments.train import POLICY_CHOICES, resolve_class, resolve_policy_kwargs
 
 CONFIG_DIR = Path(__file__).resolve().parent.parent / "zoo_configs"
-MODELS = ("penguin", "e2gn2", "egnn", "gnn", "mlp")
+#: The ablations: PEnGUiN's YAML with another policy.
+ABLATIONS = ("blend", "rpp")
+MODELS = ("penguin", "e2gn2", "egnn", "gnn", "mlp", *ABLATIONS)
 #: The paper's eight MPE conditions (tests/test_envs_registry.py pins this list).
 #: The paper's Table "hyperparameters for MPE".
 PAPER_MPE = {
@@ -45,6 +47,8 @@ POLICY_CLASSES = {
     "egnn": "EGNNPolicy",
     "gnn": "GNNPolicy",
     "mlp": "MultiInputPolicy",
+    "blend": "BlendPolicy",
+    "rpp": "RPPPolicy",
 }
 
 
@@ -110,3 +114,15 @@ def test_highway_entries_match_the_paper(model: str, env_id: str) -> None:
     # the YAML comment states the EpisodeLength it encodes
     text = (CONFIG_DIR / f"{model}.yml").read_text()
     assert re.search(rf"#\s+{env_id}:\s+EpisodeLength = {length}\b", text)
+
+
+def test_every_yaml_is_a_policy_choice_of_make_train() -> None:
+    assert {path.stem for path in CONFIG_DIR.glob("*.yml")} == set(POLICY_CHOICES) == set(MODELS)
+
+
+@pytest.mark.parametrize("model", ABLATIONS)
+def test_ablation_entries_are_penguins_but_for_the_policy(model: str) -> None:
+    penguin, table = load("penguin"), load(model)
+    assert set(table) == set(penguin)
+    for env_id, entry in penguin.items():
+        assert table[env_id] == {**entry, "policy": f"sb3_penguin.policies.{POLICY_CLASSES[model]}"}, env_id

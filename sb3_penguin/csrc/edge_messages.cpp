@@ -1,15 +1,16 @@
 // Fused edge block of PartiallyEquivariantLayer, forward and backward, for float and double.
 //
-// For every edge (b, i, j) with weight m_ij != 0, with d_ij = u_bi - u_bj:
+// For every edge (b, i, j) with edge mask w_ij != 0, with d_ij = u_bi - u_bj:
 //   pre_ij  = r_bi + s_bj + |d_ij|^2 * w_e                (H channels)
 //   a_ij    = silu(pre_ij)
-//   y_bi   += m_ij * a_ij                                 (the summed message hidden state)
-//   g_ij    = m_ij * w_o . silu(W_g a_ij + b_g)           (optional: phi_u on the message, G wide)
+//   c_ij    = silu(W_m a_ij + b_m)                        (optional second layer, H x H; else a_ij)
+//   y_bi   += w_ij * c_ij                                 (the summed message hidden state)
+//   g_ij    = w_ij * w_o . silu(W_g c_ij + b_g)           (optional: phi_u on the message, G wide)
 //   pair_bi += g_ij * d_ij                                (the coordinate update's pair sum)
 // Receivers are the first R of the N nodes. No edge-sized tensor is written: the backward
 // recomputes each edge from the node inputs. Work is split over the batch, so per-node gradients
-// need no atomics. H = G = 32 (the paper's width) has a SIMD fast path; other sizes use the
-// generic loops.
+// need no atomics. H = G = 32 (the paper's width) has a SIMD fast path, with or without the second
+// layer; other sizes use the generic loops.
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
@@ -23,16 +24,19 @@
 namespace {
 
 constexpr int64_t kMaxWidth = 512;  // the Python side falls back to PyTorch above this
-constexpr int64_t kStash = 64;      // edges whose gate gradients are batched into one W_g update
+constexpr int64_t kStash = 64;      // edges whose gradients are batched into one W_g (or W_m) update
 
 template <typename T>
 struct Args {
-  const T *r, *s, *u, *we, *m, *wg, *wgt, *bg, *wo;  // u, m and the gate may be null
+  // u, mask, the gate (wg, wgt, bg, wo) and the second layer (wm, wmt, bm) may be null; wg and wm
+  // (the backward's) are row-major, wgt and wmt their transposes.
+  const T *r, *s, *u, *we, *mask, *wg, *wgt, *bg, *wo, *wm, *wmt, *bm;
   int64_t B, R, N, H, G;
-  T edge_weight(int64_t b, int64_t i, int64_t j) const {
-    if (m == nullptr) return i == j ? T(0) : T(1);  // complete graph without self-edges
-    return m[(b * R + i) * N + j];
+  T edge_mask(int64_t b, int64_t i, int64_t j) const {
+    if (mask == nullptr) return i == j ? T(0) : T(1);  // complete graph without self-edges
+    return mask[(b * R + i) * N + j];
   }
+  bool second_layer() const { return wmt != nullptr; }
   // d = u_i - u_j; returns |d|^2 (0 without positions).
   T geometry(int64_t b, int64_t i, int64_t j, T& d0, T& d1) const {
     if (u == nullptr) {
@@ -50,7 +54,7 @@ struct Args {
 template <typename T>
 struct Grads {
   T *gr, *gs, *gu;           // per node: disjoint between batch rows (gu may be null)
-  T *gwe, *gwg, *gbg, *gwo;  // thread-local, summed over threads at the end
+  T *gwe, *gwg, *gbg, *gwo, *gwm, *gbm;  // thread-local, summed over threads at the end
 };
 
 // The per-sender gradients of graph b start at zero (they are summed over its receivers).
@@ -86,14 +90,34 @@ inline T sigmoid(T x) {
 // Generic path: any H, G up to kMaxWidth, scalar loops.
 // ---------------------------------------------------------------------------------------------
 
-// t = W_g a + b_g, with W_g stored transposed so the inner loop runs over contiguous G.
+// t = W x + bias for W (G, H), stored transposed so the inner loop runs over contiguous G.
 template <typename T>
-inline void gate_preactivation(const Args<T>& A, const T* __restrict__ a, T* __restrict__ t) {
-  for (int64_t g = 0; g < A.G; ++g) t[g] = A.bg[g];
+inline void linear_row(const T* __restrict__ wt, const T* __restrict__ bias, int64_t H, int64_t G,
+                       const T* __restrict__ x, T* __restrict__ t) {
+  for (int64_t g = 0; g < G; ++g) t[g] = bias[g];
+  for (int64_t h = 0; h < H; ++h) {
+    const T xh = x[h];
+    const T* __restrict__ row = wt + h * G;
+    for (int64_t g = 0; g < G; ++g) t[g] += row[g] * xh;
+  }
+}
+
+// t = W_g c + b_g for the edge's message c.
+template <typename T>
+inline void gate_preactivation(const Args<T>& A, const T* __restrict__ c, T* __restrict__ t) {
+  linear_row(A.wgt, A.bg, A.H, A.G, c, t);
+}
+
+// The second layer: c = silu(z) (and dc = silu'(z) unless null) for z = W_m a + b_m.
+template <typename T>
+inline void second_layer_row(const Args<T>& A, const T* __restrict__ a, T* __restrict__ c,
+                             T* __restrict__ dc) {
+  linear_row(A.wmt, A.bm, A.H, A.H, a, c);
   for (int64_t h = 0; h < A.H; ++h) {
-    const T ah = a[h];
-    const T* __restrict__ row = A.wgt + h * A.G;
-    for (int64_t g = 0; g < A.G; ++g) t[g] += row[g] * ah;
+    const T z = c[h];
+    const T sg = sigmoid(z);
+    c[h] = z * sg;
+    if (dc) dc[h] = sg * (T(1) + z * (T(1) - sg));
   }
 }
 
@@ -112,7 +136,8 @@ inline void pre_row(const Args<T>& A, const T* __restrict__ r, const T* __restri
 template <typename T>
 void forward_range(const Args<T>& A, T* __restrict__ y, T* __restrict__ pair, int64_t b0, int64_t b1) {
   const int64_t H = A.H;
-  T a[kMaxWidth], t[kMaxWidth];
+  T a[kMaxWidth], c[kMaxWidth], t[kMaxWidth];
+  const T* x = A.second_layer() ? c : a;  // the edge's message
   for (int64_t b = b0; b < b1; ++b) {
     for (int64_t i = 0; i < A.R; ++i) {
       const int64_t bi = b * A.R + i;
@@ -121,18 +146,19 @@ void forward_range(const Args<T>& A, T* __restrict__ y, T* __restrict__ pair, in
       for (int64_t h = 0; h < H; ++h) yi[h] = T(0);
       T p0 = T(0), p1 = T(0);
       for (int64_t j = 0; j < A.N; ++j) {
-        const T mij = A.edge_weight(b, i, j);
-        if (mij == T(0)) continue;
+        const T wij = A.edge_mask(b, i, j);
+        if (wij == T(0)) continue;
         T d0, d1;
         const T eij = A.geometry(b, i, j, d0, d1);
         pre_row<T>(A, ri, A.s + (b * A.N + j) * H, eij, a, nullptr);
-        for (int64_t h = 0; h < H; ++h) yi[h] += mij * a[h];
+        if (A.second_layer()) second_layer_row<T>(A, a, c, nullptr);
+        for (int64_t h = 0; h < H; ++h) yi[h] += wij * x[h];
         if (pair) {
-          gate_preactivation(A, a, t);
+          gate_preactivation(A, x, t);
           T value = T(0);
           for (int64_t g = 0; g < A.G; ++g) value += A.wo[g] * t[g] * sigmoid(t[g]);
-          p0 += mij * value * d0;
-          p1 += mij * value * d1;
+          p0 += wij * value * d0;
+          p1 += wij * value * d1;
         }
       }
       if (pair) {
@@ -162,9 +188,14 @@ void backward_range(const Args<T>& A, const T* __restrict__ gy, const T* __restr
                     int64_t b0, int64_t b1) {
   const int64_t H = A.H, G = A.G;
   const bool gated = gpair != nullptr && A.wg != nullptr;
+  const bool second = A.second_layer();
   T a[kMaxWidth], da[kMaxWidth], ga[kMaxWidth], t[kMaxWidth], gt[kMaxWidth];
+  T c[kMaxWidth], dc[kMaxWidth], gc[kMaxWidth];
+  const T* x = second ? c : a;  // the edge's message (a without the second layer)
+  T* gx = second ? gc : ga;      // dL/dx
   std::vector<T> stash_gt(gated ? kStash * G : 0), stash_a(gated ? kStash * H : 0);
-  int64_t stashed = 0;
+  std::vector<T> stash_gz(second ? kStash * H : 0), stash_in(second ? kStash * H : 0);
+  int64_t stashed = 0, stashed_second = 0;
   for (int64_t b = b0; b < b1; ++b) {
     zero_graph_grads(A, out, b);
     for (int64_t i = 0; i < A.R; ++i) {
@@ -175,17 +206,18 @@ void backward_range(const Args<T>& A, const T* __restrict__ gy, const T* __restr
       for (int64_t h = 0; h < H; ++h) gri[h] = T(0);
       const T gp0 = gated ? gpair[bi * 2] : T(0), gp1 = gated ? gpair[bi * 2 + 1] : T(0);
       for (int64_t j = 0; j < A.N; ++j) {
-        const T mij = A.edge_weight(b, i, j);
-        if (mij == T(0)) continue;
+        const T wij = A.edge_mask(b, i, j);
+        if (wij == T(0)) continue;
         T d0, d1;
         const T eij = A.geometry(b, i, j, d0, d1);
         T* __restrict__ gsj = out.gs + (b * A.N + j) * H;
         pre_row<T>(A, ri, A.s + (b * A.N + j) * H, eij, a, da);
-        for (int64_t h = 0; h < H; ++h) ga[h] = mij * gyi[h];
+        if (second) second_layer_row<T>(A, a, c, dc);
+        for (int64_t h = 0; h < H; ++h) gx[h] = wij * gyi[h];
         T dd0 = T(0), dd1 = T(0);  // dL/dd_ij
         if (gated && (gp0 != T(0) || gp1 != T(0))) {
-          gate_preactivation(A, a, t);
-          const T gg = mij * (gp0 * d0 + gp1 * d1);  // dL/d(w_o . silu(t))
+          gate_preactivation(A, x, t);
+          const T gg = wij * (gp0 * d0 + gp1 * d1);  // dL/d(w_o . silu(t))
           T value = T(0);
           for (int64_t g = 0; g < G; ++g) {
             const T st = sigmoid(t[g]);
@@ -194,18 +226,39 @@ void backward_range(const Args<T>& A, const T* __restrict__ gy, const T* __restr
             gt[g] = gg * A.wo[g] * st * (T(1) + t[g] * (T(1) - st));
             out.gbg[g] += gt[g];
           }
-          dd0 = mij * value * gp0;
-          dd1 = mij * value * gp1;
+          dd0 = wij * value * gp0;
+          dd1 = wij * value * gp1;
           for (int64_t g = 0; g < G; ++g) {
             const T gtg = gt[g];
             const T* __restrict__ row = A.wg + g * H;
-            for (int64_t h = 0; h < H; ++h) ga[h] += row[h] * gtg;
+            for (int64_t h = 0; h < H; ++h) gx[h] += row[h] * gtg;
           }
           for (int64_t g = 0; g < G; ++g) stash_gt[stashed * G + g] = gt[g];
-          for (int64_t h = 0; h < H; ++h) stash_a[stashed * H + h] = a[h];
+          for (int64_t h = 0; h < H; ++h) stash_a[stashed * H + h] = x[h];
           if (++stashed == kStash) {
             flush_stash(H, G, stashed, stash_gt.data(), stash_a.data(), out.gwg);
             stashed = 0;
+          }
+        }
+        if (second) {
+          // gc becomes dL/dz for z = W_m a + b_m; then ga = W_m^T dL/dz, grad W_m += dL/dz a^T.
+          for (int64_t h = 0; h < H; ++h) {
+            gc[h] *= dc[h];
+            out.gbm[h] += gc[h];
+            ga[h] = T(0);
+          }
+          for (int64_t g = 0; g < H; ++g) {
+            const T gzg = gc[g];
+            const T* __restrict__ row = A.wm + g * H;
+            for (int64_t h = 0; h < H; ++h) ga[h] += row[h] * gzg;
+          }
+          for (int64_t h = 0; h < H; ++h) {
+            stash_gz[stashed_second * H + h] = gc[h];
+            stash_in[stashed_second * H + h] = a[h];
+          }
+          if (++stashed_second == kStash) {
+            flush_stash(H, H, stashed_second, stash_gz.data(), stash_in.data(), out.gwm);
+            stashed_second = 0;
           }
         }
         T ge = T(0);
@@ -221,6 +274,7 @@ void backward_range(const Args<T>& A, const T* __restrict__ gy, const T* __restr
     }
   }
   if (stashed) flush_stash(H, G, stashed, stash_gt.data(), stash_a.data(), out.gwg);
+  if (stashed_second) flush_stash(H, H, stashed_second, stash_gz.data(), stash_in.data(), out.gwm);
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -306,13 +360,13 @@ struct FastEdges {
     }
   }
 
-  // t_n = W_g a_n + b_g for the n edges of a block (W_g transposed: row h is column h of W_g).
-  void gate_preactivation(int64_t n, const V (*a)[K], V (*t)[K]) const {
+  // t_n = W a_n + bias for the n edges of a block (W transposed: row h is column h of W).
+  static void linear_block(int64_t n, const T* wt, const T* bias, const V (*a)[K], V (*t)[K]) {
     for (int64_t x = 0; x < n; ++x)
-      for (int64_t k = 0; k < K; ++k) t[x][k] = S::load(A.bg + k * S::kLanes);
+      for (int64_t k = 0; k < K; ++k) t[x][k] = S::load(bias + k * S::kLanes);
     for (int64_t h = 0; h < kWidth; ++h) {
       V w[K];
-      for (int64_t k = 0; k < K; ++k) w[k] = S::load(A.wgt + h * kWidth + k * S::kLanes);
+      for (int64_t k = 0; k < K; ++k) w[k] = S::load(wt + h * kWidth + k * S::kLanes);
       for (int64_t x = 0; x < n; ++x) {
         const T ah = a[x][h / S::kLanes][h % S::kLanes];
         for (int64_t k = 0; k < K; ++k) t[x][k] += w[k] * ah;
@@ -320,9 +374,47 @@ struct FastEdges {
     }
   }
 
+  // The backward of t_n = W a_n + b: ga_n += W^T gt_n and grad W += sum_n gt_n a_n^T, one row g of
+  // W at a time.
+  static void linear_block_backward(int64_t n, const T* w, const V (*gt)[K], const V (*a)[K], V (*ga)[K],
+                                    T* gw) {
+    for (int64_t g = 0; g < kWidth; ++g) {
+      V wrow[K], grow[K];
+      for (int64_t k = 0; k < K; ++k) {
+        wrow[k] = S::load(w + g * kWidth + k * S::kLanes);
+        grow[k] = S::load(gw + g * kWidth + k * S::kLanes);
+      }
+      for (int64_t x = 0; x < n; ++x) {
+        const T gtg = gt[x][g / S::kLanes][g % S::kLanes];
+        for (int64_t k = 0; k < K; ++k) {
+          ga[x][k] += wrow[k] * gtg;
+          grow[k] += gtg * a[x][k];
+        }
+      }
+      for (int64_t k = 0; k < K; ++k) S::store(gw + g * kWidth + k * S::kLanes, grow[k]);
+    }
+  }
+
+  // t_n = W_g c_n + b_g for the messages c_n of a block.
+  void gate_preactivation(int64_t n, const V (*c)[K], V (*t)[K]) const { linear_block(n, A.wgt, A.bg, c, t); }
+
+  // The second layer: c_n = silu(z_n) (and dc_n = silu'(z_n) unless null) for z_n = W_m a_n + b_m.
+  void second_layer(int64_t n, const V (*a)[K], V (*c)[K], V (*dc)[K]) const {
+    linear_block(n, A.wmt, A.bm, a, c);
+    for (int64_t x = 0; x < n; ++x)
+      for (int64_t k = 0; k < K; ++k) {
+        const V z = c[x][k];
+        const V sg = S::sigmoid(z);
+        c[x][k] = z * sg;
+        if (dc) dc[x][k] = sg * (T(1) + z * (T(1) - sg));
+      }
+  }
+
   void forward(T* __restrict__ y, T* __restrict__ pair, int64_t b0, int64_t b1) const {
-    V a[kBlock][K], t[kBlock][K];
-    T weights[kBlock], d0[kBlock], d1[kBlock];
+    V a[kBlock][K], c[kBlock][K], t[kBlock][K];
+    T masks[kBlock], d0[kBlock], d1[kBlock];
+    const bool second = A.second_layer();
+    const V (*x_in)[K] = second ? c : a;  // the edges' messages (a without the second layer)
     for (int64_t b = b0; b < b1; ++b) {
       for (int64_t i = 0; i < A.R; ++i) {
         const int64_t bi = b * A.R + i;
@@ -336,21 +428,27 @@ struct FastEdges {
         while (j < A.N) {
           int64_t n = 0;
           for (; j < A.N && n < kBlock; ++j) {
-            const T mij = A.edge_weight(b, i, j);
-            if (mij == T(0)) continue;
+            const T wij = A.edge_mask(b, i, j);
+            if (wij == T(0)) continue;
             const T eij = A.geometry(b, i, j, d0[n], d1[n]);
             pre(r, A.s + (b * A.N + j) * kWidth, eij, a[n], nullptr);
-            for (int64_t k = 0; k < K; ++k) acc[k] += mij * a[n][k];
-            weights[n] = mij;
+            if (!second)
+              for (int64_t k = 0; k < K; ++k) acc[k] += wij * a[n][k];
+            masks[n] = wij;
             ++n;
           }
+          if (second && n > 0) {
+            second_layer(n, a, c, nullptr);
+            for (int64_t x = 0; x < n; ++x)
+              for (int64_t k = 0; k < K; ++k) acc[k] += masks[x] * c[x][k];
+          }
           if (!pair || n == 0) continue;
-          gate_preactivation(n, a, t);
+          gate_preactivation(n, x_in, t);
           for (int64_t x = 0; x < n; ++x) {
             V value{};
             for (int64_t k = 0; k < K; ++k)
               value += S::load(A.wo + k * S::kLanes) * t[x][k] * S::sigmoid(t[x][k]);
-            const T gate = weights[x] * S::sum(value);
+            const T gate = masks[x] * S::sum(value);
             p0 += gate * d0[x];
             p1 += gate * d1[x];
           }
@@ -367,10 +465,14 @@ struct FastEdges {
   void backward(const T* __restrict__ gy, const T* __restrict__ gpair, const Grads<T>& out, int64_t b0,
                 int64_t b1) const {
     const bool gated = gpair != nullptr && A.wg != nullptr;
+    const bool second = A.second_layer();
     V a[kBlock][K], da[kBlock][K], ga[kBlock][K], t[kBlock][K], gt[kBlock][K];
+    V c[kBlock][K], dc[kBlock][K], gc[kBlock][K];
+    const V (*x_in)[K] = second ? c : a;  // the edges' messages (a without the second layer)
+    V (*gx)[K] = second ? gc : ga;        // dL/dx
     int64_t cols[kBlock];
-    T edges[kBlock], weights[kBlock], d0[kBlock], d1[kBlock], dd0[kBlock], dd1[kBlock];
-    V gwe[K] = {}, gbg[K] = {}, gwo[K] = {};
+    T edges[kBlock], masks[kBlock], d0[kBlock], d1[kBlock], dd0[kBlock], dd1[kBlock];
+    V gwe[K] = {}, gbg[K] = {}, gwo[K] = {}, gbm[K] = {};
     for (int64_t b = b0; b < b1; ++b) {
       zero_graph_grads(A, out, b);
       for (int64_t i = 0; i < A.R; ++i) {
@@ -387,20 +489,21 @@ struct FastEdges {
         while (j < A.N) {
           int64_t n = 0;
           for (; j < A.N && n < kBlock; ++j) {
-            const T mij = A.edge_weight(b, i, j);
-            if (mij == T(0)) continue;
+            const T wij = A.edge_mask(b, i, j);
+            if (wij == T(0)) continue;
             edges[n] = A.geometry(b, i, j, d0[n], d1[n]);
             pre(r, A.s + (b * A.N + j) * kWidth, edges[n], a[n], da[n]);
-            for (int64_t k = 0; k < K; ++k) ga[n][k] = mij * gy_i[k];
-            weights[n] = mij;
+            for (int64_t k = 0; k < K; ++k) gx[n][k] = wij * gy_i[k];
+            masks[n] = wij;
             dd0[n] = dd1[n] = T(0);
             cols[n] = j;
             ++n;
           }
+          if (second && n > 0) second_layer(n, a, c, dc);
           if (gate_this_row && n > 0) {
-            gate_preactivation(n, a, t);
+            gate_preactivation(n, x_in, t);
             for (int64_t x = 0; x < n; ++x) {
-              const T gg = weights[x] * (gp0 * d0[x] + gp1 * d1[x]);  // dL/d(w_o . silu(t))
+              const T gg = masks[x] * (gp0 * d0[x] + gp1 * d1[x]);  // dL/d(w_o . silu(t))
               V value{};
               for (int64_t k = 0; k < K; ++k) {
                 const V st = S::sigmoid(t[x][k]);
@@ -410,26 +513,21 @@ struct FastEdges {
                 gt[x][k] = gg * wo * st * (T(1) + t[x][k] * (T(1) - st));
                 gbg[k] += gt[x][k];
               }
-              const T gate = weights[x] * S::sum(value);
+              const T gate = masks[x] * S::sum(value);
               dd0[x] = gate * gp0;
               dd1[x] = gate * gp1;
             }
-            // ga_x += W_g^T gt_x and grad W_g += sum_x gt_x a_x^T, one row g of W_g at a time.
-            for (int64_t g = 0; g < kWidth; ++g) {
-              V w[K], grow[K];
+            linear_block_backward(n, A.wg, gt, x_in, gx, out.gwg);
+          }
+          if (second && n > 0) {
+            // gc becomes dL/dz for z = W_m a + b_m; then ga = W_m^T dL/dz, grad W_m += dL/dz a^T.
+            for (int64_t x = 0; x < n; ++x)
               for (int64_t k = 0; k < K; ++k) {
-                w[k] = S::load(A.wg + g * kWidth + k * S::kLanes);
-                grow[k] = S::load(out.gwg + g * kWidth + k * S::kLanes);
+                gc[x][k] *= dc[x][k];
+                gbm[k] += gc[x][k];
+                ga[x][k] = V{};
               }
-              for (int64_t x = 0; x < n; ++x) {
-                const T gtg = gt[x][g / S::kLanes][g % S::kLanes];
-                for (int64_t k = 0; k < K; ++k) {
-                  ga[x][k] += w[k] * gtg;
-                  grow[k] += gtg * a[x][k];
-                }
-              }
-              for (int64_t k = 0; k < K; ++k) S::store(out.gwg + g * kWidth + k * S::kLanes, grow[k]);
-            }
+            linear_block_backward(n, A.wm, gc, a, ga, out.gwm);
           }
           for (int64_t x = 0; x < n; ++x) {
             T* gs = out.gs + (b * A.N + cols[x]) * kWidth;
@@ -454,6 +552,7 @@ struct FastEdges {
         S::store(out.gbg + k * S::kLanes, S::load(out.gbg + k * S::kLanes) + gbg[k]);
         S::store(out.gwo + k * S::kLanes, S::load(out.gwo + k * S::kLanes) + gwo[k]);
       }
+      if (second) S::store(out.gbm + k * S::kLanes, S::load(out.gbm + k * S::kLanes) + gbm[k]);
     }
   }
 };
@@ -481,9 +580,10 @@ void parallel(int64_t B, int64_t n, F fn) {
 #endif
 }
 
+// The forward has no row-major W_g (wg), only its transpose (wgt): test that for the gate.
 template <typename T>
 bool fast(const Args<T>& A) {
-  return A.H == kWidth && (A.G == kWidth || A.wg == nullptr);
+  return A.H == kWidth && (A.G == kWidth || A.wgt == nullptr);
 }
 
 template <typename T>
@@ -499,22 +599,24 @@ void forward(const Args<T>& A, T* y, T* pair, int n_threads) {
 
 template <typename T>
 void backward(const Args<T>& A, const T* gy, const T* gpair, T* gr, T* gs, T* gu, T* gwe, T* gwg, T* gbg,
-              T* gwo, int n_threads) {
+              T* gwo, T* gwm, T* gbm, int n_threads) {
   const int64_t n = std::max<int64_t>(1, std::min<int64_t>(n_threads, A.B));
-  const int64_t H = A.H, G = A.wg ? A.G : 0;
-  const int64_t width = H + G * H + 2 * G;  // per-thread gwe, gwg, gbg, gwo
+  const int64_t H = A.H, G = A.wg ? A.G : 0, M = A.second_layer() ? H : 0;
+  const int64_t width = H + G * H + 2 * G + M * H + M;  // per-thread gwe, gwg, gbg, gwo, gwm, gbm
   std::vector<T> acc(n * width, T(0));
   parallel(A.B, n, [&](int64_t k, int64_t b0, int64_t b1) {
     T* base = acc.data() + k * width;
-    Grads<T> out{gr, gs, gu, base, base + H, base + H + G * H, base + H + G * H + G};
+    T* second = base + H + G * H + 2 * G;
+    Grads<T> out{gr, gs, gu, base, base + H, base + H + G * H, base + H + G * H + G, second,
+                 second + M * H};
     if (fast(A))
       FastEdges<T>{A}.backward(gy, gpair, out, b0, b1);
     else
       backward_range<T>(A, gy, gpair, out, b0, b1);
   });
-  T* outputs[4] = {gwe, gwg, gbg, gwo};
-  const int64_t sizes[4] = {H, G * H, G, G};
-  for (int64_t part = 0, offset = 0; part < 4; offset += sizes[part], ++part) {
+  T* outputs[6] = {gwe, gwg, gbg, gwo, gwm, gbm};
+  const int64_t sizes[6] = {H, G * H, G, G, M * H, M};
+  for (int64_t part = 0, offset = 0; part < 6; offset += sizes[part], ++part) {
     if (outputs[part] == nullptr) continue;  // e.g. no w_e without positions
     for (int64_t x = 0; x < sizes[part]; ++x) {
       T total = T(0);
@@ -534,19 +636,21 @@ const T* zeros() {
 }  // namespace
 
 #define EXPORT_TYPE(T, SUFFIX)                                                                          \
-  extern "C" void edge_forward_##SUFFIX(const T* r, const T* s, const T* u, const T* we, const T* m,   \
-                                        const T* wgt, const T* bg, const T* wo, T* y, T* pair,         \
-                                        int64_t B, int64_t R, int64_t N, int64_t H, int64_t G,         \
-                                        int n_threads) {                                              \
-    const Args<T> A{r, s, u, we ? we : zeros<T>(), m, nullptr, wgt, bg, wo, B, R, N, H, G};           \
-    forward<T>(A, y, wgt ? pair : nullptr, n_threads);                                                \
-  }                                                                                                   \
-  extern "C" void edge_backward_##SUFFIX(                                                             \
-      const T* r, const T* s, const T* u, const T* we, const T* m, const T* wg, const T* wgt,         \
-      const T* bg, const T* wo, const T* gy, const T* gpair, T* gr, T* gs, T* gu, T* gwe, T* gwg,     \
-      T* gbg, T* gwo, int64_t B, int64_t R, int64_t N, int64_t H, int64_t G, int n_threads) {         \
-    const Args<T> A{r, s, u, we ? we : zeros<T>(), m, wg, wgt, bg, wo, B, R, N, H, G};                \
-    backward<T>(A, gy, gpair, gr, gs, gu, gwe, gwg, gbg, gwo, n_threads);                             \
+  extern "C" void edge_forward_##SUFFIX(const T* r, const T* s, const T* u, const T* we, const T* mask, \
+                                        const T* wgt, const T* bg, const T* wo, const T* wmt,           \
+                                        const T* bm, T* y, T* pair, int64_t B, int64_t R, int64_t N,    \
+                                        int64_t H, int64_t G, int n_threads) {                          \
+    const Args<T> A{r, s, u, we ? we : zeros<T>(), mask, nullptr, wgt, bg, wo, nullptr, wmt, bm,        \
+                    B, R, N, H, G};                                                                     \
+    forward<T>(A, y, wgt ? pair : nullptr, n_threads);                                                  \
+  }                                                                                                     \
+  extern "C" void edge_backward_##SUFFIX(                                                               \
+      const T* r, const T* s, const T* u, const T* we, const T* mask, const T* wg, const T* wgt,        \
+      const T* bg, const T* wo, const T* wm, const T* wmt, const T* bm, const T* gy, const T* gpair,    \
+      T* gr, T* gs, T* gu, T* gwe, T* gwg, T* gbg, T* gwo, T* gwm, T* gbm, int64_t B, int64_t R,        \
+      int64_t N, int64_t H, int64_t G, int n_threads) {                                                 \
+    const Args<T> A{r, s, u, we ? we : zeros<T>(), mask, wg, wgt, bg, wo, wm, wmt, bm, B, R, N, H, G};  \
+    backward<T>(A, gy, gpair, gr, gs, gu, gwe, gwg, gbg, gwo, gwm, gbm, n_threads);                     \
   }
 
 EXPORT_TYPE(float, f32)

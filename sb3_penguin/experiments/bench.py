@@ -32,12 +32,23 @@ def _minibatch(
     return positions, vectors, features
 
 
-def _policy_and_value(model: str, n_features: int = 4, n_vectors: int = 1) -> tuple:
-    """A model's policy network and its value network (no final coordinates), as in the policies."""
+def _policy_and_value(name: str, n_features: int = 4, n_vectors: int = 1) -> tuple:
+    """A model's policy network and its value network (no final coordinates), as in the policies.
+
+    :param name: ``model[+affine][@torch]``: the model, with the affine edge MLP instead of the
+        reference one, and on the PyTorch edge block instead of the native kernel.
+    """
+    model = name.split("@")[0].split("+")[0]
+    edge_mlp = "affine" if "+affine" in name else "reference"
     return (
-        build_network(model, n_features, n_vectors),
-        build_network(model, n_features, n_vectors, compute_final_coordinates=False),
+        build_network(model, n_features, n_vectors, edge_mlp=edge_mlp),
+        build_network(model, n_features, n_vectors, edge_mlp=edge_mlp, compute_final_coordinates=False),
     )
+
+
+def _baseline(name: str) -> str:
+    """The GNN that ``name``'s ratio is taken against: same edge MLP, same edge backend."""
+    return "gnn" + ("+affine" if "+affine" in name else "") + ("@torch" if name.endswith("@torch") else "")
 
 
 def _forward_backward(policy, value, inputs: tuple[th.Tensor, th.Tensor, th.Tensor]) -> None:
@@ -59,11 +70,11 @@ def layer_costs_ms(
 
     The policy network's loss uses node 0's coordinates and the value network's uses node 0's
     ``h``, as in PPO. The models are timed in turn within each repeat, so that a change in the
-    machine's load affects them alike. A name like ``"penguin@torch"`` runs that model with the
-    PyTorch edge block instead of the native kernel.
+    machine's load affects them alike. A name like ``"penguin+affine@torch"`` runs that model with
+    the affine edge MLP and the PyTorch edge block (see :func:`_policy_and_value`).
     """
     inputs = _minibatch(batch, n_nodes, n_features, n_vectors)
-    networks = {name: _policy_and_value(name.split("@")[0], n_features, n_vectors) for name in models}
+    networks = {name: _policy_and_value(name, n_features, n_vectors) for name in models}
     times: dict[str, list[float]] = {name: [] for name in models}
     for step in range(warmup + repeats):
         for name, (policy, value) in networks.items():
@@ -143,22 +154,23 @@ def print_profile(profile: dict) -> dict:
     return profile
 
 
+#: The models timed again with the affine edge MLP (no final SiLU: the second Linear runs per node).
+AFFINE_MODELS = tuple(f"{model}+affine" for model in MODELS)
 #: The models timed again with the PyTorch edge block, to show what the native kernel buys.
 TORCH_EDGE_MODELS = ("penguin@torch", "gnn@torch")
+#: Every column of the layer table.
+LAYER_COLUMNS = MODELS + AFFINE_MODELS + TORCH_EDGE_MODELS
 
 
 def bench_layers(node_counts: tuple[int, ...] = (6, 9, 32), batch: int = 1000) -> dict:
-    """Layer cost per model and node count, with the ratio to GNN (and both again without the kernel)."""
+    """Layer cost per model, edge MLP and node count, with the ratio to GNN (and two again without the kernel)."""
     results: dict = {"native_kernel": native_available()}
-    names = MODELS + TORCH_EDGE_MODELS
+    names = LAYER_COLUMNS
     print(f"Layer cost: forward + backward of policy + value networks, {batch} graphs (ms)")
     print(f"{'nodes':>6} " + " ".join(f"{m:>16}" for m in names))
     for n_nodes in node_counts:
         row = layer_costs_ms(n_nodes, batch, models=names, repeats=10 if n_nodes <= 16 else 4)
-        results[str(n_nodes)] = {
-            m: {"ms": row[m], "ratio_to_gnn": row[m] / row["gnn@torch" if m.endswith("@torch") else "gnn"]}
-            for m in names
-        }
+        results[str(n_nodes)] = {m: {"ms": row[m], "ratio_to_gnn": row[m] / row[_baseline(m)]} for m in names}
         print(
             f"{n_nodes:>6} "
             + " ".join(f"{row[m]:8.1f} ({results[str(n_nodes)][m]['ratio_to_gnn']:4.2f}x)" for m in names)
@@ -343,20 +355,20 @@ def to_markdown(results: dict) -> str:
     lines = [
         f"`{results['command']}` ({results['machine']['threads']} torch threads, torch {results['machine']['torch']}).",
         "",
-        "**Layer cost**: forward + backward of a policy and a value network on one minibatch, ms (ratio to GNN);",
-        "the last two columns run the same networks on the PyTorch edge block instead of the native kernel"
+        "**Layer cost**: forward + backward of a policy and a value network on one minibatch, ms (ratio to GNN",
+        "with the same edge MLP); the reference edge MLP (EGNN's, the default), then the affine one, then two",
+        "reference-form networks on the PyTorch edge block instead of the native kernel"
         + ("" if layers.get("native_kernel") else " (**the native kernel was unavailable in this run**)")
         + ":",
         "",
-        "| nodes | PEnGUiN | E2GN2 | EGNN | GNN | PEnGUiN, PyTorch edges | GNN, PyTorch edges |",
-        "|---|---|---|---|---|---|---|",
+        "| nodes | PEnGUiN | E2GN2 | EGNN | GNN | PEnGUiN, affine | E2GN2, affine | EGNN, affine | GNN, affine "
+        "| PEnGUiN, PyTorch edges | GNN, PyTorch edges |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for nodes, row in layers.items():
         if not isinstance(row, dict):
             continue
-        cells = " | ".join(
-            f"{row[m]['ms']:.1f} ({row[m]['ratio_to_gnn']:.2f}x)" for m in MODELS + TORCH_EDGE_MODELS
-        )
+        cells = " | ".join(f"{row[m]['ms']:.1f} ({row[m]['ratio_to_gnn']:.2f}x)" for m in LAYER_COLUMNS)
         lines.append(f"| {nodes} | {cells} |")
     mpe2, batched = envs["mpe2_backend"], envs["batched_backend"]
     lines += [

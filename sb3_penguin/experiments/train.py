@@ -27,7 +27,8 @@ from sb3_penguin.experiments.provenance import PACKAGED_CONFIGS, REPOSITORY, run
 
 #: The rl-zoo YAML files: shipped inside the package by a wheel, else a checkout's ``zoo_configs/``.
 CONFIG_DIR = PACKAGED_CONFIGS if PACKAGED_CONFIGS.is_dir() else REPOSITORY / "zoo_configs"
-POLICY_CHOICES = ("penguin", "e2gn2", "egnn", "gnn", "mlp")
+#: The zoo YAML files: the paper's models, the MLP and the two ablations (Blend, RPP).
+POLICY_CHOICES = ("penguin", "e2gn2", "egnn", "gnn", "mlp", "blend", "rpp")
 #: rl-zoo keys that configure the env or the run rather than the algorithm.
 NON_ALGO_KEYS = (
     "n_timesteps",

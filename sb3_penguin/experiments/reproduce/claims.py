@@ -38,6 +38,8 @@ MODEL_NAMES: dict[str, str] = {
     "gnn": "GNN",
     "mlp": "MLP",
     HAND_ALPHA_MODEL: "PEnGUiN, hand alpha",
+    "blend": "Blend (alpha = 0.5)",
+    "rpp": "RPP",
 }
 #: ``metrics[metric][(condition, model)][seed] = value``
 Metrics = Mapping[str, Mapping[tuple[str, str], Mapping[int, float]]]

@@ -29,7 +29,7 @@ LAYOUT: tuple[tuple[str, ...], ...] = (
     ("Tag-v0", "TagBias-v0", "TagSafety-v0", "TagDecoy-v0"),
     ("Racetrack-v0", "Roundabout-v0"),
 )
-MODEL_ORDER = ("penguin", "e2gn2", "egnn", "gnn", "mlp", HAND_ALPHA_MODEL)
+MODEL_ORDER = ("penguin", "e2gn2", "egnn", "gnn", "mlp", HAND_ALPHA_MODEL, "blend", "rpp")
 COLORS = {
     "penguin": "tab:red",
     "e2gn2": "tab:blue",
@@ -37,6 +37,8 @@ COLORS = {
     "gnn": "tab:orange",
     "mlp": "tab:gray",
     HAND_ALPHA_MODEL: "tab:purple",
+    "blend": "tab:brown",
+    "rpp": "tab:olive",
 }
 ALPHA_CONDITIONS = ("Tag-v0", "TagSafety-v0", "TagDecoy-v0")
 

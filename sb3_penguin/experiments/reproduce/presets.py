@@ -30,6 +30,10 @@ from penguin_envs.families import HIGHWAY_IDS, MPE_IDS
 #: paper's two highway-env benchmarks.
 #: The four graph models of the paper.
 GRAPH_MODELS: tuple[str, ...] = ("penguin", "e2gn2", "egnn", "gnn")
+#: The ablations of the learned symmetry score, trained like the graph models: Blend (both branches
+#: at alpha = 0.5) and RPP (the same with Residual Pathway Priors' weight decay per branch). A grid
+#: that includes them lists ``(*GRAPH_MODELS, *ABLATION_MODELS)``.
+ABLATION_MODELS: tuple[str, ...] = ("blend", "rpp")
 #: Label of the hand-designed-alpha PEnGUiN (``symmetry_score = safety_region_score``).
 HAND_ALPHA_MODEL = "penguin_hand"
 HAND_ALPHA_SCORE = "penguin_envs.mpe.asymmetries.safety_region_score"
@@ -44,6 +48,9 @@ THROUGHPUT: dict[str, float] = {
     "egnn": 2304.0,
     "gnn": 3267.0,
     "mlp": 3267.0,
+    # Not measured: both branches and no estimator, assumed as slow as PEnGUiN (the safe side).
+    "blend": 1399.0,
+    "rpp": 1399.0,
 }
 #: Env-only agent-steps per second of the highway envs (``make_vec_env(ID, n_envs=8)``, from the
 #: same bench run); a run's speed is estimated as ``1 / (1/policy + 1/env)``.
@@ -65,7 +72,8 @@ class Run:
     """One cell of a grid: one training run.
 
     :param env_id: the Gymnasium ID.
-    :param policy: the model's zoo YAML (``penguin``, ``e2gn2``, ``egnn``, ``gnn``, ``mlp``).
+    :param policy: the model's zoo YAML (``penguin``, ``e2gn2``, ``egnn``, ``gnn``, ``mlp``,
+        ``blend``, ``rpp``).
     :param seed: the training seed.
     :param steps: agent-steps (PPO stops at the first whole rollout at or beyond it).
     :param n_envs: env copies (default: the YAML's ``n_envs``).
@@ -148,6 +156,8 @@ class Preset:
     :param n_envs: env copies per run (default: the YAML's).
     :param hand_alpha_envs: envs on which a PEnGUiN with the hand-designed alpha is trained.
     :param sweep: the asymmetry sweep, if any.
+    :param edge_mlps: further ``edge_mlp`` forms (``"affine"``) of the main grid's graph models,
+        each as the model ``<model>_<form>``; the main grid uses the default (``"reference"``).
     """
 
     name: str
@@ -159,6 +169,7 @@ class Preset:
     n_envs: int | None = None
     hand_alpha_envs: tuple[str, ...] = ()
     sweep: Sweep | None = None
+    edge_mlps: tuple[str, ...] = ()
 
     def steps_for(self, env_id: str, policy: str = "penguin") -> int:
         """The budget of a run on ``env_id`` (0 if it comes from a YAML entry that does not exist;
@@ -176,6 +187,19 @@ class Preset:
             for env_id in self.envs:
                 for model in self.models:
                     runs.append(Run(env_id, model, seed, self.steps_for(env_id, model), self.n_envs))
+                for edge_mlp in self.edge_mlps:
+                    for model in (m for m in self.models if m != "mlp"):
+                        runs.append(
+                            Run(
+                                env_id,
+                                model,
+                                seed,
+                                self.steps_for(env_id, model),
+                                self.n_envs,
+                                model=f"{model}_{edge_mlp}",
+                                policy_kwargs={"edge_mlp": edge_mlp},
+                            )
+                        )
             for env_id in self.hand_alpha_envs:
                 runs.append(
                     Run(
@@ -290,19 +314,33 @@ PRESETS: dict[str, Preset] = {
     "paper": Preset(
         name="paper",
         description=(
-            "The paper's grid: 8 MPE + 2 highway conditions x {PEnGUiN, E2GN2, EGNN, GNN, MLP} x 10 "
-            "seeds at each zoo YAML's n_timesteps (MPE 2M, Racetrack-v0 1M, Roundabout-v0 200k "
-            "agent-steps), plus the hand-designed alpha and the SpreadBias-v0 sweep: 550 runs, "
-            "meant for a Ray cluster (--backend ray; --dry-run prints the estimated time)."
+            "The paper's grid: 8 MPE + 2 highway conditions x {PEnGUiN, E2GN2, EGNN, GNN, MLP} and "
+            "the ablations {Blend, RPP} x 10 seeds at each zoo YAML's n_timesteps (MPE 2M, "
+            "Racetrack-v0 1M, Roundabout-v0 200k agent-steps), plus the hand-designed alpha and the "
+            "SpreadBias-v0 sweep: 750 runs, meant for a Ray cluster (--backend ray; --dry-run "
+            "prints the estimated time)."
         ),
         envs=MPE_IDS + HIGHWAY_IDS,
-        models=(*GRAPH_MODELS, "mlp"),
+        models=(*GRAPH_MODELS, "mlp", *ABLATION_MODELS),
         seeds=tuple(range(10)),
         steps=None,
         hand_alpha_envs=("TagSafety-v0",),
         sweep=Sweep("SpreadBias-v0", ("penguin", "e2gn2"), (0.0, 0.1, 0.3, 0.6)),
     ),
     # The layout of results/learning-check/ (one seed, a fixed budget per run).
+    "edge-mlp-check": Preset(
+        name="edge-mlp-check",
+        description=(
+            "The reference edge MLP (EGNN's, the default) against the affine one: Spread-v0, "
+            "SpreadBias-v0 and TagSafety-v0 x {PEnGUiN, E2GN2, EGNN, GNN} x both forms, 1 seed x "
+            "150k agent-steps (the learning check's budget): 24 runs."
+        ),
+        envs=("Spread-v0", "SpreadBias-v0", "TagSafety-v0"),
+        models=GRAPH_MODELS,
+        seeds=(0,),
+        steps=150_000,
+        edge_mlps=("affine",),
+    ),
     "learning-check": Preset(
         name="learning-check",
         description="Spread-v0 and SpreadBias-v0 x {PEnGUiN, E2GN2, GNN, MLP}, 1 seed x 150k agent-steps.",

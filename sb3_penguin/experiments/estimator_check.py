@@ -1,0 +1,346 @@
+"""A known-answer check of the Equivariance Estimator on a task whose symmetry breaks in one region.
+
+Every graph has ``n_nodes`` nodes at positions uniform in ``[-1, 1]^2``; node 0 is the agent.
+Node 0's target is the mean offset to the other nodes, ``mean_j (p_j - p_0)`` (O(2)-equivariant),
+except inside the region ``x > 0, y > 0`` (node 0's position), where it is the fixed vector
+:data:`REGION_TARGET`, which no equivariant function can output. PEnGUiN, E2GN2 (alpha = 1) and
+a GNN (alpha = 0) regress node 0's output coordinate ``u[:, 0]`` on it with Adam (MSE). The
+expected answer: PEnGUiN's alpha of node 0 falls inside the region relative to outside, and
+PEnGUiN fits the task better than both fixed-alpha networks. On the same task without the region
+(the control) no such gap appears.
+
+The network computes alpha once from the inputs and every layer uses it, so the alpha measured
+(:attr:`~sb3_penguin.networks.GraphOutput.symmetry_score` of node 0) is the one that gates node
+0's coordinate output.
+
+Run ``python -m sb3_penguin.experiments.estimator_check --out results/estimator-check``: it
+trains every model for several seeds, prints a table and writes ``estimator_check.json`` and
+``estimator_check.png`` to ``--out``. ``tests/test_estimator.py`` runs a short version.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shlex
+import sys
+import time
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import torch as th
+import torch.nn.functional as F
+
+from sb3_penguin.networks import GraphNetwork, build_network
+
+#: The models compared: learned alpha, alpha = 1 and alpha = 0.
+MODELS = ("penguin", "e2gn2", "gnn")
+#: Node 0's target inside the region, a fixed direction.
+REGION_TARGET = (1.0, 0.0)
+#: One-hot node type: agent (node 0) or other.
+N_FEATURES = 2
+#: One vector channel, all zeros: the task has none, and this keeps the networks' default layout.
+N_VECTORS = 1
+#: The paper's Adam learning rate and minibatch size.
+LEARNING_RATE = 3e-4
+BATCH_SIZE = 256
+#: Size and seed of the fixed held-out batch every model is evaluated on.
+EVAL_SIZE = 2048
+EVAL_SEED = 12345
+
+
+class TaskBatch(NamedTuple):
+    """A batch of the task: the graph inputs, node 0's target and whether node 0 is in the region.
+
+    :param positions: ``(B, N, 2)`` node positions.
+    :param vectors: ``(B, N, 1, 2)`` vector channels (zeros).
+    :param features: ``(B, N, 2)`` one-hot node types (agent, other).
+    :param target: ``(B, 2)`` node 0's target coordinate.
+    :param inside: ``(B,)`` True where node 0 lies in the region ``x > 0, y > 0``.
+    """
+
+    positions: th.Tensor
+    vectors: th.Tensor
+    features: th.Tensor
+    target: th.Tensor
+    inside: th.Tensor
+
+
+class Evaluation(NamedTuple):
+    """A network's loss and node 0's mean alpha on a held-out batch.
+
+    :param step: Adam steps taken before the evaluation.
+    :param loss: MSE of ``u[:, 0]`` against the target.
+    :param alpha_inside: mean alpha of node 0 over the samples with node 0 in the region.
+    :param alpha_outside: the same over the samples with node 0 outside it.
+    """
+
+    step: int
+    loss: float
+    alpha_inside: float
+    alpha_outside: float
+
+
+def in_region(positions: th.Tensor) -> th.Tensor:
+    """Whether each point lies in the region where the symmetry breaks, ``x > 0, y > 0``.
+
+    :param positions: ``(..., 2)`` points.
+    :return: a boolean tensor of shape ``(...)``.
+    """
+    return (positions[..., 0] > 0) & (positions[..., 1] > 0)
+
+
+def make_batch(batch_size: int, n_nodes: int, generator: th.Generator, region: bool = True) -> TaskBatch:
+    """Sample a batch of the task.
+
+    :param batch_size: number of graphs ``B``.
+    :param n_nodes: nodes per graph ``N`` (node 0 is the agent).
+    :param generator: the random generator positions are drawn from.
+    :param region: False for the control task, equivariant everywhere.
+    """
+    positions = 2 * th.rand(batch_size, n_nodes, 2, generator=generator) - 1
+    vectors = th.zeros(batch_size, n_nodes, N_VECTORS, 2)
+    node_type = th.ones(batch_size, n_nodes, dtype=th.long)
+    node_type[:, 0] = 0
+    features = F.one_hot(node_type, N_FEATURES).float()
+    target = (positions[:, 1:] - positions[:, :1]).mean(1)
+    inside = in_region(positions[:, 0])
+    if region:
+        target = th.where(inside.unsqueeze(-1), th.tensor(REGION_TARGET), target)
+    return TaskBatch(positions, vectors, features, target, inside)
+
+
+def eval_batch(n_nodes: int, region: bool = True) -> TaskBatch:
+    """The fixed held-out batch (the same for every model and seed).
+
+    :param n_nodes: nodes per graph.
+    :param region: False for the control task.
+    """
+    return make_batch(EVAL_SIZE, n_nodes, th.Generator().manual_seed(EVAL_SEED), region)
+
+
+def node0_loss(net: GraphNetwork, batch: TaskBatch) -> tuple[th.Tensor, th.Tensor]:
+    """MSE of node 0's output coordinate against the target, and node 0's alpha ``(B,)``.
+
+    :param net: the network.
+    :param batch: the inputs and target.
+    """
+    # Only node 0's output is trained, so the last layer runs for node 0 alone.
+    out = net(batch.positions, batch.vectors, batch.features, agent_only=True)
+    return F.mse_loss(out.u[:, 0], batch.target), out.symmetry_score[:, 0]
+
+
+def evaluate(net: GraphNetwork, batch: TaskBatch, step: int = 0) -> Evaluation:
+    """Loss and node 0's mean alpha inside and outside the region on ``batch``.
+
+    :param net: the network.
+    :param batch: a held-out batch (it needs samples both inside and outside the region).
+    :param step: Adam steps taken so far (stored in the result).
+    """
+    with th.no_grad():
+        loss, alpha = node0_loss(net, batch)
+    return Evaluation(
+        step, loss.item(), alpha[batch.inside].mean().item(), alpha[~batch.inside].mean().item()
+    )
+
+
+def train(
+    model: str,
+    seed: int,
+    n_steps: int,
+    n_nodes: int = 3,
+    region: bool = True,
+    eval_every: int = 0,
+    learning_rate: float = LEARNING_RATE,
+    batch_size: int = BATCH_SIZE,
+    **network_kwargs: Any,
+) -> list[Evaluation]:
+    """Train a model on the task with Adam, seeded, and evaluate it on the held-out batch.
+
+    :param model: ``"penguin"``, ``"e2gn2"``, ``"egnn"`` or ``"gnn"``.
+    :param seed: seeds the initial weights and the training batches.
+    :param n_steps: Adam steps.
+    :param n_nodes: nodes per graph.
+    :param region: False for the control task, equivariant everywhere.
+    :param eval_every: also evaluate every this many steps (0: only before and after training).
+    :param learning_rate: Adam's learning rate.
+    :param batch_size: graphs per Adam step.
+    :param network_kwargs: passed to :func:`~sb3_penguin.networks.build_network`.
+    :return: the evaluations, from step 0 to ``n_steps`` (the last is the final one).
+    """
+    th.manual_seed(seed)
+    net = build_network(model, N_FEATURES, N_VECTORS, **network_kwargs)
+    optimizer = th.optim.Adam(net.parameters(), lr=learning_rate)
+    generator = th.Generator().manual_seed(seed)
+    held_out = eval_batch(n_nodes, region)
+    history = [evaluate(net, held_out, 0)]
+    for step in range(1, n_steps + 1):
+        loss, _ = node0_loss(net, make_batch(batch_size, n_nodes, generator, region))
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+        if step == n_steps or (eval_every and step % eval_every == 0):
+            history.append(evaluate(net, held_out, step))
+    return history
+
+
+def _curves(history: list[Evaluation], with_alpha: bool) -> dict[str, Any]:
+    record: dict[str, Any] = {
+        "final_loss": history[-1].loss,
+        "steps": [entry.step for entry in history],
+        "loss": [entry.loss for entry in history],
+    }
+    if with_alpha:
+        record["final_alpha_inside"] = history[-1].alpha_inside
+        record["final_alpha_outside"] = history[-1].alpha_outside
+        record["alpha_inside"] = [entry.alpha_inside for entry in history]
+        record["alpha_outside"] = [entry.alpha_outside for entry in history]
+    return record
+
+
+def _mean(values: list[float]) -> float:
+    return sum(values) / len(values)
+
+
+def plot(results: dict[str, Any], path: Path) -> None:
+    """Loss curves of every model and PEnGUiN's alpha of node 0 inside and outside the region.
+
+    :param results: the JSON record written by :func:`main`.
+    :param path: the PNG to write.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    colors = {"penguin": "tab:blue", "e2gn2": "tab:orange", "gnn": "tab:green"}
+    fig, (ax_loss, ax_alpha) = plt.subplots(1, 2, figsize=(11, 4))
+    for model, runs in results["runs"].items():
+        for index, run in enumerate(runs.values()):
+            ax_loss.plot(
+                run["steps"], run["loss"], color=colors[model], alpha=0.8, label=model if index == 0 else None
+            )
+    ax_loss.set_yscale("log")
+    ax_loss.set_xlabel("Adam steps")
+    ax_loss.set_ylabel("held-out MSE of u[:, 0]")
+    ax_loss.set_title("Loss (one line per seed)")
+    ax_loss.legend()
+    for name, runs, style in (
+        ("region", results["runs"]["penguin"], "-"),
+        ("control", results["control"]["penguin"], ":"),
+    ):
+        for index, run in enumerate(runs.values()):
+            first = index == 0
+            ax_alpha.plot(
+                run["steps"],
+                run["alpha_inside"],
+                style,
+                color="tab:red",
+                label=f"inside ({name})" if first else None,
+            )
+            ax_alpha.plot(
+                run["steps"],
+                run["alpha_outside"],
+                style,
+                color="tab:purple",
+                label=f"outside ({name})" if first else None,
+            )
+    ax_alpha.set_xlabel("Adam steps")
+    ax_alpha.set_ylabel("mean alpha of node 0")
+    ax_alpha.set_title("PEnGUiN's alpha, node 0 inside vs outside x > 0, y > 0")
+    ax_alpha.legend(fontsize="small")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def main(argv: list[str] | None = None) -> dict[str, Any]:
+    """Train every model for every seed, print a table, write the JSON and the figure.
+
+    :param argv: command-line arguments (None: ``sys.argv[1:]``).
+    :return: the JSON record.
+    """
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--out", type=Path, default=Path("results/estimator-check"))
+    parser.add_argument("--steps", type=int, default=2000)
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    parser.add_argument("--n-nodes", type=int, default=3)
+    parser.add_argument("--eval-every", type=int, default=50)
+    parser.add_argument("--threads", type=int, default=1, help="torch intra-op threads")
+    args = parser.parse_args(argv)
+    th.set_num_threads(args.threads)
+    argv = sys.argv[1:] if argv is None else argv
+    command = shlex.join(["python", "-m", "sb3_penguin.experiments.estimator_check", *argv])
+
+    start = time.perf_counter()
+    runs: dict[str, dict[str, Any]] = {model: {} for model in MODELS}
+    control: dict[str, dict[str, Any]] = {"penguin": {}}
+    for seed in args.seeds:
+        for model in MODELS:
+            history = train(model, seed, args.steps, args.n_nodes, eval_every=args.eval_every)
+            runs[model][str(seed)] = _curves(history, with_alpha=model == "penguin")
+        history = train("penguin", seed, args.steps, args.n_nodes, region=False, eval_every=args.eval_every)
+        control["penguin"][str(seed)] = _curves(history, with_alpha=True)
+    runtime = time.perf_counter() - start
+
+    def summary(record: dict[str, Any]) -> dict[str, float]:
+        seeds = record.values()
+        out = {"mean_final_loss": _mean([run["final_loss"] for run in seeds])}
+        if all("final_alpha_inside" in run for run in seeds):
+            out["mean_final_alpha_inside"] = _mean([run["final_alpha_inside"] for run in seeds])
+            out["mean_final_alpha_outside"] = _mean([run["final_alpha_outside"] for run in seeds])
+        return out
+
+    results: dict[str, Any] = {
+        "command": command,
+        "task": {
+            "n_nodes": args.n_nodes,
+            "positions": "uniform in [-1, 1]^2",
+            "region": "node 0 at x > 0, y > 0",
+            "target_outside": "mean_j (p_j - p_0), j != 0",
+            "target_inside": list(REGION_TARGET),
+            "control": "target mean_j (p_j - p_0) everywhere",
+            "loss": "MSE of u[:, 0] (node 0's output coordinate) against the target",
+            "alpha": "GraphOutput.symmetry_score[:, 0], the one alpha every layer uses for node 0",
+        },
+        "config": {
+            "steps": args.steps,
+            "seeds": args.seeds,
+            "learning_rate": LEARNING_RATE,
+            "batch_size": BATCH_SIZE,
+            "optimizer": "Adam",
+            "eval_size": EVAL_SIZE,
+            "eval_seed": EVAL_SEED,
+            "eval_every": args.eval_every,
+            "network": "build_network defaults (hidden_dim 32, 2 layers)",
+            "threads": args.threads,
+        },
+        "summary": {
+            **{model: summary(runs[model]) for model in MODELS},
+            "penguin_control": summary(control["penguin"]),
+        },
+        "runs": runs,
+        "control": control,
+        "runtime_s": round(runtime, 1),
+        "torch": th.__version__,
+    }
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / "estimator_check.json").write_text(json.dumps(results, indent=1) + "\n")
+    plot(results, args.out / "estimator_check.png")
+
+    print(f"{args.steps} Adam steps, seeds {args.seeds}, {args.n_nodes} nodes, {runtime:.0f} s")
+    print(f"{'model':<18}{'seed':>5}{'final loss':>12}{'alpha in':>10}{'alpha out':>11}")
+    for name, record in (*runs.items(), ("penguin (control)", control["penguin"])):
+        for seed, run in record.items():
+            alphas = (
+                f"{run['final_alpha_inside']:>10.3f}{run['final_alpha_outside']:>11.3f}"
+                if "final_alpha_inside" in run
+                else ""
+            )
+            print(f"{name:<18}{seed:>5}{run['final_loss']:>12.4f}{alphas}")
+    print(f"wrote {args.out / 'estimator_check.json'} and {args.out / 'estimator_check.png'}")
+    return results
+
+
+if __name__ == "__main__":
+    main()
