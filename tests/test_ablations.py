@@ -217,6 +217,15 @@ def test_rpp_without_decay_steps_like_blend() -> None:
     th.testing.assert_close(results[0], results[1], rtol=1e-5, atol=1e-6)
 
 
+def test_rpp_decays_survive_save_and_load(tmp_path) -> None:
+    env = penguin_envs.make_vec_env("Spread-v0", n_envs=1, seed=0)
+    kwargs = {"basic_weight_decay": 0.3, "equiv_weight_decay": 0.01}
+    PPO("RPPPolicy", env, seed=0, policy_kwargs=kwargs, **FAST_PPO).save(tmp_path / "model.zip")
+    loaded = PPO.load(tmp_path / "model.zip", device="cpu")
+    assert (loaded.policy.basic_weight_decay, loaded.policy.equiv_weight_decay) == (0.3, 0.01)
+    assert [g["weight_decay"] for g in loaded.policy.optimizer.param_groups] == [0.6, 0.02, 0.0]
+
+
 @pytest.mark.parametrize(
     "kwargs",
     [

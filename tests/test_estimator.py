@@ -16,7 +16,9 @@ minus inside alpha; losses as MSE):
 - at initialisation the gap is a random -0.048 to +0.002 (seed 0: -0.048, the most against the
   effect), so the trained gap is not an accident of the initial weights.
 
-The test runs seed 0, the weakest of the six.
+The test runs seed 0, the weakest of the six. PEnGUiN's lead over the GNN is a lead in speed:
+the GNN catches up later (2,000 steps, seeds 0-2: PEnGUiN 0.014 to 0.016, GNN 0.011 to 0.022; see
+``results/estimator-check``), so more steps do not make that assertion safer.
 """
 
 from __future__ import annotations

@@ -513,7 +513,9 @@ def test_bad_network_arguments(kwargs: dict, match: str) -> None:
 
 
 def test_unknown_model_lists_valid_models() -> None:
-    with pytest.raises(ValueError, match=r"valid models are \['blend', 'e2gn2', 'egnn', 'gnn', 'penguin', 'rpp'\]"):
+    with pytest.raises(
+        ValueError, match=r"valid models are \['blend', 'e2gn2', 'egnn', 'gnn', 'penguin', 'rpp'\]"
+    ):
         build_network("egnn2", N_FEATURES)
 
 

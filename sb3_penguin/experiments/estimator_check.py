@@ -6,16 +6,18 @@ except inside the region ``x > 0, y > 0`` (node 0's position), where it is the f
 :data:`REGION_TARGET`, which no equivariant function can output. PEnGUiN, E2GN2 (alpha = 1) and
 a GNN (alpha = 0) regress node 0's output coordinate ``u[:, 0]`` on it with Adam (MSE). The
 expected answer: PEnGUiN's alpha of node 0 falls inside the region relative to outside, and
-PEnGUiN fits the task better than both fixed-alpha networks. On the same task without the region
-(the control) no such gap appears.
+PEnGUiN fits the task faster than both fixed-alpha networks (E2GN2 cannot fit the region at all; a
+GNN can, and catches up with longer training). On the same task without the region (the control)
+no such gap appears.
 
 The network computes alpha once from the inputs and every layer uses it, so the alpha measured
 (:attr:`~sb3_penguin.networks.GraphOutput.symmetry_score` of node 0) is the one that gates node
 0's coordinate output.
 
 Run ``python -m sb3_penguin.experiments.estimator_check --out results/estimator-check``: it
-trains every model for several seeds, prints a table and writes ``estimator_check.json`` and
-``estimator_check.png`` to ``--out``. ``tests/test_estimator.py`` runs a short version.
+trains every model for several seeds, prints a table (at ``--checkpoint`` steps, the unit test's
+length, and at the end) and writes ``estimator_check.json`` and ``estimator_check.png`` to
+``--out``. ``tests/test_estimator.py`` runs the short version.
 """
 
 from __future__ import annotations
@@ -31,6 +33,7 @@ from typing import Any, NamedTuple
 import torch as th
 import torch.nn.functional as F
 
+from sb3_penguin.experiments.provenance import run_metadata
 from sb3_penguin.networks import GraphNetwork, build_network
 
 #: The models compared: learned alpha, alpha = 1 and alpha = 0.
@@ -47,6 +50,8 @@ BATCH_SIZE = 256
 #: Size and seed of the fixed held-out batch every model is evaluated on.
 EVAL_SIZE = 2048
 EVAL_SEED = 12345
+#: Adam steps of the unit test (``tests/test_estimator.py``), reported separately by the script.
+TEST_STEPS = 400
 
 
 class TaskBatch(NamedTuple):
@@ -202,6 +207,21 @@ def _mean(values: list[float]) -> float:
     return sum(values) / len(values)
 
 
+def summarize(runs: dict[str, dict[str, Any]], step: int) -> dict[str, float]:
+    """Means over seeds, at ``step``, of the loss and (where recorded) node 0's alpha.
+
+    :param runs: one model's records, by seed (as in the JSON's ``runs``).
+    :param step: an evaluated step.
+    """
+    at = [run["steps"].index(step) for run in runs.values()]
+    summary = {"loss": _mean([run["loss"][i] for run, i in zip(runs.values(), at)])}
+    if all("alpha_inside" in run for run in runs.values()):
+        inside = _mean([run["alpha_inside"][i] for run, i in zip(runs.values(), at)])
+        outside = _mean([run["alpha_outside"][i] for run, i in zip(runs.values(), at)])
+        summary.update(alpha_inside=inside, alpha_outside=outside, alpha_gap=outside - inside)
+    return summary
+
+
 def plot(results: dict[str, Any], path: Path) -> None:
     """Loss curves of every model and PEnGUiN's alpha of node 0 inside and outside the region.
 
@@ -214,44 +234,50 @@ def plot(results: dict[str, Any], path: Path) -> None:
     import matplotlib.pyplot as plt
 
     colors = {"penguin": "tab:blue", "e2gn2": "tab:orange", "gnn": "tab:green"}
-    fig, (ax_loss, ax_alpha) = plt.subplots(1, 2, figsize=(11, 4))
+    checkpoint = results["config"]["checkpoint"]
+    fig, (ax_loss, ax_alpha) = plt.subplots(1, 2, figsize=(12, 4.5))
     for model, runs in results["runs"].items():
         for index, run in enumerate(runs.values()):
-            ax_loss.plot(
-                run["steps"], run["loss"], color=colors[model], alpha=0.8, label=model if index == 0 else None
-            )
+            label = model if index == 0 else None
+            ax_loss.plot(run["steps"], run["loss"], color=colors[model], alpha=0.8, label=label)
     ax_loss.set_yscale("log")
-    ax_loss.set_xlabel("Adam steps")
     ax_loss.set_ylabel("held-out MSE of u[:, 0]")
-    ax_loss.set_title("Loss (one line per seed)")
-    ax_loss.legend()
-    for name, runs, style in (
+    ax_loss.set_title("Loss, region task (one line per seed)")
+    curves = (
         ("region", results["runs"]["penguin"], "-"),
         ("control", results["control"]["penguin"], ":"),
-    ):
+    )
+    for name, runs, style in curves:
         for index, run in enumerate(runs.values()):
             first = index == 0
-            ax_alpha.plot(
-                run["steps"],
-                run["alpha_inside"],
-                style,
-                color="tab:red",
-                label=f"inside ({name})" if first else None,
-            )
-            ax_alpha.plot(
-                run["steps"],
-                run["alpha_outside"],
-                style,
-                color="tab:purple",
-                label=f"outside ({name})" if first else None,
-            )
-    ax_alpha.set_xlabel("Adam steps")
+            for side, color in (("inside", "tab:red"), ("outside", "tab:purple")):
+                label = f"{side} ({name})" if first else None
+                ax_alpha.plot(run["steps"], run[f"alpha_{side}"], style, color=color, label=label)
     ax_alpha.set_ylabel("mean alpha of node 0")
     ax_alpha.set_title("PEnGUiN's alpha, node 0 inside vs outside x > 0, y > 0")
-    ax_alpha.legend(fontsize="small")
+    for ax in (ax_loss, ax_alpha):
+        # The unit test stops here.
+        ax.axvline(checkpoint, color="grey", linewidth=0.8, linestyle="--", label="unit test")
+        ax.set_xlabel("Adam steps")
+        ax.legend(fontsize="small")
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
+
+
+def _table(results: dict[str, Any], step: int) -> str:
+    """Per model and seed at ``step``: loss, and PEnGUiN's alpha of node 0 inside and outside."""
+    lines = [f"{'model':<18}{'seed':>5}{'loss':>10}{'alpha in':>10}{'alpha out':>11}{'gap':>8}"]
+    records = (*results["runs"].items(), ("penguin (control)", results["control"]["penguin"]))
+    for name, runs in records:
+        for seed, run in runs.items():
+            i = run["steps"].index(step)
+            line = f"{name:<18}{seed:>5}{run['loss'][i]:>10.4f}"
+            if "alpha_inside" in run:
+                inside, outside = run["alpha_inside"][i], run["alpha_outside"][i]
+                line += f"{inside:>10.3f}{outside:>11.3f}{outside - inside:>8.3f}"
+            lines.append(line)
+    return "\n".join(lines)
 
 
 def main(argv: list[str] | None = None) -> dict[str, Any]:
@@ -266,8 +292,13 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     parser.add_argument("--n-nodes", type=int, default=3)
     parser.add_argument("--eval-every", type=int, default=50)
+    parser.add_argument(
+        "--checkpoint", type=int, default=TEST_STEPS, help="also report this step (the unit test's length)"
+    )
     parser.add_argument("--threads", type=int, default=1, help="torch intra-op threads")
     args = parser.parse_args(argv)
+    if args.checkpoint % args.eval_every or not 0 < args.checkpoint <= args.steps:
+        parser.error("--checkpoint must be an evaluated step: a multiple of --eval-every, at most --steps")
     th.set_num_threads(args.threads)
     argv = sys.argv[1:] if argv is None else argv
     command = shlex.join(["python", "-m", "sb3_penguin.experiments.estimator_check", *argv])
@@ -283,14 +314,6 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         control["penguin"][str(seed)] = _curves(history, with_alpha=True)
     runtime = time.perf_counter() - start
 
-    def summary(record: dict[str, Any]) -> dict[str, float]:
-        seeds = record.values()
-        out = {"mean_final_loss": _mean([run["final_loss"] for run in seeds])}
-        if all("final_alpha_inside" in run for run in seeds):
-            out["mean_final_alpha_inside"] = _mean([run["final_alpha_inside"] for run in seeds])
-            out["mean_final_alpha_outside"] = _mean([run["final_alpha_outside"] for run in seeds])
-        return out
-
     results: dict[str, Any] = {
         "command": command,
         "task": {
@@ -302,10 +325,12 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
             "control": "target mean_j (p_j - p_0) everywhere",
             "loss": "MSE of u[:, 0] (node 0's output coordinate) against the target",
             "alpha": "GraphOutput.symmetry_score[:, 0], the one alpha every layer uses for node 0",
+            "alpha_gap": "mean alpha of node 0 outside the region minus inside",
         },
         "config": {
             "steps": args.steps,
             "seeds": args.seeds,
+            "checkpoint": args.checkpoint,
             "learning_rate": LEARNING_RATE,
             "batch_size": BATCH_SIZE,
             "optimizer": "Adam",
@@ -316,29 +341,26 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
             "threads": args.threads,
         },
         "summary": {
-            **{model: summary(runs[model]) for model in MODELS},
-            "penguin_control": summary(control["penguin"]),
+            label: {
+                **{model: summarize(runs[model], step) for model in MODELS},
+                "penguin_control": summarize(control["penguin"], step),
+            }
+            for label, step in (("final", args.steps), ("checkpoint", args.checkpoint))
         },
         "runs": runs,
         "control": control,
         "runtime_s": round(runtime, 1),
-        "torch": th.__version__,
+        "provenance": run_metadata(),
     }
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "estimator_check.json").write_text(json.dumps(results, indent=1) + "\n")
     plot(results, args.out / "estimator_check.png")
 
-    print(f"{args.steps} Adam steps, seeds {args.seeds}, {args.n_nodes} nodes, {runtime:.0f} s")
-    print(f"{'model':<18}{'seed':>5}{'final loss':>12}{'alpha in':>10}{'alpha out':>11}")
-    for name, record in (*runs.items(), ("penguin (control)", control["penguin"])):
-        for seed, run in record.items():
-            alphas = (
-                f"{run['final_alpha_inside']:>10.3f}{run['final_alpha_outside']:>11.3f}"
-                if "final_alpha_inside" in run
-                else ""
-            )
-            print(f"{name:<18}{seed:>5}{run['final_loss']:>12.4f}{alphas}")
-    print(f"wrote {args.out / 'estimator_check.json'} and {args.out / 'estimator_check.png'}")
+    print(f"seeds {args.seeds}, {args.n_nodes} nodes, {runtime:.0f} s")
+    for step in sorted({args.checkpoint, args.steps}):
+        print(f"\nafter {step} Adam steps (held-out batch of {EVAL_SIZE})")
+        print(_table(results, step))
+    print(f"\nwrote {args.out / 'estimator_check.json'} and {args.out / 'estimator_check.png'}")
     return results
 
 
