@@ -9,7 +9,7 @@ import pytest
 import yaml
 
 from penguin_envs import MPE_IDS
-from sb3_penguin.experiments.train import POLICY_CHOICES, resolve_class, resolve_policy_kwargs
+from sb3_penguin.experiments.train import POLICY_CHOICES, parse_policy_kwargs, resolve_class
 
 CONFIG_DIR = Path(__file__).resolve().parent.parent / "zoo_configs"
 #: The ablations: PEnGUiN's YAML with another policy.
@@ -77,7 +77,7 @@ def test_mpe_entries_match_the_paper(model: str, env_id: str) -> None:
 @pytest.mark.parametrize("model", MODELS)
 def test_policy_kwargs_give_two_by_32_mlps(model: str) -> None:
     entry = load(model)["SpreadBias-v0"]
-    kwargs = resolve_policy_kwargs(entry["policy_kwargs"])
+    kwargs = parse_policy_kwargs(entry["policy_kwargs"])
     if model == "mlp":
         assert kwargs == {"net_arch": [32, 32]}
     else:

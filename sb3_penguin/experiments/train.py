@@ -65,7 +65,7 @@ def load_hyperparams(policy: str, env_id: str, config_dir: Path = CONFIG_DIR) ->
     return dict(table[env_id])
 
 
-def resolve_policy_kwargs(value: str | dict | None) -> dict[str, Any]:
+def parse_policy_kwargs(value: str | dict | None) -> dict[str, Any]:
     """rl-zoo's convention: ``policy_kwargs`` may be a string evaluated with ``nn`` and ``th``."""
     if value is None:
         return {}
@@ -132,7 +132,7 @@ def train(
     env_kwargs = {**hyperparams.get("env_kwargs", {}), **(env_kwargs or {})}
     algo_kwargs = {key: value for key, value in hyperparams.items() if key not in NON_ALGO_KEYS}
     algo_kwargs["policy_kwargs"] = {
-        **resolve_policy_kwargs(algo_kwargs.get("policy_kwargs")),
+        **parse_policy_kwargs(algo_kwargs.get("policy_kwargs")),
         **(policy_kwargs or {}),
     }
     policy_name = hyperparams["policy"]

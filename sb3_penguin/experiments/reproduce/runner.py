@@ -113,7 +113,7 @@ def move_aside(path: Path, out: Path) -> Path:
     return target
 
 
-def resolve_policy_kwargs(policy_kwargs: dict[str, Any]) -> dict[str, Any]:
+def import_symmetry_score(policy_kwargs: dict[str, Any]) -> dict[str, Any]:
     """Import a ``symmetry_score`` given as a dotted path (``"penguin_envs.mpe.asymmetries.safety_region_score"``)."""
     from sb3_penguin.experiments.train import resolve_class
 
@@ -167,7 +167,7 @@ def execute_run(run: Run, out: Path, threads: int = 1, config_dir: Path | None =
         log_root=staging,
         config_dir=Path(config_dir) if config_dir else CONFIG_DIR,
         env_kwargs=dict(run.env_kwargs),
-        policy_kwargs=resolve_policy_kwargs(dict(run.policy_kwargs)),
+        policy_kwargs=import_symmetry_score(dict(run.policy_kwargs)),
         progress_bar=False,
         verbose=0,
         threads=threads,
@@ -214,7 +214,7 @@ def check_plan(runs: Sequence[Run], out: Path, config_dir: Path | None = None) -
             problems.append(f"no hyperparameters for {policy} on {env_id}: {error}")
     for run in runs:
         try:
-            resolve_policy_kwargs(dict(run.policy_kwargs))
+            import_symmetry_score(dict(run.policy_kwargs))
         except (ImportError, AttributeError) as error:
             problems.append(f"{run.condition}/{run.model}: policy_kwargs do not import: {error}")
         final = run.directory(out)
