@@ -1,0 +1,38 @@
+env_id: TagSafety-v0
+policy: penguin
+policy_class: sb3_penguin.policies.PenguinPolicy
+seed: 0
+n_timesteps: 150000
+n_envs: 8
+env_kwargs: {}
+backend: batched
+algo: ppo
+hyperparams:
+  n_steps: 83
+  batch_size: 996
+  n_epochs: 10
+  learning_rate: 0.0003
+  gamma: 0.99
+  gae_lambda: 0.95
+  clip_range: 0.2
+  policy_kwargs: '{''n_layers'': 2, ''hidden_dim'': 32}'
+torch_threads: 1
+versions:
+  sb3_penguin: 0.1.0
+  mpe2: 1.2.0
+  pettingzoo: 1.28.0
+  highway_env: 1.12.2
+  supersuit: 3.11.0
+  numpy: 2.4.6
+  stable_baselines3: 2.9.2
+  gymnasium: 1.4.0
+  torch: 2.13.0+cpu
+  python: 3.11.7
+  platform: Linux-6.18.44-fc-v2633-x86_64-with-glibc2.36
+  git_commit: 56eb3a41931b2d6ebb6c0db373770629ad783605
+  lock_sha256: 8ad71d7adb000387cab3f3b85c588236c742ef5dd685202a3c33e5b8903cd482
+  differs_from_lock: {}
+started: '2026-12-15 16:53:44'
+finished: '2026-12-15 16:55:42'
+num_timesteps: 151392
+interrupted: false
