@@ -5,7 +5,7 @@ PY := $(VENV)/bin/python
 LOCK := requirements/lock.txt
 # uv reads no pip config: hand it the local wheel folders pip uses (torch's CPU build lives there).
 FIND_LINKS ?= $(shell $(PYTHON) -m pip config get global.find-links 2>/dev/null)
-UV_COMPILE = $(VENV)/bin/uv pip compile setup.cfg --extra dev --extra plots --extra docs --python-version 3.11 \
+UV_COMPILE = $(VENV)/bin/uv pip compile setup.cfg --extra dev --extra plots --extra docs --extra zoo --python-version 3.11 \
 	--constraint requirements/constraints.txt $(foreach dir,$(FIND_LINKS),--find-links $(dir)) --quiet --upgrade
 # Two torch processes on two cores that each take every core slow each other ~7x.
 export OMP_NUM_THREADS ?= 1
@@ -22,17 +22,38 @@ LOG_DIR ?= logs
 THREADS ?= 2
 PYTEST_ARGS ?=
 # make reproduce: PRESET=quick (74 runs, ~40 min on 2 workers) or paper (10 seeds, a cluster's
-# worth); each worker trains one run at a time with one torch thread.
+# worth); each worker trains one run at a time with one torch thread. Each call trains into a new
+# $(REPRODUCE_ROOT)/<preset>-<YYYYmmdd-HHMMSS> (default logs/reproduce/); RESUME=DIR resumes one,
+# OUT=DIR names the folder, DRY_RUN=1 only prints the plan, REPRODUCE_ARGS takes any other flag.
 PRESET ?= quick
 WORKERS ?= 2
+DRY_RUN ?=
+RESUME ?=
+OUT ?=
+REPRODUCE_ROOT ?=
 REPRODUCE_ARGS ?=
+REPRODUCE_OPTIONS = $(if $(filter-out 0,$(DRY_RUN)),--dry-run) $(if $(RESUME),--resume $(RESUME)) \
+	$(if $(OUT),--out $(OUT)) $(if $(REPRODUCE_ROOT),--root $(REPRODUCE_ROOT))
+REPRODUCE_MAKE_VARS = $(if $(DRY_RUN),DRY_RUN=$(DRY_RUN)) $(if $(RESUME),RESUME=$(RESUME)) $(if $(OUT),OUT=$(OUT)) \
+	$(if $(REPRODUCE_ROOT),REPRODUCE_ROOT=$(REPRODUCE_ROOT)) $(if $(REPRODUCE_ARGS),REPRODUCE_ARGS='$(REPRODUCE_ARGS)')
 
 .PHONY: help venv lock test test-fast test-oldest test-latest lint format train enjoy bench reproduce docs clean
 
 help:
 	@echo "make test | test-fast | test-oldest | test-latest | lock | lint | format | docs"
 	@echo "make train ENV=SpreadBias-v0 POLICY=penguin [STEPS=] [SEED=] [N_ENVS=] | enjoy | bench | reproduce PRESET=quick|paper [WORKERS=2]"
-	@echo "  POLICY=penguin|e2gn2|egnn|gnn|mlp|blend|rpp (blend, rpp: the ablations)"
+	@echo "Variables:"
+	@echo "  ENV=SpreadBias-v0      Gymnasium ID to train/enjoy (penguin_envs.ENV_IDS)"
+	@echo "  POLICY=penguin         penguin|e2gn2|egnn|gnn|mlp|blend|rpp (blend, rpp: the ablations)"
+	@echo "  STEPS=100000           agent-steps budget, rounded up to whole PPO rollouts"
+	@echo "  SEED=0                 seed of the run"
+	@echo "  N_ENVS=                env copies (default: the YAML's n_envs)"
+	@echo "  THREADS=2              torch threads of train and bench"
+	@echo "  LOG_DIR=logs           where train writes runs and enjoy finds them"
+	@echo "  RUN=                   run folder for enjoy (default: the latest run)"
+	@echo "  PRESET=quick           reproduce grid: quick or paper"
+	@echo "  WORKERS=2              reproduce: runs trained at once"
+	@echo "  REPRODUCE_ARGS=        extra arguments of sb3_penguin.experiments.reproduce"
 
 # The exact versions the tests pass with: a fresh clone installs the lock, then the project itself.
 $(VENV)/.installed: $(LOCK)
@@ -89,8 +110,9 @@ bench: venv
 	$(PY) -m sb3_penguin.experiments.bench --threads $(THREADS) --output bench/results.json
 
 reproduce: venv
-	REPRODUCE_COMMAND="make reproduce PRESET=$(PRESET) WORKERS=$(WORKERS) $(REPRODUCE_ARGS)" \
-		$(PY) -m sb3_penguin.experiments.reproduce --preset $(PRESET) --workers $(WORKERS) --threads 1 $(REPRODUCE_ARGS)
+	REPRODUCE_COMMAND="$(strip make reproduce PRESET=$(PRESET) WORKERS=$(WORKERS) $(REPRODUCE_MAKE_VARS))" \
+		$(PY) -m sb3_penguin.experiments.reproduce --preset $(PRESET) --workers $(WORKERS) --threads 1 \
+		$(strip $(REPRODUCE_OPTIONS) $(REPRODUCE_ARGS))
 
 # The Sphinx site (docs/), warnings as errors; open docs/_build/html/index.html.
 docs: venv

@@ -155,7 +155,8 @@ class AgentSlotsVecEnv(VecEnvWrapper):
     def step_async(self, actions: np.ndarray) -> None:
         """Send one action per slot, shape ``(num_envs, *action_space.shape)``.
 
-        :raises ValueError: for a wrong shape.
+        :raises ValueError: for a wrong shape, or a NaN or infinite action (naming its slot, copy
+            and agent).
         """
         actions = np.asarray(actions)
         expected = (self.num_envs, *self.action_space.shape)
@@ -164,6 +165,13 @@ class AgentSlotsVecEnv(VecEnvWrapper):
                 f"actions must have shape {expected} ({self.n_copies} copies x {self.n_agents} agents, "
                 f"one force each), got {actions.shape}"
             )
+        if np.issubdtype(actions.dtype, np.inexact) and not np.all(np.isfinite(actions)):
+            bad = np.flatnonzero(~np.isfinite(actions.reshape(self.num_envs, -1)).all(axis=1))
+            where = "; ".join(
+                f"slot {k} (copy {k // self.n_agents}, agent {k % self.n_agents}): {actions[k].tolist()}"
+                for k in bad.tolist()
+            )
+            raise ValueError(f"actions must be finite (NaN or infinite in {where})")
         self.venv.step_async(actions.reshape(self.n_copies, self.n_agents, *actions.shape[1:]))
 
     def step_wait(self) -> VecEnvStepReturn:

@@ -235,3 +235,13 @@ def test_bad_actions_raise(actions, match):
 def test_rejects_non_team_vec_env():
     with pytest.raises(ValueError, match="team action space"):
         AgentSlotsVecEnv(sb3_make_vec_env("Pendulum-v1", n_envs=1))
+
+
+@pytest.mark.parametrize("backend", ["mpe2", "batched"])
+def test_nan_action_error_names_the_copy_and_agent(backend):
+    venv = penguin_envs.make_vec_env("Spread-v0", n_envs=2, seed=0, backend=backend)
+    venv.reset()
+    actions = np.zeros((6, 2))
+    actions[4, 1] = np.nan
+    with pytest.raises(ValueError, match=r"finite .*slot 4 \(copy 1, agent 1\): \[0\.0, nan\]"):
+        venv.step(actions)

@@ -5,6 +5,8 @@ from __future__ import annotations
 import csv
 import json
 import os
+import re
+import shutil
 import signal
 import subprocess
 import sys
@@ -22,6 +24,7 @@ from sb3_penguin.experiments.reproduce import (
     Run,
     Sweep,
     check_plan,
+    cli,
     main,
     run_grid,
 )
@@ -36,6 +39,8 @@ from sb3_penguin.experiments.reproduce.presets import (
 )
 from sb3_penguin.experiments.reproduce.runner import is_finished
 from sb3_penguin.experiments.train import CONFIG_DIR
+
+REPO = Path(__file__).resolve().parents[1]
 
 #: 2 envs x {PEnGUiN, GNN} + the hand-designed alpha + one sweep point (bias 0 is Spread-v0): 6 runs
 #: of one rollout each (249 agent-steps with n_envs=1).
@@ -284,3 +289,153 @@ def test_terminated_grid_saves_running_runs_as_interrupted_and_resumes(tmp_path:
     runs = filtered(PRESETS["smoke"], steps=100).runs()
     assert [r.status for r in run_grid(runs, tmp_path, workers=1)] == ["done", "done"]
     assert len(list((tmp_path / "incomplete").glob("Spread-v0/*/0-*"))) == 2
+
+
+def _fake_finished(run: Run, out: Path) -> None:
+    folder = run.directory(out)
+    folder.mkdir(parents=True)
+    (folder / "model.zip").write_bytes(b"model")
+    config = {"env_id": run.env_id, "seed": run.seed, "n_timesteps": run.steps, "finished": "today"}
+    (folder / "config.yml").write_text(yaml.safe_dump(config))
+    (folder / "cell.yml").write_text(yaml.safe_dump(run.spec()))
+
+
+def _write_plan(runs: list[Run], out: Path) -> None:
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "plan.yml").write_text(yaml.safe_dump([run.spec() for run in runs], sort_keys=False))
+
+
+def test_fresh_clone_dry_run_targets_a_new_folder_not_the_committed_results(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    # The committed results/quick holds all 74 finished runs; the default must not reuse them.
+    monkeypatch.chdir(REPO)
+    assert (REPO / "results" / "quick" / "plan.yml").is_file()
+    root = tmp_path / "logs"
+    monkeypatch.setenv(cli.ROOT_VARIABLE, str(root))
+    assert main(["--preset", "quick", "--dry-run"]) == 0
+    out = capsys.readouterr().out
+    assert re.search(
+        rf"new results folder {re.escape(str(root))}/quick-\d{{8}}-\d{{6}} \(not created", out
+    ), out
+    minutes = estimate_minutes(PRESETS["quick"].runs(), 2)
+    assert f"0 of 74 runs already finished there, 74 to train: estimated {minutes:.0f} min" in out
+    assert "results/quick" not in out and "resuming" not in out
+    assert out.count("(to train)") == 74
+    assert not root.exists()  # a dry run creates nothing
+
+    # Named explicitly, the committed folder is resumed, and says so (read only: a dry run).
+    assert main(["--preset", "quick", "--dry-run", "--out", "results/quick"]) == 0
+    out = capsys.readouterr().out
+    assert "resuming results/quick: 74 of 74 runs already finished" in out
+    assert "74 of 74 runs already finished there, 0 to train: estimated 0 min" in out
+
+
+def test_default_invocation_trains_into_a_new_folder_each_time(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    folders: list[Path] = []
+
+    def fake_grid(runs: list[Run], out: Path, *args: object, **kwargs: object) -> list:
+        assert out.is_dir() and not any(out.iterdir())
+        folders.append(out)
+        return []
+
+    monkeypatch.setattr(cli, "run_grid", fake_grid)
+    monkeypatch.delenv(cli.ROOT_VARIABLE, raising=False)
+    root = tmp_path / "mine"
+    for _ in range(2):
+        assert main(["--preset", "smoke", "--root", str(root), "--no-aggregate"]) == 0
+    assert len(set(folders)) == 2 and all(f.parent == root and f.name.startswith("smoke-") for f in folders)
+    out = capsys.readouterr().out
+    for folder in folders:
+        assert f"new results folder {folder}" in out  # at the start
+        assert f"results folder {folder}; resume it with" in out  # at the end
+        assert f"RESUME={folder}" in out
+
+
+def test_resume_reports_the_finished_runs_and_estimates_only_the_rest(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "quick-earlier"
+    runs = filtered(PRESETS["quick"], envs=["Tag-v0"], seeds=[0]).runs()
+    _write_plan(runs, out)
+    for run in runs[:3]:
+        _fake_finished(run, out)
+    subset = ["--envs", "Tag-v0", "--seeds", "0", "--dry-run"]
+    for flag in ("--resume", "--out"):
+        assert main(["--preset", "quick", *subset, flag, str(out)]) == 0
+        printed = capsys.readouterr().out
+        assert f"resuming {out}: 3 of 4 runs already finished" in printed
+        minutes = estimate_minutes(runs[3:], 2)
+        assert f"3 of 4 runs already finished there, 1 to train: estimated {minutes:.0f} min" in printed
+        assert printed.count("(finished)") == 3 and printed.count("(to train)") == 1
+    # The whole preset contains the subset's plan: resuming it adds the other runs.
+    assert main(["--preset", "quick", "--dry-run", "--resume", str(out)]) == 0
+    assert "3 of 74 runs already finished there, 71 to train" in capsys.readouterr().out
+
+
+def test_resume_of_another_plan_or_a_missing_folder_is_an_error(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "smoke-earlier"
+    _write_plan(PRESETS["smoke"].runs(), out)
+    assert main(["--preset", "quick", "--dry-run", "--resume", str(out)]) == 2
+    error = capsys.readouterr().err
+    assert str(out) in error and "--preset smoke" in error
+    missing = tmp_path / "quick-nowhere"
+    assert main(["--preset", "quick", "--resume", str(missing)]) == 2
+    error = capsys.readouterr().err
+    assert f"--resume {missing}: no such folder" in error
+    assert main(["--preset", "quick", "--resume", str(tmp_path / "empty")]) == 2
+    assert not (tmp_path / "empty").exists()
+    (tmp_path / "empty").mkdir()
+    assert main(["--preset", "quick", "--resume", str(tmp_path / "empty")]) == 2
+    assert "not a results folder" in capsys.readouterr().err
+
+
+def test_aggregate_only_needs_an_explicit_folder(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    monkeypatch.setenv(cli.ROOT_VARIABLE, str(tmp_path / "logs"))
+    assert main(["--preset", "quick", "--aggregate-only"]) == 2
+    error = capsys.readouterr().err
+    assert "--resume DIR" in error and "--out results/quick" in error
+    earlier = tmp_path / "logs" / "quick-20250101-120000"
+    earlier.mkdir(parents=True)
+    assert main(["--preset", "quick", "--aggregate-only"]) == 2
+    assert f"--resume {earlier}" in capsys.readouterr().err
+    assert main(["--preset", "quick", "--aggregate-only", "--out", str(tmp_path / "none")]) == 2
+    assert "no such folder" in capsys.readouterr().err
+
+
+@pytest.mark.skipif(shutil.which("make") is None, reason="needs make")
+def test_make_reproduce_passes_its_variables_on_and_records_them() -> None:
+    command = [
+        "make",
+        "-n",
+        "reproduce",
+        "PRESET=smoke",
+        "DRY_RUN=1",
+        "RESUME=logs/reproduce/smoke-1",
+        "REPRODUCE_ARGS=--seeds 0",
+    ]
+    printed = subprocess.run(command, cwd=REPO, capture_output=True, text=True, check=True).stdout
+    recorded = re.search(r'REPRODUCE_COMMAND="([^"]*)"', printed)
+    assert recorded, printed
+    assert recorded.group(1) == (
+        "make reproduce PRESET=smoke WORKERS=2 DRY_RUN=1 RESUME=logs/reproduce/smoke-1 REPRODUCE_ARGS='--seeds 0'"
+    )
+    flat = " ".join(printed.replace("\\\n", " ").split())
+    assert (
+        "--preset smoke --workers 2 --threads 1 --dry-run --resume logs/reproduce/smoke-1 --seeds 0" in flat
+    )
+    printed = subprocess.run(
+        ["make", "-n", "reproduce", "OUT=elsewhere", "DRY_RUN=0"],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout
+    flat = " ".join(printed.replace("\\\n", " ").split())
+    assert "--out elsewhere" in flat and "--dry-run" not in flat and "OUT=elsewhere" in flat

@@ -19,7 +19,7 @@ from conftest import ROOT
 
 from sb3_penguin.experiments.enjoy import latest_run, record
 from sb3_penguin.experiments.provenance import LOCK_FILE, lock_record
-from sb3_penguin.experiments.train import fresh_run_dir, load_hyperparams, main, train
+from sb3_penguin.experiments.train import fresh_run_dir, load_hyperparams, main, plan_budget, train
 
 ENV = {**os.environ, "OMP_NUM_THREADS": "1"}
 
@@ -45,7 +45,9 @@ def test_train_entry_point_writes_every_artifact(tmp_path, capsys) -> None:
     assert versions["lock_sha256"] == hashlib.sha256(LOCK_FILE.read_bytes()).hexdigest()
     progress = list(csv.DictReader((run / "progress.csv").open()))
     assert "symmetry_score/mean" in progress[-1]
-    # one rollout of 249 agent-steps: its update's statistics are written, not left in the logger
+    # 100 < one rollout of 249: one rollout of n_steps=34 (102 agent-steps); its update's
+    # statistics are written, not left in the logger
+    assert config["num_timesteps"] == 102 and config["hyperparams"]["n_steps"] == 34
     assert progress[-1]["train/n_updates"] == "10" and progress[-1]["train/loss"]
 
 
@@ -149,3 +151,107 @@ def test_rl_zoo3_trains_and_enjoys(tmp_path) -> None:
     ]
     out = subprocess.run(enjoy_cmd, cwd=ROOT, env=ENV, capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, (out.stdout + out.stderr)[-3000:]
+
+
+def test_budget_is_rounded_to_whole_rollouts() -> None:
+    assert plan_budget(10_000, 83, 24, 3, fixed_n_steps=False) == (
+        83,
+        11_952,
+        "10,000 agent-steps requested = 5.02 rollouts of 1,992; training 6 rollouts = 11,952 agent-steps",
+    )
+    assert plan_budget(1_992, 83, 24, 3, fixed_n_steps=False)[1:] == (
+        1_992,
+        "1,992 agent-steps requested = 1.00 rollouts of 1,992; training 1 rollout = 1,992 agent-steps",
+    )
+    # Racetrack-v0: 8 copies x 2 vehicles x 1500 steps = 24,000 agent-steps per rollout
+    n_steps, total, message = plan_budget(2_000, 1_500, 16, 2, fixed_n_steps=False)
+    assert (n_steps, total) == (125, 2_000)
+    assert message.startswith("2,000 agent-steps requested < one rollout of 24,000 (n_steps 1,500 x 8 copies")
+    with pytest.raises(
+        ValueError, match=r"one rollout of 24,000 agent-steps .*x 2 agents.*--n-steps or --n-envs"
+    ):
+        plan_budget(2_000, 1_500, 16, 2, fixed_n_steps=True)
+    with pytest.raises(ValueError, match="positive"):
+        plan_budget(0, 83, 3, 3, fixed_n_steps=False)
+
+
+def test_training_runs_the_rounded_budget_and_names_the_env_in_monitor_csv(tmp_path, capsys) -> None:
+    main(
+        ["--env", "Spread-v0", "--policy", "mlp", "--steps", "100", "--n-steps", "10", "--n-envs", "1"]
+        + ["--threads", "1", "--log-dir", str(tmp_path), "--no-progress-bar"]
+    )
+    out = capsys.readouterr().out
+    assert "100 agent-steps requested = 3.33 rollouts of 30; training 4 rollouts = 120 agent-steps" in out
+    run = tmp_path / "Spread-v0" / "mlp" / "0"
+    config = yaml.safe_load((run / "config.yml").read_text())
+    assert config["num_timesteps"] == config["planned_timesteps"] == 120 and config["n_timesteps"] == 100
+    assert config["hyperparams"]["n_steps"] == 10
+    # statistics of every update: rows after rollouts 2-4 and the final dump
+    updates = [row["train/n_updates"] for row in csv.DictReader((run / "progress.csv").open())]
+    assert [value for value in updates if value] == ["10", "20", "30", "40"]
+    header = (run / "monitor.csv").open().readline()
+    assert header.startswith("#") and '"env_id": "Spread-v0"' in header
+
+
+def test_malformed_yaml_names_the_file_and_line(tmp_path) -> None:
+    (tmp_path / "gnn.yml").write_text("Spread-v0:\n  n_steps: 8\n  gamma: 0.9: 1\n")
+    with pytest.raises(ValueError, match=r"gnn\.yml is not valid YAML at line 3, column 13") as error:
+        load_hyperparams("gnn", "Spread-v0", config_dir=tmp_path)
+    assert str(tmp_path) in str(error.value)
+    (tmp_path / "gnn.yml").write_text("Spread-v0:\n  n_steps: 8\n  policy: [unclosed\n  gamma: 0.9\n")
+    with pytest.raises(
+        ValueError, match=r"at line 4, column 8: .*\(while parsing a flow sequence from line 3\)"
+    ):
+        load_hyperparams("gnn", "Spread-v0", config_dir=tmp_path)
+
+
+def test_hyperparameter_typo_names_the_file_key_and_closest_key(tmp_path) -> None:
+    (tmp_path / "gnn.yml").write_text("Spread-v0:\n  policy: GNNPolicy\n  n_epoch: 10\n")
+    logs = tmp_path / "logs"
+    with pytest.raises(
+        ValueError,
+        match=r"gnn\.yml \(Spread-v0\): unknown hyperparameter 'n_epoch'; did you mean 'n_epochs'\?",
+    ) as error:
+        train(
+            "Spread-v0", "gnn", steps=100, log_root=logs, config_dir=tmp_path, progress_bar=False, verbose=0
+        )
+    assert "Valid keys:" in str(error.value) and "batch_size" in str(error.value)
+    assert not logs.exists()
+
+
+def test_unknown_policy_kwarg_names_the_closest_and_the_valid_ones(tmp_path) -> None:
+    logs = tmp_path / "logs"
+    with pytest.raises(
+        ValueError, match=r"the policy_kwargs argument: .*'n_layer'; did you mean 'n_layers'\?"
+    ) as error:
+        train("Spread-v0", "gnn", steps=100, log_root=logs, policy_kwargs={"n_layer": 2}, verbose=0)
+    assert "hidden_dim" in str(error.value) and "ortho_init" in str(error.value)
+    (tmp_path / "gnn.yml").write_text(
+        'Spread-v0:\n  policy: GNNPolicy\n  policy_kwargs: "dict(hiden_dim=8)"\n'
+    )
+    with pytest.raises(
+        ValueError, match=r"gnn\.yml \(Spread-v0\): .*'hiden_dim'; did you mean 'hidden_dim'\?"
+    ):
+        train("Spread-v0", "gnn", steps=100, log_root=logs, config_dir=tmp_path, verbose=0)
+    assert not logs.exists()
+
+
+def test_a_misspelt_env_id_is_named_before_the_yaml(tmp_path) -> None:
+    with pytest.raises(ValueError, match="Did you mean 'SpreadBias-v0'"):
+        main(["--env", "SpreadBais-v0", "--log-dir", str(tmp_path), "--no-progress-bar"])
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_run_that_fails_before_its_first_update_leaves_no_folder(tmp_path, monkeypatch) -> None:
+    from stable_baselines3 import PPO
+
+    def fail(*args: object, **kwargs: object) -> bool:
+        raise RuntimeError("the first rollout failed")
+
+    monkeypatch.setattr(PPO, "collect_rollouts", fail)
+    with pytest.raises(RuntimeError, match="the first rollout failed"):
+        train("Spread-v0", "mlp", steps=30, n_envs=1, log_root=tmp_path, progress_bar=False, verbose=0)
+    assert list(tmp_path.iterdir()) == []
+    with pytest.raises(ValueError, match="smaller than one rollout"):  # an explicit n_steps too large
+        train("Spread-v0", "mlp", steps=30, n_envs=1, n_steps=83, log_root=tmp_path, verbose=0)
+    assert list(tmp_path.iterdir()) == []

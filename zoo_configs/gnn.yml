@@ -20,6 +20,7 @@
   gae_lambda: 0.95
   clip_range: 0.2
   vec_env_wrapper: penguin_envs.vec_env.AgentSlotsVecEnv
+  callback: penguin_envs.zoo.TeamEvaluation
   policy_kwargs: "dict(n_layers=2, hidden_dim=32)"
 
 Spread-v0: *mpe
@@ -50,6 +51,7 @@ TagDecoy-v0: *mpe
   gae_lambda: 0.95
   clip_range: 0.2
   vec_env_wrapper: penguin_envs.vec_env.AgentSlotsVecEnv
+  callback: penguin_envs.zoo.TeamEvaluation
   env_kwargs:
     controlled_vehicles: 2
   policy_kwargs: "dict(n_layers=2, hidden_dim=32)"

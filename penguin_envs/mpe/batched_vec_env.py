@@ -207,14 +207,19 @@ class BatchedMPEVecEnv(VecEnv):
     def step_wait(self) -> VecEnvStepReturn:
         """Step every copy, reset the copies that reached ``max_cycles``, and return slot arrays.
 
-        :raises ValueError: for a non-finite action.
+        :raises ValueError: for a NaN or infinite action, naming its slot, copy and agent.
         """
         if self._actions is None:
             raise RuntimeError("step_wait() called without step_async()")
         forces = np.asarray(self._actions, dtype=np.float64).reshape(self.n_copies, self.n_agents, 2)
         self._actions = None
         if not np.all(np.isfinite(forces)):
-            raise ValueError(f"actions must be finite, got {forces.reshape(-1, 2).tolist()}")
+            copies, agents = np.nonzero(~np.isfinite(forces).all(axis=2))
+            where = "; ".join(
+                f"slot {copy * self.n_agents + agent} (copy {copy}, agent {agent}): {forces[copy, agent].tolist()}"
+                for copy, agent in zip(copies.tolist(), agents.tolist(), strict=True)
+            )
+            raise ValueError(f"actions must be finite (NaN or infinite in {where})")
         rewards, truncated = self.world.step(forces)
         self._returns += rewards
         self._lengths += 1

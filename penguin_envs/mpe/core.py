@@ -19,6 +19,7 @@ from gymnasium.utils import seeding
 from penguin_envs.graph import FEATURES, MASK, POSITIONS, VECTORS, graph_space
 from penguin_envs.mpe.compat import TERMINAL_BEFORE_TIME_LIMIT, SimpleEnv
 from penguin_envs.mpe.config import get_variant, make_config
+from penguin_envs.mpe.render import MPERenderer
 from penguin_envs.mpe.scenarios import NODE_TYPES, SELF, TEAMMATE, build_scenario
 
 #: Half-width ``B`` of the per-axis action Box ``[-B, B]^2``.
@@ -85,7 +86,8 @@ class MPECore:
     Positions are absolute world positions (plus the Bias shift on non-team entities).
 
     :param env_id: one of :data:`penguin_envs.MPE_IDS`.
-    :param render_mode: None, ``"rgb_array"`` or ``"human"`` (mpe2's renderer).
+    :param render_mode: None, ``"rgb_array"`` (:mod:`penguin_envs.mpe.render`) or ``"human"``
+        (mpe2's window).
     :param kwargs: keyword arguments of the variant (see :func:`penguin_envs.mpe.config.default_config`).
     """
 
@@ -105,6 +107,7 @@ class MPECore:
         )
         self._mpe.metadata = {**SimpleEnv.metadata, "name": env_id}
         self.render_mode = render_mode
+        self._renderer: MPERenderer | None = None
         self.max_cycles = int(self.config["max_cycles"])
         self.steps = 0
 
@@ -220,13 +223,23 @@ class MPECore:
 
     # -- rendering ----------------------------------------------------------------------------
     def render(self) -> np.ndarray | None:
-        """mpe2's renderer (an RGB array in ``"rgb_array"`` mode)."""
+        """The current frame.
+
+        ``"rgb_array"``: an ``(700, 700, 3)`` uint8 array from :class:`~penguin_envs.mpe.render.MPERenderer`
+        (fixed camera over ``[-2, 2]^2``, axes, the penalty region, decoys as rings).
+        ``"human"``: mpe2's window. None: mpe2's warning, and None.
+        """
+        if self.render_mode == "rgb_array":
+            if self._renderer is None:
+                self._renderer = MPERenderer()
+            return self._renderer.draw_core(self)
         return self._mpe.render()
 
     def close(self) -> None:
         """Release the renderer (idempotent)."""
-        if self.render_mode is None:
+        self._renderer = None
+        if self.render_mode == "human" and self._mpe.screen is not None:
+            self._mpe.close()
+        else:
             # mpe2's close calls pygame.quit(), which would also close other envs' windows
             self._mpe.screen = None
-        elif self._mpe.screen is not None:
-            self._mpe.close()

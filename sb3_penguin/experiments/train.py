@@ -7,14 +7,23 @@ Example::
 Every run writes, under ``logs/<env>/<policy>/<seed>/`` (a fresh suffix if that exists already):
 ``model.zip``, ``config.yml`` (the resolved hyperparameters, versions and git commit),
 ``monitor.csv`` (per-agent episodes), ``progress.csv`` and tensorboard event files.
+
+PPO trains whole rollouts (``n_steps x copies x agents`` agent-steps), so ``--steps`` is rounded
+up to whole rollouts (printed before training); a budget below one rollout trains one rollout
+of a smaller ``n_steps`` unless ``--n-steps`` fixes it. The env ID, the YAML and every
+hyperparameter and policy keyword are checked before anything is built or written.
 """
 
 from __future__ import annotations
 
 import argparse
+import difflib
 import importlib
 import importlib.metadata
+import inspect
+import math
 import os
+import shutil
 import time
 from pathlib import Path
 from typing import Any
@@ -38,6 +47,9 @@ NON_ALGO_KEYS = (
     "env_wrapper",
     "normalize",
     "env_kwargs",
+    "callback",
+    "frame_stack",
+    "monitor_kwargs",
 )
 
 
@@ -48,21 +60,152 @@ def set_torch_threads(n_threads: int | None = None) -> int:
     return n_threads
 
 
-def load_hyperparams(policy: str, env_id: str, config_dir: Path = CONFIG_DIR) -> dict[str, Any]:
-    """The rl-zoo YAML entry for ``env_id`` in ``<config_dir>/<policy>.yml``."""
+def read_yaml(path: Path) -> Any:
+    """The parsed YAML file ``path``.
+
+    :raises ValueError: for malformed YAML, naming the file and the line.
+    """
+    try:
+        return yaml.safe_load(path.read_text())
+    except yaml.YAMLError as error:
+        mark = getattr(error, "problem_mark", None)
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
+        problem = getattr(error, "problem", None) or str(error)
+        context, context_mark = getattr(error, "context", None), getattr(error, "context_mark", None)
+        if context and context_mark is not None:
+            problem += f" ({context} from line {context_mark.line + 1})"
+        raise ValueError(f"{path} is not valid YAML{where}: {problem}") from error
+
+
+def hyperparams_path(policy: str, config_dir: Path = CONFIG_DIR) -> Path:
+    """``<config_dir>/<policy>.yml``.
+
+    :raises ValueError: for a policy not in :data:`POLICY_CHOICES`.
+    """
     if policy not in POLICY_CHOICES:
         raise ValueError(f"unknown policy {policy!r}; valid policies are {list(POLICY_CHOICES)}")
-    path = config_dir / f"{policy}.yml"
+    return config_dir / f"{policy}.yml"
+
+
+def load_hyperparams(policy: str, env_id: str, config_dir: Path = CONFIG_DIR) -> dict[str, Any]:
+    """The rl-zoo YAML entry for ``env_id`` in ``<config_dir>/<policy>.yml``.
+
+    :raises ValueError: for an unknown policy, malformed YAML or a file without ``env_id``.
+    :raises FileNotFoundError: for a missing file.
+    """
+    path = hyperparams_path(policy, config_dir)
     if not path.is_file():
         raise FileNotFoundError(
             f"no hyperparameter file {path}; the zoo YAML files ship with the package (default "
             f"{CONFIG_DIR}) and live in a clone's zoo_configs/; pass --conf-dir to a folder with {path.name}"
         )
-    table = yaml.safe_load(path.read_text())
-    if env_id not in table:
-        valid = sorted(key for key in table if not key.startswith("."))
+    table = read_yaml(path)
+    if not isinstance(table, dict) or env_id not in table:
+        valid = (
+            sorted(str(key) for key in table if not str(key).startswith("."))
+            if isinstance(table, dict)
+            else []
+        )
         raise ValueError(f"{path} has no entry for {env_id!r}; it has {valid}")
     return dict(table[env_id])
+
+
+def unknown_key_error(what: str, key: str, valid: list[str], source: str) -> ValueError:
+    """The error for an unknown key: where it is, the closest valid key and all of them."""
+    close = difflib.get_close_matches(key, valid, n=1, cutoff=0.0)
+    hint = f"; did you mean {close[0]!r}?" if close else ""
+    return ValueError(f"{source}: unknown {what} {key!r}{hint} Valid keys: {', '.join(sorted(valid))}")
+
+
+def algo_keys() -> list[str]:
+    """Every key a zoo YAML entry may hold: PPO's constructor arguments and :data:`NON_ALGO_KEYS`."""
+    from stable_baselines3 import PPO
+
+    parameters = inspect.signature(PPO.__init__).parameters
+    return [name for name in parameters if name not in ("self", "policy", "env")] + list(NON_ALGO_KEYS)
+
+
+def check_algo_keys(hyperparams: dict[str, Any], source: str) -> None:
+    """Check a YAML entry's keys against PPO's constructor (and the rl-zoo keys).
+
+    :param source: where the entry comes from, for the message (file and env ID).
+    :raises ValueError: for an unknown key, naming the closest valid one and listing them all.
+    """
+    valid = algo_keys()
+    for key in hyperparams:
+        if key not in valid:
+            raise unknown_key_error("hyperparameter", str(key), valid, source)
+
+
+def policy_parameters(policy_class: type) -> list[str]:
+    """The keyword arguments ``policy_class`` takes: its ``__init__``'s and its bases' up to
+    SB3's ``ActorCriticPolicy`` (not the spaces and learning-rate schedule PPO passes itself)."""
+    from stable_baselines3.common.policies import ActorCriticPolicy
+
+    classes = [cls for cls in policy_class.__mro__ if "__init__" in vars(cls)]
+    if issubclass(policy_class, ActorCriticPolicy):
+        classes = [cls for cls in classes if issubclass(cls, ActorCriticPolicy)]
+    names: list[str] = []
+    for cls in [*classes, ActorCriticPolicy]:
+        for name, parameter in inspect.signature(cls.__init__).parameters.items():
+            skip = name in ("self", "observation_space", "action_space", "lr_schedule")
+            variadic = parameter.kind in (parameter.VAR_POSITIONAL, parameter.VAR_KEYWORD)
+            if not (skip or variadic or name in names):
+                names.append(name)
+    return names
+
+
+def check_policy_kwargs(policy_class: type, policy_kwargs: dict[str, Any], source: str) -> None:
+    """Check ``policy_kwargs`` against the parameters of ``policy_class``.
+
+    :raises ValueError: for an unknown keyword, naming the closest valid one and listing them all.
+    """
+    valid = policy_parameters(policy_class)
+    for key in policy_kwargs:
+        if key not in valid:
+            raise unknown_key_error(f"policy_kwargs key of {policy_class.__name__}", str(key), valid, source)
+
+
+def plan_budget(
+    steps: int, n_steps: int, n_slots: int, n_agents: int, fixed_n_steps: bool
+) -> tuple[int, int, str]:
+    """Round an agent-step budget to whole rollouts, as PPO does.
+
+    PPO stops at the first whole rollout (``n_steps x n_slots`` agent-steps) at or beyond the
+    budget. A budget smaller than one rollout trains one rollout of a smaller ``n_steps``
+    (``ceil(steps / n_slots)``), unless ``n_steps`` was given explicitly.
+
+    :param n_slots: VecEnv slots (copies x agents).
+    :param fixed_n_steps: ``n_steps`` was asked for explicitly (``--n-steps``): never change it.
+    :return: ``(n_steps, total agent-steps, message)``.
+    :raises ValueError: for a budget below one rollout of an explicit ``n_steps``, or ``steps < 1``.
+    """
+    if steps < 1:
+        raise ValueError(f"--steps must be a positive number of agent-steps, got {steps}")
+    rollout = n_steps * n_slots
+    copies = n_slots // n_agents
+    layout = f"n_steps {n_steps:,} x {copies:,} {'copy' if copies == 1 else 'copies'} x {n_agents} agents"
+    if steps < rollout:
+        if fixed_n_steps:
+            raise ValueError(
+                f"--steps {steps:,} is smaller than one rollout of {rollout:,} agent-steps ({layout}); "
+                f"pass --steps {rollout} or more, or a smaller --n-steps or --n-envs"
+            )
+        small = math.ceil(steps / n_slots)
+        total = small * n_slots
+        message = (
+            f"{steps:,} agent-steps requested < one rollout of {rollout:,} ({layout}); "
+            f"training one rollout of n_steps={small:,} = {total:,} agent-steps (--n-steps sets n_steps)"
+        )
+        return small, total, message
+    rollouts = math.ceil(steps / rollout)
+    total = rollouts * rollout
+    plural = "s" if rollouts > 1 else ""
+    message = (
+        f"{steps:,} agent-steps requested = {steps / rollout:.2f} rollouts of {rollout:,}; "
+        f"training {rollouts} rollout{plural} = {total:,} agent-steps"
+    )
+    return n_steps, total, message
 
 
 def parse_policy_kwargs(value: str | dict | None) -> dict[str, Any]:
@@ -91,6 +234,18 @@ def fresh_run_dir(root: Path, env_id: str, policy: str, seed: int) -> Path:
     return candidate
 
 
+def discard_run_dir(run_dir: Path, root: Path) -> None:
+    """Remove ``run_dir`` and the folders above it that it leaves empty, up to ``root``."""
+    shutil.rmtree(run_dir, ignore_errors=True)
+    parent = run_dir.parent
+    while parent != root and root in parent.parents:
+        try:
+            parent.rmdir()
+        except OSError:
+            break
+        parent = parent.parent
+
+
 def train(
     env_id: str = "SpreadBias-v0",
     policy: str = "penguin",
@@ -105,8 +260,14 @@ def train(
     verbose: int = 1,
     threads: int | None = None,
     backend: str | None = None,
+    n_steps: int | None = None,
 ) -> Path:
     """Train PPO on ``env_id`` with the YAML hyperparameters of ``policy`` and return the run folder.
+
+    The budget is rounded up to whole rollouts (``n_steps x copies x agents`` agent-steps), and
+    a budget below one rollout trains one rollout of a smaller ``n_steps`` (see
+    :func:`plan_budget`); the rounding is printed before training. The run folder is made only
+    once the model is built, and removed again if training fails before its first update.
 
     :param steps: total agent-steps (default: the YAML's ``n_timesteps``).
     :param n_envs: env copies (each has one VecEnv slot per agent); default from the YAML.
@@ -114,10 +275,15 @@ def train(
     :param policy_kwargs: merged over the YAML's ``policy_kwargs``.
     :param backend: the simulator (default: the family's ``train_backend``; for the MPE IDs
         ``"batched"``, checked step for step against ``"mpe2"`` in ``tests/test_envs_batched.py``).
+    :param n_steps: PPO's steps per slot and rollout (default: the YAML's); never changed to fit
+        the budget when given.
+    :raises ValueError: for an unknown env ID (checked first), policy, hyperparameter or policy
+        keyword, malformed YAML, or a budget below one rollout of an explicit ``n_steps``.
     """
     from stable_baselines3 import PPO
     from stable_baselines3.common.callbacks import CallbackList
     from stable_baselines3.common.logger import configure
+    from stable_baselines3.common.monitor import ResultsWriter
     from stable_baselines3.common.vec_env import VecMonitor
 
     import penguin_envs
@@ -125,20 +291,45 @@ def train(
     from sb3_penguin.callbacks import SymmetryScoreCallback
     from sb3_penguin.policies import GraphActorCriticPolicy
 
+    family = penguin_envs.family_of(env_id)  # an unknown ID is named before any YAML is read
     n_threads = set_torch_threads(threads)
     hyperparams = load_hyperparams(policy, env_id, config_dir)
-    total_steps = int(steps if steps is not None else hyperparams["n_timesteps"])
+    source = f"{hyperparams_path(policy, config_dir)} ({env_id})"
+    check_algo_keys(hyperparams, source)
+    requested_steps = int(steps if steps is not None else hyperparams["n_timesteps"])
     copies = int(n_envs if n_envs is not None else hyperparams.get("n_envs", 1))
     env_kwargs = {**hyperparams.get("env_kwargs", {}), **(env_kwargs or {})}
     algo_kwargs = {key: value for key, value in hyperparams.items() if key not in NON_ALGO_KEYS}
-    algo_kwargs["policy_kwargs"] = {
-        **parse_policy_kwargs(algo_kwargs.get("policy_kwargs")),
-        **(policy_kwargs or {}),
-    }
+    yaml_policy_kwargs = parse_policy_kwargs(algo_kwargs.get("policy_kwargs"))
+    algo_kwargs["policy_kwargs"] = {**yaml_policy_kwargs, **(policy_kwargs or {})}
     policy_name = hyperparams["policy"]
     policy_class = resolve_class(policy_name) if "." in policy_name else policy_name
+    policy_type = policy_class if isinstance(policy_class, type) else PPO.policy_aliases.get(policy_class)
+    if policy_type is not None:
+        for key in algo_kwargs["policy_kwargs"]:
+            where = source if key in yaml_policy_kwargs else "the policy_kwargs argument"
+            check_policy_kwargs(policy_type, {key: None}, where)
     if backend is None:
-        backend = penguin_envs.family_of(env_id).train_backend
+        backend = family.train_backend
+
+    venv = penguin_envs.make_vec_env(env_id, n_envs=copies, seed=seed, backend=backend, **env_kwargs)
+    try:
+        yaml_n_steps = int(
+            algo_kwargs.get("n_steps", inspect.signature(PPO.__init__).parameters["n_steps"].default)
+        )
+        rollout_steps, total_steps, budget = plan_budget(
+            requested_steps,
+            int(n_steps) if n_steps is not None else yaml_n_steps,
+            venv.num_envs,
+            venv.num_envs // copies,
+            fixed_n_steps=n_steps is not None,
+        )
+        algo_kwargs["n_steps"] = rollout_steps
+        env = VecMonitor(venv)
+        model = PPO(policy_class, env, seed=seed, verbose=verbose, **algo_kwargs)
+    except BaseException:
+        venv.close()
+        raise
 
     run_dir = fresh_run_dir(log_root, env_id, policy, seed)
     config = {
@@ -146,7 +337,8 @@ def train(
         "policy": policy,
         "policy_class": policy_name,
         "seed": seed,
-        "n_timesteps": total_steps,
+        "n_timesteps": requested_steps,
+        "planned_timesteps": total_steps,
         "n_envs": copies,
         "env_kwargs": env_kwargs,
         "backend": backend,
@@ -156,36 +348,50 @@ def train(
         "versions": run_metadata(),
         "started": time.strftime("%Y-%m-%d %H:%M:%S"),
     }
-    (run_dir / "config.yml").write_text(yaml.safe_dump(config, sort_keys=False))
-
-    env = VecMonitor(
-        penguin_envs.make_vec_env(env_id, n_envs=copies, seed=seed, backend=backend, **env_kwargs),
-        filename=str(run_dir / "monitor.csv"),
-    )
-    model = PPO(policy_class, env, seed=seed, verbose=verbose, **algo_kwargs)
-    model.set_logger(
-        configure(str(run_dir), ["stdout", "csv", "tensorboard"] if verbose else ["csv", "tensorboard"])
-    )
-    callbacks = [SymmetryScoreCallback()] if isinstance(model.policy, GraphActorCriticPolicy) else []
+    try:
+        (run_dir / "config.yml").write_text(yaml.safe_dump(config, sort_keys=False))
+        # VecMonitor reads the ID from ``venv.spec``, which a VecEnv of several copies lacks.
+        env.results_writer = ResultsWriter(
+            str(run_dir / "monitor.csv"),
+            header={"t_start": env.t_start, "env_id": env_id},
+            extra_keys=env.info_keywords,
+        )
+        model.set_logger(
+            configure(str(run_dir), ["stdout", "csv", "tensorboard"] if verbose else ["csv", "tensorboard"])
+        )
+        callbacks = [SymmetryScoreCallback()] if isinstance(model.policy, GraphActorCriticPolicy) else []
+    except BaseException:
+        env.close()
+        discard_run_dir(run_dir, log_root)
+        raise
+    print(budget)
     print(
-        f"Training {policy} ({policy_name}) on {env_id} for {total_steps} agent-steps; logging to {run_dir}"
+        f"Training {policy} ({policy_name}) on {env_id} for {total_steps:,} agent-steps; logging to {run_dir}"
     )
-    interrupted = False
+    interrupted = failed_early = False
     try:
         model.learn(total_steps, callback=CallbackList(callbacks), progress_bar=progress_bar)
     except KeyboardInterrupt:
         interrupted = True
         print("Interrupted: saving the model and logs before exiting.")
+    except Exception:
+        failed_early = model._n_updates == 0
+        raise
     finally:
-        model.save(run_dir / "model.zip")
-        if model.logger.name_to_value:  # SB3 dumps an update's train/ statistics only at the next rollout
-            model.logger.dump(model.num_timesteps)
-        model.logger.close()
-        env.close()
-        config["finished"] = time.strftime("%Y-%m-%d %H:%M:%S")
-        config["num_timesteps"] = int(model.num_timesteps)
-        config["interrupted"] = interrupted
-        (run_dir / "config.yml").write_text(yaml.safe_dump(config, sort_keys=False))
+        if failed_early:  # nothing learnt: leave no run folder behind
+            model.logger.close()
+            env.close()
+            discard_run_dir(run_dir, log_root)
+        else:
+            model.save(run_dir / "model.zip")
+            if model.logger.name_to_value:  # SB3 dumps an update's train/ statistics only at the next rollout
+                model.logger.dump(model.num_timesteps)
+            model.logger.close()
+            env.close()
+            config["finished"] = time.strftime("%Y-%m-%d %H:%M:%S")
+            config["num_timesteps"] = int(model.num_timesteps)
+            config["interrupted"] = interrupted
+            (run_dir / "config.yml").write_text(yaml.safe_dump(config, sort_keys=False))
     print(f"Saved model, config, monitor and tensorboard logs to {run_dir}")
     if interrupted:
         raise SystemExit(130)
@@ -200,6 +406,12 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--steps", type=int, default=None, help="agent-steps (default: YAML n_timesteps)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--n-envs", type=int, default=None, help="env copies (default: YAML n_envs)")
+    parser.add_argument(
+        "--n-steps",
+        type=int,
+        default=None,
+        help="PPO steps per slot and rollout (default: YAML n_steps, made smaller for a budget below one rollout)",
+    )
     parser.add_argument("--log-dir", type=Path, default=Path("logs"))
     parser.add_argument("--conf-dir", type=Path, default=CONFIG_DIR)
     parser.add_argument(
@@ -221,6 +433,7 @@ def main(argv: list[str] | None = None) -> None:
         progress_bar=not args.no_progress_bar,
         threads=args.threads,
         backend=args.backend,
+        n_steps=args.n_steps,
     )
 
 

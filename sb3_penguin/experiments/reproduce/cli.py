@@ -3,13 +3,18 @@
 Examples::
 
     python -m sb3_penguin.experiments.reproduce --preset quick --workers 2          # make reproduce PRESET=quick
-    python -m sb3_penguin.experiments.reproduce --preset paper --dry-run            # list the runs and the budget
+    python -m sb3_penguin.experiments.reproduce --preset paper --dry-run            # the runs and the budget
     python -m sb3_penguin.experiments.reproduce --preset paper --envs Spread-v0,Tag-v0 --seeds 0-2
     python -m sb3_penguin.experiments.reproduce --preset paper --backend ray --ray-address auto
-    python -m sb3_penguin.experiments.reproduce --preset quick --aggregate-only     # redo tables and figures
+    python -m sb3_penguin.experiments.reproduce --preset quick --resume logs/reproduce/quick-20250101-120000
+    python -m sb3_penguin.experiments.reproduce --preset quick --out results/quick --aggregate-only
+
+Each invocation without --out or --resume trains into a NEW folder
+<root>/<preset>-<YYYYmmdd-HHMMSS> (root: --root, else $REPRODUCE_ROOT, else logs/reproduce),
+so the committed results/<preset> (published results) are never reused silently.
 
 Interrupt at any time (Ctrl-C): finished runs stay, running ones are saved as interrupted and
-restart from scratch (moved aside, never deleted) the next time the same command runs.
+restart from scratch (moved aside, never deleted) when the folder is resumed with --resume DIR.
 """
 
 from __future__ import annotations
@@ -20,12 +25,24 @@ import shlex
 import signal
 import sys
 import threading
+import time
 from collections import Counter
 from pathlib import Path
 
-from sb3_penguin.experiments.reproduce.presets import PRESETS, Preset, estimate_minutes, filtered
+import yaml
+
+from sb3_penguin.experiments.reproduce.presets import PRESETS, Preset, Run, _plain, estimate_minutes, filtered
 from sb3_penguin.experiments.reproduce.publish import aggregate
-from sb3_penguin.experiments.reproduce.runner import BACKENDS, PlanError, Terminated, run_grid
+from sb3_penguin.experiments.reproduce.runner import BACKENDS, PlanError, Terminated, is_finished, run_grid
+
+#: Where new results folders go unless --root or $REPRODUCE_ROOT says otherwise (git-ignored).
+DEFAULT_ROOT = Path("logs") / "reproduce"
+ROOT_VARIABLE = "REPRODUCE_ROOT"
+ESTIMATE_NOTE = "at the measured MPE speeds (highway speeds are not measured)"
+
+
+class FolderError(RuntimeError):
+    """The results folder asked for cannot be used as asked."""
 
 
 def _list(text: str | None) -> list[str] | None:
@@ -50,7 +67,27 @@ def build_parser() -> argparse.ArgumentParser:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     parser.add_argument("--preset", default="quick", choices=sorted(PRESETS))
-    parser.add_argument("--out", type=Path, default=None, help="results folder (default results/<preset>)")
+    folder = parser.add_mutually_exclusive_group()
+    folder.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        help="an explicit results folder, new or existing (an existing one is resumed); "
+        "default: a new <root>/<preset>-<YYYYmmdd-HHMMSS>",
+    )
+    folder.add_argument(
+        "--resume",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="resume (or aggregate) an existing results folder of this preset",
+    )
+    parser.add_argument(
+        "--root",
+        type=Path,
+        default=None,
+        help=f"where new results folders go (default ${ROOT_VARIABLE}, else {DEFAULT_ROOT})",
+    )
     parser.add_argument("--workers", type=int, default=2, help="runs at a time (default 2)")
     parser.add_argument("--threads", type=int, default=1, help="torch threads per run (default 1)")
     parser.add_argument(
@@ -68,10 +105,15 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--seeds", default=None, help="seeds, e.g. 0,1 or 0-4")
     parser.add_argument("--steps", type=int, default=None, help="override the agent-steps of every run")
     parser.add_argument(
-        "--dry-run", action="store_true", help="list the runs and the time estimate, train nothing"
+        "--dry-run",
+        action="store_true",
+        help="the target folder, the runs already finished there, the runs to train and their "
+        "estimated time; creates and trains nothing",
     )
     parser.add_argument(
-        "--aggregate-only", action="store_true", help="only rebuild tables, figures and results.md"
+        "--aggregate-only",
+        action="store_true",
+        help="only rebuild tables, figures and results.md of the folder given by --out or --resume",
     )
     parser.add_argument("--no-aggregate", action="store_true", help="train only")
     parser.add_argument(
@@ -82,17 +124,124 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def describe(preset: Preset, workers: int) -> str:
-    """The runs of a preset per model and the estimated wall-clock time."""
+def describe(preset: Preset, workers: int, estimate: bool = True) -> str:
+    """The runs of a preset per model and (``estimate``) the estimated wall-clock time of all of them."""
     runs = preset.runs()
     per_model = Counter(run.model for run in runs)
     lines = [
         f"preset {preset.name}: {len(runs)} runs ({', '.join(f'{m} {n}' for m, n in sorted(per_model.items()))})",
         f"  {preset.description}",
-        f"  estimated {estimate_minutes(runs, workers):.0f} min on {workers} worker(s) at the measured MPE speeds "
-        "(highway speeds are not measured)",
     ]
+    if estimate:
+        lines.append(
+            f"  estimated {estimate_minutes(runs, workers):.0f} min on {workers} worker(s) {ESTIMATE_NOTE}"
+        )
     return "\n".join(lines)
+
+
+def default_root(root: Path | None = None) -> Path:
+    """The folder under which new results folders are made (``--root``, ``$REPRODUCE_ROOT``, ``logs/reproduce``)."""
+    if root is not None:
+        return Path(root)
+    return Path(os.environ.get(ROOT_VARIABLE, "").strip() or DEFAULT_ROOT)
+
+
+def new_folder(root: Path, preset_name: str) -> Path:
+    """A folder name ``<root>/<preset>-<YYYYmmdd-HHMMSS>`` that does not exist yet (not created)."""
+    base = Path(root) / f"{preset_name}-{time.strftime('%Y%m%d-%H%M%S')}"
+    folder, index = base, 1
+    while folder.exists():
+        index += 1
+        folder = base.with_name(f"{base.name}-{index}")
+    return folder
+
+
+def _key(spec: dict) -> tuple:
+    return (spec.get("condition"), spec.get("model"), spec.get("seed"))
+
+
+def _plan_of(specs: list[dict]) -> dict[tuple, dict]:
+    return {_key(spec): spec for spec in specs}
+
+
+def _contains(larger: dict[tuple, dict], smaller: dict[tuple, dict]) -> bool:
+    return all(larger.get(key) == spec for key, spec in smaller.items())
+
+
+def plan_problem(preset: Preset, out: Path) -> str | None:
+    """Why ``out``'s ``plan.yml`` is not (a subset or superset of) ``preset``'s plan; None if it is.
+
+    A folder without ``plan.yml`` (written before it existed) is not checked here; its finished
+    runs are still compared cell by cell before anything trains.
+    """
+    path = Path(out) / "plan.yml"
+    if not path.is_file():
+        return None
+    try:
+        stored = yaml.safe_load(path.read_text()) or []
+        stored_plan = _plan_of(list(stored))
+    except (yaml.YAMLError, TypeError, AttributeError):
+        return f"{path} is not a plan this program wrote"
+    wanted = _plan_of(_plain([run.spec() for run in preset.runs()]))
+    if _contains(wanted, stored_plan) or _contains(stored_plan, wanted):
+        return None
+    matches = [
+        name
+        for name, other in sorted(PRESETS.items())
+        if _contains(_plan_of(_plain([run.spec() for run in other.runs()])), stored_plan)
+    ]
+    if matches:
+        right = (
+            f"it is a plan of preset {' or '.join(matches)}: pass --preset {matches[0]} "
+            "(with the same --envs/--models/--seeds/--steps as when it was made)"
+        )
+    else:
+        right = "it matches no preset as given: pass the --preset, --envs, --models, --seeds and --steps that made it"
+    return (
+        f"{out} holds another plan than preset {preset.name} with these options "
+        f"({len(stored_plan)} cells in its plan.yml, {len(wanted)} asked for): {right}, "
+        "or leave out --resume/--out to start a new folder"
+    )
+
+
+def resolve_folder(args: argparse.Namespace, preset: Preset) -> tuple[Path, bool]:
+    """The results folder of this invocation and whether it is a new one.
+
+    :raises FolderError: with what to pass instead.
+    """
+    if args.resume is not None:
+        out = Path(args.resume)
+        if not out.is_dir():
+            raise FolderError(
+                f"--resume {out}: no such folder; pass a results folder made earlier (ls "
+                f"{default_root(args.root)}/{preset.name}-*), or leave out --resume to start a new one"
+            )
+        if not (out / "plan.yml").is_file() and not (out / "runs").is_dir():
+            raise FolderError(
+                f"--resume {out}: not a results folder (no plan.yml, no runs/); pass a folder a grid "
+                f"wrote, or --out {out} to start a grid there"
+            )
+    elif args.out is not None:
+        out = Path(args.out)
+        if args.aggregate_only and not out.is_dir():
+            raise FolderError(
+                f"--aggregate-only --out {out}: no such folder; pass a folder with finished runs"
+            )
+    elif args.aggregate_only:
+        earlier = sorted(default_root(args.root).glob(f"{preset.name}-*"))
+        hint = f" (your latest: --resume {earlier[-1]})" if earlier else ""
+        raise FolderError(
+            "--aggregate-only needs the folder to aggregate: pass --resume DIR for a folder of your own"
+            f"{hint}, or --out results/{preset.name} for the committed results"
+        )
+    else:
+        return new_folder(default_root(args.root), preset.name), True
+    if out.exists() and not out.is_dir():
+        raise FolderError(f"{out} is a file, not a results folder")
+    problem = plan_problem(preset, out)
+    if problem:
+        raise FolderError(problem)
+    return out, False
 
 
 def _terminate(signum: int, frame: object) -> None:
@@ -102,6 +251,7 @@ def _terminate(signum: int, frame: object) -> None:
 def main(argv: list[str] | None = None) -> int:
     """Run (or resume) a preset's grid and aggregate it; returns the exit status."""
     args = build_parser().parse_args(argv)
+    args.target = None
     if threading.current_thread() is not threading.main_thread():
         return _run(args, argv)
     # `kill <pid>` takes the same path as Ctrl-C: running runs are saved as interrupted.
@@ -109,9 +259,11 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return _run(args, argv)
     except KeyboardInterrupt:
+        where = f" in {args.target}" if args.target else ""
+        again = f"--resume {args.target}" if args.target else "--resume DIR"
         print(
-            "Interrupted. Finished runs are kept; interrupted ones are moved aside and restarted "
-            "when the same command runs again.",
+            f"Interrupted. Finished runs are kept{where}; interrupted ones are moved aside and restarted "
+            f"with {again}.",
             file=sys.stderr,
         )
         return 130
@@ -119,21 +271,55 @@ def main(argv: list[str] | None = None) -> int:
         signal.signal(signal.SIGTERM, previous)
 
 
+def _resume_hint(preset_name: str, out: Path) -> str:
+    return (
+        f"resume it with: python -m sb3_penguin.experiments.reproduce --preset {preset_name} "
+        f"--resume {out} (make reproduce PRESET={preset_name} RESUME={out})"
+    )
+
+
 def _run(args: argparse.Namespace, argv: list[str] | None) -> int:
     preset = filtered(
         PRESETS[args.preset], _list(args.envs), _list(args.models), _seeds(args.seeds), args.steps
     )
-    out = args.out or Path("results") / args.preset
-    print(describe(preset, args.workers), flush=True)
+    try:
+        out, new = resolve_folder(args, preset)
+    except FolderError as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
+    runs = preset.runs()
+    finished = [run for run in runs if not new and is_finished(run.directory(out))]
+    pending: list[Run] = [run for run in runs if new or not is_finished(run.directory(out))]
+    print(describe(preset, args.workers, estimate=False), flush=True)
+    if new:
+        note = " (not created: dry run)" if args.dry_run else ""
+        print(f"new results folder {out}{note}")
+    elif finished:
+        print(f"resuming {out}: {len(finished)} of {len(runs)} runs already finished")
+    elif out.is_dir():
+        print(f"results folder {out}: 0 of {len(runs)} runs already finished")
+    else:
+        print(f"new results folder {out}{' (not created: dry run)' if args.dry_run else ''}")
+    if not args.aggregate_only:
+        print(
+            f"  {len(finished)} of {len(runs)} runs already finished there, {len(pending)} to train: estimated "
+            f"{estimate_minutes(pending, args.workers):.0f} min on {args.workers} worker(s) {ESTIMATE_NOTE}",
+            flush=True,
+        )
     if args.dry_run:
-        for run in preset.runs():
-            print(f"  {run.condition}/{run.model}/{run.seed}: {run.steps} agent-steps")
+        done = {run.directory(out) for run in finished}
+        for run in runs:
+            state = "finished" if run.directory(out) in done else "to train"
+            print(f"  {run.condition}/{run.model}/{run.seed}: {run.steps} agent-steps ({state})")
         return 0
+    if new:
+        out.mkdir(parents=True)
+    args.target = out
     failed = 0
     if not args.aggregate_only:
         try:
             results = run_grid(
-                preset.runs(),
+                runs,
                 out,
                 args.workers,
                 args.threads,
@@ -154,9 +340,10 @@ def _run(args: argparse.Namespace, argv: list[str] | None) -> int:
         print(f"{len(results_.records)} finished runs aggregated under {out}: see {out / 'results.md'}")
         for claim in results_.claims:
             print(f"  {claim.key} {claim.verdict}: {claim.claim}")
+    print(f"results folder {out}; {_resume_hint(args.preset, out)}", flush=True)
     if failed:
         print(
-            f"{failed} run(s) failed: see {out / 'grid.log'}; rerun the same command to retry them",
+            f"{failed} run(s) failed: see {out / 'grid.log'}; retry them with --resume {out}",
             file=sys.stderr,
         )
         return 1
