@@ -7,6 +7,7 @@ import re
 import numpy as np
 import pytest
 import torch as th
+from conftest import slot_observations
 from stable_baselines3 import A2C, PPO
 
 import penguin_envs
@@ -27,16 +28,6 @@ ABLATIONS = {"BlendPolicy": BlendPolicy, "RPPPolicy": RPPPolicy}
 #: Parameter names by branch, as the layer names its modules.
 EQUIVARIANT = re.compile(r"\.layers\.\d+\.(phi_m|phi_u_in|phi_u_out|phi_e|phi_v)\.")
 NON_EQUIVARIANT = re.compile(r"\.layers\.\d+\.(phi_n|phi_h_coord)\.")
-
-
-def slot_observations(env_id: str = "Spread-v0", n_envs: int = 2, steps: int = 3, seed: int = 0):
-    """Real graph observations from the agent-slots VecEnv after a few random steps."""
-    env = penguin_envs.make_vec_env(env_id, n_envs=n_envs, seed=seed)
-    obs = env.reset()
-    rng = np.random.default_rng(seed)
-    for _ in range(steps):
-        obs, *_ = env.step(rng.uniform(-1, 1, (env.num_envs, 2)).astype(np.float32))
-    return env, obs
 
 
 def named_groups(policy: GraphActorCriticPolicy) -> dict[str, set[str]]:

@@ -9,7 +9,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch as th
-from conftest import ROOT
+from conftest import ROOT, slot_observations
 from stable_baselines3 import A2C, PPO
 from stable_baselines3.common.logger import configure
 
@@ -28,16 +28,6 @@ from sb3_penguin.policies import (
 
 POLICY_NAMES = ["PenguinPolicy", "E2GN2Policy", "EGNNPolicy", "GNNPolicy"]
 FAST_PPO = {"n_steps": 16, "batch_size": 48, "n_epochs": 2, "verbose": 0}
-
-
-def slot_observations(env_id: str = "Spread-v0", n_envs: int = 2, steps: int = 3, seed: int = 0):
-    """Real graph observations from the agent-slots VecEnv after a few random steps."""
-    env = penguin_envs.make_vec_env(env_id, n_envs=n_envs, seed=seed)
-    obs = env.reset()
-    rng = np.random.default_rng(seed)
-    for _ in range(steps):
-        obs, *_ = env.step(rng.uniform(-1, 1, (env.num_envs, 2)).astype(np.float32))
-    return env, obs
 
 
 @pytest.mark.parametrize("policy", POLICY_NAMES)
