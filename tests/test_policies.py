@@ -72,8 +72,6 @@ RESULTS = ROOT / "results" / "quick" / "runs"
 @pytest.mark.parametrize("run", ["TagSafety-v0/penguin/0", "TagSafety-v0/gnn/0", "SpreadBias-v0/egnn/0"])
 def test_committed_models_load_strictly_and_predict_deterministically(run: str) -> None:
     path = RESULTS / run / "model.zip"
-    if not path.exists():
-        pytest.skip(f"{path} is not in this checkout")
     model = PPO.load(path, device="cpu")
     # PPO.load is already strict; loading the state dict again names any missing or extra key.
     result = model.policy.load_state_dict(model.policy.state_dict(), strict=True)

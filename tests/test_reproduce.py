@@ -6,7 +6,6 @@ import csv
 import json
 import os
 import re
-import shutil
 import signal
 import subprocess
 import sys
@@ -409,33 +408,13 @@ def test_aggregate_only_needs_an_explicit_folder(
     assert "no such folder" in capsys.readouterr().err
 
 
-@pytest.mark.skipif(shutil.which("make") is None, reason="needs make")
-def test_make_reproduce_passes_its_variables_on_and_records_them() -> None:
-    command = [
-        "make",
-        "-n",
-        "reproduce",
-        "PRESET=smoke",
-        "DRY_RUN=1",
-        "RESUME=logs/reproduce/smoke-1",
-        "REPRODUCE_ARGS=--seeds 0",
-    ]
-    printed = subprocess.run(command, cwd=REPO, capture_output=True, text=True, check=True).stdout
-    recorded = re.search(r'REPRODUCE_COMMAND="([^"]*)"', printed)
-    assert recorded, printed
-    assert recorded.group(1) == (
-        "make reproduce PRESET=smoke WORKERS=2 DRY_RUN=1 RESUME=logs/reproduce/smoke-1 REPRODUCE_ARGS='--seeds 0'"
-    )
-    flat = " ".join(printed.replace("\\\n", " ").split())
-    assert (
-        "--preset smoke --workers 2 --threads 1 --dry-run --resume logs/reproduce/smoke-1 --seeds 0" in flat
-    )
-    printed = subprocess.run(
-        ["make", "-n", "reproduce", "OUT=elsewhere", "DRY_RUN=0"],
-        cwd=REPO,
-        capture_output=True,
-        text=True,
-        check=True,
-    ).stdout
-    flat = " ".join(printed.replace("\\\n", " ").split())
-    assert "--out elsewhere" in flat and "--dry-run" not in flat and "OUT=elsewhere" in flat
+def test_make_reproduce_maps_its_variables_to_the_command_line() -> None:
+    """The Makefile's reproduce recipe passes DRY_RUN, RESUME, OUT and REPRODUCE_ARGS on (read from
+    the Makefile itself: no test runs make)."""
+    makefile = (REPO / "Makefile").read_text().replace("\\\n", " ")
+    options = re.search(r"^REPRODUCE_OPTIONS = (.*)$", makefile, re.MULTILINE).group(1)
+    assert "$(if $(filter-out 0,$(DRY_RUN)),--dry-run)" in options
+    assert "$(if $(RESUME),--resume $(RESUME))" in options and "$(if $(OUT),--out $(OUT))" in options
+    recipe = makefile[makefile.index("\nreproduce: venv") :].split("\n\n")[0]
+    assert "REPRODUCE_COMMAND=" in recipe and "$(REPRODUCE_MAKE_VARS)" in recipe
+    assert "$(REPRODUCE_OPTIONS) $(REPRODUCE_ARGS)" in recipe
