@@ -36,6 +36,36 @@ def slot_observations(env_id: str = "Spread-v0", n_envs: int = 2, steps: int = 3
     return env, obs
 
 
+#: A few cheap PPO updates (smoke training, not learning).
+FAST_PPO = {"n_steps": 16, "batch_size": 48, "n_epochs": 2, "verbose": 0}
+
+
+def learn_save_load(policy: str, env_id: str, path: Path, with_env: bool = False):
+    """Train ``policy`` for 300 agent-steps, save it to ``path`` and load it back.
+
+    Asserts that training changed the parameters and that the loaded model is of the same policy
+    class and predicts the same deterministic actions. ``with_env`` loads it with the training env,
+    so that it can train on. Returns ``(env, model, loaded)``.
+    """
+    import torch as th
+    from stable_baselines3 import PPO
+
+    env = penguin_envs.make_vec_env(env_id, n_envs=1, seed=0)
+    model = PPO(policy, env, seed=0, **FAST_PPO)
+    before = [p.detach().clone() for p in model.policy.parameters()]
+    model.learn(300)
+    assert model.num_timesteps >= 300
+    assert any(not th.equal(a, b) for a, b in zip(before, model.policy.parameters()))
+    model.save(path)
+    loaded = PPO.load(path, env=env if with_env else None)
+    assert type(loaded.policy) is type(model.policy)
+    obs = env.reset()
+    np.testing.assert_array_equal(
+        model.predict(obs, deterministic=True)[0], loaded.predict(obs, deterministic=True)[0]
+    )
+    return env, model, loaded
+
+
 def highway_team(env_class: type, seed: int = 0, **kwargs):
     """A highway team env of ``env_class`` built with ``kwargs`` and reset with ``seed``."""
     env = env_class(**kwargs)

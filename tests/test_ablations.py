@@ -7,7 +7,7 @@ import re
 import numpy as np
 import pytest
 import torch as th
-from conftest import slot_observations
+from conftest import FAST_PPO, learn_save_load, slot_observations
 from stable_baselines3 import A2C, PPO
 
 import penguin_envs
@@ -23,7 +23,6 @@ from sb3_penguin.policies import (
     branch_parameters,
 )
 
-FAST_PPO = {"n_steps": 16, "batch_size": 48, "n_epochs": 2, "verbose": 0}
 ABLATIONS = {"BlendPolicy": BlendPolicy, "RPPPolicy": RPPPolicy}
 #: Parameter names by branch, as the layer names its modules.
 EQUIVARIANT = re.compile(r"\.layers\.\d+\.(phi_m|phi_u_in|phi_u_out|phi_e|phi_v)\.")
@@ -53,23 +52,11 @@ def test_rows_aliases_and_exports() -> None:
 
 @pytest.mark.parametrize("policy", sorted(ABLATIONS))
 def test_ppo_learns_saves_and_loads(policy: str, tmp_path) -> None:
-    env = penguin_envs.make_vec_env("Spread-v0", n_envs=1, seed=0)
-    model = PPO(policy, env, seed=0, **FAST_PPO)
-    before = [p.detach().clone() for p in model.policy.parameters()]
-    model.learn(300)
-    assert model.num_timesteps >= 300
-    assert any(not th.equal(a, b) for a, b in zip(before, model.policy.parameters()))
-    model.save(tmp_path / "model.zip")
-    loaded = PPO.load(tmp_path / "model.zip", env=env)
-    assert type(loaded.policy) is type(model.policy)
+    _, model, loaded = learn_save_load(policy, "Spread-v0", tmp_path / "model.zip", with_env=True)
     assert named_groups(loaded.policy) == named_groups(model.policy)
     assert [g["weight_decay"] for g in loaded.policy.optimizer.param_groups] == [
         g["weight_decay"] for g in model.policy.optimizer.param_groups
     ]
-    obs = env.reset()
-    np.testing.assert_array_equal(
-        model.predict(obs, deterministic=True)[0], loaded.predict(obs, deterministic=True)[0]
-    )
     loaded.learn(100)  # the saved optimizer state fits the rebuilt parameter groups
 
 

@@ -9,7 +9,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch as th
-from conftest import ROOT, slot_observations
+from conftest import FAST_PPO, ROOT, learn_save_load, slot_observations
 from stable_baselines3 import A2C, PPO
 from stable_baselines3.common.logger import configure
 
@@ -27,25 +27,12 @@ from sb3_penguin.policies import (
 )
 
 POLICY_NAMES = ["PenguinPolicy", "E2GN2Policy", "EGNNPolicy", "GNNPolicy"]
-FAST_PPO = {"n_steps": 16, "batch_size": 48, "n_epochs": 2, "verbose": 0}
 
 
 @pytest.mark.parametrize("policy", POLICY_NAMES)
 @pytest.mark.parametrize("env_id", ["Spread-v0", "Tag-v0"])
 def test_policy_learns_saves_and_loads(policy: str, env_id: str, tmp_path) -> None:
-    env = penguin_envs.make_vec_env(env_id, n_envs=1, seed=0)
-    model = PPO(policy, env, seed=0, **FAST_PPO)
-    before = [p.detach().clone() for p in model.policy.parameters()]
-    model.learn(300)
-    assert model.num_timesteps >= 300
-    assert any(not th.equal(a, b) for a, b in zip(before, model.policy.parameters()))
-    model.save(tmp_path / "model.zip")
-    loaded = PPO.load(tmp_path / "model.zip")
-    assert type(loaded.policy) is type(model.policy)
-    obs = env.reset()
-    np.testing.assert_array_equal(
-        model.predict(obs, deterministic=True)[0], loaded.predict(obs, deterministic=True)[0]
-    )
+    learn_save_load(policy, env_id, tmp_path / "model.zip")
 
 
 @pytest.mark.expensive
