@@ -234,16 +234,23 @@ def fresh_run_dir(root: Path, env_id: str, policy: str, seed: int) -> Path:
     return candidate
 
 
+def remove_empty_parents(path: Path, stop: Path) -> None:
+    """Remove ``path`` and the folders above it while they are empty, below ``stop`` only.
+
+    ``os.rmdir`` removes only empty folders, so nothing with content can be lost here.
+    """
+    while path != stop and stop in path.parents:
+        try:
+            path.rmdir()
+        except OSError:
+            return
+        path = path.parent
+
+
 def discard_run_dir(run_dir: Path, root: Path) -> None:
     """Remove ``run_dir`` and the folders above it that it leaves empty, up to ``root``."""
     shutil.rmtree(run_dir, ignore_errors=True)
-    parent = run_dir.parent
-    while parent != root and root in parent.parents:
-        try:
-            parent.rmdir()
-        except OSError:
-            break
-        parent = parent.parent
+    remove_empty_parents(run_dir.parent, root)
 
 
 def train(

@@ -36,6 +36,7 @@ import yaml
 
 from sb3_penguin.experiments.provenance import git_dirty
 from sb3_penguin.experiments.reproduce.presets import Run, _plain
+from sb3_penguin.experiments.train import remove_empty_parents
 
 CELL_FILE = "cell.yml"
 BACKENDS = ("local", "ray")
@@ -124,16 +125,6 @@ def import_symmetry_score(policy_kwargs: dict[str, Any]) -> dict[str, Any]:
     return resolved
 
 
-def _remove_empty_parents(path: Path, stop: Path) -> None:
-    # os.rmdir only removes empty folders, so nothing with content can be lost here.
-    while path != stop and path.is_dir():
-        try:
-            path.rmdir()
-        except OSError:
-            return
-        path = path.parent
-
-
 def execute_run(run: Run, out: Path, threads: int = 1, config_dir: Path | None = None) -> RunResult:
     """Train ``run`` unless it is finished; what a worker process or a Ray task executes.
 
@@ -176,7 +167,7 @@ def execute_run(run: Run, out: Path, threads: int = 1, config_dir: Path | None =
     final.parent.mkdir(parents=True, exist_ok=True)
     made.rename(final)
     (staging / CELL_FILE).unlink()
-    _remove_empty_parents(made.parent, out)
+    remove_empty_parents(made.parent, Path(out))
     note = f" (moved aside: {', '.join(map(str, moved))})" if moved else ""
     return RunResult(run, "done", time.time() - start, f"{final}{note}")
 
