@@ -53,7 +53,11 @@ import torch as th
 Backend = Literal["auto", "native", "torch"]
 BACKENDS = ("auto", "native", "torch")
 
-SOURCE = Path(__file__).with_name("csrc") / "edge_messages.cpp"
+SOURCE = Path(__file__).with_name("csrc") / "graph_network.cpp"
+#: Every source file of the library: ``graph_network.cpp`` (the inference network,
+#: :mod:`sb3_penguin.inference`) includes ``edge_messages.cpp`` (the edge block) and is the one
+#: compiled; both key the cache.
+SOURCES = (SOURCE.with_name("edge_messages.cpp"), SOURCE)
 #: (compile flags, link flags), tried in order: the first builds for this machine's vector width
 #: with OpenMP, which joins torch's OpenMP runtime (both load libgomp.so.1) and its thread count.
 BUILDS: tuple[tuple[tuple[str, ...], tuple[str, ...]], ...] = (
@@ -81,6 +85,8 @@ class _State:
     library: ctypes.CDLL | None = None
     #: dtype -> (forward, backward) kernel entry points
     kernels: dict[th.dtype, tuple[Any, Any]] = {}
+    #: dtype -> the whole-network inference forward (:mod:`sb3_penguin.inference`)
+    networks: dict[th.dtype, Any] = {}
     error: str | None = None
     warned = False
     backend: Backend = "auto"
@@ -121,7 +127,7 @@ def _cpu_signature() -> str:
 def _compile(compiler: str, output: Path) -> None:
     errors = []
     with tempfile.TemporaryDirectory(dir=output.parent) as tmp:
-        obj = Path(tmp) / "edge_messages.o"
+        obj = Path(tmp) / "graph_network.o"
         library = Path(tmp) / output.name
         for flags, link_flags in BUILDS:
             steps = (
@@ -149,9 +155,10 @@ def _load() -> ctypes.CDLL | None:
     try:
         version = subprocess.run([compiler, "--version"], capture_output=True, text=True, timeout=60).stdout
         key = hashlib.sha256(
-            SOURCE.read_bytes() + repr((BUILDS, version, _cpu_signature())).encode()
+            b"".join(source.read_bytes() for source in SOURCES)
+            + repr((BUILDS, version, _cpu_signature())).encode()
         ).hexdigest()[:16]
-        path = _cache_dir() / f"edge_messages-{key}.so"
+        path = _cache_dir() / f"sb3_penguin-{key}.so"
         if not path.exists():
             path.parent.mkdir(parents=True, exist_ok=True)
             _compile(compiler, path)
@@ -167,7 +174,10 @@ def _load() -> ctypes.CDLL | None:
         )
         forward.argtypes = [pointer] * 12 + [i64] * 5 + [ctypes.c_int]
         backward.argtypes = [pointer] * 23 + [i64] * 5 + [ctypes.c_int]
+        network = getattr(library, f"network_forward_{suffix}")
+        network.argtypes = [pointer] * 8 + [ctypes.c_double] + [pointer] * 4 + [i64] * 6 + [ctypes.c_int]
         _State.kernels[dtype] = (forward, backward)
+        _State.networks[dtype] = network
     _State.library = library
     return library
 
