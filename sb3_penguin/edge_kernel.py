@@ -54,8 +54,8 @@ Backend = Literal["auto", "native", "torch"]
 BACKENDS = ("auto", "native", "torch")
 
 SOURCE = Path(__file__).with_name("csrc") / "graph_network.cpp"
-#: Every source file of the library: ``graph_network.cpp`` (the inference network,
-#: :mod:`sb3_penguin.inference`) includes ``edge_messages.cpp`` (the edge block) and is the one
+#: Every source file of the library: ``graph_network.cpp`` (the whole network,
+#: :mod:`sb3_penguin.network_kernel`) includes ``edge_messages.cpp`` (the edge block) and is the one
 #: compiled; both key the cache.
 SOURCES = (SOURCE.with_name("edge_messages.cpp"), SOURCE)
 #: (compile flags, link flags), tried in order: the first builds for this machine's vector width
@@ -85,8 +85,8 @@ class _State:
     library: ctypes.CDLL | None = None
     #: dtype -> (forward, backward) kernel entry points
     kernels: dict[th.dtype, tuple[Any, Any]] = {}
-    #: dtype -> the whole-network inference forward (:mod:`sb3_penguin.inference`)
-    networks: dict[th.dtype, Any] = {}
+    #: dtype -> the whole-network forward, backward and tape size (:mod:`sb3_penguin.network_kernel`)
+    networks: dict[th.dtype, tuple[Any, Any, Any]] = {}
     error: str | None = None
     warned = False
     backend: Backend = "auto"
@@ -174,10 +174,18 @@ def _load() -> ctypes.CDLL | None:
         )
         forward.argtypes = [pointer] * 12 + [i64] * 5 + [ctypes.c_int]
         backward.argtypes = [pointer] * 23 + [i64] * 5 + [ctypes.c_int]
-        network = getattr(library, f"network_forward_{suffix}")
-        network.argtypes = [pointer] * 8 + [ctypes.c_double] + [pointer] * 4 + [i64] * 6 + [ctypes.c_int]
+        network_forward = getattr(library, f"network_forward_{suffix}")
+        network_forward.argtypes = (
+            [pointer] * 8 + [ctypes.c_double] + [pointer] * 5 + [i64] * 6 + [ctypes.c_int]
+        )
+        network_backward = getattr(library, f"network_backward_{suffix}")
+        network_backward.argtypes = (
+            [pointer] * 8 + [ctypes.c_double] + [pointer] * 9 + [i64] * 6 + [ctypes.c_int]
+        )
+        tape_size = getattr(library, f"network_tape_size_{suffix}")
+        tape_size.argtypes, tape_size.restype = [pointer] + [i64] * 5, i64
         _State.kernels[dtype] = (forward, backward)
-        _State.networks[dtype] = network
+        _State.networks[dtype] = (network_forward, network_backward, tape_size)
     _State.library = library
     return library
 

@@ -11,7 +11,7 @@ from typing import Any, NamedTuple
 import torch as th
 from torch import nn
 
-from sb3_penguin import inference
+from sb3_penguin import network_kernel
 from sb3_penguin.layers import (
     COORDINATE_UPDATES,
     DEFAULT_COORDINATE_UPDATE,
@@ -168,11 +168,11 @@ class GraphNetwork(nn.Module):
             for index in range(n_layers)
         )
 
-        # The native inference path caches which parameters it passes (see sb3_penguin.inference).
-        self.register_load_state_dict_post_hook(lambda module, _: inference.clear_cache(module))
+        # The native network kernel caches which parameters it passes (see sb3_penguin.network_kernel).
+        self.register_load_state_dict_post_hook(lambda module, _: network_kernel.clear_cache(module))
 
     def _apply(self, fn: Any, recurse: bool = True) -> GraphNetwork:
-        inference.clear_cache(self)
+        network_kernel.clear_cache(self)
         return super()._apply(fn, recurse)
 
     def symmetry_scores(self, positions: th.Tensor, features: th.Tensor) -> th.Tensor:
@@ -251,8 +251,8 @@ class GraphNetwork(nn.Module):
             else:
                 score = float(symmetry_score)
                 alpha = positions.new_full((batch, n_nodes), score)
-        if inference.applies(self, positions):  # gradients off: the whole forward in one native call
-            native = inference.network_forward(
+        if network_kernel.applies(self, positions, vectors, features):  # the whole network in one native call
+            native = network_kernel.network_forward(
                 self, positions, vectors, features, edge_mask, n_neighbours, score, agent_only
             )
             if native is not None:

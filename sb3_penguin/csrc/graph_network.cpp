@@ -5,7 +5,47 @@
 // equal to the PyTorch layers in float64 (tests/test_inference.py).
 #include "edge_messages.cpp"
 
+#include <unordered_map>
+#ifdef __AVX512F__
+#include <immintrin.h>
+#endif
+
 namespace {
+
+// Freed blocks are kept, per thread and by size, for the next call: the large temporaries would
+// otherwise be fresh pages from the kernel on every call (page faults and zeroing).
+inline std::unordered_multimap<size_t, void*>& free_blocks() {
+  thread_local std::unordered_multimap<size_t, void*> blocks;
+  return blocks;
+}
+
+template <typename T>
+struct PoolAllocator {
+  using value_type = T;
+  PoolAllocator() = default;
+  template <typename U>
+  PoolAllocator(const PoolAllocator<U>&) {}
+  T* allocate(size_t n) {
+    auto& blocks = free_blocks();
+    const auto found = blocks.find(n * sizeof(T));
+    if (found == blocks.end()) return static_cast<T*>(::operator new(n * sizeof(T)));
+    void* block = found->second;
+    blocks.erase(found);
+    return static_cast<T*>(block);
+  }
+  void deallocate(T* p, size_t n) { free_blocks().emplace(n * sizeof(T), p); }
+  template <typename U>
+  bool operator==(const PoolAllocator<U>&) const {
+    return true;
+  }
+  template <typename U>
+  bool operator!=(const PoolAllocator<U>&) const {
+    return false;
+  }
+};
+
+template <typename T>
+using Buffer = std::vector<T, PoolAllocator<T>>;
 
 // The parameters of one layer, by slot, as PyTorch holds them: nn.Linear weights (out, in),
 // row-major. A slot is null where the layer lacks that part. The native code takes the blocks it
@@ -43,59 +83,100 @@ enum Slot : int64_t {
 // Per-layer integers: which branches run, the coordinate update, the edge MLP form, receivers.
 enum Flag : int64_t { kUseEq, kUseNeq, kCoords, kEgnn, kAffine, kReceivers, kFlags };
 
+// The first n < kLanes values at p into a vector (the rest zero), and back: masked loads and
+// stores with AVX-512, which neither read nor write past the n values.
+template <typename T>
+inline typename Simd<T>::V load_part(const T* p, int64_t n) {
+  using V = typename Simd<T>::V;
+#ifdef __AVX512F__
+  if constexpr (sizeof(T) == 4 && sizeof(V) == 64) {
+    return reinterpret_cast<V>(_mm512_maskz_loadu_ps(static_cast<__mmask16>((1u << n) - 1), p));
+  } else if constexpr (sizeof(T) == 8 && sizeof(V) == 64) {
+    return reinterpret_cast<V>(_mm512_maskz_loadu_pd(static_cast<__mmask8>((1u << n) - 1), p));
+  }
+#endif
+  V v{};
+  std::memcpy(&v, p, n * sizeof(T));
+  return v;
+}
+template <typename T>
+inline void store_part(T* p, typename Simd<T>::V v, int64_t n) {
+#ifdef __AVX512F__
+  if constexpr (sizeof(T) == 4 && sizeof(v) == 64) {
+    _mm512_mask_storeu_ps(p, static_cast<__mmask16>((1u << n) - 1), reinterpret_cast<__m512>(v));
+    return;
+  } else if constexpr (sizeof(T) == 8 && sizeof(v) == 64) {
+    _mm512_mask_storeu_pd(p, static_cast<__mmask8>((1u << n) - 1), reinterpret_cast<__m512d>(v));
+    return;
+  }
+#endif
+  std::memcpy(p, &v, n * sizeof(T));
+}
+
 // y[r] = (accumulate ? y[r] : 0) + W x[r] + b for rows r, W given transposed as wt (in, out).
-// Widths that are whole SIMD vectors (up to four) keep a block of rows in registers.
-template <typename T, int64_t KV>
+// A block of rows stays in registers: KV whole vectors of each output row, and a partial vector
+// for the last out - KV * kLanes columns (fewer than a vector).
+template <typename T, int64_t KV, bool kTail>
 void dense_simd(const T* __restrict__ x, int64_t rows, int64_t in, int64_t x_stride, const T* __restrict__ wt,
-                const T* __restrict__ b, T* __restrict__ y, bool accumulate) {
+                const T* __restrict__ b, int64_t out, T* __restrict__ y, bool accumulate, int64_t y_stride) {
   using S = Simd<T>;
   using V = typename S::V;
-  constexpr int64_t L = S::kLanes, out = KV * S::kLanes, kRows = 4;
+  constexpr int64_t L = S::kLanes, kRows = 4, NV = KV + (kTail ? 1 : 0);
+  const int64_t tail = out - KV * L;
+  auto load = [&](const T* p, int64_t v) { return v < KV ? S::load(p + v * L) : load_part(p + v * L, tail); };
   for (int64_t r = 0; r < rows; r += kRows) {
     const int64_t n = std::min(kRows, rows - r);
-    V acc[kRows][KV];
+    V acc[kRows][NV];
     for (int64_t q = 0; q < kRows; ++q)
-      for (int64_t v = 0; v < KV; ++v) {
-        V init = b ? S::load(b + v * L) : V{};
-        if (accumulate && q < n) init += S::load(y + (r + q) * out + v * L);
+      for (int64_t v = 0; v < NV; ++v) {
+        V init = b ? load(b, v) : V{};
+        if (accumulate && q < n) init += load(y + (r + q) * y_stride, v);
         acc[q][v] = init;
       }
     const T* __restrict__ xr = x + r * x_stride;
     if (n == kRows) {
       for (int64_t k = 0; k < in; ++k) {
-        V w[KV];
-        for (int64_t v = 0; v < KV; ++v) w[v] = S::load(wt + k * out + v * L);
+        V w[NV];
+        for (int64_t v = 0; v < NV; ++v) w[v] = load(wt + k * out, v);
         for (int64_t q = 0; q < kRows; ++q) {
           const T xk = xr[q * x_stride + k];
-          for (int64_t v = 0; v < KV; ++v) acc[q][v] += w[v] * xk;
+          for (int64_t v = 0; v < NV; ++v) acc[q][v] += w[v] * xk;
         }
       }
     } else {
       for (int64_t k = 0; k < in; ++k)
         for (int64_t q = 0; q < n; ++q) {
           const T xk = xr[q * x_stride + k];
-          for (int64_t v = 0; v < KV; ++v) acc[q][v] += S::load(wt + k * out + v * L) * xk;
+          for (int64_t v = 0; v < NV; ++v) acc[q][v] += load(wt + k * out, v) * xk;
         }
     }
-    for (int64_t q = 0; q < n; ++q)
-      for (int64_t v = 0; v < KV; ++v) S::store(y + (r + q) * out + v * L, acc[q][v]);
+    for (int64_t q = 0; q < n; ++q) {
+      for (int64_t v = 0; v < KV; ++v) S::store(y + (r + q) * y_stride + v * L, acc[q][v]);
+      if (kTail) store_part(y + (r + q) * y_stride + KV * L, acc[q][KV], tail);
+    }
   }
 }
 
 template <typename T>
 void dense(const T* __restrict__ x, int64_t rows, int64_t in, int64_t x_stride, const T* __restrict__ wt,
-           const T* __restrict__ b, int64_t out, T* __restrict__ y, bool accumulate = false) {
+           const T* __restrict__ b, int64_t out, T* __restrict__ y, bool accumulate = false, int64_t y_stride = -1) {
   constexpr int64_t L = Simd<T>::kLanes;
-  switch (out % L == 0 ? out / L : 0) {
-    case 1: return dense_simd<T, 1>(x, rows, in, x_stride, wt, b, y, accumulate);
-    case 2: return dense_simd<T, 2>(x, rows, in, x_stride, wt, b, y, accumulate);
-    case 3: return dense_simd<T, 3>(x, rows, in, x_stride, wt, b, y, accumulate);
-    case 4: return dense_simd<T, 4>(x, rows, in, x_stride, wt, b, y, accumulate);
+  if (y_stride < 0) y_stride = out;
+  const bool tail = out % L != 0;
+  switch (4 * (out / L) + tail) {
+    case 1: return dense_simd<T, 0, true>(x, rows, in, x_stride, wt, b, out, y, accumulate, y_stride);
+    case 4: return dense_simd<T, 1, false>(x, rows, in, x_stride, wt, b, out, y, accumulate, y_stride);
+    case 5: return dense_simd<T, 1, true>(x, rows, in, x_stride, wt, b, out, y, accumulate, y_stride);
+    case 8: return dense_simd<T, 2, false>(x, rows, in, x_stride, wt, b, out, y, accumulate, y_stride);
+    case 9: return dense_simd<T, 2, true>(x, rows, in, x_stride, wt, b, out, y, accumulate, y_stride);
+    case 12: return dense_simd<T, 3, false>(x, rows, in, x_stride, wt, b, out, y, accumulate, y_stride);
+    case 13: return dense_simd<T, 3, true>(x, rows, in, x_stride, wt, b, out, y, accumulate, y_stride);
+    case 16: return dense_simd<T, 4, false>(x, rows, in, x_stride, wt, b, out, y, accumulate, y_stride);
     default: break;
   }
   for (int64_t r = 0; r < rows; ++r) {
     const T* __restrict__ xr = x + r * x_stride;
-    T* __restrict__ yr = y + r * out;
+    T* __restrict__ yr = y + r * y_stride;
     if (!accumulate)
       for (int64_t o = 0; o < out; ++o) yr[o] = b ? b[o] : T(0);
     else if (b)
@@ -119,8 +200,8 @@ void dense_receivers(const T* x, int64_t B, int64_t N, int64_t R, int64_t in, in
 
 // dst (in, out) = columns [c0, c0 + in) of W (out, ld), transposed.
 template <typename T>
-std::vector<T> transposed(const T* w, int64_t out, int64_t ld, int64_t c0, int64_t in) {
-  std::vector<T> dst(in * out);
+Buffer<T> transposed(const T* w, int64_t out, int64_t ld, int64_t c0, int64_t in) {
+  Buffer<T> dst(in * out);
   for (int64_t o = 0; o < out; ++o)
     for (int64_t k = 0; k < in; ++k) dst[k * out + o] = w[o * ld + c0 + k];
   return dst;
@@ -143,6 +224,174 @@ inline T lerp(T start, T end, T w) {
   return w < T(0.5) ? start + w * (end - start) : end - (end - start) * (T(1) - w);
 }
 
+
+// W (out, ld) columns [c0, c0 + in) as a contiguous (out, in) block: the "transposed weight" of
+// the map dy -> dy W, i.e. of the backward of x -> W x.
+template <typename T>
+Buffer<T> block(const T* w, int64_t out, int64_t ld, int64_t c0, int64_t in) {
+  Buffer<T> dst(out * in);
+  for (int64_t o = 0; o < out; ++o) std::copy(w + o * ld + c0, w + o * ld + c0 + in, &dst[o * in]);
+  return dst;
+}
+
+// dx (rows, in; row stride dx_stride) += dy (rows, out) W for W's columns [c0, c0 + in).
+template <typename T>
+void input_grad(const T* dy, int64_t rows, int64_t out, const T* w, int64_t ld, int64_t c0, int64_t in, T* dx,
+                int64_t dx_stride) {
+  const Buffer<T> wb = block(w, out, ld, c0, in);
+  dense(dy, rows, out, out, wb.data(), static_cast<const T*>(nullptr), in, dx, true, dx_stride);
+}
+
+// The same for receivers: dx holds all N rows of each graph, dy the first R.
+template <typename T>
+void input_grad_receivers(const T* dy, int64_t B, int64_t N, int64_t R, int64_t out, const T* w, int64_t ld,
+                          int64_t c0, int64_t in, T* dx, int64_t dx_stride) {
+  const Buffer<T> wb = block(w, out, ld, c0, in);
+  for (int64_t g = 0; g < B; ++g)
+    dense(dy + g * R * out, R, out, out, wb.data(), static_cast<const T*>(nullptr), in, dx + g * N * dx_stride, true,
+          dx_stride);
+}
+
+// dW (out, ld) columns [c0, c0 + in) += dy^T x over rows, and db (out) += the column sums of dy.
+// Rows go in chunks that stay in L1; a block of kOut rows of dW stays in registers (KV whole
+// vectors and, where in is not a multiple of kLanes, a partial one each).
+template <typename T, int64_t KV, bool kTail>
+void weight_grad_simd(const T* __restrict__ dy, int64_t rows, int64_t out, const T* __restrict__ x, int64_t in,
+                      int64_t x_stride, T* __restrict__ dw, int64_t ld, int64_t c0) {
+  using S = Simd<T>;
+  using V = typename S::V;
+  constexpr int64_t L = S::kLanes, kChunk = 64, kOut = 4, NV = KV + (kTail ? 1 : 0);
+  const int64_t tail = in - KV * L;
+  auto load = [&](const T* p, int64_t v) { return v < KV ? S::load(p + v * L) : load_part(p + v * L, tail); };
+  for (int64_t r0 = 0; r0 < rows; r0 += kChunk) {
+    const int64_t n = std::min(kChunk, rows - r0);
+    for (int64_t o0 = 0; o0 < out; o0 += kOut) {
+      const int64_t m = std::min(kOut, out - o0);
+      V acc[kOut][NV];
+      for (int64_t p = 0; p < m; ++p)
+        for (int64_t v = 0; v < NV; ++v) acc[p][v] = load(dw + (o0 + p) * ld + c0, v);
+      if (m == kOut) {
+        for (int64_t q = 0; q < n; ++q) {
+          const T* __restrict__ xr = x + (r0 + q) * x_stride;
+          const T* __restrict__ g = dy + (r0 + q) * out + o0;
+          V xv[NV];
+          for (int64_t v = 0; v < NV; ++v) xv[v] = load(xr, v);
+          for (int64_t p = 0; p < kOut; ++p)
+            for (int64_t v = 0; v < NV; ++v) acc[p][v] += xv[v] * g[p];
+        }
+      } else {
+        for (int64_t q = 0; q < n; ++q) {
+          const T* __restrict__ xr = x + (r0 + q) * x_stride;
+          for (int64_t p = 0; p < m; ++p) {
+            const T g = dy[(r0 + q) * out + o0 + p];
+            for (int64_t v = 0; v < NV; ++v) acc[p][v] += load(xr, v) * g;
+          }
+        }
+      }
+      for (int64_t p = 0; p < m; ++p) {
+        T* row = dw + (o0 + p) * ld + c0;
+        for (int64_t v = 0; v < KV; ++v) S::store(row + v * L, acc[p][v]);
+        if (kTail) store_part(row + KV * L, acc[p][KV], tail);
+      }
+    }
+  }
+}
+
+template <typename T>
+void weight_grad(const T* dy, int64_t rows, int64_t out, const T* x, int64_t in, int64_t x_stride, T* dw,
+                 int64_t ld, int64_t c0, T* db) {
+  if (db)
+    for (int64_t r = 0; r < rows; ++r)
+      for (int64_t o = 0; o < out; ++o) db[o] += dy[r * out + o];
+  if (!dw || in == 0) return;
+  constexpr int64_t L = Simd<T>::kLanes;
+  const bool tail = in % L != 0;
+  switch (4 * std::min<int64_t>(in / L, 4) + (in / L <= 3 && tail)) {
+    case 1: return weight_grad_simd<T, 0, true>(dy, rows, out, x, in, x_stride, dw, ld, c0);
+    case 4: return weight_grad_simd<T, 1, false>(dy, rows, out, x, in, x_stride, dw, ld, c0);
+    case 5: return weight_grad_simd<T, 1, true>(dy, rows, out, x, in, x_stride, dw, ld, c0);
+    case 8: return weight_grad_simd<T, 2, false>(dy, rows, out, x, in, x_stride, dw, ld, c0);
+    case 9: return weight_grad_simd<T, 2, true>(dy, rows, out, x, in, x_stride, dw, ld, c0);
+    case 12: return weight_grad_simd<T, 3, false>(dy, rows, out, x, in, x_stride, dw, ld, c0);
+    case 13: return weight_grad_simd<T, 3, true>(dy, rows, out, x, in, x_stride, dw, ld, c0);
+    case 16: if (!tail) return weight_grad_simd<T, 4, false>(dy, rows, out, x, in, x_stride, dw, ld, c0);
+      break;
+    default: break;
+  }
+  for (int64_t r = 0; r < rows; ++r)
+    for (int64_t o = 0; o < out; ++o) {
+      const T g = dy[r * out + o];
+      T* row = dw + o * ld + c0;
+      const T* xr = x + r * x_stride;
+      for (int64_t k = 0; k < in; ++k) row[k] += g * xr[k];
+    }
+}
+
+// The same where x is the receivers' rows (the first R of every graph's N).
+template <typename T>
+void weight_grad_receivers(const T* dy, int64_t B, int64_t N, int64_t R, int64_t out, const T* x, int64_t in,
+                           int64_t x_stride, T* dw, int64_t ld, int64_t c0, T* db) {
+  if (R == N) return weight_grad(dy, B * N, out, x, in, x_stride, dw, ld, c0, db);
+  for (int64_t g = 0; g < B; ++g)
+    weight_grad(dy + g * R * out, R, out, x + g * N * x_stride, in, x_stride, dw, ld, c0, db);
+}
+
+// d[k] *= silu'(pre[k]) for k < n.
+template <typename T>
+void times_silu_grad(T* d, const T* pre, int64_t n) {
+  using S = Simd<T>;
+  int64_t k = 0;
+  for (; k + S::kLanes <= n; k += S::kLanes) {
+    const typename S::V p = S::load(pre + k), sg = S::sigmoid(p);
+    S::store(d + k, S::load(d + k) * (sg * (T(1) + p * (T(1) - sg))));
+  }
+  for (; k < n; ++k) {
+    const T sg = sigmoid(pre[k]);
+    d[k] *= sg * (T(1) + pre[k] * (T(1) - sg));
+  }
+}
+
+// The number of values each parameter slot holds (0 where the layer lacks it).
+inline int64_t slot_size(int64_t slot, int64_t H, int64_t Z, int64_t V) {
+  switch (slot) {
+    case kMsgFirst: return H * (2 * H + 1);
+    case kNeqFirst: return H * 2 * Z;
+    case kHiddenIn: return H * 2 * H;
+    case kMsgSecond: case kGateIn: case kNeqSecond: case kNodeOut: case kScaleIn: case kVectorIn: return H * H;
+    case kScaleOut: return H;
+    case kScaleOutBias: return 1;
+    case kVectorOut: return V * H;
+    case kVectorOutBias: return V;
+    case kCoordOut: return 2 * H;
+    case kCoordOutBias: return 2;
+    default: return H;  // the other biases and phi_u's output weight (1, G = H)
+  }
+}
+
+// What the forward keeps of one layer for the backward, per graph: the arrays below, in order,
+// each B rows deep.
+template <typename T>
+struct LayerTape {
+  T *h_in, *u_in, *r_m, *s_m, *y_eq, *m_eq, *pair, *r_n, *s_n, *y_neq, *m_neq, *m, *pre_hid, *hid, *pre_e, *e,
+      *pre_v, *g, *u_eq, *u_p;
+
+  static int64_t per_graph(int64_t N, int64_t R, int64_t H, int64_t V) {
+    return 3 * N * H + 2 * N + 11 * R * H + R * (2 + 1 + V + 4);
+  }
+  LayerTape(T* base, int64_t B, int64_t N, int64_t R, int64_t H, int64_t V) {
+    T* p = base;
+    auto take = [&](int64_t n) {
+      T* q = p;
+      p += B * n;
+      return q;
+    };
+    h_in = take(N * H), u_in = take(N * 2), r_m = take(R * H), s_m = take(N * H), y_eq = take(R * H);
+    m_eq = take(R * H), pair = take(R * 2), r_n = take(R * H), s_n = take(N * H), y_neq = take(R * H);
+    m_neq = take(R * H), m = take(R * H), pre_hid = take(R * H), hid = take(R * H), pre_e = take(R * H);
+    e = take(R), pre_v = take(R * H), g = take(R * V), u_eq = take(R * 2), u_p = take(R * 2);
+  }
+};
+
 template <typename T>
 struct Network {
   const T* const* weights;  // n_layers * kSlots
@@ -152,211 +401,507 @@ struct Network {
   const T *positions, *vectors, *features, *alpha, *mask, *neighbours;
   T alpha_constant;
   int64_t B, N, F, V, H, L;
-  int n_threads;
 
+  int64_t Z() const { return H + 2 + 2 * V; }
   T receiver_alpha(int64_t b, int64_t i) const { return alpha ? alpha[b * N + i] : alpha_constant; }
   T receiver_neighbours(int64_t b, int64_t i) const { return neighbours ? neighbours[b * N + i] : T(N - 1); }
-
-  // One edge MLP over every edge: the summed messages (and, with a gate, the pair sum) of the B * R
-  // receivers from their first Linear's node terms r, s. second/second_bias: its second Linear.
-  void edges(const T* r, const T* s, const T* u, const T* we, const T* mask_r, const T* second,
-             const T* second_bias, bool affine, const T* const* w, int64_t R, T* y, T* pair) const {
-    const std::vector<T> second_t = transposed(second, H, H, 0, H);
-    std::vector<T> gate_t, gate_bias;
-    const bool gated = pair != nullptr;
-    if (gated) {
-      const T* gate_in = w[kGateIn];
-      const T* gate_in_bias = w[kGateInBias];
-      if (affine) {  // the gate acts on W_2 a + b_2: fold W_2 into the gate's first Linear
-        gate_t.assign(H * H, T(0));
-        gate_bias.assign(gate_in_bias, gate_in_bias + H);
-        for (int64_t g = 0; g < H; ++g)
-          for (int64_t k = 0; k < H; ++k) {
-            T total = T(0);
-            for (int64_t m = 0; m < H; ++m) total += gate_in[g * H + m] * second[m * H + k];
-            gate_t[k * H + g] = total;
-            gate_bias[g] += gate_in[g * H + k] * second_bias[k];
-          }
-      } else {
-        gate_t = transposed(gate_in, H, H, 0, H);
-        gate_bias.assign(gate_in_bias, gate_in_bias + H);
-      }
+  int64_t receivers(int64_t l) const { return flags[l * kFlags + kReceivers]; }
+  int64_t tape_per_graph() const {
+    int64_t total = 0;
+    for (int64_t l = 0; l < L; ++l) total += LayerTape<T>::per_graph(N, receivers(l), H, V);
+    return total;
+  }
+  LayerTape<T> tape_of(T* tape, int64_t l) const {
+    for (int64_t k = 0; k < l; ++k) tape += B * LayerTape<T>::per_graph(N, receivers(k), H, V);
+    return LayerTape<T>(tape, B, N, receivers(l), H, V);
+  }
+  // The graphs [b0, b1) of this batch as a batch of their own.
+  Network slice(int64_t b0, int64_t b1) const {
+    Network part = *this;
+    part.positions = positions + b0 * N * 2;
+    part.vectors = vectors + b0 * N * V * 2;
+    part.features = features + b0 * N * F;
+    part.alpha = alpha ? alpha + b0 * N : nullptr;
+    part.mask = mask ? mask + b0 * N * N : nullptr;
+    part.neighbours = neighbours ? neighbours + b0 * N : nullptr;
+    part.B = b1 - b0;
+    return part;
+  }
+  // The receivers' rows of the edge mask, (B, R, N).
+  const T* receiver_mask(int64_t R, Buffer<T>& buffer) const {
+    if (!mask || R == N) return mask;
+    buffer.resize(B * R * N);
+    for (int64_t b = 0; b < B; ++b) std::copy(mask + b * N * N, mask + b * N * N + R * N, buffer.begin() + b * R * N);
+    return buffer.data();
+  }
+  // [h, u, v] per node, (B * N, Z).
+  Buffer<T> node_inputs(const T* h, const T* u) const {
+    const int64_t z_width = Z();
+    Buffer<T> z(B * N * z_width);
+    for (int64_t row = 0; row < B * N; ++row) {
+      T* zr = &z[row * z_width];
+      std::copy(h + row * H, h + (row + 1) * H, zr);
+      zr[H] = u[row * 2];
+      zr[H + 1] = u[row * 2 + 1];
+      std::copy(vectors + row * V * 2, vectors + (row + 1) * V * 2, zr + H + 2);
     }
-    const Args<T> A{r,
-                    s,
-                    u,
-                    we ? we : zeros<T>(),
-                    mask_r,
-                    nullptr,
-                    gated ? gate_t.data() : nullptr,
-                    gated ? gate_bias.data() : nullptr,
-                    gated ? w[kGateOut] : nullptr,
-                    nullptr,
-                    affine ? nullptr : second_t.data(),
-                    affine ? nullptr : second_bias,
-                    B,
-                    R,
-                    N,
-                    H,
-                    gated ? H : 0};
-    forward<T>(A, y, pair, n_threads);
-    if (!affine) return;
-    // Affine form: m_i = W_2 y_i + n_i b_2, the second Linear once per node.
-    const std::vector<T> summed(y, y + B * R * H);
-    dense(summed.data(), B * R, H, H, second_t.data(), static_cast<const T*>(nullptr), H, y);
+    return z;
+  }
+  // The gate of the edge kernel, (G, H) row-major and transposed, with its bias: phi_u's first
+  // Linear, folded through W_2 in the affine form (the gate acts on W_2 a + b_2 there).
+  void gate(const T* const* w, bool affine, Buffer<T>& wg, Buffer<T>& wgt, Buffer<T>& bg) const {
+    const T *gate_in = w[kGateIn], *gate_in_bias = w[kGateInBias];
+    const T *second = w[kMsgSecond], *second_bias = w[kMsgSecondBias];
+    wg.assign(gate_in, gate_in + H * H);
+    bg.assign(gate_in_bias, gate_in_bias + H);
+    if (affine)
+      for (int64_t g = 0; g < H; ++g)
+        for (int64_t k = 0; k < H; ++k) {
+          T total = T(0);
+          for (int64_t m = 0; m < H; ++m) total += gate_in[g * H + m] * second[m * H + k];
+          wg[g * H + k] = total;
+          bg[g] += gate_in[g * H + k] * second_bias[k];
+        }
+    wgt = transposed(wg.data(), H, H, 0, H);
+  }
+
+  // One edge MLP over every edge: y, the summed messages (before W_2 in the affine form), and m,
+  // the message of each receiver (W_2 y + n b_2 in the affine form, y itself in the reference form).
+  void edges(const T* r, const T* s, const T* u, const T* we, const T* mask_r, const T* second,
+             const T* second_bias, bool affine, const T* const* w, int64_t R, T* y, T* m, T* pair) const {
+    const Buffer<T> second_t = transposed(second, H, H, 0, H);
+    Buffer<T> wg, wgt, bg;
+    const bool gated = pair != nullptr;
+    if (gated) gate(w, affine, wg, wgt, bg);
+    const Args<T> A{r, s, u, we ? we : zeros<T>(), mask_r, nullptr, gated ? wgt.data() : nullptr,
+                    gated ? bg.data() : nullptr, gated ? w[kGateOut] : nullptr, nullptr,
+                    affine ? nullptr : second_t.data(), affine ? nullptr : second_bias, B, R, N, H, gated ? H : 0};
+    forward<T>(A, y, pair, 1);
+    if (!affine) {
+      std::copy(y, y + B * R * H, m);
+      return;
+    }
+    dense(y, B * R, H, H, second_t.data(), static_cast<const T*>(nullptr), H, m);
     for (int64_t b = 0; b < B; ++b)
       for (int64_t i = 0; i < R; ++i) {
         const T n = receiver_neighbours(b, i);
-        T* row = y + (b * R + i) * H;
+        T* row = m + (b * R + i) * H;
         for (int64_t k = 0; k < H; ++k) row[k] += n * second_bias[k];
       }
   }
 
-  // A two-layer MLP of width H on rows x: out (rows, out_dim) = W_2 silu(W_1 x + b_1) + b_2.
-  void mlp(const T* x, int64_t B_, int64_t N_, int64_t R, const T* w1, const T* b1, const T* w2, const T* b2,
-           int64_t out_dim, T* out) const {
-    const std::vector<T> w1_t = transposed(w1, H, H, 0, H), w2_t = transposed(w2, out_dim, H, 0, H);
-    std::vector<T> inner(B_ * R * H);
-    dense_receivers(x, B_, N_, R, H, H, w1_t.data(), b1, H, inner.data());
-    silu_inplace(inner.data(), B_ * R * H);
-    dense(inner.data(), B_ * R, H, H, w2_t.data(), b2, out_dim, out);
+  // A width-H Linear -> SiLU -> Linear on rows: keeps the pre-activation in pre.
+  void mlp(const T* x, int64_t rows_n, int64_t R, const T* w1, const T* b1, const T* w2, const T* b2,
+           int64_t out_dim, T* pre, T* out) const {
+    const Buffer<T> w1_t = transposed(w1, H, H, 0, H), w2_t = transposed(w2, out_dim, H, 0, H);
+    dense_receivers(x, B, rows_n, R, H, H, w1_t.data(), b1, H, pre);
+    Buffer<T> inner(pre, pre + B * R * H);
+    silu_inplace(inner.data(), B * R * H);
+    dense(inner.data(), B * R, H, H, w2_t.data(), b2, out_dim, out);
   }
 
-  void run(T* h_out, T* u_out) const {
-    std::vector<T> h(B * N * H), u(positions, positions + B * N * 2);
+  // The forward over this batch, keeping what the backward needs in tape.
+  void forward_pass(T* tape, T* h_out, T* u_out) const {
     {
-      const std::vector<T> embedding_t = transposed(embedding, H, F, 0, F);
-      dense(features, B * N, F, F, embedding_t.data(), embedding_bias, H, h.data());
+      const LayerTape<T> first = tape_of(tape, 0);
+      const Buffer<T> embedding_t = transposed(embedding, H, F, 0, F);
+      dense(features, B * N, F, F, embedding_t.data(), embedding_bias, H, first.h_in);
+      std::copy(positions, positions + B * N * 2, first.u_in);
     }
-    const int64_t Z = H + 2 + 2 * V;
-    std::vector<T> r(B * N * H), s(B * N * H), m_eq(B * N * H), m_neq(B * N * H), pair(B * N * 2);
-    std::vector<T> hidden(B * N * H), h_new(B * N * H), u_new(B * N * 2), mask_r, z, scale, gain, u_p;
+    const int64_t z_width = Z();
+    Buffer<T> mask_buffer;
     for (int64_t l = 0; l < L; ++l) {
       const T* const* w = weights + l * kSlots;
       const int64_t* f = flags + l * kFlags;
       const bool eq = f[kUseEq], neq = f[kUseNeq], coords = f[kCoords], affine = f[kAffine];
       const int64_t R = f[kReceivers];
-      if (mask && R < N) {  // the receivers' rows of the edge mask, (B, R, N)
-        mask_r.resize(B * R * N);
-        for (int64_t b = 0; b < B; ++b)
-          std::copy(mask + b * N * N, mask + b * N * N + R * N, mask_r.begin() + b * R * N);
-      }
-      const T* mask_l = mask && R < N ? mask_r.data() : mask;
+      const LayerTape<T> t = tape_of(tape, l);
+      const T* mask_l = receiver_mask(R, mask_buffer);
       if (eq) {
         const T* first = w[kMsgFirst];  // (H, 2H + 1)
         const int64_t ld = 2 * H + 1;
-        const std::vector<T> receiver_t = transposed(first, H, ld, 0, H), sender_t = transposed(first, H, ld, H, H);
-        std::vector<T> distance(H);
+        const Buffer<T> receiver_t = transposed(first, H, ld, 0, H), sender_t = transposed(first, H, ld, H, H);
+        Buffer<T> distance(H);
         for (int64_t k = 0; k < H; ++k) distance[k] = first[k * ld + 2 * H];
-        dense_receivers(h.data(), B, N, R, H, H, receiver_t.data(), w[kMsgFirstBias], H, r.data());
-        dense(h.data(), B * N, H, H, sender_t.data(), static_cast<const T*>(nullptr), H, s.data());
-        edges(r.data(), s.data(), u.data(), distance.data(), mask_l, w[kMsgSecond], w[kMsgSecondBias], affine, w,
-              R, m_eq.data(), coords ? pair.data() : nullptr);
+        dense_receivers(t.h_in, B, N, R, H, H, receiver_t.data(), w[kMsgFirstBias], H, t.r_m);
+        dense(t.h_in, B * N, H, H, sender_t.data(), static_cast<const T*>(nullptr), H, t.s_m);
+        edges(t.r_m, t.s_m, t.u_in, distance.data(), mask_l, w[kMsgSecond], w[kMsgSecondBias], affine, w, R, t.y_eq,
+              t.m_eq, coords ? t.pair : nullptr);
       }
       if (neq) {
-        z.resize(B * N * Z);
-        for (int64_t row = 0; row < B * N; ++row) {
-          T* zr = &z[row * Z];
-          std::copy(&h[row * H], &h[row * H] + H, zr);
-          zr[H] = u[row * 2];
-          zr[H + 1] = u[row * 2 + 1];
-          std::copy(vectors + row * V * 2, vectors + (row + 1) * V * 2, zr + H + 2);
-        }
+        const Buffer<T> z = node_inputs(t.h_in, t.u_in);
         const T* first = w[kNeqFirst];  // (H, 2Z)
-        const std::vector<T> receiver_t = transposed(first, H, 2 * Z, 0, Z), sender_t = transposed(first, H, 2 * Z, Z, Z);
-        dense_receivers(z.data(), B, N, R, Z, Z, receiver_t.data(), w[kNeqFirstBias], H, r.data());
-        dense(z.data(), B * N, Z, Z, sender_t.data(), static_cast<const T*>(nullptr), H, s.data());
-        edges(r.data(), s.data(), nullptr, nullptr, mask_l, w[kNeqSecond], w[kNeqSecondBias], affine, w, R,
-              m_neq.data(), nullptr);
+        const Buffer<T> receiver_t = transposed(first, H, 2 * z_width, 0, z_width),
+                             sender_t = transposed(first, H, 2 * z_width, z_width, z_width);
+        dense_receivers(z.data(), B, N, R, z_width, z_width, receiver_t.data(), w[kNeqFirstBias], H, t.r_n);
+        dense(z.data(), B * N, z_width, z_width, sender_t.data(), static_cast<const T*>(nullptr), H, t.s_n);
+        edges(t.r_n, t.s_n, nullptr, nullptr, mask_l, w[kNeqSecond], w[kNeqSecondBias], affine, w, R, t.y_neq,
+              t.m_neq, nullptr);
       }
-      T* message = eq ? m_eq.data() : m_neq.data();
-      if (eq && neq)
-        for (int64_t b = 0; b < B; ++b)
-          for (int64_t i = 0; i < R; ++i) {
+      const T* source = eq ? t.m_eq : t.m_neq;
+      for (int64_t b = 0; b < B; ++b)
+        for (int64_t i = 0; i < R; ++i) {
+          const int64_t row = (b * R + i) * H;
+          if (eq && neq) {
             const T a = receiver_alpha(b, i);
-            T* me = &m_eq[(b * R + i) * H];
-            const T* mn = &m_neq[(b * R + i) * H];
-            for (int64_t k = 0; k < H; ++k) me[k] = lerp(mn[k], me[k], a);
+            for (int64_t k = 0; k < H; ++k) t.m[row + k] = lerp(t.m_neq[row + k], t.m_eq[row + k], a);
+          } else {
+            std::copy(source + row, source + row + H, t.m + row);
           }
+        }
       // phi_h: hidden = silu(W [h_i, m_i] + b); h'_i = h_i + W_h hidden + b_h.
+      const bool last = l == L - 1;
+      T* h_new = last ? h_out : tape_of(tape, l + 1).h_in;
       {
-        const std::vector<T> from_h = transposed(w[kHiddenIn], H, 2 * H, 0, H),
+        const Buffer<T> from_h = transposed(w[kHiddenIn], H, 2 * H, 0, H),
                              from_m = transposed(w[kHiddenIn], H, 2 * H, H, H),
                              node_t = transposed(w[kNodeOut], H, H, 0, H);
-        dense_receivers(h.data(), B, N, R, H, H, from_h.data(), w[kHiddenInBias], H, hidden.data());
-        dense(message, B * R, H, H, from_m.data(), static_cast<const T*>(nullptr), H, hidden.data(), true);
-        silu_inplace(hidden.data(), B * R * H);
-        dense(hidden.data(), B * R, H, H, node_t.data(), w[kNodeOutBias], H, h_new.data());
+        dense_receivers(t.h_in, B, N, R, H, H, from_h.data(), w[kHiddenInBias], H, t.pre_hid);
+        dense(t.m, B * R, H, H, from_m.data(), static_cast<const T*>(nullptr), H, t.pre_hid, true);
+        std::copy(t.pre_hid, t.pre_hid + B * R * H, t.hid);
+        silu_inplace(t.hid, B * R * H);
+        dense(t.hid, B * R, H, H, node_t.data(), w[kNodeOutBias], H, h_new);
       }
       for (int64_t b = 0; b < B; ++b)
         for (int64_t i = 0; i < R; ++i) {
-          const T* hi = &h[(b * N + i) * H];
-          T* hn = &h_new[(b * R + i) * H];
+          const T* hi = t.h_in + (b * N + i) * H;
+          T* hn = h_new + (b * R + i) * H;
           for (int64_t k = 0; k < H; ++k) hn[k] += hi[k];
         }
+      if (!coords) {
+        if (!last) std::copy(t.u_in, t.u_in + B * N * 2, tape_of(tape, l + 1).u_in);
+        continue;
+      }
+      T* u_new = last ? u_out : tape_of(tape, l + 1).u_in;
+      const bool egnn = f[kEgnn], gains = eq && w[kVectorIn] != nullptr && V > 0;
+      if (eq && !egnn)
+        mlp(t.m, R, R, w[kScaleIn], w[kScaleInBias], w[kScaleOut], w[kScaleOutBias], 1, t.pre_e, t.e);
+      if (gains) mlp(t.h_in, N, R, w[kVectorIn], w[kVectorInBias], w[kVectorOut], w[kVectorOutBias], V, t.pre_v, t.g);
+      if (neq) {
+        const Buffer<T> coord_t = transposed(w[kCoordOut], 2, H, 0, H);
+        dense(t.hid, B * R, H, H, coord_t.data(), w[kCoordOutBias], 2, t.u_p);
+      }
+      for (int64_t b = 0; b < B; ++b)
+        for (int64_t i = 0; i < R; ++i) {
+          const int64_t bi = b * R + i, node = b * N + i;
+          for (int64_t c = 0; c < 2; ++c) {
+            T value = T(0);
+            if (eq) {
+              if (egnn)
+                value = t.u_in[node * 2 + c] + t.pair[bi * 2 + c] / std::max(receiver_neighbours(b, i), T(1));
+              else
+                value = t.u_in[node * 2 + c] * t.e[bi] + t.pair[bi * 2 + c];
+              if (gains) {
+                T sum = T(0);
+                for (int64_t k = 0; k < V; ++k) sum += t.g[bi * V + k] * vectors[(node * V + k) * 2 + c];
+                value += sum;
+              }
+              t.u_eq[bi * 2 + c] = value;
+            }
+            if (eq && neq)
+              value = lerp(t.u_p[bi * 2 + c], value, receiver_alpha(b, i));
+            else if (neq)
+              value = t.u_p[bi * 2 + c];
+            if (u_new) u_new[bi * 2 + c] = value;
+          }
+        }
+    }
+  }
+
+  // The backward of an edge MLP: from dm (the receivers' message gradient) and dpair (null
+  // without a gate) to the node terms' gradients dr, ds, the positions' du (accumulated), and the
+  // parameter gradients of the first Linear's distance column (dwe), the second Linear and the gate.
+  void edges_backward(const T* r, const T* s, const T* u, const T* we, const T* mask_r, const T* y,
+                      const T* dm, const T* dpair, bool affine, const T* const* w, T* const* gw, Slot second_slot,
+                      Slot second_bias_slot, int64_t R, T* dr, T* ds, T* du, T* dwe) const {
+    const T *second = w[second_slot], *second_bias = w[second_bias_slot];
+    T *d_second = gw[second_slot], *d_second_bias = gw[second_bias_slot];
+    Buffer<T> dy(dm, dm + B * R * H);
+    if (affine) {  // m = W_2 y + n b_2
+      std::fill(dy.begin(), dy.end(), T(0));
+      input_grad(dm, B * R, H, second, H, 0, H, dy.data(), H);
+      weight_grad(dm, B * R, H, y, H, H, d_second, H, 0, static_cast<T*>(nullptr));
+      for (int64_t b = 0; b < B; ++b)
+        for (int64_t i = 0; i < R; ++i) {
+          const T n = receiver_neighbours(b, i);
+          for (int64_t k = 0; k < H; ++k) d_second_bias[k] += n * dm[(b * R + i) * H + k];
+        }
+    }
+    const bool gated = dpair != nullptr;
+    Buffer<T> wg, wgt, bg, second_t;
+    if (gated) gate(w, affine, wg, wgt, bg);
+    if (!affine) second_t = transposed(second, H, H, 0, H);
+    const Args<T> A{r, s, u, we ? we : zeros<T>(), mask_r, gated ? wg.data() : nullptr,
+                    gated ? wgt.data() : nullptr, gated ? bg.data() : nullptr, gated ? w[kGateOut] : nullptr,
+                    affine ? nullptr : second, affine ? nullptr : second_t.data(), affine ? nullptr : second_bias,
+                    B, R, N, H, gated ? H : 0};
+    Buffer<T> gu(u ? B * N * 2 : 0), gwe(H), gwg(gated ? H * H : 0), gbg(gated ? H : 0), gwo(gated ? H : 0);
+    Buffer<T> gwm(affine ? 0 : H * H), gbm(affine ? 0 : H);
+    backward<T>(A, dy.data(), dpair, dr, ds, u ? gu.data() : nullptr, we ? gwe.data() : nullptr,
+                gated ? gwg.data() : nullptr, gated ? gbg.data() : nullptr, gated ? gwo.data() : nullptr,
+                affine ? nullptr : gwm.data(), affine ? nullptr : gbm.data(), 1);
+    for (size_t k = 0; k < gu.size(); ++k) du[k] += gu[k];
+    if (we)
+      for (int64_t k = 0; k < H; ++k) dwe[k] += gwe[k];
+    if (!affine) {
+      for (int64_t k = 0; k < H * H; ++k) d_second[k] += gwm[k];
+      for (int64_t k = 0; k < H; ++k) d_second_bias[k] += gbm[k];
+    }
+    if (!gated) return;
+    T *d_gate_in = gw[kGateIn], *d_gate_in_bias = gw[kGateInBias], *d_gate_out = gw[kGateOut];
+    for (int64_t k = 0; k < H; ++k) {
+      d_gate_out[k] += gwo[k];
+      d_gate_in_bias[k] += gbg[k];
+    }
+    if (!affine) {
+      for (int64_t k = 0; k < H * H; ++k) d_gate_in[k] += gwg[k];
+      return;
+    }
+    // The fold W_g = W_u W_2, b_g = W_u b_2 + b_u: dW_u = dW_g W_2^T + db_g b_2^T,
+    // dW_2 += W_u^T dW_g, db_2 += W_u^T db_g.
+    const T* gate_in = w[kGateIn];
+    for (int64_t g = 0; g < H; ++g)
+      for (int64_t m = 0; m < H; ++m) {
+        T total = gbg[g] * second_bias[m];
+        for (int64_t k = 0; k < H; ++k) total += gwg[g * H + k] * second[m * H + k];
+        d_gate_in[g * H + m] += total;
+      }
+    for (int64_t m = 0; m < H; ++m) {
+      for (int64_t k = 0; k < H; ++k) {
+        T total = T(0);
+        for (int64_t g = 0; g < H; ++g) total += gate_in[g * H + m] * gwg[g * H + k];
+        d_second[m * H + k] += total;
+      }
+      T total = T(0);
+      for (int64_t g = 0; g < H; ++g) total += gate_in[g * H + m] * gbg[g];
+      d_second_bias[m] += total;
+    }
+  }
+
+  void backward_pass(const T* tape, const T* dh_out, const T* du_out, T* const* grads, T* grad_embedding,
+                     T* grad_embedding_bias, T* dalpha) const {
+    const int64_t z_width = Z();
+    Buffer<T> mask_buffer;
+    const int64_t R_last = receivers(L - 1);
+    Buffer<T> dh(dh_out, dh_out + B * R_last * H), du(B * R_last * 2, T(0));
+    if (du_out) std::copy(du_out, du_out + B * R_last * 2, du.begin());
+    if (dalpha) std::fill(dalpha, dalpha + B * N, T(0));
+    for (int64_t l = L - 1; l >= 0; --l) {
+      const T* const* w = weights + l * kSlots;
+      T* const* gw = grads + l * kSlots;
+      const int64_t* f = flags + l * kFlags;
+      const bool eq = f[kUseEq], neq = f[kUseNeq], coords = f[kCoords], affine = f[kAffine], egnn = f[kEgnn];
+      const int64_t R = f[kReceivers];
+      const LayerTape<T> t = tape_of(const_cast<T*>(tape), l);
+      const T* mask_l = receiver_mask(R, mask_buffer);
+      const bool gains = coords && eq && w[kVectorIn] != nullptr && V > 0;
+      Buffer<T> dh_in(B * N * H, T(0)), du_in(B * N * 2, T(0)), dm(B * R * H, T(0)), dhid(B * R * H, T(0));
+      Buffer<T> dpair(coords && eq ? B * R * 2 : 0, T(0));
       if (coords) {
-        const bool egnn = f[kEgnn], gains = eq && w[kVectorIn] != nullptr && V > 0;
-        if (eq && !egnn) {
-          scale.resize(B * R);
-          mlp(message, B, R, R, w[kScaleIn], w[kScaleInBias], w[kScaleOut], w[kScaleOutBias], 1, scale.data());
-        }
-        if (gains) {
-          gain.resize(B * R * V);
-          mlp(h.data(), B, N, R, w[kVectorIn], w[kVectorInBias], w[kVectorOut], w[kVectorOutBias], V, gain.data());
-        }
-        if (neq) {
-          u_p.resize(B * R * 2);
-          const std::vector<T> coord_t = transposed(w[kCoordOut], 2, H, 0, H);
-          dense(hidden.data(), B * R, H, H, coord_t.data(), w[kCoordOutBias], 2, u_p.data());
-        }
+        Buffer<T> du_eq(B * R * 2, T(0)), du_p(B * R * 2, T(0)), de(B * R, T(0)), dg(B * R * V, T(0));
         for (int64_t b = 0; b < B; ++b)
           for (int64_t i = 0; i < R; ++i) {
             const int64_t bi = b * R + i, node = b * N + i;
+            const T a = receiver_alpha(b, i);
             for (int64_t c = 0; c < 2; ++c) {
-              T value = T(0);
-              if (eq) {
-                if (egnn)
-                  value = u[node * 2 + c] + pair[bi * 2 + c] / std::max(receiver_neighbours(b, i), T(1));
-                else
-                  value = u[node * 2 + c] * scale[bi] + pair[bi * 2 + c];
-                if (gains) {
-                  T sum = T(0);
-                  for (int64_t k = 0; k < V; ++k) sum += gain[bi * V + k] * vectors[(node * V + k) * 2 + c];
-                  value += sum;
-                }
+              const T d = du[bi * 2 + c];
+              if (eq && neq) {
+                du_eq[bi * 2 + c] = a * d;
+                du_p[bi * 2 + c] = (T(1) - a) * d;
+                if (dalpha) dalpha[node] += d * (t.u_eq[bi * 2 + c] - t.u_p[bi * 2 + c]);
+              } else if (eq) {
+                du_eq[bi * 2 + c] = d;
+              } else {
+                du_p[bi * 2 + c] = d;
               }
-              if (eq && neq)
-                value = lerp(u_p[bi * 2 + c], value, receiver_alpha(b, i));
-              else if (neq)
-                value = u_p[bi * 2 + c];
-              u_new[bi * 2 + c] = value;
+            }
+            if (!eq) continue;
+            for (int64_t c = 0; c < 2; ++c) {
+              const T d = du_eq[bi * 2 + c];
+              if (egnn) {
+                du_in[node * 2 + c] += d;
+                dpair[bi * 2 + c] = d / std::max(receiver_neighbours(b, i), T(1));
+              } else {
+                de[bi] += d * t.u_in[node * 2 + c];
+                du_in[node * 2 + c] += t.e[bi] * d;
+                dpair[bi * 2 + c] = d;
+              }
+              if (gains)
+                for (int64_t k = 0; k < V; ++k) dg[bi * V + k] += d * vectors[(node * V + k) * 2 + c];
             }
           }
+        if (neq) {
+          input_grad(du_p.data(), B * R, 2, w[kCoordOut], H, 0, H, dhid.data(), H);
+          weight_grad(du_p.data(), B * R, 2, t.hid, H, H, gw[kCoordOut], H, 0, gw[kCoordOutBias]);
+        }
+        if (eq && !egnn) {  // phi_e(m): m -> Linear -> SiLU -> Linear -> e
+          Buffer<T> dpre(B * R * H, T(0)), act(t.pre_e, t.pre_e + B * R * H);
+          silu_inplace(act.data(), B * R * H);
+          weight_grad(de.data(), B * R, 1, act.data(), H, H, gw[kScaleOut], H, 0, gw[kScaleOutBias]);
+          input_grad(de.data(), B * R, 1, w[kScaleOut], H, 0, H, dpre.data(), H);
+          times_silu_grad(dpre.data(), t.pre_e, B * R * H);
+          weight_grad(dpre.data(), B * R, H, t.m, H, H, gw[kScaleIn], H, 0, gw[kScaleInBias]);
+          input_grad(dpre.data(), B * R, H, w[kScaleIn], H, 0, H, dm.data(), H);
+        }
+        if (gains) {  // phi_v(h_i): h_i -> Linear -> SiLU -> Linear -> g
+          Buffer<T> dpre(B * R * H, T(0)), act(t.pre_v, t.pre_v + B * R * H);
+          silu_inplace(act.data(), B * R * H);
+          weight_grad(dg.data(), B * R, V, act.data(), H, H, gw[kVectorOut], H, 0, gw[kVectorOutBias]);
+          input_grad(dg.data(), B * R, V, w[kVectorOut], H, 0, H, dpre.data(), H);
+          times_silu_grad(dpre.data(), t.pre_v, B * R * H);
+          weight_grad_receivers(dpre.data(), B, N, R, H, t.h_in, H, H, gw[kVectorIn], H, 0, gw[kVectorInBias]);
+          input_grad_receivers(dpre.data(), B, N, R, H, w[kVectorIn], H, 0, H, dh_in.data(), H);
+        }
       }
-      if (l == L - 1) {
-        std::copy(h_new.begin(), h_new.begin() + B * R * H, h_out);
-        if (u_out && coords) std::copy(u_new.begin(), u_new.begin() + B * R * 2, u_out);
-      } else {  // only the last layer may have fewer receivers than nodes
-        h.swap(h_new);
-        if (coords) u.swap(u_new);
+      // h' = h + W_h hidden + b_h, hidden = silu(W [h, m] + b).
+      for (int64_t b = 0; b < B; ++b)
+        for (int64_t i = 0; i < R; ++i)
+          for (int64_t k = 0; k < H; ++k) dh_in[(b * N + i) * H + k] += dh[(b * R + i) * H + k];
+      weight_grad(dh.data(), B * R, H, t.hid, H, H, gw[kNodeOut], H, 0, gw[kNodeOutBias]);
+      input_grad(dh.data(), B * R, H, w[kNodeOut], H, 0, H, dhid.data(), H);
+      times_silu_grad(dhid.data(), t.pre_hid, B * R * H);
+      weight_grad_receivers(dhid.data(), B, N, R, H, t.h_in, H, H, gw[kHiddenIn], 2 * H, 0, gw[kHiddenInBias]);
+      weight_grad(dhid.data(), B * R, H, t.m, H, H, gw[kHiddenIn], 2 * H, H, static_cast<T*>(nullptr));
+      input_grad_receivers(dhid.data(), B, N, R, H, w[kHiddenIn], 2 * H, 0, H, dh_in.data(), H);
+      input_grad(dhid.data(), B * R, H, w[kHiddenIn], 2 * H, H, H, dm.data(), H);
+      // m = lerp(m_neq, m_eq, alpha)
+      Buffer<T> dm_eq(eq ? B * R * H : 0), dm_neq(neq ? B * R * H : 0);
+      for (int64_t b = 0; b < B; ++b)
+        for (int64_t i = 0; i < R; ++i) {
+          const int64_t row = (b * R + i) * H;
+          const T a = eq && neq ? receiver_alpha(b, i) : T(eq ? 1 : 0);
+          T da = T(0);
+          for (int64_t k = 0; k < H; ++k) {
+            if (eq) dm_eq[row + k] = a * dm[row + k];
+            if (neq) dm_neq[row + k] = (T(1) - a) * dm[row + k];
+            if (eq && neq) da += dm[row + k] * (t.m_eq[row + k] - t.m_neq[row + k]);
+          }
+          if (eq && neq && dalpha) dalpha[b * N + i] += da;
+        }
+      if (eq) {
+        const T* first = w[kMsgFirst];
+        const int64_t ld = 2 * H + 1;
+        Buffer<T> distance(H), dr(B * R * H), ds(B * N * H), dwe(H, T(0));
+        for (int64_t k = 0; k < H; ++k) distance[k] = first[k * ld + 2 * H];
+        edges_backward(t.r_m, t.s_m, t.u_in, distance.data(), mask_l, t.y_eq, dm_eq.data(),
+                       coords ? dpair.data() : nullptr, affine, w, gw, kMsgSecond, kMsgSecondBias, R, dr.data(),
+                       ds.data(), du_in.data(), dwe.data());
+        T* d_first = gw[kMsgFirst];
+        for (int64_t k = 0; k < H; ++k) d_first[k * ld + 2 * H] += dwe[k];
+        weight_grad_receivers(dr.data(), B, N, R, H, t.h_in, H, H, d_first, ld, 0, gw[kMsgFirstBias]);
+        weight_grad(ds.data(), B * N, H, t.h_in, H, H, d_first, ld, H, static_cast<T*>(nullptr));
+        input_grad_receivers(dr.data(), B, N, R, H, first, ld, 0, H, dh_in.data(), H);
+        input_grad(ds.data(), B * N, H, first, ld, H, H, dh_in.data(), H);
       }
+      if (neq) {
+        const Buffer<T> z = node_inputs(t.h_in, t.u_in);
+        const T* first = w[kNeqFirst];
+        const int64_t ld = 2 * z_width;
+        Buffer<T> dr(B * R * H), ds(B * N * H), dz(B * N * z_width, T(0));
+        edges_backward(t.r_n, t.s_n, nullptr, nullptr, mask_l, t.y_neq, dm_neq.data(), nullptr, affine, w, gw,
+                       kNeqSecond, kNeqSecondBias, R, dr.data(), ds.data(), nullptr, nullptr);
+        T* d_first = gw[kNeqFirst];
+        weight_grad_receivers(dr.data(), B, N, R, H, z.data(), z_width, z_width, d_first, ld, 0, gw[kNeqFirstBias]);
+        weight_grad(ds.data(), B * N, H, z.data(), z_width, z_width, d_first, ld, z_width, static_cast<T*>(nullptr));
+        input_grad_receivers(dr.data(), B, N, R, H, first, ld, 0, z_width, dz.data(), z_width);
+        input_grad(ds.data(), B * N, H, first, ld, z_width, z_width, dz.data(), z_width);
+        for (int64_t row = 0; row < B * N; ++row) {
+          for (int64_t k = 0; k < H; ++k) dh_in[row * H + k] += dz[row * z_width + k];
+          du_in[row * 2] += dz[row * z_width + H];
+          du_in[row * 2 + 1] += dz[row * z_width + H + 1];
+        }
+      }
+      dh.swap(dh_in);
+      du.swap(du_in);
     }
+    // h^0 = W features + b
+    weight_grad(dh.data(), B * N, H, features, F, F, grad_embedding, F, 0, grad_embedding_bias);
   }
 };
 
+// Splits the batch over threads, each with its own copy of the parameter gradients (summed at
+// the end), as the edge kernel does.
+template <typename T>
+void network_backward(const Network<T>& net, const T* tape, const T* dh_out, const T* du_out, T* const* grads,
+                      T* grad_embedding, T* grad_embedding_bias, T* dalpha, int n_threads) {
+  const int64_t n = std::max<int64_t>(1, std::min<int64_t>(n_threads, net.B));
+  const int64_t Z = net.Z(), per_graph = net.tape_per_graph(), R_last = net.receivers(net.L - 1);
+  std::vector<int64_t> sizes(net.L * kSlots, 0), offsets(net.L * kSlots, 0);
+  int64_t width = net.H * net.F + net.H;
+  for (int64_t k = 0; k < net.L * kSlots; ++k) {
+    if (grads[k] == nullptr) continue;
+    sizes[k] = slot_size(k % kSlots, net.H, Z, net.V);
+    offsets[k] = width;
+    width += sizes[k];
+  }
+  Buffer<T> acc(n * width, T(0));
+  parallel(net.B, n, [&](int64_t part, int64_t b0, int64_t b1) {
+    if (b0 == b1) return;
+    T* base = acc.data() + part * width;
+    std::vector<T*> local(net.L * kSlots, nullptr);
+    for (int64_t k = 0; k < net.L * kSlots; ++k)
+      if (grads[k]) local[k] = base + offsets[k];
+    const Network<T> slice = net.slice(b0, b1);
+    slice.backward_pass(tape + b0 * per_graph, dh_out + b0 * R_last * net.H, du_out ? du_out + b0 * R_last * 2 : nullptr,
+                        local.data(), base, base + net.H * net.F, dalpha ? dalpha + b0 * net.N : nullptr);
+  });
+  auto reduce = [&](T* out, int64_t offset, int64_t size) {
+    for (int64_t x = 0; x < size; ++x) {
+      T total = T(0);
+      for (int64_t k = 0; k < n; ++k) total += acc[k * width + offset + x];
+      out[x] = total;
+    }
+  };
+  reduce(grad_embedding, 0, net.H * net.F);
+  reduce(grad_embedding_bias, net.H * net.F, net.H);
+  for (int64_t k = 0; k < net.L * kSlots; ++k)
+    if (grads[k]) reduce(grads[k], offsets[k], sizes[k]);
+}
+
+template <typename T>
+void network_forward(const Network<T>& net, T* tape, T* h_out, T* u_out, int n_threads) {
+  Buffer<T> local;
+  if (tape == nullptr) {  // inference: a tape of our own
+    local.resize(net.B * net.tape_per_graph());
+    tape = local.data();
+  }
+  const int64_t n = std::max<int64_t>(1, std::min<int64_t>(n_threads, net.B));
+  const int64_t per_graph = net.tape_per_graph(), R_last = net.receivers(net.L - 1);
+  parallel(net.B, n, [&](int64_t, int64_t b0, int64_t b1) {
+    if (b0 == b1) return;
+    net.slice(b0, b1).forward_pass(tape + b0 * per_graph, h_out + b0 * R_last * net.H,
+                                   u_out ? u_out + b0 * R_last * 2 : nullptr);
+  });
+}
+
 }  // namespace
 
-#define EXPORT_NETWORK(T, SUFFIX)                                                                             \
-  extern "C" void network_forward_##SUFFIX(const T* const* weights, const int64_t* flags, const T* embedding,  \
-                                           const T* embedding_bias, const T* positions, const T* vectors,     \
-                                           const T* features, const T* alpha, double alpha_constant,          \
-                                           const T* mask, const T* neighbours, T* h_out, T* u_out, int64_t B, \
-                                           int64_t N, int64_t F, int64_t V, int64_t H, int64_t L,             \
-                                           int n_threads) {                                                   \
-    const Network<T> net{weights, flags,      embedding,        embedding_bias, positions, vectors, features, \
-                         alpha,   mask,       neighbours,       T(alpha_constant), B,      N,       F,        \
-                         V,       H,          L,                n_threads};                                   \
-    net.run(h_out, u_out);                                                                                    \
+#define EXPORT_NETWORK(T, SUFFIX)                                                                               \
+  extern "C" int64_t network_tape_size_##SUFFIX(const int64_t* flags, int64_t B, int64_t N, int64_t V,           \
+                                                int64_t H, int64_t L) {                                         \
+    Network<T> net{};                                                                                           \
+    net.flags = flags, net.B = B, net.N = N, net.V = V, net.H = H, net.L = L;                                   \
+    return B * net.tape_per_graph();                                                                            \
+  }                                                                                                             \
+  extern "C" void network_forward_##SUFFIX(const T* const* weights, const int64_t* flags, const T* embedding,    \
+                                           const T* embedding_bias, const T* positions, const T* vectors,       \
+                                           const T* features, const T* alpha, double alpha_constant,            \
+                                           const T* mask, const T* neighbours, T* tape, T* h_out, T* u_out,     \
+                                           int64_t B, int64_t N, int64_t F, int64_t V, int64_t H, int64_t L,    \
+                                           int n_threads) {                                                     \
+    const Network<T> net{weights, flags, embedding, embedding_bias, positions, vectors, features, alpha, mask,  \
+                         neighbours, T(alpha_constant), B, N, F, V, H, L};                                      \
+    network_forward(net, tape, h_out, u_out, n_threads);                                                        \
+  }                                                                                                             \
+  extern "C" void network_backward_##SUFFIX(                                                                    \
+      const T* const* weights, const int64_t* flags, const T* embedding, const T* embedding_bias,               \
+      const T* positions, const T* vectors, const T* features, const T* alpha, double alpha_constant,           \
+      const T* mask, const T* neighbours, const T* tape, const T* dh_out, const T* du_out, T* const* grads,     \
+      T* grad_embedding, T* grad_embedding_bias, T* dalpha, int64_t B, int64_t N, int64_t F, int64_t V,         \
+      int64_t H, int64_t L, int n_threads) {                                                                    \
+    const Network<T> net{weights, flags, embedding, embedding_bias, positions, vectors, features, alpha, mask,  \
+                         neighbours, T(alpha_constant), B, N, F, V, H, L};                                      \
+    network_backward(net, tape, dh_out, du_out, grads, grad_embedding, grad_embedding_bias, dalpha, n_threads); \
   }
 
 EXPORT_NETWORK(float, f32)

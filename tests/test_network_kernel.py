@@ -1,0 +1,341 @@
+"""The native network kernel (:mod:`sb3_penguin.network_kernel`) against the PyTorch layers."""
+
+from __future__ import annotations
+
+import pytest
+import torch as th
+
+from sb3_penguin import edge_kernel, network_kernel
+from sb3_penguin.edge_kernel import use_backend
+from sb3_penguin.networks import MODEL_CONFIGS, build_network
+
+needs_native = pytest.mark.skipif(not edge_kernel.native_available(), reason="no native library")
+
+
+def graphs(
+    batch: int = 4, nodes: int = 5, n_features: int = 4, n_vectors: int = 1, dtype=th.float64, seed: int = 0
+):
+    generator = th.Generator().manual_seed(seed)
+    return (
+        th.randn(batch, nodes, 2, generator=generator, dtype=dtype),
+        th.randn(batch, nodes, n_vectors, 2, generator=generator, dtype=dtype),
+        th.randn(batch, nodes, n_features, generator=generator, dtype=dtype),
+    )
+
+
+def padding(batch: int, nodes: int, dtype=th.float64) -> th.Tensor:
+    mask = th.ones(batch, nodes, dtype=dtype)
+    mask[0, -1] = 0.0
+    mask[1 % batch, -2:] = 0.0
+    return mask
+
+
+def both_paths(network, *inputs, **kwargs):
+    """``(native, pytorch)`` outputs with gradients off: the network kernel, and the PyTorch layers
+    with the PyTorch edge block (``use_backend("torch")``), which share no native code with it."""
+    with th.no_grad():
+        native = network(*inputs, **kwargs)
+        with use_backend("torch"):
+            pytorch = network(*inputs, **kwargs)
+    return native, pytorch
+
+
+def loss_of(out) -> th.Tensor:
+    """A loss that weights every output channel differently (so that swapped channels show)."""
+    weights = th.linspace(-1.0, 1.0, out.h.shape[-1], dtype=out.h.dtype)
+    loss = (out.h * weights).sum() + out.h.square().sum()
+    return loss if out.u is None else loss + (out.u * th.tensor([0.7, -1.3], dtype=out.u.dtype)).sum()
+
+
+def gradients(network, backend: str, *inputs, **kwargs) -> tuple:
+    """The outputs and every parameter's gradient of :func:`loss_of` on one backend."""
+    network.zero_grad(set_to_none=True)
+    with use_backend(backend):
+        out = network(*inputs, **kwargs)
+    loss_of(out).backward()
+    grads = {name: p.grad.clone() for name, p in network.named_parameters() if p.grad is not None}
+    return out, grads
+
+
+def assert_same(native, pytorch, tol: float) -> None:
+    """Equal to ``tol`` relative to each value's size (and absolute below 1)."""
+    assert (native.u is None) == (pytorch.u is None)
+    for got, expected in ((native.h, pytorch.h), (native.u, pytorch.u)):
+        if got is not None:
+            assert got.shape == expected.shape
+            assert ((got - expected).abs() / (1.0 + expected.abs())).max() <= tol
+    assert th.equal(native.symmetry_score, pytorch.symmetry_score.detach())
+
+
+@needs_native
+@pytest.mark.parametrize("model", sorted(MODEL_CONFIGS))
+@pytest.mark.parametrize("edge_mlp", ["reference", "affine"])
+@pytest.mark.parametrize("agent_only", [False, True])
+@pytest.mark.parametrize("padded", [False, True])
+@pytest.mark.parametrize("final_coordinates", [True, False])
+def test_native_forward_matches_pytorch_in_float64(
+    model, edge_mlp, agent_only, padded, final_coordinates
+) -> None:
+    th.manual_seed(0)
+    network = build_network(
+        model, 4, 1, edge_mlp=edge_mlp, compute_final_coordinates=final_coordinates
+    ).double()
+    positions, vectors, features = graphs()
+    mask = padding(4, 5) if padded else None
+    native, pytorch = both_paths(network, positions, vectors, features, mask, agent_only=agent_only)
+    assert_same(native, pytorch, 1e-12)
+
+
+@needs_native
+@pytest.mark.parametrize("model", ["penguin", "gnn"])
+def test_native_forward_matches_pytorch_in_float32(model) -> None:
+    th.manual_seed(0)
+    network = build_network(model, 4, 1)
+    native, pytorch = both_paths(network, *graphs(batch=50, dtype=th.float32), agent_only=True)
+    assert_same(native, pytorch, 1e-5)
+
+
+@needs_native
+@pytest.mark.parametrize(
+    ("hidden_dim", "n_vectors", "n_features", "n_layers"),
+    [(16, 0, 3, 1), (48, 2, 5, 3), (20, 1, 4, 2), (64, 1, 4, 2)],
+)
+def test_native_forward_matches_other_widths_and_channels(
+    hidden_dim, n_vectors, n_features, n_layers
+) -> None:
+    """The SIMD widths (16, 48, 64: whole vectors), a scalar one (20), no and two vector channels."""
+    th.manual_seed(0)
+    for model in ("penguin", "egnn"):
+        network = build_network(
+            model, n_features, n_vectors, hidden_dim=hidden_dim, n_layers=n_layers
+        ).double()
+        inputs = graphs(n_features=n_features, n_vectors=n_vectors)
+        native, pytorch = both_paths(network, *inputs, padding(4, 5), agent_only=True)
+        assert_same(native, pytorch, 1e-12)
+
+
+@needs_native
+@pytest.mark.parametrize("threads", ["1", "2"])
+def test_native_forward_matches_on_a_batch_split_over_threads(monkeypatch, threads) -> None:
+    monkeypatch.setenv("SB3_PENGUIN_KERNEL_THREADS", threads)
+    network = build_network("penguin", 4, 1).double()
+    native, pytorch = both_paths(network, *graphs(batch=300, nodes=6), agent_only=True)
+    assert 300 * 6 * 6 * 32 >= edge_kernel.PARALLEL_THRESHOLD
+    assert_same(native, pytorch, 1e-12)
+
+
+@needs_native
+def test_given_and_hand_designed_scores_take_the_native_path() -> None:
+    th.manual_seed(0)
+    positions, vectors, features = graphs()
+    network = build_network("penguin", 4, 1).double()
+    alpha = th.rand(4, 5, dtype=th.float64)
+    for score in (alpha, 0.3):
+        native, pytorch = both_paths(network, positions, vectors, features, symmetry_score=score)
+        assert_same(native, pytorch, 1e-12)
+    hand = build_network("penguin", 4, 1, symmetry_score=lambda p, f: th.sigmoid(p[..., 0])).double()
+    assert_same(*both_paths(hand, positions, vectors, features, agent_only=True), 1e-12)
+
+
+@needs_native
+@pytest.mark.parametrize("model", sorted(MODEL_CONFIGS))
+@pytest.mark.parametrize("edge_mlp", ["reference", "affine"])
+@pytest.mark.parametrize("agent_only", [False, True])
+@pytest.mark.parametrize("padded", [False, True])
+@pytest.mark.parametrize("final_coordinates", [True, False])
+def test_native_gradients_match_pytorch_in_float64(
+    model, edge_mlp, agent_only, padded, final_coordinates
+) -> None:
+    """Every parameter's gradient (the estimator's through alpha too) against the PyTorch layers."""
+    th.manual_seed(0)
+    network = build_network(
+        model, 4, 1, edge_mlp=edge_mlp, compute_final_coordinates=final_coordinates
+    ).double()
+    inputs = (*graphs(), padding(4, 5) if padded else None)
+    native, native_grads = gradients(network, "auto", *inputs, agent_only=agent_only)
+    assert type(native.h.grad_fn).__name__ == "_NativeNetworkBackward"
+    pytorch, pytorch_grads = gradients(network, "torch", *inputs, agent_only=agent_only)
+    assert_same(native, pytorch, 1e-12)
+    assert (
+        set(native_grads)
+        == set(pytorch_grads)
+        == {n for n, p in network.named_parameters()} - unused(network, agent_only, final_coordinates)
+    )
+    for name, grad in pytorch_grads.items():
+        assert (native_grads[name] - grad).abs().max() <= 1e-10 * (1.0 + grad.abs().max()), name
+
+
+def unused(network, agent_only: bool, final_coordinates: bool) -> set[str]:
+    """Parameters no output depends on: the last layer's coordinate MLPs without final coordinates."""
+    if final_coordinates:
+        return set()
+    last = f"layers.{len(network.layers) - 1}."
+    return {n for n, _ in network.named_parameters() if n.startswith(last) and "phi_u" in n}
+
+
+@needs_native
+@pytest.mark.parametrize("edge_mlp", ["reference", "affine"])
+def test_native_gradients_pass_gradcheck(edge_mlp) -> None:
+    """Finite differences of a small PEnGUiN network in every weight of one layer and in alpha."""
+    th.manual_seed(0)
+    network = build_network("penguin", 3, 1, hidden_dim=8, edge_mlp=edge_mlp).double()
+    positions, vectors, features = graphs(batch=2, nodes=4, n_features=3)
+    mask = padding(2, 4)
+    names = [n for n, _ in network.named_parameters() if n.startswith("layers.0.")]
+    alpha = th.rand(2, 4, dtype=th.float64, requires_grad=True)
+
+    def outputs(score, *weights):
+        params = dict(zip(names, weights, strict=True))
+        out = th.func.functional_call(
+            network, params, (positions, vectors, features, mask), {"symmetry_score": score}
+        )
+        return out.h, out.u
+
+    weights = [dict(network.named_parameters())[n].detach().clone().requires_grad_() for n in names]
+    assert th.autograd.gradcheck(outputs, (alpha, *weights), eps=1e-6, atol=1e-7)
+    out = outputs(alpha, *weights)
+    assert type(out[0].grad_fn).__name__ == "_NativeNetworkBackward"
+
+
+@needs_native
+@pytest.mark.parametrize("threads", ["1", "2", "3"])
+def test_native_gradients_match_on_a_batch_split_over_threads(monkeypatch, threads) -> None:
+    monkeypatch.setenv("SB3_PENGUIN_KERNEL_THREADS", threads)
+    network = build_network("penguin", 4, 1).double()
+    inputs = (*graphs(batch=301, nodes=6), padding(301, 6))
+    native, native_grads = gradients(network, "auto", *inputs, agent_only=True)
+    pytorch, pytorch_grads = gradients(network, "torch", *inputs, agent_only=True)
+    assert_same(native, pytorch, 1e-12)
+    for name, grad in pytorch_grads.items():
+        assert (native_grads[name] - grad).abs().max() <= 1e-10 * (1.0 + grad.abs().max()), name
+
+
+@needs_native
+def test_which_calls_take_the_network_kernel(monkeypatch) -> None:
+    calls = []
+    original = network_kernel.network_forward
+    monkeypatch.setattr(
+        network_kernel, "network_forward", lambda *a, **k: calls.append(1) or original(*a, **k)
+    )
+    network = build_network("penguin", 4, 1)
+    positions, vectors, features = graphs(dtype=th.float32)
+    network(positions, vectors, features)
+    with th.no_grad():
+        network(positions, vectors, features)
+    with th.inference_mode():
+        network(positions, vectors, features)
+    assert calls == [1, 1, 1]
+    with use_backend("torch"):
+        network(positions, vectors, features)
+    # A gradient in the inputs (an equivariance test differentiating through the network) needs
+    # the PyTorch layers: the kernel returns none.
+    leaf = positions.clone().requires_grad_()
+    out = network(leaf, vectors, features)
+    assert calls == [1, 1, 1]
+    (grad,) = th.autograd.grad(out.u.sum(), leaf)
+    assert grad.abs().sum() > 0
+
+
+@needs_native
+def test_the_comparison_catches_a_miswired_parameter(monkeypatch) -> None:
+    """Negative control: the native forward given phi_h's output Linear for phi_e's first Linear."""
+    network = build_network("e2gn2", 4, 1).double()
+    inputs = graphs()
+    original = network_kernel._Plan._layer_parameters
+
+    def swapped(plan, layer, use_eq, use_neq):
+        params = original(plan, layer, use_eq, use_neq)
+        names = [f"{path}.{name}" for path, name in network_kernel.SLOTS]
+        params[names.index("phi_e.0.weight")] = params[names.index("phi_h_node.weight")]
+        return params
+
+    monkeypatch.setattr(network_kernel._Plan, "_layer_parameters", swapped)
+    native, pytorch = both_paths(network, *inputs)
+    assert (native.u - pytorch.u).abs().max() > 1e-6
+
+
+@needs_native
+def test_native_forward_follows_parameter_changes() -> None:
+    """Optimizer steps, writes through ``.data``, load_state_dict (also with assign), replaced
+    modules and parameters, and ``to``."""
+    th.manual_seed(0)
+    network = build_network("penguin", 4, 1).double()
+    inputs = graphs()
+    optimizer = th.optim.Adam(network.parameters(), lr=0.1)
+    for change in ("step", "data", "load", "assign", "module", "parameter", "float"):
+        with th.no_grad():
+            before = network(*inputs).u.clone()
+        tol = 1e-12
+        if change == "step":
+            network(*inputs).u.sum().backward()
+            optimizer.step()
+        elif change == "data":
+            network.layers[0].phi_h_node.weight.data.mul_(2.0)
+        elif change == "module":  # a new module object in place of phi_h's output Linear
+            network.layers[0].phi_h_node = th.nn.Linear(32, 32).double()
+        elif change == "parameter":
+            network.layers[-1].phi_m.out.weight = th.nn.Parameter(th.randn(32, 32, dtype=th.float64))
+        elif change in ("load", "assign"):
+            other = build_network("penguin", 4, 1).double()
+            network.load_state_dict(other.state_dict(), assign=change == "assign")
+        else:
+            network.float()
+            inputs, before, tol = tuple(t.float() for t in inputs), before.float(), 1e-4
+        native, pytorch = both_paths(network, *inputs)
+        if change == "float":  # the same values, now computed in float32
+            assert native.u.dtype == th.float32 and th.allclose(native.u, before, atol=1e-4)
+        else:
+            assert not th.allclose(native.u, before)
+        assert_same(native, pytorch, tol)
+
+
+@needs_native
+@pytest.mark.parametrize("policy", ["PenguinPolicy", "EGNNPolicy", "GNNPolicy"])
+def test_policy_predictions_are_the_same_on_both_paths(policy, monkeypatch) -> None:
+    from stable_baselines3 import PPO
+
+    import penguin_envs
+
+    env = penguin_envs.make_vec_env("TagSafety-v0", n_envs=2, seed=0)
+    model = PPO(policy, env, seed=0, n_steps=8, batch_size=16, verbose=0)
+    obs = env.reset()
+    native, _ = model.predict(obs, deterministic=True)
+    monkeypatch.setattr(network_kernel, "applies", lambda *_: False)
+    pytorch, _ = model.predict(obs, deterministic=True)
+    assert abs(native - pytorch).max() <= 1e-5
+
+
+@needs_native
+def test_the_gradient_comparison_catches_a_lost_alpha_gradient(monkeypatch) -> None:
+    """Negative control: a backward that drops alpha's gradient leaves the estimator's wrong."""
+    network = build_network("penguin", 4, 1).double()
+    inputs = graphs()
+    original = network_kernel._NativeNetwork.backward
+
+    def without_alpha(ctx, *grads):
+        result = list(original(ctx, *grads))
+        result[1] = th.zeros_like(result[1])
+        return tuple(result)
+
+    monkeypatch.setattr(network_kernel._NativeNetwork, "backward", staticmethod(without_alpha))
+    _, native_grads = gradients(network, "auto", *inputs)
+    _, pytorch_grads = gradients(network, "torch", *inputs)
+    estimator = [n for n in pytorch_grads if n.startswith("estimator.")]
+    assert estimator and all((native_grads[n] - pytorch_grads[n]).abs().max() > 1e-6 for n in estimator)
+    others = [n for n in pytorch_grads if not n.startswith("estimator.")]
+    assert all((native_grads[n] - pytorch_grads[n]).abs().max() < 1e-10 for n in others)
+
+
+@needs_native
+def test_a_layer_missing_a_part_runs_on_pytorch(monkeypatch) -> None:
+    """A layer whose phi_e is no longer a module cannot run natively; it falls back, not crashes."""
+    network = build_network("e2gn2", 4, 1).double()
+    inputs = graphs()
+    network(*inputs)
+    del network.layers[0].phi_e
+    network.layers[0].phi_e = lambda message: th.ones_like(message[..., :1])
+    calls = []
+    original = network_kernel._Call.forward
+    monkeypatch.setattr(network_kernel._Call, "forward", lambda *a: calls.append(1) or original(*a))
+    out = network(*inputs)
+    assert calls == [] and type(out.h.grad_fn).__name__ != "_NativeNetworkBackward"
