@@ -152,8 +152,8 @@ class GraphActorCriticPolicy(ActorCriticPolicy):
         overwrite EGNN's small coordinate-MLP initialisation.
     :param kwargs: the remaining :class:`ActorCriticPolicy` arguments (``log_std_init``,
         ``optimizer_class``...). ``net_arch`` and ``features_extractor_class`` do not apply.
-        Optimizers that take ``foreach`` (Adam, the default) get ``foreach=True`` unless
-        ``optimizer_kwargs`` says otherwise.
+        Optimizers that take ``fused`` (Adam, the default) get ``fused=True``, others that take
+        ``foreach`` get ``foreach=True``, unless ``optimizer_kwargs`` names either.
     """
 
     default_model = "penguin"
@@ -192,10 +192,14 @@ class GraphActorCriticPolicy(ActorCriticPolicy):
                 )
         kwargs.pop("net_arch", None)
         optimizer_class = kwargs.get("optimizer_class", th.optim.Adam)
-        if "foreach" in inspect.signature(optimizer_class).parameters:
-            # The multi-tensor step is the same update in a few kernels instead of ~10 per
-            # parameter tensor; torch turns it on by default only on GPUs.
-            kwargs["optimizer_kwargs"] = {"foreach": True, **(kwargs.get("optimizer_kwargs") or {})}
+        optimizer_kwargs = kwargs.get("optimizer_kwargs") or {}
+        accepted = inspect.signature(optimizer_class).parameters
+        # The fused step is the same update in one kernel for all parameter tensors, instead of
+        # ~10 kernels per tensor (or a few with foreach); on the CPU torch defaults to neither.
+        for option in ("fused", "foreach"):
+            if option in accepted and not {"fused", "foreach"} & set(optimizer_kwargs):
+                kwargs["optimizer_kwargs"] = {option: True, **optimizer_kwargs}
+                break
         self.model = model or self.default_model
         self.network_kwargs = network_config(
             self.model,

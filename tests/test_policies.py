@@ -312,3 +312,23 @@ def test_a_new_model_saves_and_reloads_the_reference_edge_mlp(tmp_path) -> None:
     np.testing.assert_array_equal(
         model.predict(obs, deterministic=True)[0], loaded.predict(obs, deterministic=True)[0]
     )
+
+
+@pytest.mark.parametrize(
+    ("optimizer_class", "optimizer_kwargs", "expected"),
+    [
+        (th.optim.Adam, None, {"fused": True, "foreach": None}),
+        (th.optim.Adam, {"foreach": True}, {"fused": None, "foreach": True}),
+        (th.optim.Adam, {"fused": False}, {"fused": False, "foreach": None}),
+        (th.optim.RMSprop, None, {"foreach": True}),
+    ],
+)
+def test_the_optimizer_steps_in_one_kernel_unless_told_otherwise(
+    optimizer_class, optimizer_kwargs, expected
+) -> None:
+    env = penguin_envs.make_vec_env("Spread-v0", n_envs=1, seed=0)
+    policy_kwargs = {"optimizer_class": optimizer_class, "optimizer_kwargs": optimizer_kwargs}
+    model = PPO("PenguinPolicy", env, policy_kwargs=policy_kwargs, **FAST_PPO)
+    options = model.policy.optimizer.defaults
+    assert {key: options.get(key) for key in expected} == expected
+    model.learn(32)
