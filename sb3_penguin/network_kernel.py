@@ -24,7 +24,9 @@ in float64, values and every gradient.
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
+from collections.abc import Iterator
 from typing import TYPE_CHECKING, Any, NamedTuple
 
 import torch as th
@@ -184,14 +186,34 @@ def clear_cache(network: GraphNetwork) -> None:
     network.__dict__.pop("_native_plans", None)
 
 
+class _Switch:
+    enabled = True
+
+
+@contextlib.contextmanager
+def use_network_kernel(enabled: bool) -> Iterator[None]:
+    """Run graph networks with (True, the default) or without the network kernel inside the block.
+
+    Without it they run their PyTorch layers, with the edge kernel for the edge block as set by
+    :func:`~sb3_penguin.edge_kernel.use_backend`: ``with use_network_kernel(False): ...`` times or
+    debugs the layer-by-layer path.
+    """
+    previous, _Switch.enabled = _Switch.enabled, bool(enabled)
+    try:
+        yield
+    finally:
+        _Switch.enabled = previous
+
+
 def applies(network: GraphNetwork, positions: th.Tensor, vectors: th.Tensor, features: th.Tensor) -> bool:
     """Whether :func:`network_forward` can run ``network`` on these inputs now.
 
-    It needs the native library, ``use_backend`` not set to ``"torch"``, CPU float32 or float64
+    It needs the native library, :func:`use_network_kernel` on and ``use_backend`` not set to
+    ``"torch"``, CPU float32 or float64
     parameters and inputs of one dtype, and, with gradients on, inputs that do not require a
     gradient.
     """
-    if edge_kernel._State.backend == "torch":
+    if not _Switch.enabled or edge_kernel._State.backend == "torch":
         return False
     if positions.device.type != "cpu" or positions.dtype not in (th.float32, th.float64):
         return False

@@ -19,9 +19,22 @@ def test_bench_smoke_writes_every_section(tmp_path, capsys) -> None:
     assert set(results["layers"]["6"]) == {
         *models,
         *(f"{m}+affine" for m in models),
+        "penguin@layers",
+        "gnn@layers",
         "penguin@torch",
         "gnn@torch",
     }
+    assert results["layers"]["6"]["gnn@layers"]["ratio_to_gnn"] == 1.0
+    assert set(results["efficiency"]) == {*models, *(f"{m}+affine" for m in models)}
+    for name, row in results["efficiency"].items():
+        assert row["model_gflop"] > row["recompute_gflop"] >= 0 and 0 < row["fraction_of_gemm"]
+        # Per-edge products: the reference form's second Linear (and a gate); affine GNN has none.
+        assert (row["recompute_gflop"] > 0) == (name != "gnn+affine")
+    assert results["efficiency"]["penguin"]["model_gflop"] > results["efficiency"]["gnn"]["model_gflop"]
+    assert results["rollout"]["graphs"] == 24
+    assert all(
+        results["rollout"][name] > 0 for name in ("PenguinPolicy", "RPPPolicy", "PenguinPolicy@layers")
+    )
     assert results["layers"]["6"]["gnn"]["ratio_to_gnn"] == 1.0
     assert results["layers"]["6"]["gnn+affine"]["ratio_to_gnn"] == 1.0
     assert results["envs"]["mpe2_backend"]["supersuit"] > 0
@@ -32,7 +45,14 @@ def test_bench_smoke_writes_every_section(tmp_path, capsys) -> None:
     assert "End-to-end PPO" in printed and "(1.00x)" in printed
     assert "| 6 |" in (tmp_path / "results.md").read_text()
     assert results["ppo"]["seconds_per_update"]["PenguinPolicy/batched"]["train_s_per_update"] > 0
-    assert abs(sum(results["profile"]["share"].values()) - 1.0) < 1e-9
+    default, layers = results["profiles"]
+    assert abs(sum(default["share"].values()) - 1.0) < 1e-9
+    assert set(default["share"]) >= {"network_forward", "network_backward"}
+    assert "network_forward" not in layers["share"] and "edge_native" in layers["share"]
+    assert results["ppo"]["ratio_penguin_affine_to_mlp"] > 0
+    assert {"BlendPolicy/batched", "RPPPolicy/batched", "PenguinPolicy@layers/batched"} <= set(results["ppo"])
+    markdown = (tmp_path / "results.md").read_text()
+    assert "**Efficiency**" in markdown and "**Rollout inference**" in markdown
     assert "Profile" in printed
 
 

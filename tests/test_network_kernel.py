@@ -227,6 +227,9 @@ def test_which_calls_take_the_network_kernel(monkeypatch) -> None:
     assert calls == [1, 1, 1]
     with use_backend("torch"):
         network(positions, vectors, features)
+    with network_kernel.use_network_kernel(False):
+        out = network(positions, vectors, features)
+    assert type(out.h.grad_fn).__name__ != "_NativeNetworkBackward"
     # A gradient in the inputs (an equivariance test differentiating through the network) needs
     # the PyTorch layers: the kernel returns none.
     leaf = positions.clone().requires_grad_()

@@ -1,4 +1,5 @@
-"""Benchmarks behind ``make bench``: layer cost, env throughput and end-to-end PPO throughput.
+"""Benchmarks behind ``make bench``: layer cost and efficiency, rollout inference, env throughput
+and end-to-end PPO throughput.
 
 Every figure is printed next to a baseline measured in the same run, and everything is written
 to a JSON file (``bench/results.json`` by default).
@@ -7,6 +8,7 @@ to a JSON file (``bench/results.json`` by default).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import platform
 import sys
@@ -16,6 +18,8 @@ from pathlib import Path
 import torch as th
 
 from sb3_penguin.edge_kernel import native_available, use_backend
+from sb3_penguin.experiments.bench_flops import count_minibatch, gemm_rate
+from sb3_penguin.network_kernel import use_network_kernel
 from sb3_penguin.networks import build_network
 
 MODELS = ("penguin", "e2gn2", "egnn", "gnn")
@@ -35,8 +39,10 @@ def _minibatch(
 def _policy_and_value(name: str, n_features: int = 4, n_vectors: int = 1) -> tuple:
     """A model's policy network and its value network (no final coordinates), as in the policies.
 
-    :param name: ``model[+affine][@torch]``: the model, with the affine edge MLP instead of the
-        reference one, and on the PyTorch edge block instead of the native kernel.
+    :param name: ``model[+affine][@layers|@torch]``: the model, with the affine edge MLP instead of
+        the reference one, and run layer by layer in PyTorch with the native edge kernel
+        (``@layers``) or wholly in PyTorch (``@torch``) instead of by the network kernel (see
+        :func:`path`).
     """
     model = name.split("@")[0].split("+")[0]
     edge_mlp = "affine" if "+affine" in name else "reference"
@@ -47,8 +53,19 @@ def _policy_and_value(name: str, n_features: int = 4, n_vectors: int = 1) -> tup
 
 
 def _baseline(name: str) -> str:
-    """The GNN that ``name``'s ratio is taken against: same edge MLP, same edge backend."""
-    return "gnn" + ("+affine" if "+affine" in name else "") + ("@torch" if name.endswith("@torch") else "")
+    """The GNN that ``name``'s ratio is taken against: same edge MLP, same path."""
+    return (
+        "gnn" + ("+affine" if "+affine" in name else "") + ("@" + name.split("@")[1] if "@" in name else "")
+    )
+
+
+def path(name: str) -> contextlib.AbstractContextManager:
+    """The code path a ``...@layers`` or ``...@torch`` name asks for (the network kernel otherwise)."""
+    if name.endswith("@torch"):
+        return use_backend("torch")
+    if name.endswith("@layers"):
+        return use_network_kernel(False)
+    return contextlib.nullcontext()
 
 
 def _forward_backward(policy, value, inputs: tuple[th.Tensor, th.Tensor, th.Tensor]) -> None:
@@ -71,14 +88,14 @@ def layer_costs_ms(
     The policy network's loss uses node 0's coordinates and the value network's uses node 0's
     ``h``, as in PPO. The models are timed in turn within each repeat, so that a change in the
     machine's load affects them alike. A name like ``"penguin+affine@torch"`` runs that model with
-    the affine edge MLP and the PyTorch edge block (see :func:`_policy_and_value`).
+    the affine edge MLP and wholly in PyTorch (see :func:`_policy_and_value`).
     """
     inputs = _minibatch(batch, n_nodes, n_features, n_vectors)
     networks = {name: _policy_and_value(name, n_features, n_vectors) for name in models}
     times: dict[str, list[float]] = {name: [] for name in models}
     for step in range(warmup + repeats):
         for name, (policy, value) in networks.items():
-            with use_backend("torch" if name.endswith("@torch") else "auto"):
+            with path(name):
                 start = time.perf_counter()
                 _forward_backward(policy, value, inputs)
                 if step >= warmup:
@@ -92,18 +109,21 @@ MATMUL_OPS = frozenset({"aten::mm", "aten::addmm", "aten::bmm", "aten::baddbmm",
 def profile_layer(model: str = "penguin", n_nodes: int = 6, batch: int = 1000, steps: int = 3) -> dict:
     """Where a policy + value forward and backward spends its time, by kind of tensor and op.
 
-    Self CPU time from ``torch.profiler``, per step, split into edge-sized tensors (``B x N x N``
-    pairs and up) and node-sized ones, and into matmuls and the rest (elementwise ops and
-    reductions). The profiler's own overhead inflates the total over the unprofiled time.
+    Self CPU time from ``torch.profiler``, per step: the network kernel's forward and backward
+    calls, the edge kernel's, and the PyTorch ops around them, split into edge-sized tensors
+    (``B x N x N`` pairs and up) and node-sized ones, and into matmuls and the rest (elementwise
+    ops and reductions). ``model`` may name a path (``"penguin@layers"``, see :func:`path`). The
+    profiler's own overhead inflates the total over the unprofiled time.
     """
     from torch.profiler import ProfilerActivity, profile
 
     inputs = _minibatch(batch, n_nodes)
     policy, value = _policy_and_value(model)
-    _forward_backward(policy, value, inputs)
-    with profile(activities=[ProfilerActivity.CPU], record_shapes=True) as prof:
-        for _ in range(steps):
-            _forward_backward(policy, value, inputs)
+    with path(model):
+        _forward_backward(policy, value, inputs)
+        with profile(activities=[ProfilerActivity.CPU], record_shapes=True) as prof:
+            for _ in range(steps):
+                _forward_backward(policy, value, inputs)
 
     def edge_sized(shape: list[int]) -> bool:
         # (B, R, N, ...) pair tensors, or pairs flattened to (B * N * N, ...) for a matmul.
@@ -113,7 +133,11 @@ def profile_layer(model: str = "penguin", n_nodes: int = 6, batch: int = 1000, s
     times: dict[str, float] = {}
     ops = 0
     for event in prof.key_averages(group_by_input_shape=True):
-        if event.key.startswith("_NativeEdgeMessages"):
+        if event.key.startswith("_NativeNetworkBackward"):
+            key = "network_backward"
+        elif event.key.startswith("_NativeNetwork"):
+            key = "network_forward"
+        elif event.key.startswith("_NativeEdgeMessages"):
             key = "edge_native"
         elif event.key.startswith("aten::"):
             ops += event.count
@@ -134,6 +158,8 @@ def profile_layer(model: str = "penguin", n_nodes: int = 6, batch: int = 1000, s
 
 
 PROFILE_ROWS = {
+    "network_forward": "network kernel, forward",
+    "network_backward": "network kernel, backward",
     "edge_native": "native edge kernel (forward and backward)",
     "edge_elementwise": "edge-sized elementwise ops and reductions",
     "edge_matmul": "edge-sized matmuls",
@@ -156,10 +182,11 @@ def print_profile(profile: dict) -> dict:
 
 #: The models timed again with the affine edge MLP (no final SiLU: the second Linear runs per node).
 AFFINE_MODELS = tuple(f"{model}+affine" for model in MODELS)
-#: The models timed again with the PyTorch edge block, to show what the native kernel buys.
-TORCH_EDGE_MODELS = ("penguin@torch", "gnn@torch")
+#: The models timed again layer by layer (PyTorch layers, native edge kernel) and wholly in
+#: PyTorch, to show what the network kernel and the edge kernel buy.
+SLOWER_PATHS = ("penguin@layers", "gnn@layers", "penguin@torch", "gnn@torch")
 #: Every column of the layer table.
-LAYER_COLUMNS = MODELS + AFFINE_MODELS + TORCH_EDGE_MODELS
+LAYER_COLUMNS = MODELS + AFFINE_MODELS + SLOWER_PATHS
 
 
 def bench_layers(node_counts: tuple[int, ...] = (6, 9, 32), batch: int = 1000) -> dict:
@@ -175,6 +202,76 @@ def bench_layers(node_counts: tuple[int, ...] = (6, 9, 32), batch: int = 1000) -
             f"{n_nodes:>6} "
             + " ".join(f"{row[m]:8.1f} ({results[str(n_nodes)][m]['ratio_to_gnn']:4.2f}x)" for m in names)
         )
+    return results
+
+
+def bench_efficiency(layers: dict, n_nodes: int = 6, batch: int = 1000) -> dict:
+    """Achieved GFLOPS of each model's minibatch against ``th.mm`` on the same shapes, in this run.
+
+    The FLOPs are counted on the PyTorch reference path (:func:`~sb3_penguin.experiments.bench_flops.count_minibatch`);
+    the time is the layer table's, on the default path (the network kernel).
+    """
+    inputs = _minibatch(batch, n_nodes)
+    results: dict = {}
+    print(f"Efficiency: {batch} graphs of {n_nodes} nodes, matmul GFLOP counted on the PyTorch path")
+    for name in MODELS + AFFINE_MODELS:
+        policy, value = _policy_and_value(name)
+
+        def loss(policy=policy, value=value) -> th.Tensor:
+            return (
+                policy(*inputs, agent_only=True).u[:, 0].square().sum()
+                + value(*inputs, agent_only=True).h[:, 0].sum()
+            )
+
+        counted = count_minibatch(loss)
+        ms = layers[str(n_nodes)][name]["ms"]
+        achieved = counted["model_gflop"] / (ms / 1000.0)
+        gemm = gemm_rate(counted["shapes"])
+        results[name] = {
+            "model_gflop": counted["model_gflop"],
+            "recompute_gflop": counted["recompute_gflop"],
+            "ms": ms,
+            "achieved_gflops": achieved,
+            "gemm_gflops": gemm,
+            "fraction_of_gemm": achieved / gemm,
+        }
+        print(
+            f"  {name:<16} {counted['model_gflop']:5.2f} GFLOP (+{counted['recompute_gflop']:.2f} recomputed) "
+            f"in {ms:6.1f} ms = {achieved:6.1f} GFLOPS; th.mm on the same shapes {gemm:6.1f} GFLOPS "
+            f"({100 * achieved / gemm:4.1f}%)"
+        )
+    return results
+
+
+#: The graph policies of the rollout and PPO benchmarks, and the two ablations.
+GRAPH_POLICIES = ("PenguinPolicy", "E2GN2Policy", "EGNNPolicy", "GNNPolicy", "BlendPolicy", "RPPPolicy")
+
+
+def bench_rollout(n_envs: int = 8, calls: int = 300) -> dict:
+    """Milliseconds of one rollout step's inference (SB3's ``policy(obs)``: actions, values and
+    log-probabilities under ``no_grad``) for ``n_envs`` copies x 3 agents of SpreadBias-v0."""
+    from stable_baselines3 import PPO
+
+    import penguin_envs
+    import sb3_penguin  # noqa: F401 - registers the aliases
+
+    env = penguin_envs.make_vec_env("SpreadBias-v0", n_envs=n_envs, seed=0, backend="batched")
+    obs = env.reset()
+    runs = [(policy, policy) for policy in GRAPH_POLICIES] + [("PenguinPolicy@layers", "PenguinPolicy")]
+    results: dict = {"graphs": env.num_envs}
+    print(f"Rollout inference: one step of {env.num_envs} graphs (actions + values), ms")
+    for name, policy in runs:
+        model = PPO(policy, env, seed=0, n_steps=8, batch_size=env.num_envs * 8, verbose=0)
+        obs_tensor, _ = model.policy.obs_to_tensor(obs)
+        times = []
+        with th.no_grad(), path(name):
+            for step in range(calls + 20):
+                start = time.perf_counter()
+                model.policy(obs_tensor)
+                if step >= 20:
+                    times.append(time.perf_counter() - start)
+        results[name] = 1000.0 * sorted(times)[len(times) // 2]
+        print(f"  {name:<22} {results[name]:6.3f} ms")
     return results
 
 
@@ -259,16 +356,22 @@ def bench_ppo(updates: int = 2, n_envs: int = 8, rounds: int = 3, **kwargs) -> d
     mlp = {"policy_kwargs": {"net_arch": [32, 32]}}
     # SuperSuit's ConcatVecEnv has no seed(), so PPO(..., seed=0) fails on it (reference.md 5).
     models = {BASELINE_KEY: ppo_model("MlpPolicy", baseline_env, seed=None, **mlp, **kwargs)}
-    runs = [("PenguinPolicy", "batched"), ("PenguinPolicy", "mpe2"), ("E2GN2Policy", "batched")]
-    runs += [("EGNNPolicy", "batched"), ("GNNPolicy", "batched"), ("MultiInputPolicy", "batched")]
-    for policy, backend in runs:
+    runs = [(policy, "batched") for policy in GRAPH_POLICIES]
+    runs += [("PenguinPolicy+affine", "batched"), ("PenguinPolicy@layers", "batched")]
+    runs += [("PenguinPolicy", "mpe2"), ("MultiInputPolicy", "batched")]
+    for name, backend in runs:
         env = penguin_envs.make_vec_env("SpreadBias-v0", n_envs=n_envs, seed=0, backend=backend)
+        policy = name.split("+")[0].split("@")[0]
         extra = mlp if policy == "MultiInputPolicy" else {}
-        models[f"{policy}/{backend}"] = ppo_model(policy, env, **extra, **kwargs)
+        if "+affine" in name:
+            extra = {"policy_kwargs": {"edge_mlp": "affine"}}
+        with path(name):
+            models[f"{name}/{backend}"] = ppo_model(policy, env, **extra, **kwargs)
     timings: dict[str, list[dict[str, float]]] = {key: [] for key in models}
     for _ in range(rounds):
         for key, model in models.items():
-            timings[key].append(timed_learn(model, updates))
+            with path(key.split("/")[0]):
+                timings[key].append(timed_learn(model, updates))
     median = {
         key: sorted(runs_of_key, key=lambda t: t["agent_steps_per_s"])[len(runs_of_key) // 2]
         for key, runs_of_key in timings.items()
@@ -289,10 +392,11 @@ def bench_ppo(updates: int = 2, n_envs: int = 8, rounds: int = 3, **kwargs) -> d
         rate = median[key]["agent_steps_per_s"]
         results[key] = rate
         print(
-            f"  {policy:<16} on SpreadBias-v0 ({backend:>7}): {rate:8.0f} ({rate / baseline:.2f}x)",
+            f"  {policy:<22} on SpreadBias-v0 ({backend:>7}): {rate:8.0f} ({rate / baseline:.2f}x)",
             _split(median[key]),
         )
     results["ratio_penguin_to_mlp"] = results["PenguinPolicy/batched"] / baseline
+    results["ratio_penguin_affine_to_mlp"] = results["PenguinPolicy+affine/batched"] / baseline
     return results
 
 
@@ -356,20 +460,46 @@ def to_markdown(results: dict) -> str:
         f"`{results['command']}` ({results['machine']['threads']} torch threads, torch {results['machine']['torch']}).",
         "",
         "**Layer cost**: forward + backward of a policy and a value network on one minibatch, ms (ratio to GNN",
-        "with the same edge MLP); the reference edge MLP (EGNN's, the default), then the affine one, then two",
-        "reference-form networks on the PyTorch edge block instead of the native kernel"
-        + ("" if layers.get("native_kernel") else " (**the native kernel was unavailable in this run**)")
+        "on the same path), by the network kernel: the reference edge MLP (EGNN's, the default), then the affine",
+        "one; then reference-form networks run layer by layer in PyTorch with the native edge kernel, and",
+        "wholly in PyTorch"
+        + ("" if layers.get("native_kernel") else " (**the native library was unavailable in this run**)")
         + ":",
         "",
         "| nodes | PEnGUiN | E2GN2 | EGNN | GNN | PEnGUiN, affine | E2GN2, affine | EGNN, affine | GNN, affine "
-        "| PEnGUiN, PyTorch edges | GNN, PyTorch edges |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "| PEnGUiN, PyTorch layers | GNN, PyTorch layers | PEnGUiN, all PyTorch | GNN, all PyTorch |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for nodes, row in layers.items():
         if not isinstance(row, dict):
             continue
         cells = " | ".join(f"{row[m]['ms']:.1f} ({row[m]['ratio_to_gnn']:.2f}x)" for m in LAYER_COLUMNS)
         lines.append(f"| {nodes} | {cells} |")
+    efficiency = results["efficiency"]
+    lines += [
+        "",
+        "**Efficiency** of the 6-node minibatch above: its matrix-product FLOPs, counted on the PyTorch path",
+        "(forward and backward; the native backward also recomputes the edge MLP's forward products, shown",
+        "apart), over the network kernel's time, against `th.mm` on exactly the same shapes in this run:",
+        "",
+        "| model | GFLOP | recomputed GFLOP | ms | achieved GFLOPS | th.mm GFLOPS, same shapes | share |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for name, row in efficiency.items():
+        lines.append(
+            f"| {name} | {row['model_gflop']:.2f} | {row['recompute_gflop']:.2f} | {row['ms']:.1f} "
+            f"| {row['achieved_gflops']:.1f} | {row['gemm_gflops']:.1f} | {100 * row['fraction_of_gemm']:.0f}% |"
+        )
+    rollout = results["rollout"]
+    lines += [
+        "",
+        f"**Rollout inference**: one step of {rollout['graphs']} graphs (SB3's `policy(obs)`: actions, values "
+        "and log-probabilities, under `no_grad`), ms:",
+        "",
+        "| policy | ms |",
+        "|---|---|",
+    ]
+    lines += [f"| `{name}` | {ms:.3f} |" for name, ms in rollout.items() if name != "graphs"]
     mpe2, batched = envs["mpe2_backend"], envs["batched_backend"]
     lines += [
         "",
@@ -420,20 +550,21 @@ def to_markdown(results: dict) -> str:
             lines.append(
                 f"| `{policy}` | SpreadBias-v0 ({backend}) | {rate:,.0f} | {rate / base:.2f}x | {split(key)} |"
             )
-    profile = results["profile"]
-    lines += [
-        "",
-        f"**Profile** of one {profile['model']} minibatch (policy + value, forward + backward, "
-        f"{profile['batch']} graphs of {profile['nodes']} nodes; {profile['aten_ops_per_step']} aten ops), "
-        "self CPU time under `torch.profiler`:",
-        "",
-        "| where | ms | share |",
-        "|---|---|---|",
-    ]
-    for key, label in PROFILE_ROWS.items():
-        lines.append(
-            f"| {label} | {profile['self_ms_per_step'].get(key, 0.0):.1f} | {100 * profile['share'].get(key, 0.0):.0f}% |"
-        )
+    for profile in results["profiles"]:
+        lines += [
+            "",
+            f"**Profile** of one `{profile['model']}` minibatch (policy + value, forward + backward, "
+            f"{profile['batch']} graphs of {profile['nodes']} nodes; {profile['aten_ops_per_step']} aten ops), "
+            "self CPU time under `torch.profiler`:",
+            "",
+            "| where | ms | share |",
+            "|---|---|---|",
+        ]
+        for key, label in PROFILE_ROWS.items():
+            if key in profile["self_ms_per_step"]:
+                lines.append(
+                    f"| {label} | {profile['self_ms_per_step'][key]:.1f} | {100 * profile['share'][key]:.0f}% |"
+                )
     return "\n".join(lines) + "\n"
 
 
@@ -457,6 +588,7 @@ def main(argv: list[str] | None = None) -> None:
         + " ".join(argv if argv is not None else sys.argv[1:]),
         "machine": {"platform": platform.platform(), "torch": str(th.__version__), "threads": args.threads},
         "layers": bench_layers(tuple(args.nodes), args.batch),
+        "rollout": bench_rollout(calls=20 if args.smoke else 300),
         "envs": bench_envs(
             seconds=args.env_seconds,
             rounds=1 if args.smoke else 3,
@@ -468,8 +600,12 @@ def main(argv: list[str] | None = None) -> None:
             rounds=1 if args.smoke else args.ppo_rounds,
             **({"n_steps": 4, "batch_size": 48, "n_epochs": 1} if args.smoke else {}),
         ),
-        "profile": print_profile(profile_layer(batch=args.batch, steps=1 if args.smoke else 3)),
+        "profiles": [
+            print_profile(profile_layer(model, batch=args.batch, steps=1 if args.smoke else 3))
+            for model in ("penguin", "penguin@layers")
+        ],
     }
+    results["efficiency"] = bench_efficiency(results["layers"], args.nodes[0], args.batch)
     args.output.parent.mkdir(parents=True, exist_ok=True)
     args.output.write_text(json.dumps(results, indent=2))
     args.output.with_suffix(".md").write_text(to_markdown(results))
