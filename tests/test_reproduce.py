@@ -1,4 +1,5 @@
-"""The reproduction grid end to end on a tiny grid: runner, resumability, aggregation, plots, claims, Ray."""
+"""The reproduction grid end to end on a tiny grid: runner, resumability, aggregation, plots, claims, Ray;
+the presets' budgets, the statistics and the claims rule on data with a known answer."""
 
 from __future__ import annotations
 
@@ -26,17 +27,27 @@ from sb3_penguin.experiments.reproduce import (
     cli,
     main,
     run_grid,
+    statistics,
 )
-from sb3_penguin.experiments.reproduce.claims import Stat, check_claims, verdict_of
+from sb3_penguin.experiments.reproduce.claims import Stat, check_claims, improvement_verdict, verdict_of
 from sb3_penguin.experiments.reproduce.presets import (
     ABLATION_MODELS,
     GRAPH_MODELS,
     HAND_ALPHA_MODEL,
+    HIGHWAY_IDS,
+    MEDIUM_CAP_HOURS,
+    MEDIUM_HIGHWAY_STEPS,
+    MEDIUM_MPE_STEPS,
+    MEDIUM_WORKERS,
     MPE_IDS,
+    ROLLOUT_AGENT_STEPS,
+    cpu_hours,
     estimate_minutes,
     filtered,
+    largest_budget,
 )
-from sb3_penguin.experiments.reproduce.runner import is_finished
+from sb3_penguin.experiments.reproduce.runner import MODEL_RECORD, is_finished, keeps_model, startable
+from sb3_penguin.experiments.reproduce.statistics import Difference, Interval
 from sb3_penguin.experiments.train import CONFIG_DIR
 
 REPO = Path(__file__).resolve().parents[1]
@@ -54,8 +65,12 @@ TINY = Preset(
     hand_alpha_envs=("TagSafety-v0",),
     sweep=Sweep("SpreadBias-v0", ("penguin",), (0.0, 0.6)),
 )
+#: The figures the tiny grid has data for (no decoy condition: no decoy_alpha.png).
 FIGURES = (
     "learning_curves.png",
+    "aggregate_iqm.png",
+    "performance_profile.png",
+    "probability_of_improvement.png",
     "alpha_training.png",
     "alpha_heatmap.png",
     "hand_alpha.png",
@@ -185,11 +200,29 @@ def test_second_invocation_skips_and_aggregates(
         "| Spread-v0 | PEnGUiN |",
         "One seed per cell",
         "Hand-designed alpha",
+        "## Aggregate statistics (rliable)",
+        "## Alpha diagnostics",
+        "RandomState(0)",
     ):
         assert text in report, text
     claims = json.loads((out / "claims.json").read_text())
-    assert [c["key"] for c in claims] == [f"C{i}" for i in range(1, 11)]
-    assert all(c["verdict"] in ("inconclusive", "not tested (no runs)") for c in claims)  # one seed: no s.e.
+    assert [c["key"] for c in claims] == [f"C{i}" for i in range(1, 11)] + ["A1", "A2"]
+    assert all(
+        c["verdict"] in ("inconclusive", "not tested (no runs)") for c in claims
+    )  # one seed: no interval
+    assert all(comparison["verdict"] == "n/a" for c in claims for comparison in c["comparisons"])
+    stats = json.loads((out / "statistics.json").read_text())
+    # Conditions whose cells all end at one return (tiny runs) have no scale and say so.
+    assert set(stats["suites"]) == {"MPE"} and stats["suites"]["MPE"]
+    for condition in {"Spread-v0", "TagSafety-v0"} - set(stats["suites"]["MPE"]):
+        assert any(note.startswith(f"{condition}: every cell") for note in stats["notes"])
+    assert {row["model"] for row in stats["aggregate"]["final_return"]} == {"penguin", "gnn"}
+    provenance = json.loads((out / "provenance.json").read_text())
+    assert provenance["runs"] == 6 and len(next(iter(provenance["lock_sha256"]))) == 64
+    assert provenance["models_kept"] == 6
+    # Rebuilt from the run folders, the statistics come out number for number the same.
+    assert main(["--preset", TINY.name, "--out", str(out), "--aggregate-only"]) == 0
+    assert json.loads((out / "statistics.json").read_text()) == stats
 
 
 @pytest.mark.expensive
@@ -225,25 +258,174 @@ def test_policy_equivariance_error_separates_e2gn2_from_gnn() -> None:
     assert errors["E2GN2Policy"] < 1e-4 < errors["GNNPolicy"], errors
 
 
-def test_claims_rule() -> None:
-    assert verdict_of(Stat(3.0, 1.0, 3))[0] == "better"
-    assert verdict_of(Stat(-3.0, 1.0, 3))[0] == "worse"
-    assert verdict_of(Stat(1.0, 1.0, 3))[0] == "tie"
-    assert verdict_of(Stat(5.0, float("nan"), 1))[0] == "n/a"
-    assert verdict_of(Stat(0.01, 0.001, 2), min_effect=0.05)[0] == "tie"  # alpha: too small to count
-    assert Stat.of([1.0, 3.0]).se == pytest.approx(1.0)
+def _test(estimate: float, low: float, high: float, n: int = 5) -> Difference:
+    return Difference(estimate, 1.0, 8.0, low, high, 0.01, n, 2.0, "welch")
+
+
+@pytest.mark.parametrize(
+    ("test", "min_effect", "expected"),
+    [
+        (_test(3.0, 1.0, 5.0), 0.0, "better"),
+        (_test(-3.0, -5.0, -1.0), 0.0, "worse"),
+        (_test(1.0, -1.0, 3.0), 0.0, "tie"),
+        (_test(5.0, float("nan"), float("nan"), n=1), 0.0, "n/a"),
+        (_test(0.01, 0.005, 0.015), 0.05, "tie"),  # alpha: too small to count, however tight
+        (_test(-0.2, -0.3, -0.1), 0.05, "worse"),
+    ],
+)
+def test_verdict_comes_from_the_confidence_interval(
+    test: Difference, min_effect: float, expected: str
+) -> None:
+    assert verdict_of(test, min_effect) == expected
+
+
+@pytest.mark.parametrize(
+    ("interval", "expected"),
+    [
+        (Interval(0.9, 0.7, 1.0, 5), "better"),
+        (Interval(0.1, 0.0, 0.3, 5), "worse"),
+        (Interval(0.6, 0.4, 0.8, 5), "tie"),
+        (Interval(1.0, 1.0, 1.0, 1), "n/a"),
+    ],
+)
+def test_improvement_verdict_is_against_one_half(interval: Interval, expected: str) -> None:
+    assert improvement_verdict(interval) == expected
+
+
+def test_welch_matches_scipy_and_contrast_generalises_it() -> None:
+    from scipy import stats as scipy_stats
+
+    rng = np.random.default_rng(3)
+    a, b = rng.normal(1.0, 1.0, 5), rng.normal(0.0, 2.0, 4)
+    result = statistics.welch(a, b)
+    reference = scipy_stats.ttest_ind(a, b, equal_var=False)
+    interval = reference.confidence_interval(0.95)
+    assert result.p == pytest.approx(reference.pvalue) and result.df == pytest.approx(reference.df)
+    assert (result.low, result.high) == (pytest.approx(interval.low), pytest.approx(interval.high))
+    two = statistics.contrast([(a, 1.0), (b, -1.0)])
+    assert (two.estimate, two.low, two.high) == (
+        pytest.approx(result.estimate),
+        pytest.approx(result.low),
+        pytest.approx(result.high),
+    )
+    paired = statistics.paired(a[:4], b)
+    one_sample = scipy_stats.ttest_1samp(a[:4] - b, 0.0)
+    assert paired.p == pytest.approx(one_sample.pvalue) and paired.df == 3
+    assert not statistics.welch([1.0], [0.0, 1.0]).available  # one seed: no interval
+
+
+def test_minimum_detectable_difference_has_the_stated_power() -> None:
+    from scipy import stats as scipy_stats
+
+    assert statistics.minimum_detectable_difference(1.0, 1e6) == pytest.approx(2.8016, abs=1e-3)
+    # Simulate Welch tests of 5 against 5 seeds (sd 1) at the MDD: about 80% reject at the 5% level.
+    n, sd = 5, 1.0
+    se, df = sd * np.sqrt(2 / n), 2 * (n - 1)
+    mdd = statistics.minimum_detectable_difference(se, df)
+    rng = np.random.default_rng(0)
+    a = rng.normal(mdd, sd, (4000, n))
+    b = rng.normal(0.0, sd, (4000, n))
+    power = float(np.mean(scipy_stats.ttest_ind(a, b, axis=1, equal_var=False).pvalue < 0.05))
+    assert 0.75 < power < 0.82, power  # Welch's df vary around 8: a little below 0.8
+    half = float(
+        np.mean(
+            scipy_stats.ttest_ind(rng.normal(mdd / 2, sd, (4000, n)), b, axis=1, equal_var=False).pvalue
+            < 0.05
+        )
+    )
+    assert half < 0.4  # half the MDD is often missed
+
+
+def _claims_metrics(direction: float) -> dict:
+    # Every MPE cell: PEnGUiN at 10 * direction, E2GN2/EGNN at 5 * direction, GNN at 0, Blend like
+    # E2GN2; tight spreads with 3 seeds, so each comparison is decided in the direction given.
+    spread = {0: 0.0, 1: 0.2, 2: -0.2}
     finals = {}
     for cond in MPE_IDS:
-        finals[(cond, "penguin")] = {0: 10.0, 1: 10.2, 2: 9.8}
-        finals[(cond, "e2gn2")] = {0: 5.0, 1: 5.2, 2: 4.8}
-        finals[(cond, "egnn")] = {0: 5.0, 1: 5.2, 2: 4.8}
-        finals[(cond, "gnn")] = {0: 0.0, 1: 0.2, 2: -0.2}
-    finals[("TagDecoy-v0", "gnn")] = {0: 20.0, 1: 20.1, 2: 19.9}  # GNN beats PEnGUiN on TagDecoy
-    verdicts = {c.key: c.verdict for c in check_claims({"final_return": finals})}
-    assert verdicts["C1"] == "supports"
-    assert verdicts["C2"] == "inconclusive"  # the gaps do not change between None and Bias/Safety
-    assert verdicts["C3"] == "contradicts" and verdicts["C4"] == "contradicts"
-    assert verdicts["C9"] == "not tested (no runs)"
+        for model, level in (("penguin", 10.0), ("e2gn2", 5.0), ("egnn", 5.0), ("gnn", 0.0), ("blend", 5.0)):
+            finals[(cond, model)] = {s: direction * level + d for s, d in spread.items()}
+    alpha = {("Tag-v0", "penguin"): {0: 0.5, 1: 0.52, 2: 0.48}}
+    final_alpha = {("Tag-v0", "penguin"): {s: 0.5 + direction * 0.3 + d / 10 for s, d in spread.items()}}
+    return {"final_return": finals, "alpha_first_mean": alpha, "alpha_final_mean": final_alpha}
+
+
+@pytest.mark.parametrize(("direction", "verdict"), [(1.0, "supports"), (-1.0, "contradicts")])
+def test_claims_on_data_with_a_known_answer(direction: float, verdict: str) -> None:
+    verdicts = {c.key: c.verdict for c in check_claims(_claims_metrics(direction))}
+    for key in ("C1", "C3", "C4", "C5", "C7", "A1"):
+        assert verdicts[key] == verdict, (key, verdicts)
+    assert verdicts["C2"] == "inconclusive"  # the gaps to the GNN are the same on None and Bias/Safety
+    assert verdicts["C9"] == verdicts["A2"] == "not tested (no runs)"
+
+
+def test_claims_rule_ties_noise_and_needs_two_seeds() -> None:
+    metrics = _claims_metrics(1.0)
+    metrics["final_return"][("TagDecoy-v0", "gnn")] = {0: 20.0, 1: 20.1, 2: 19.9}  # GNN beats PEnGUiN here
+    verdicts = {c.key: c.verdict for c in check_claims(metrics)}
+    assert verdicts["C3"] == verdicts["C4"] == verdicts["C5"] == "contradicts"
+    # Noise: two overlapping cells are a tie, so "best or tied" cannot be supported by noise alone.
+    noisy = {(c, m): {0: 1.0, 1: 5.0, 2: 3.0} for c in MPE_IDS for m in ("penguin", "e2gn2", "egnn", "gnn")}
+    noisy_verdicts = {c.key: c.verdict for c in check_claims({"final_return": noisy})}
+    assert noisy_verdicts["C3"] == noisy_verdicts["C4"] == "inconclusive"
+    one_seed = {(c, m): {0: v} for (c, m), values in metrics["final_return"].items() for v in [values[0]]}
+    claims = check_claims({"final_return": one_seed})
+    assert all(x.verdict == "n/a" for c in claims if c.key == "C4" for x in c.comparisons)
+    assert {c.key: c.verdict for c in claims}["C4"] == "inconclusive"
+    assert Stat.of([1.0, 3.0]).se == pytest.approx(1.0)
+
+
+def test_gap_change_contrast_detects_degradation() -> None:
+    # E2GN2 - GNN is +5 on None and -5 on Bias/Safety: C2 holds (and the other way round it fails).
+    for sign, verdict in ((1.0, "supports"), (-1.0, "contradicts")):
+        finals = {}
+        for base in ("Spread", "Tag"):
+            for suffix, gap in (("", 5.0), ("Bias", -5.0), ("Safety", -5.0)):
+                cond = f"{base}{suffix}-v0"
+                finals[(cond, "gnn")] = {0: 0.0, 1: 0.3, 2: -0.3}
+                for model in ("e2gn2", "egnn"):
+                    finals[(cond, model)] = {s: sign * gap + v for s, v in {0: 0.1, 1: -0.2, 2: 0.1}.items()}
+        c2 = next(c for c in check_claims({"final_return": finals}) if c.key == "C2")
+        assert c2.verdict == verdict
+        assert all(x.test.method == "contrast" for x in c2.comparisons)
+
+
+def test_rliable_statistics_are_reproducible_and_match_rliable() -> None:
+    from rliable import metrics
+
+    rng = np.random.default_rng(0)
+    x, y = rng.normal(1.0, 1.0, (5, 8)), rng.normal(0.0, 1.0, (4, 8))
+    x[0, 0] = y[0, 0]  # a tie counts one half
+    assert statistics.improvement_probability(x, y) == pytest.approx(metrics.probability_of_improvement(x, y))
+    first = statistics.probability_of_improvement(x, y)
+    assert first == statistics.probability_of_improvement(x, y)  # fixed bootstrap seed
+    assert 0.5 < first.low < first.estimate < first.high <= 1.0
+    iqm = statistics.iqm_intervals({"a": x})["a"]
+    assert iqm.estimate == pytest.approx(metrics.aggregate_iqm(x)) and iqm.low < iqm.estimate < iqm.high
+    two = statistics.iqm_intervals({"a": np.array([[1.0], [3.0]])})["a"]
+    assert (two.low, two.estimate, two.high) == (1.0, 2.0, 3.0)  # two seeds: the interval is their range
+    taus = np.linspace(x.min() - 1, x.max() + 1, 9)
+    profile, low, high = statistics.performance_profiles({"a": x}, taus)["a"]
+    assert profile[0] == 1.0 and profile[-1] == 0.0 and np.all(low <= profile) and np.all(profile <= high)
+
+
+@pytest.mark.parametrize(
+    ("means", "random", "expected"),
+    [
+        ({"a": -20.0, "b": -30.0}, -25.0, (-25.0, -20.0, "random actions")),
+        ({"a": -30.0, "b": -40.0}, -25.0, (-40.0, -30.0, "worst cell")),  # random above every cell
+        ({"a": -30.0, "b": -40.0}, None, (-40.0, -30.0, "worst cell")),
+        ({"a": 1.0, "b": 1.0}, None, None),  # no scale: left out
+    ],
+)
+def test_normalisers(means: dict, random: float | None, expected: tuple | None) -> None:
+    found = statistics.normalisers({"c": means}, {} if random is None else {"c": random}).get("c")
+    assert (None if found is None else (found["low"], found["high"], found["low_is"])) == expected
+
+
+def test_require_rliable_names_the_extra(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setitem(sys.modules, "rliable", None)
+    with pytest.raises(ImportError, match=r"\.\[plots\]"):
+        statistics.require_rliable()
 
 
 @pytest.mark.expensive
@@ -418,3 +600,291 @@ def test_make_reproduce_maps_its_variables_to_the_command_line() -> None:
     recipe = makefile[makefile.index("\nreproduce: venv") :].split("\n\n")[0]
     assert "REPRODUCE_COMMAND=" in recipe and "$(REPRODUCE_MAKE_VARS)" in recipe
     assert "$(REPRODUCE_OPTIONS) $(REPRODUCE_ARGS)" in recipe
+
+
+def test_medium_preset_plan() -> None:
+    medium = PRESETS["medium"]
+    runs = medium.runs()
+    mpe = [r for r in runs if r.env_id in MPE_IDS and r.condition in MPE_IDS and r.model != HAND_ALPHA_MODEL]
+    assert len(mpe) == 8 * 6 * 5 and {r.model for r in mpe} == {*GRAPH_MODELS, *ABLATION_MODELS}
+    assert sorted({r.seed for r in mpe}) == [0, 1, 2, 3, 4]
+    hand = [r for r in runs if r.model == HAND_ALPHA_MODEL]
+    assert len(hand) == 5 and {r.condition for r in hand} == {"TagSafety-v0"}
+    sweep = [r for r in runs if "_bias" in r.condition]
+    assert len(sweep) == 2 * 2 * 5 and {r.model for r in sweep} == {"penguin", "e2gn2"}
+    highway = [r for r in runs if r.env_id in HIGHWAY_IDS]
+    assert len(highway) == 2 * 4 * 3 and {r.model for r in highway} == set(GRAPH_MODELS)
+    assert len(runs) == 289
+    # Budgets: whole PPO rollouts; MPE runs at one named budget.
+    assert {r.steps for r in runs if r.env_id in MPE_IDS} == {MEDIUM_MPE_STEPS}
+    assert MEDIUM_MPE_STEPS % ROLLOUT_AGENT_STEPS["Spread-v0"] == 0
+    for env_id in HIGHWAY_IDS:
+        assert {r.steps for r in highway if r.env_id == env_id} == {MEDIUM_HIGHWAY_STEPS[env_id]}
+        assert MEDIUM_HIGHWAY_STEPS[env_id] % ROLLOUT_AGENT_STEPS[env_id] == 0
+    # Roundabout-v0 (its simulator is the bottleneck) steps its copies in subprocesses, on both cores.
+    assert {(r.env_id, r.vec_env, r.cpus) for r in highway} == {
+        ("Racetrack-v0", "", 1),
+        ("Roundabout-v0", "subproc", 2),
+    }
+    assert all(
+        "vec_env" not in r.spec() for r in runs if r.env_id in MPE_IDS
+    )  # old cells still compare equal
+
+
+def test_medium_preset_fits_its_cap_with_the_committed_throughput(capsys: pytest.CaptureFixture[str]) -> None:
+    """Fails when a change of the budgets or of THROUGHPUT makes the medium grid overrun its cap."""
+    runs = PRESETS["medium"].runs()
+    minutes = estimate_minutes(runs, MEDIUM_WORKERS)
+    assert minutes <= MEDIUM_CAP_HOURS * 60, f"medium preset: {minutes / 60:.2f} h > {MEDIUM_CAP_HOURS} h"
+    assert main(["--preset", "medium", "--dry-run", "--workers", str(MEDIUM_WORKERS)]) == 0
+    out = capsys.readouterr().out
+    assert f"whole plan: estimated {minutes:.0f} min ({minutes / 60:.1f} h) on 2 worker(s)" in out
+    assert f"{cpu_hours(runs):.1f} CPU-hours" in out
+    assert f"cap: {MEDIUM_CAP_HOURS:g} h on 2 workers: fits" in out
+    assert "Roundabout-v0/penguin/0: 35200 agent-steps, subprocess envs (2 CPUs) (to train)" in out
+
+
+def test_medium_preset_order_leaves_whole_seeds_of_every_kind_of_run() -> None:
+    runs = PRESETS["medium"].runs()
+    seeds = [r.seed for r in runs]
+    assert seeds == sorted(seeds)  # seed by seed: an early stop leaves whole seeds
+    first = [r for r in runs if r.seed == 0]
+    # The first seed alone already holds every model, the ablations, the hand alpha, the sweep and
+    # highway, so a grid committed run by run is useful long before it ends.
+    assert {r.model for r in first} == {r.model for r in runs}
+    assert {r.env_id for r in first} == set(MPE_IDS) | set(HIGHWAY_IDS)
+    assert {r.condition for r in first} == {r.condition for r in runs}
+    # The highway runs of a seed are contiguous, so a two-CPU run waits for free workers once per seed.
+    positions = [i for i, r in enumerate(runs) if r.cpus > 1]
+    assert positions and all(
+        b - a == 1 for a, b in zip(positions, positions[1:]) if runs[a].seed == runs[b].seed
+    )
+
+
+def test_largest_budget_fits_and_one_more_update_does_not() -> None:
+    medium = PRESETS["medium"]
+    budget = largest_budget(medium, MPE_IDS, MEDIUM_CAP_HOURS, MEDIUM_WORKERS)
+    rollout = ROLLOUT_AGENT_STEPS["Spread-v0"]
+    assert budget % rollout == 0 and budget >= MEDIUM_MPE_STEPS
+
+    def hours(steps: int) -> float:
+        changed = [Run(**{**r.__dict__, "steps": steps}) if r.env_id in MPE_IDS else r for r in medium.runs()]
+        return estimate_minutes(changed, MEDIUM_WORKERS) / 60
+
+    assert hours(budget) <= MEDIUM_CAP_HOURS < hours(budget + rollout)
+
+
+@pytest.mark.parametrize("env_id", ["Spread-v0", "TagDecoy-v0", "Racetrack-v0", "Roundabout-v0"])
+def test_rollout_sizes_are_the_yaml_rollouts(env_id: str) -> None:
+    import penguin_envs
+    from sb3_penguin.experiments.train import load_hyperparams
+
+    hyperparams = load_hyperparams("penguin", env_id)
+    venv = penguin_envs.make_vec_env(env_id, n_envs=1, **hyperparams.get("env_kwargs", {}))
+    try:
+        agents = venv.num_envs
+    finally:
+        venv.close()
+    assert ROLLOUT_AGENT_STEPS[env_id] == hyperparams["n_envs"] * agents * hyperparams["n_steps"]
+
+
+def test_estimate_counts_a_two_cpu_run_on_both_workers() -> None:
+    one = Run("Spread-v0", "gnn", 0, 3267 * 100)
+    two = Run("Roundabout-v0", "gnn", 0, 120 * 100, vec_env="subproc")
+    assert two.cpus == 2 and one.cpus == 1
+    assert estimate_minutes([two], 2) == pytest.approx(two.estimated_seconds() / 60)  # both workers, alone
+    both = estimate_minutes([one, one, two], 2)
+    assert both == pytest.approx((2 * one.estimated_seconds(0.85) / 2 + two.estimated_seconds()) / 60)
+    assert cpu_hours([two]) == pytest.approx(2 * two.estimated_seconds() / 3600)
+
+
+@pytest.mark.parametrize(
+    ("cpus", "free", "expected"),
+    [((1, 1, 1), 2, 2), ((2, 1), 2, 1), ((1, 2, 1), 1, 1), ((2, 1), 1, 0), ((2,), 2, 1)],
+)
+def test_local_scheduler_starts_runs_in_order_as_their_cpus_free_up(
+    cpus: tuple, free: int, expected: int
+) -> None:
+    queue = [
+        Run("Roundabout-v0", "gnn", i, 176, vec_env="subproc" if c == 2 else "") for i, c in enumerate(cpus)
+    ]
+    assert startable(queue, free, 2) == expected
+    assert startable(queue, 1, 1) == 1  # one worker: a two-CPU run takes it alone
+
+
+def test_filtered_medium_keeps_the_highway_block_apart() -> None:
+    medium = PRESETS["medium"]
+    subset = filtered(medium, envs=["Roundabout-v0", "Spread-v0"], models=["gnn"], seeds=[0, 4])
+    runs = subset.runs()
+    assert {(r.condition, r.seed) for r in runs} == {("Spread-v0", 0), ("Spread-v0", 4), ("Roundabout-v0", 0)}
+    assert all(r.vec_env == "subproc" for r in runs if r.env_id == "Roundabout-v0")
+    assert {r.steps for r in filtered(medium, envs=["Racetrack-v0"], steps=24_000).runs()} == {24_000}
+
+
+def test_decoy_nodes_are_found_and_match_the_static_objectives() -> None:
+    import penguin_envs
+    from penguin_envs.mpe.config import SPREAD_DECOY_LANDMARKS, TAG_DECOY_EVADER
+    from sb3_penguin.experiments.reproduce.diagnostics import node_roles
+
+    assert node_roles("SpreadDecoy-v0") == {"objective": [3, 4, 5], "decoy": [6, 7, 8]}
+    assert node_roles("TagDecoy-v0") == {"objective": [5], "decoy": [6]}
+    assert node_roles("Spread-v0") == {} and node_roles("Racetrack-v0") == {}
+    for env_id, static in (("SpreadDecoy-v0", SPREAD_DECOY_LANDMARKS), ("TagDecoy-v0", TAG_DECOY_EVADER)):
+        # The objectives of these conditions are static, the decoys move: the roles pick the right nodes.
+        venv = penguin_envs.make_vec_env(env_id, n_envs=1, seed=0)
+        roles = node_roles(env_id)
+        first = venv.reset()["positions"][0]
+        obs = first
+        rng = np.random.default_rng(0)
+        for _ in range(5):
+            obs = venv.step(rng.uniform(-1, 1, (venv.num_envs, 2)).astype(np.float32))[0]["positions"][0]
+        venv.close()
+        np.testing.assert_allclose(obs[roles["objective"]], np.array(static), atol=1e-5)
+        assert np.abs(obs[roles["decoy"]] - first[roles["decoy"]]).max() > 1e-3
+
+
+def test_role_alpha_averages_the_nodes_of_each_role() -> None:
+    from sb3_penguin.experiments.reproduce.diagnostics import role_alpha
+
+    class Policy:
+        def symmetry_scores(self, obs: dict) -> np.ndarray:
+            alpha = np.zeros((4, 7))
+            alpha[:, 5] = 0.9  # the evader
+            alpha[:, 6] = 0.1  # the decoy
+            return alpha
+
+    result = role_alpha(Policy(), {"positions": np.zeros((4, 7, 2))}, {"objective": [5], "decoy": [6]})
+    assert result == {"objective": 0.9, "decoy": 0.1, "difference": pytest.approx(0.8), "observations": 4}
+
+
+@pytest.mark.parametrize(
+    ("keep", "seed", "expected"),
+    [("all", 3, True), ("seed0", 0, True), ("seed0", 1, False), ("none", 0, False)],
+)
+def test_keeps_model(keep: str, seed: int, expected: bool) -> None:
+    assert keeps_model(seed, keep) is expected
+
+
+def test_keep_models_seed0_replaces_other_models_by_their_diagnostics(tmp_path: Path) -> None:
+    runs = [Run("Spread-v0", "gnn", seed, 100, 1) for seed in (0, 1)]
+    results = run_grid(runs, tmp_path, workers=1, keep_models="seed0")
+    assert [r.status for r in results] == ["done", "done"], [r.message for r in results]
+    kept, removed = (run.directory(tmp_path) for run in runs)
+    assert (kept / "model.zip").is_file() and not (kept / MODEL_RECORD).exists()
+    assert not (removed / "model.zip").exists() and is_finished(removed)
+    record = json.loads((removed / MODEL_RECORD).read_text())
+    assert len(record["model_sha256"]) == 64 and record["diagnostics"]["equivariance"]["error"] > 0
+    assert [r.status for r in run_grid(runs, tmp_path, workers=1)] == ["skipped", "skipped"]  # not retrained
+    from sb3_penguin.experiments.reproduce.publish import aggregate
+
+    aggregated = aggregate(tmp_path, "test", diagnostics=True)
+    errors = {r.seed: r.equivariance.get("error") for r in aggregated.records}
+    assert errors[1] == record["diagnostics"]["equivariance"]["error"] and errors[0] > 0
+    with (tmp_path / "runs.csv").open() as handle:
+        assert [row["model_file"] for row in csv.DictReader(handle)] == ["model.zip", MODEL_RECORD]
+    assert (
+        "runs' models were removed after their diagnostics were computed"
+        in (tmp_path / "results.md").read_text()
+    )
+
+
+def test_cached_diagnostics_of_another_version_are_recomputed(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from sb3_penguin.experiments.reproduce import aggregation
+    from sb3_penguin.experiments.reproduce.diagnostics import DIAGNOSTICS_VERSION
+
+    run = Run("Spread-v0", "gnn", 0, 100, 1)
+    _fake_finished(run, tmp_path)
+    record = aggregation.discover_runs(tmp_path)[0]
+    calls = []
+
+    def fake(*args: object) -> dict:
+        calls.append(args)
+        return {"version": DIAGNOSTICS_VERSION, "equivariance": {"error": 1.0, "relative_error": 1.0}}
+
+    monkeypatch.setattr(aggregation, "run_diagnostics", fake)
+    cache = aggregation._cache_path(tmp_path, record)
+    cache.parent.mkdir(parents=True)
+    cache.write_text(json.dumps({"version": DIAGNOSTICS_VERSION - 1, "equivariance": {"error": 9.0}}))
+    assert aggregation.diagnostics_of(tmp_path, record)["equivariance"]["error"] == 1.0 and len(calls) == 1
+    assert aggregation.diagnostics_of(tmp_path, record)["equivariance"]["error"] == 1.0 and len(calls) == 1
+    aggregation.diagnostics_of(tmp_path, record, refresh=True)
+    assert len(calls) == 2
+
+
+def test_train_refuses_subprocess_envs_for_the_batched_backend(tmp_path: Path) -> None:
+    from sb3_penguin.experiments.train import train
+
+    with pytest.raises(ValueError, match="subproc"):
+        train("Spread-v0", "gnn", steps=100, n_envs=1, log_root=tmp_path, vec_env="subproc", verbose=0)
+    with pytest.raises(ValueError, match="vec_env must be one of"):
+        train("Spread-v0", "gnn", steps=100, log_root=tmp_path, vec_env="threads", verbose=0)
+    assert not list(tmp_path.iterdir())
+
+
+@pytest.mark.expensive
+def test_highway_run_with_subprocess_envs(tmp_path: Path) -> None:
+    run = Run("Roundabout-v0", "gnn", 0, 176, vec_env="subproc")
+    results = run_grid([run], tmp_path, workers=2)
+    assert [r.status for r in results] == ["done"], [r.message for r in results]
+    config = yaml.safe_load((run.directory(tmp_path) / "config.yml").read_text())
+    cell = yaml.safe_load((run.directory(tmp_path) / "cell.yml").read_text())
+    assert config["vec_env"] == "subproc" and config["num_timesteps"] == 176
+    assert cell["vec_env"] == "subproc" and cell["cpus"] == 2
+
+
+def test_make_reproduce_passes_the_backend_and_the_ray_address() -> None:
+    makefile = (REPO / "Makefile").read_text().replace("\\\n", " ")
+    options = re.search(r"^REPRODUCE_OPTIONS = (.*)$", makefile, re.MULTILINE).group(1)
+    assert (
+        "--backend $(BACKEND)" in options and "$(if $(RAY_ADDRESS),--ray-address $(RAY_ADDRESS))" in options
+    )
+    assert re.search(r"^BACKEND \?= local$", makefile, re.MULTILINE)
+    assert "BACKEND=$(BACKEND)" in re.search(r"^REPRODUCE_MAKE_VARS = (.*)$", makefile, re.MULTILINE).group(1)
+
+
+def test_committed_quick_report_is_the_statistics_of_its_runs() -> None:
+    """results/quick was regenerated by the current aggregation (CI-based claims, rliable statistics)."""
+    folder = REPO / "results" / "quick"
+    claims = json.loads((folder / "claims.json").read_text())
+    assert [c["key"] for c in claims] == [f"C{i}" for i in range(1, 11)] + ["A1", "A2"]
+    decided = [x for c in claims for x in c["comparisons"] if "test" in x]
+    assert decided and all(x["test"]["n"] == 2 and x["test"]["mdd_80"] is not None for x in decided)
+    stats = json.loads((folder / "statistics.json").read_text())
+    assert stats["suites"]["MPE"] == list(MPE_IDS) and "RandomState(0)" in stats["method"]["interval"]
+    report = (folder / "results.md").read_text()
+    assert "**The intervals are wide.**" in report and "## Aggregate statistics (rliable)" in report
+
+
+@pytest.mark.parametrize(
+    ("penguin", "blend", "expected"),
+    [
+        ((10.0, 0.2), (5.0, 0.2), "**Yes**: PEnGUiN improves on Blend"),
+        ((5.0, 0.2), (10.0, 0.2), "**Yes, the other way**"),
+        ((5.0, 3.0), (5.5, 3.0), "**Not detectably** at this n"),
+    ],
+)
+def test_report_says_whether_the_learned_score_matters(
+    tmp_path: Path, penguin: tuple[float, float], blend: tuple[float, float], expected: str
+) -> None:
+    from sb3_penguin.experiments.reproduce.aggregation import Results, RunRecord, Summary
+    from sb3_penguin.experiments.reproduce.claims import improvement_matrices
+    from sb3_penguin.experiments.reproduce.report import _blend_section
+
+    rng = np.random.default_rng(0)
+    records, finals, alpha = [], {}, {}
+    for cond in MPE_IDS:
+        for model, (level, spread) in (("penguin", penguin), ("blend", blend)):
+            values = level + spread * rng.standard_normal(4)
+            finals[(cond, model)] = dict(enumerate(values.tolist()))
+            for seed in range(4):
+                records.append(RunRecord(tmp_path, cond, model, cond, model, seed, {}, {}))
+        alpha[(cond, "penguin")] = {seed: 0.51 for seed in range(4)}  # alpha stayed at Blend's 0.5
+    metrics = {"final_return": finals, "alpha_final_mean": alpha}
+    x, y, _ = improvement_matrices(metrics, "final_return", "penguin", "blend", MPE_IDS)
+    summary = Summary(improvement={("MPE", "blend"): statistics.probability_of_improvement(x, y)})
+    results = Results(tmp_path, records, metrics, {}, {}, check_claims(metrics), summary)
+    text = "\n".join(_blend_section(results))
+    assert expected in text, text
+    assert "within 0.05 of Blend's fixed 0.5 in 8 of 8 conditions" in text

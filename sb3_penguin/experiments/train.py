@@ -38,6 +38,10 @@ from sb3_penguin.experiments.provenance import PACKAGED_CONFIGS, REPOSITORY, run
 CONFIG_DIR = PACKAGED_CONFIGS if PACKAGED_CONFIGS.is_dir() else REPOSITORY / "zoo_configs"
 #: The zoo YAML files: the paper's models, the MLP and the two ablations (Blend, RPP).
 POLICY_CHOICES = ("penguin", "e2gn2", "egnn", "gnn", "mlp", "blend", "rpp")
+#: How the env copies of a run are stepped: ``"dummy"`` in the training process (SB3's
+#: ``DummyVecEnv``, or the MPE batched backend's own VecEnv), ``"subproc"`` one process per copy
+#: (SB3's ``SubprocVecEnv``; for envs whose simulator, not the policy, is the bottleneck: highway).
+VEC_ENV_CHOICES = ("dummy", "subproc")
 #: rl-zoo keys that configure the env or the run rather than the algorithm.
 NON_ALGO_KEYS = (
     "n_timesteps",
@@ -253,6 +257,14 @@ def discard_run_dir(run_dir: Path, root: Path) -> None:
     remove_empty_parents(run_dir.parent, root)
 
 
+def close_vec_env(env: Any) -> None:
+    """Close a VecEnv; subprocess envs that a Ctrl-C already ended are not an error (the run is saved)."""
+    try:
+        env.close()
+    except (EOFError, OSError):  # BrokenPipeError, ConnectionResetError: the env processes are gone
+        pass
+
+
 def train(
     env_id: str = "SpreadBias-v0",
     policy: str = "penguin",
@@ -268,6 +280,7 @@ def train(
     threads: int | None = None,
     backend: str | None = None,
     n_steps: int | None = None,
+    vec_env: str = "dummy",
 ) -> Path:
     """Train PPO on ``env_id`` with the YAML hyperparameters of ``policy`` and return the run folder.
 
@@ -284,6 +297,8 @@ def train(
         ``"batched"``, checked step for step against ``"mpe2"`` in ``tests/test_envs_batched.py``).
     :param n_steps: PPO's steps per slot and rollout (default: the YAML's); never changed to fit
         the budget when given.
+    :param vec_env: ``"dummy"`` (the copies step in this process) or ``"subproc"`` (one process per
+        copy, SB3's ``SubprocVecEnv``; not for the MPE batched backend, which steps every copy at once).
     :raises ValueError: for an unknown env ID (checked first), policy, hyperparameter or policy
         keyword, malformed YAML, or a budget below one rollout of an explicit ``n_steps``.
     """
@@ -299,6 +314,8 @@ def train(
     from sb3_penguin.policies import GraphActorCriticPolicy
 
     family = penguin_envs.family_of(env_id)  # an unknown ID is named before any YAML is read
+    if vec_env not in VEC_ENV_CHOICES:
+        raise ValueError(f"vec_env must be one of {VEC_ENV_CHOICES}, got {vec_env!r}")
     n_threads = set_torch_threads(threads)
     hyperparams = load_hyperparams(policy, env_id, config_dir)
     source = f"{hyperparams_path(policy, config_dir)} ({env_id})"
@@ -319,7 +336,19 @@ def train(
     if backend is None:
         backend = family.train_backend
 
-    venv = penguin_envs.make_vec_env(env_id, n_envs=copies, seed=seed, backend=backend, **env_kwargs)
+    vec_env_options: dict[str, Any] = {}
+    if vec_env == "subproc":
+        from stable_baselines3.common.vec_env import SubprocVecEnv
+
+        if family.backends.get(backend) is not None:
+            raise ValueError(
+                f"vec_env='subproc' does not apply to {env_id}'s backend {backend!r}, which steps every copy "
+                "in one process; use vec_env='dummy'"
+            )
+        vec_env_options = {"vec_env_cls": SubprocVecEnv}
+    venv = penguin_envs.make_vec_env(
+        env_id, n_envs=copies, seed=seed, backend=backend, **vec_env_options, **env_kwargs
+    )
     try:
         yaml_n_steps = int(
             algo_kwargs.get("n_steps", inspect.signature(PPO.__init__).parameters["n_steps"].default)
@@ -349,6 +378,7 @@ def train(
         "n_envs": copies,
         "env_kwargs": env_kwargs,
         "backend": backend,
+        "vec_env": vec_env,
         "algo": "ppo",
         "hyperparams": {k: (repr(v) if k == "policy_kwargs" else v) for k, v in algo_kwargs.items()},
         "torch_threads": n_threads,
@@ -387,14 +417,14 @@ def train(
     finally:
         if failed_early:  # nothing learnt: leave no run folder behind
             model.logger.close()
-            env.close()
+            close_vec_env(env)
             discard_run_dir(run_dir, log_root)
         else:
             model.save(run_dir / "model.zip")
             if model.logger.name_to_value:  # SB3 dumps an update's train/ statistics only at the next rollout
                 model.logger.dump(model.num_timesteps)
             model.logger.close()
-            env.close()
+            close_vec_env(env)
             config["finished"] = time.strftime("%Y-%m-%d %H:%M:%S")
             config["num_timesteps"] = int(model.num_timesteps)
             config["interrupted"] = interrupted
@@ -427,6 +457,12 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument(
         "--backend", default=None, help="simulator (MPE: batched (default) or mpe2; highway: highway-env)"
     )
+    parser.add_argument(
+        "--vec-env",
+        default="dummy",
+        choices=VEC_ENV_CHOICES,
+        help="dummy: the copies step in this process; subproc: one process per copy (highway)",
+    )
     parser.add_argument("--no-progress-bar", action="store_true")
     args = parser.parse_args(argv)
     train(
@@ -441,6 +477,7 @@ def main(argv: list[str] | None = None) -> None:
         threads=args.threads,
         backend=args.backend,
         n_steps=args.n_steps,
+        vec_env=args.vec_env,
     )
 
 

@@ -1,13 +1,17 @@
 """Reproduce the paper: a resumable experiment grid, its aggregation, figures and claims check.
 
-``make reproduce PRESET=quick|paper [WORKERS=N]`` runs :func:`~sb3_penguin.experiments.reproduce.cli.main`.
+``make reproduce PRESET=quick|medium|paper [WORKERS=N] [BACKEND=local|ray]`` runs
+:func:`~sb3_penguin.experiments.reproduce.cli.main`.
 The pieces, in the order data flows:
 
 - :mod:`~sb3_penguin.experiments.reproduce.presets`: named grids (:data:`PRESETS`) of :class:`Run` cells
   and their budgets;
 - :mod:`~sb3_penguin.experiments.reproduce.runner`: :func:`run_grid` on a process pool or Ray, resumable;
-- :mod:`~sb3_penguin.experiments.reproduce.aggregation`: curves, alpha statistics, equivariance errors,
-  heatmaps;
+- :mod:`~sb3_penguin.experiments.reproduce.diagnostics`: what needs a trained model (equivariance
+  error, alpha heatmaps, alpha on decoys);
+- :mod:`~sb3_penguin.experiments.reproduce.aggregation`: curves, alpha statistics, the diagnostics
+  of every run (cached), the statistics summary;
+- :mod:`~sb3_penguin.experiments.reproduce.statistics`: rliable's interval estimates and Welch's tests;
 - :mod:`~sb3_penguin.experiments.reproduce.claims`: the paper's claims as tests with a stated rule;
 - :mod:`~sb3_penguin.experiments.reproduce.plots`, :mod:`~sb3_penguin.experiments.reproduce.report`: PNGs and ``results.md``;
 - :mod:`~sb3_penguin.experiments.reproduce.publish`: :func:`aggregate` writes them all.

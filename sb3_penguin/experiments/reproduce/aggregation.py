@@ -13,7 +13,17 @@ Definitions used everywhere (and in ``results.md``):
   network's alpha over every node of each rollout); *initial* is the first rollout, *final* the
   mean over the last 10% of rollouts;
 - **equivariance error**: :func:`~sb3_penguin.experiments.reproduce.diagnostics.policy_equivariance_error`
-  on observations of the trained policy's own env.
+  on observations of the trained policy's own env;
+- **decoy alpha**: the trained policy's alpha on the decoy nodes and on the real-objective nodes
+  of those observations (:func:`~sb3_penguin.experiments.reproduce.diagnostics.role_alpha`).
+
+Everything that needs a trained model (:func:`~sb3_penguin.experiments.reproduce.diagnostics.run_diagnostics`)
+is cached in ``<out>/cache/`` (recomputed when the model is newer, when
+:data:`~sb3_penguin.experiments.reproduce.diagnostics.DIAGNOSTICS_VERSION` changed, or with
+``refresh``); a run whose model was removed keeps its diagnostics in its
+:data:`~sb3_penguin.experiments.reproduce.runner.MODEL_RECORD`. The statistics
+(:mod:`~sb3_penguin.experiments.reproduce.statistics`) are computed from the run folders every
+time, never cached.
 """
 
 from __future__ import annotations
@@ -29,22 +39,34 @@ from typing import Any
 import numpy as np
 import yaml
 
+from penguin_envs.families import HIGHWAY_IDS, MPE_IDS
 from penguin_envs.mpe.config import default_config, get_variant, make_config
-from sb3_penguin.experiments.reproduce.claims import ClaimResult, Stat, check_claims
+from sb3_penguin.experiments.reproduce import statistics
+from sb3_penguin.experiments.reproduce.claims import ClaimResult, Stat, check_claims, improvement_matrices
 from sb3_penguin.experiments.reproduce.diagnostics import (
-    alpha_grid,
-    collect_observations,
-    policy_equivariance_error,
+    DIAGNOSTICS_VERSION,
+    HEATMAP_EXTENT,
+    HEATMAP_POINTS,
+    SAFETY_CONDITION,
+    heatmap_axis,
     random_action_return,
+    run_diagnostics,
 )
-from sb3_penguin.experiments.reproduce.runner import CELL_FILE, is_finished
+from sb3_penguin.experiments.reproduce.presets import HAND_ALPHA_MODEL
+from sb3_penguin.experiments.reproduce.runner import CELL_FILE, MODEL_RECORD, is_finished
+from sb3_penguin.experiments.reproduce.statistics import Interval
+
+__all__ = ["HEATMAP_EXTENT", "HEATMAP_POINTS", "SAFETY_CONDITION", "heatmap_axis"]
 
 N_BINS = 20
 FINAL_FRACTION = 0.1
-#: The (x, y) grid of the alpha heatmap (a little beyond the [-1, 1]^2 where agents start).
-HEATMAP_EXTENT = 1.5
-HEATMAP_POINTS = 61
-SAFETY_CONDITION = "TagSafety-v0"
+#: The suites over which the statistics aggregate conditions: each model's returns, normalised per
+#: condition, over the conditions of a suite it has runs on.
+SUITES: dict[str, tuple[str, ...]] = {"MPE": MPE_IDS, "highway": HIGHWAY_IDS}
+#: The model whose probability of improvement over every other model is computed.
+REFERENCE_MODEL = "penguin"
+#: Points of the performance profiles' tau axis.
+PROFILE_POINTS = 81
 
 
 @dataclass
@@ -59,6 +81,7 @@ class RunRecord:
     seed: int
     env_kwargs: dict[str, Any]
     config: dict[str, Any]
+    cell: dict[str, Any] = field(default_factory=dict)
     curve: list[tuple[int, float]] = field(default_factory=list)
     final_return: float = math.nan
     first_return: float = math.nan
@@ -66,7 +89,17 @@ class RunRecord:
     auc: float = math.nan
     n_episodes: int = 0
     alpha: list[dict[str, float]] = field(default_factory=list)
-    equivariance: dict[str, float] = field(default_factory=dict)
+    diagnostics: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def equivariance(self) -> dict[str, float]:
+        """Equivariance error of the trained policy (empty if not computed)."""
+        return self.diagnostics.get("equivariance") or {}
+
+    @property
+    def model_kept(self) -> bool:
+        """Whether the run folder still holds ``model.zip`` (else its :data:`MODEL_RECORD`)."""
+        return (self.path / "model.zip").is_file()
 
     @property
     def agent_steps(self) -> int:
@@ -141,6 +174,7 @@ def load_run(run_dir: Path) -> RunRecord:
         # config.yml has what train() used (the YAML's env_kwargs merged with the cell's).
         env_kwargs=dict(config.get("env_kwargs") or cell.get("env_kwargs") or {}),
         config=config,
+        cell=dict(cell or {}),
     )
     if (run_dir / "monitor.csv").is_file():
         steps, returns = read_monitor(run_dir / "monitor.csv")
@@ -167,52 +201,42 @@ def discover_runs(out: Path) -> list[RunRecord]:
     return records
 
 
-def _cache_path(out: Path, record: RunRecord, name: str) -> Path:
-    return Path(out) / "cache" / record.condition / record.model / f"{record.seed}.{name}.json"
+def _cache_path(out: Path, record: RunRecord) -> Path:
+    return Path(out) / "cache" / record.condition / record.model / f"{record.seed}.diagnostics.json"
 
 
-def _cached(out: Path, record: RunRecord, name: str, compute: Any) -> Any:
-    # Derived numbers live in <out>/cache, never in the run folders; recomputed if the model is newer.
-    path = _cache_path(out, record, name)
-    model_time = (record.path / "model.zip").stat().st_mtime
-    if path.is_file() and path.stat().st_mtime >= model_time:
-        return json.loads(path.read_text())
-    value = compute()
+def diagnostics_of(out: Path, record: RunRecord, refresh: bool = False) -> dict[str, Any]:
+    """Every diagnostic of a run that needs its model (:func:`~sb3_penguin.experiments.reproduce.diagnostics.run_diagnostics`).
+
+    With the model: from ``<out>/cache/`` unless the model is newer, the cache is of another
+    :data:`~sb3_penguin.experiments.reproduce.diagnostics.DIAGNOSTICS_VERSION`, or ``refresh``.
+    Without it (removed): what its :data:`MODEL_RECORD` holds, if of this version.
+    A failure is printed and the run has no diagnostics.
+    """
+    model_path = record.path / "model.zip"
+    if not model_path.is_file():
+        record_path = record.path / MODEL_RECORD
+        kept = json.loads(record_path.read_text()).get("diagnostics", {}) if record_path.is_file() else {}
+        if kept.get("version") != DIAGNOSTICS_VERSION:
+            print(
+                f"{record.path}: model removed and its recorded diagnostics are of version "
+                f"{kept.get('version')}, not {DIAGNOSTICS_VERSION}: none for this run"
+            )
+            return {}
+        return kept
+    path = _cache_path(out, record)
+    if not refresh and path.is_file() and path.stat().st_mtime >= model_path.stat().st_mtime:
+        cached = json.loads(path.read_text())
+        if cached.get("version") == DIAGNOSTICS_VERSION:
+            return cached
+    try:
+        value = run_diagnostics(model_path, record.condition, record.env_id, record.env_kwargs)
+    except Exception as error:  # noqa: BLE001 - a diagnostic, reported as missing
+        print(f"diagnostics of {record.path} failed: {error!r}")
+        return {}
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(value))
     return value
-
-
-def _load_model(record: RunRecord) -> Any:
-    from stable_baselines3 import PPO
-
-    import sb3_penguin  # noqa: F401 - policy aliases
-
-    return PPO.load(record.path / "model.zip", device="cpu")
-
-
-def equivariance_of(out: Path, record: RunRecord) -> dict[str, float]:
-    """Equivariance error of a trained policy on its env's observations (cached)."""
-
-    def compute() -> dict[str, float]:
-        model = _load_model(record)
-        observations = collect_observations(model, record.env_id, record.env_kwargs)
-        return policy_equivariance_error(model, observations)
-
-    try:
-        return _cached(out, record, "equivariance", compute)
-    except Exception as error:  # noqa: BLE001 - a diagnostic, reported as missing
-        print(f"equivariance error of {record.path} failed: {error!r}")
-        return {}
-
-
-def heatmap_of(out: Path, record: RunRecord) -> list[list[float]]:
-    """The trained Equivariance Estimator's alpha for an agent node over the (x, y) grid (cached)."""
-
-    axis = np.linspace(-HEATMAP_EXTENT, HEATMAP_EXTENT, HEATMAP_POINTS)
-    return _cached(
-        out, record, "heatmap", lambda: alpha_grid(_load_model(record).policy, axis, axis).tolist()
-    )
 
 
 def sweep_points(records: list[RunRecord], env_id: str = "SpreadBias-v0") -> dict[float, str]:
@@ -237,16 +261,12 @@ def sweep_points(records: list[RunRecord], env_id: str = "SpreadBias-v0") -> dic
     return dict(sorted(points.items()))
 
 
-def heatmap_axis() -> np.ndarray:
-    """The x (and y) coordinates of the heatmap grid."""
-    return np.linspace(-HEATMAP_EXTENT, HEATMAP_EXTENT, HEATMAP_POINTS)
-
-
-def random_returns(out: Path, records: list[RunRecord]) -> dict[str, float]:
-    """Random-action return of every condition (cached in ``<out>/cache/random_actions.json``)."""
+def random_returns(out: Path, records: list[RunRecord], refresh: bool = False) -> dict[str, float]:
+    """Random-action return of every condition (cached in ``<out>/cache/random_actions.json``,
+    keyed by env ID and keyword arguments; recomputed with ``refresh``)."""
 
     path = Path(out) / "cache" / "random_actions.json"
-    cache = json.loads(path.read_text()) if path.is_file() else {}
+    cache = json.loads(path.read_text()) if path.is_file() and not refresh else {}
     for record in records:
         key = json.dumps([record.env_id, record.env_kwargs], sort_keys=True)
         if key not in cache:
@@ -265,6 +285,69 @@ def random_returns(out: Path, records: list[RunRecord]) -> dict[str, float]:
 
 
 @dataclass
+class Summary:
+    """The rliable statistics of a results folder (see :mod:`~sb3_penguin.experiments.reproduce.statistics`).
+
+    :param normalisers: ``{condition: {"low", "high", "low_is"}}`` (:func:`~sb3_penguin.experiments.reproduce.statistics.normalisers`).
+    :param cells: ``{metric: {(condition, model): IQM interval}}`` of the raw returns.
+    :param suites: ``{suite: conditions}`` that the aggregates use.
+    :param aggregate: ``{metric: {(suite, model): IQM interval}}`` of the normalised returns over a
+        suite's conditions.
+    :param improvement: ``{(suite or condition, model): P(reference model > model)}`` of the final return.
+    :param profiles: ``{suite: {"taus": [...], model: (profile, low, high)}}`` of the normalised final return.
+    :param notes: what was left out, and why.
+    """
+
+    normalisers: dict[str, dict[str, Any]] = field(default_factory=dict)
+    cells: dict[str, dict[tuple[str, str], Interval]] = field(default_factory=dict)
+    suites: dict[str, list[str]] = field(default_factory=dict)
+    aggregate: dict[str, dict[tuple[str, str], Interval]] = field(default_factory=dict)
+    improvement: dict[tuple[str, str], Interval] = field(default_factory=dict)
+    profiles: dict[str, dict[str, Any]] = field(default_factory=dict)
+    notes: list[str] = field(default_factory=list)
+
+    def as_dict(self) -> dict[str, Any]:
+        """Plain data (``statistics.json``)."""
+        return {
+            "method": {
+                "point_estimate": "IQM (rliable.metrics.aggregate_iqm)",
+                "interval": f"{statistics.CONFIDENCE:.0%} stratified bootstrap (rliable.library.get_interval_estimates, "
+                f"percentile), {statistics.BOOTSTRAP_REPS} replications, numpy RandomState({statistics.BOOTSTRAP_SEED})",
+                "normalisation": "(return - low) / (high - low) per condition; high: best cell's mean final return; "
+                "low: random-action return (else the worst cell's mean)",
+            },
+            "normalisers": self.normalisers,
+            "cells": {
+                metric: [
+                    {"condition": c, "model": m, **interval.as_dict()} for (c, m), interval in table.items()
+                ]
+                for metric, table in self.cells.items()
+            },
+            "suites": self.suites,
+            "aggregate": {
+                metric: [{"suite": s, "model": m, **interval.as_dict()} for (s, m), interval in table.items()]
+                for metric, table in self.aggregate.items()
+            },
+            "probability_of_improvement": [
+                {"over": m, "of": REFERENCE_MODEL, "where": where, **interval.as_dict()}
+                for (where, m), interval in self.improvement.items()
+            ],
+            "performance_profiles": {
+                suite: {
+                    "taus": [float(t) for t in data["taus"]],
+                    **{
+                        m: {"profile": value[0].tolist(), "low": value[1].tolist(), "high": value[2].tolist()}
+                        for m, value in data.items()
+                        if m != "taus"
+                    },
+                }
+                for suite, data in self.profiles.items()
+            },
+            "notes": self.notes,
+        }
+
+
+@dataclass
 class Results:
     """Everything aggregation computed, as used by the plots and ``results.md``."""
 
@@ -274,6 +357,7 @@ class Results:
     heatmaps: dict[int, np.ndarray]
     random: dict[str, float]
     claims: list[ClaimResult]
+    summary: Summary = field(default_factory=Summary)
 
     def cells(self) -> dict[tuple[str, str], list[RunRecord]]:
         """Records grouped by (condition, model)."""
@@ -301,6 +385,10 @@ def _metrics(
         if r.equivariance.get("error") is not None:
             metrics["equivariance_error"][key][r.seed] = r.equivariance["error"]
             metrics["relative_equivariance_error"][key][r.seed] = r.equivariance["relative_error"]
+        decoy = r.diagnostics.get("decoy_alpha")
+        if decoy:
+            metrics["alpha_on_objectives"][key][r.seed] = decoy["objective"]
+            metrics["alpha_on_decoys"][key][r.seed] = decoy["decoy"]
     axis = heatmap_axis()
     inside = (axis[None, :] > 0) & (axis[:, None] > 0)  # rows are y, columns are x
     for seed, grid in heatmaps.items():
@@ -316,8 +404,51 @@ def _write_csv(path: Path, header: list[str], rows: list[dict[str, Any]]) -> Non
         writer.writerows(rows)
 
 
+def provenance(results: Results) -> dict[str, Any]:
+    """Where the runs of a results folder came from: git commits, dirty trees, versions, lock hashes,
+    hosts (from each run's ``config.yml`` and ``cell.yml``), and what aggregated them."""
+    from sb3_penguin.experiments.provenance import IMPORTED_AT_COMMIT, git_dirty, lock_record, package_version
+
+    def tally(values: list[Any]) -> dict[str, int]:
+        counts: dict[str, int] = defaultdict(int)
+        for value in values:
+            counts[str(value)] += 1
+        return dict(sorted(counts.items(), key=lambda item: -item[1]))
+
+    versions = [r.config.get("versions", {}) for r in results.records]
+    packages = sorted(
+        {
+            k
+            for v in versions
+            for k in v
+            if k not in ("git_commit", "lock_sha256", "differs_from_lock", "lock_note")
+        }
+    )
+    differ = sorted({name for v in versions for name in (v.get("differs_from_lock") or {})})
+    return {
+        "runs": len(results.records),
+        "git_commits": tally([v.get("git_commit", "unknown") for v in versions]),
+        "git_dirty_runs": sum(bool(r.cell.get("git_dirty")) for r in results.records),
+        "lock_sha256": tally([v.get("lock_sha256") for v in versions]),
+        "packages_differing_from_lock": differ,
+        "versions": {name: tally([v.get(name) for v in versions]) for name in packages},
+        "hosts": tally([r.cell.get("host", "unknown") for r in results.records]),
+        "models_kept": sum(r.model_kept for r in results.records),
+        "aggregated_by": {
+            "git_commit": IMPORTED_AT_COMMIT,
+            "git_dirty": git_dirty(),
+            **{
+                name: package_version(name)
+                for name in ("sb3-penguin", "rliable", "numpy", "scipy", "matplotlib")
+            },
+            "lock_sha256": lock_record().get("lock_sha256"),
+        },
+    }
+
+
 def write_tables(results: Results) -> None:
-    """``curves.csv``, ``alpha.csv``, ``runs.csv``, ``summary.csv``, ``alpha_heatmap.csv``, ``claims.json``."""
+    """``curves.csv``, ``alpha.csv``, ``runs.csv``, ``summary.csv``, ``alpha_heatmap.csv``,
+    ``claims.json``, ``statistics.json``, ``provenance.json``."""
     out = results.out
     curves, alphas, runs = [], [], []
     for r in results.records:
@@ -349,7 +480,10 @@ def write_tables(results: Results) -> None:
                 "equivariance_error": r.equivariance.get("error"),
                 "relative_equivariance_error": r.equivariance.get("relative_error"),
                 **r.alpha_summary(),
+                "alpha_on_objectives": (r.diagnostics.get("decoy_alpha") or {}).get("objective"),
+                "alpha_on_decoys": (r.diagnostics.get("decoy_alpha") or {}).get("decoy"),
                 "git_commit": r.config.get("versions", {}).get("git_commit"),
+                "model_file": "model.zip" if r.model_kept else MODEL_RECORD,
                 "run_dir": str(r.path.relative_to(out)),
             }
         )
@@ -360,7 +494,16 @@ def write_tables(results: Results) -> None:
     run_cols = [*base_cols, "agent_steps", "episodes", "final_return", "auc", "equivariance_error"]
     _write_csv(
         out / "runs.csv",
-        [*run_cols, "relative_equivariance_error", *alpha_cols, "git_commit", "run_dir"],
+        [
+            *run_cols,
+            "relative_equivariance_error",
+            *alpha_cols,
+            "alpha_on_objectives",
+            "alpha_on_decoys",
+            "git_commit",
+            "model_file",
+            "run_dir",
+        ],
         runs,
     )
     summary = []
@@ -369,13 +512,22 @@ def write_tables(results: Results) -> None:
         for metric in ("final_return", "auc", "equivariance_error", "alpha_final_mean", "alpha_final_min"):
             stat = results.stat(metric, condition, model)
             row[f"{metric}_mean"], row[f"{metric}_se"] = stat.mean, stat.se
+        for metric in ("final_return", "auc"):
+            interval = results.summary.cells.get(metric, {}).get((condition, model))
+            if interval is not None:
+                row[f"{metric}_iqm"], row[f"{metric}_iqm_low"], row[f"{metric}_iqm_high"] = (
+                    interval.estimate,
+                    interval.low,
+                    interval.high,
+                )
         summary.append(row)
     metric_cols = [
         f"{m}_{s}"
         for m in ("final_return", "auc", "equivariance_error", "alpha_final_mean", "alpha_final_min")
         for s in ("mean", "se")
     ]
-    _write_csv(out / "summary.csv", ["condition", "model", "seeds", *metric_cols], summary)
+    iqm_cols = [f"{m}_iqm{s}" for m in ("final_return", "auc") for s in ("", "_low", "_high")]
+    _write_csv(out / "summary.csv", ["condition", "model", "seeds", *metric_cols, *iqm_cols], summary)
     axis = heatmap_axis()
     heat_rows = [
         {"seed": seed, "x": float(x), "y": float(y), "alpha": float(grid[iy, ix])}
@@ -384,34 +536,128 @@ def write_tables(results: Results) -> None:
         for ix, x in enumerate(axis)
     ]
     _write_csv(out / "alpha_heatmap.csv", ["seed", "x", "y", "alpha"], heat_rows)
-    (out / "claims.json").write_text(
-        json.dumps(
-            [
-                {
-                    "key": c.key,
-                    "claim": c.claim,
-                    "test": c.test,
-                    "verdict": c.verdict,
-                    "comparisons": [comparison.text() for comparison in c.comparisons],
-                    "missing": c.missing,
-                }
-                for c in results.claims
-            ],
-            indent=2,
+    (out / "claims.json").write_text(_json([c.as_dict() for c in results.claims]))
+    (out / "statistics.json").write_text(_json(results.summary.as_dict()))
+    (out / "provenance.json").write_text(_json(provenance(results)))
+
+
+def _finite(value: Any) -> Any:
+    # JSON has no NaN: write null.
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {k: _finite(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_finite(v) for v in value]
+    if isinstance(value, np.generic):
+        return _finite(value.item())
+    return value
+
+
+def _json(value: Any) -> str:
+    return json.dumps(_finite(value), indent=1) + "\n"
+
+
+def normalise(
+    table: dict[tuple[str, str], dict[int, float]], normalisers: dict[str, dict[str, Any]]
+) -> dict[tuple[str, str], dict[int, float]]:
+    """``(value - low) / (high - low)`` of every cell whose condition has a normaliser."""
+    out = {}
+    for (condition, model), values in table.items():
+        if condition in normalisers:
+            low, high = normalisers[condition]["low"], normalisers[condition]["high"]
+            out[(condition, model)] = {seed: (value - low) / (high - low) for seed, value in values.items()}
+    return out
+
+
+def summarise(
+    metrics: dict[str, dict[tuple[str, str], dict[int, float]]], random: dict[str, float]
+) -> Summary:
+    """The rliable statistics of ``metrics`` (final return and AUC): per cell, per suite, profiles
+    and the probability of improvement of :data:`REFERENCE_MODEL` over every other model."""
+    summary = Summary()
+    finals = metrics.get("final_return", {})
+    cell_means: dict[str, dict[str, float]] = defaultdict(dict)
+    for (condition, model), values in finals.items():
+        cell_means[condition][model] = float(np.mean(list(values.values())))
+    summary.normalisers = statistics.normalisers(cell_means, random)
+    for condition in sorted(set(cell_means) - set(summary.normalisers)):
+        summary.notes.append(f"{condition}: every cell has the same mean final return, so it has no scale")
+    for metric in ("final_return", "auc"):
+        table = metrics.get(metric, {})
+        summary.cells[metric] = statistics.iqm_intervals(
+            {key: np.array([[v] for _, v in sorted(values.items())]) for key, values in sorted(table.items())}
         )
-    )
+    normalised = {
+        metric: normalise(metrics.get(metric, {}), summary.normalisers) for metric in ("final_return", "auc")
+    }
+    for suite, members in SUITES.items():
+        conditions = [c for c in members if c in summary.normalisers]
+        if not conditions:
+            continue
+        models = sorted({m for c, m in finals if c in conditions and m != HAND_ALPHA_MODEL})
+        complete = [m for m in models if all((c, m) in finals for c in conditions)]
+        left_out = sorted(set(models) - set(complete))
+        if left_out:
+            summary.notes.append(
+                f"{suite}: {', '.join(left_out)} left out of the aggregates (no runs on every one of {', '.join(conditions)})"
+            )
+        if not complete:
+            continue
+        summary.suites[suite] = conditions
+        matrices: dict[str, dict[str, np.ndarray]] = {}
+        for metric in ("final_return", "auc"):
+            matrices[metric] = {}
+            for model in complete:
+                x, _, used = improvement_matrices(normalised, metric, model, model, conditions)
+                if used == conditions and x.shape[0]:
+                    matrices[metric][model] = x
+            intervals = statistics.iqm_intervals(matrices[metric])
+            summary.aggregate.setdefault(metric, {}).update({(suite, m): i for m, i in intervals.items()})
+        scores = matrices["final_return"]
+        if scores:
+            low = min(0.0, min(float(v.min()) for v in scores.values()))
+            high = max(1.0, max(float(v.max()) for v in scores.values()))
+            taus = np.linspace(low, high, PROFILE_POINTS)
+            summary.profiles[suite] = {"taus": taus, **statistics.performance_profiles(scores, taus)}
+        if REFERENCE_MODEL in complete:
+            for other in (m for m in complete if m != REFERENCE_MODEL):
+                x, y, used = improvement_matrices(metrics, "final_return", REFERENCE_MODEL, other, conditions)
+                if used:
+                    summary.improvement[(suite, other)] = statistics.probability_of_improvement(x, y)
+    # Per condition: every model that shares the condition with the reference model.
+    for condition, model in sorted(finals):
+        if model in (REFERENCE_MODEL, HAND_ALPHA_MODEL) or (condition, REFERENCE_MODEL) not in finals:
+            continue
+        if not any(condition in members for members in SUITES.values()):
+            continue
+        x, y, used = improvement_matrices(metrics, "final_return", REFERENCE_MODEL, model, (condition,))
+        if used:
+            summary.improvement[(condition, model)] = statistics.probability_of_improvement(x, y)
+    return summary
 
 
-def collect(out: Path, diagnostics: bool = True) -> Results:
-    """Read and compute everything (without writing): runs, metrics, heatmaps, claims."""
+def collect(out: Path, diagnostics: bool = True, refresh: bool = False) -> Results:
+    """Read and compute everything (without writing): runs, metrics, heatmaps, statistics, claims.
+
+    :param out: the results folder.
+    :param diagnostics: compute (or read) the diagnostics that need the trained models, and the
+        random-action returns.
+    :param refresh: recompute every cached diagnostic and random-action return.
+    """
     out = Path(out)
     records = discover_runs(out)
     heatmaps: dict[int, np.ndarray] = {}
     if diagnostics:
         for record in records:
-            record.equivariance = equivariance_of(out, record)
-            if record.condition == SAFETY_CONDITION and record.model == "penguin":
-                heatmaps[record.seed] = np.asarray(heatmap_of(out, record))
+            record.diagnostics = diagnostics_of(out, record, refresh)
+            if (
+                record.condition == SAFETY_CONDITION
+                and record.model == "penguin"
+                and "heatmap" in record.diagnostics
+            ):
+                heatmaps[record.seed] = np.asarray(record.diagnostics["heatmap"])
     metrics = _metrics(records, heatmaps)
-    randoms = random_returns(out, records) if diagnostics else {}
-    return Results(out, records, metrics, heatmaps, randoms, check_claims(metrics))
+    randoms = random_returns(out, records, refresh) if diagnostics else {}
+    summary = summarise(metrics, randoms)
+    return Results(out, records, metrics, heatmaps, randoms, check_claims(metrics), summary)

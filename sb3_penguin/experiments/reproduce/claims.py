@@ -1,21 +1,23 @@
-"""The paper's claims (reference.md section 1) as tests on the aggregated results.
+"""The paper's claims (reference.md section 1), and two ablation checks, as tests on the aggregated results.
 
 **The rule.** Every claim is a list of directional comparisons, each a difference ``d`` of
-means across seeds, oriented so that ``d > 0`` is what the paper claims. Its standard error is
-``se = sqrt(se_a^2 + se_b^2)`` for independent runs (the s.e. of the per-seed differences for
-paired quantities, e.g. alpha at the start and at the end of the same runs). With ``z = d / se``:
-``z > 2`` *supports* the comparison, ``z < -2`` *contradicts* it, anything between is a *tie*,
-and with fewer than 2 seeds on either side there is no s.e. and the comparison is *n/a*. For
-alpha (C6-C8) a difference must also exceed 0.05 (``ALPHA_MIN_EFFECT``) to count: a paired
-s.e. can be tiny, and a consistent change of alpha by 0.01 is not what the paper describes. A claim
-**supports** when every comparison supports, **contradicts** when any comparison contradicts,
-and is **inconclusive** otherwise (ties, n/a or missing runs). "Best or tied" claims support
-when no comparison contradicts and, in every condition, at least one supports (so that noise
-alone cannot support them).
-
-``|z| > 2`` is a normal-approximation 95% threshold. With 2 seeds per cell each s.e. has one
-degree of freedom and a t-test would need ``|t|`` of about 4 to 12: quick-preset verdicts are
-indicative only.
+means across seeds, oriented so that ``d > 0`` is what the paper claims, with its 95%
+confidence interval from Welch's t-test at the number of seeds there is
+(``scipy.stats.ttest_ind(equal_var=False)``; Welch-Satterthwaite degrees of freedom for the
+contrast of four cells in C2; a paired t-test for alpha at the start and the end of the same
+runs). A comparison *supports* when its interval lies above 0, *contradicts* when it lies below
+0, and is a *tie* otherwise (equivalently: a two-sided test at the 5% level); with fewer than 2
+seeds on either side there is no interval and it is *n/a*. For alpha (C6-C8) the difference
+must also exceed 0.05 (``ALPHA_MIN_EFFECT``) to count: a consistent change of alpha by 0.01 is
+not what the paper describes. The ablation checks A1 and A2 compare PEnGUiN with Blend and RPP
+by the probability of improvement over the 8 MPE conditions (rliable, stratified-bootstrap 95%
+interval): they support when the interval lies above 0.5 and contradict when it lies below. A
+claim **supports** when every comparison supports, **contradicts** when any comparison
+contradicts, and is **inconclusive** otherwise (ties, n/a or missing runs). "Best or tied"
+claims support when no comparison contradicts and, in every condition, at least one supports
+(so that noise alone cannot support them). **Power**: every comparison states the smallest true
+difference its test detects with 80% power at the 5% level, at the observed spread and n
+("MDD"); a tie whose MDD is large says little.
 """
 
 from __future__ import annotations
@@ -23,12 +25,14 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
+from sb3_penguin.experiments.reproduce import statistics
 from sb3_penguin.experiments.reproduce.presets import HAND_ALPHA_MODEL, HIGHWAY_IDS, MPE_IDS
+from sb3_penguin.experiments.reproduce.statistics import Difference, Interval
 
-Z_THRESHOLD = 2.0
 #: Smallest change of alpha (in [0, 1]) that a comparison of alphas counts as a difference.
 ALPHA_MIN_EFFECT = 0.05
 MODEL_NAMES: dict[str, str] = {
@@ -43,6 +47,7 @@ MODEL_NAMES: dict[str, str] = {
 }
 #: ``metrics[metric][(condition, model)][seed] = value``
 Metrics = Mapping[str, Mapping[tuple[str, str], Mapping[int, float]]]
+VERDICTS = ("better", "worse", "tie", "n/a")
 
 
 def model_name(model: str) -> str:
@@ -67,9 +72,6 @@ class Stat:
         se = float(array.std(ddof=1) / np.sqrt(array.size)) if array.size > 1 else math.nan
         return cls(float(array.mean()), se, int(array.size))
 
-    def __sub__(self, other: Stat) -> Stat:
-        return Stat(self.mean - other.mean, math.hypot(self.se, other.se), min(self.n, other.n))
-
     def text(self, digits: int = 2) -> str:
         """``mean ± se`` (``mean (1 seed)`` without an s.e.)."""
         if self.n == 0:
@@ -79,46 +81,77 @@ class Stat:
         return f"{self.mean:.{digits}f} ± {self.se:.{digits}f}"
 
 
-def verdict_of(difference: Stat, min_effect: float = 0.0) -> tuple[str, float]:
-    """``better``/``worse``/``tie``/``n/a`` and ``z`` of a difference oriented as claimed.
+def verdict_of(test: Difference, min_effect: float = 0.0) -> str:
+    """``better``/``worse``/``tie``/``n/a`` of a difference oriented as claimed, from its interval.
 
-    :param difference: the difference, positive when the claim holds.
-    :param min_effect: differences of at most this size are ties whatever their ``z``.
+    :param test: the difference and its confidence interval.
+    :param min_effect: differences of at most this size are ties whatever their interval.
     """
-    if difference.n < 2 or not np.isfinite(difference.se):
-        return "n/a", math.nan
-    if difference.se == 0:
-        z = math.copysign(math.inf, difference.mean) if difference.mean else 0.0
-    else:
-        z = difference.mean / difference.se
-    if abs(difference.mean) <= min_effect:
-        return "tie", z
-    if z > Z_THRESHOLD:
-        return "better", z
-    if z < -Z_THRESHOLD:
-        return "worse", z
-    return "tie", z
+    if not test.available:
+        return "n/a"
+    if abs(test.estimate) <= min_effect:
+        return "tie"
+    if test.low > 0:
+        return "better"
+    if test.high < 0:
+        return "worse"
+    return "tie"
+
+
+def improvement_verdict(interval: Interval) -> str:
+    """``better``/``worse``/``tie``/``n/a`` of a probability of improvement, from its interval around 0.5."""
+    if interval.n < 2 or not np.isfinite(interval.low):
+        return "n/a"
+    if interval.low > 0.5:
+        return "better"
+    if interval.high < 0.5:
+        return "worse"
+    return "tie"
 
 
 @dataclass
 class Comparison:
-    """One directional comparison: ``left`` vs ``right``, claimed ``left - right > 0``."""
+    """One directional comparison: ``left`` vs ``right``, claimed ``left - right > 0``
+    (a probability of improvement: claimed above 0.5)."""
 
     group: str
     label: str
     left: Stat
     right: Stat
-    difference: Stat
     verdict: str
-    z: float
+    test: Difference | None = None
+    improvement: Interval | None = None
 
     def text(self) -> str:
         """One line with the numbers."""
-        z = "n/a" if not np.isfinite(self.z) else f"{self.z:+.1f}"
+        if self.improvement is not None:
+            p = self.improvement
+            return (
+                f"{self.label}: P(improvement) = {p.text()} (n = {p.n} seeds per condition; 0.5 = no "
+                f"difference) -> {self.verdict}"
+            )
+        test = self.test
+        assert test is not None
+        sides = f"{self.left.text()} vs {self.right.text()}" if self.left.n else "(paired)"
+        if not test.available:
+            return f"{self.label}: {sides}, d = {test.estimate:+.2f}, fewer than 2 seeds -> {self.verdict}"
         return (
-            f"{self.label}: {self.left.text()} vs {self.right.text()}, "
-            f"d = {self.difference.mean:+.2f}, z = {z} -> {self.verdict}"
+            f"{self.label}: {sides}, d = {test.estimate:+.2f} [95% CI {test.low:+.2f}, {test.high:+.2f}], "
+            f"{'paired t' if test.method == 'paired' else 'Welch t'}({test.df:.1f}), p = {test.p:.2g}, "
+            f"MDD = {test.mdd:.2f} -> {self.verdict}"
         )
+
+    def as_dict(self) -> dict[str, Any]:
+        """Plain data (``claims.json``)."""
+        data: dict[str, Any] = {"group": self.group, "label": self.label, "verdict": self.verdict}
+        data["left"] = {"mean": self.left.mean, "se": self.left.se, "n": self.left.n}
+        data["right"] = {"mean": self.right.mean, "se": self.right.se, "n": self.right.n}
+        if self.test is not None:
+            data["test"] = self.test.as_dict()
+        if self.improvement is not None:
+            data["probability_of_improvement"] = self.improvement.as_dict()
+        data["text"] = self.text()
+        return data
 
 
 @dataclass
@@ -131,16 +164,33 @@ class ClaimResult:
     verdict: str = "not tested"
     comparisons: list[Comparison] = field(default_factory=list)
     missing: list[str] = field(default_factory=list)
+    kind: str = "paper"
 
     def counts(self) -> str:
         """``k/n support, j contradict`` (plus missing)."""
-        tally = {
-            name: sum(c.verdict == name for c in self.comparisons)
-            for name in ("better", "worse", "tie", "n/a")
-        }
+        tally = {name: sum(c.verdict == name for c in self.comparisons) for name in VERDICTS}
         text = f"{tally['better']}/{len(self.comparisons)} support, {tally['worse']} contradict"
         text += f", {tally['tie']} tie, {tally['n/a']} n/a" if tally["tie"] or tally["n/a"] else ""
         return text + (f", {len(self.missing)} missing" if self.missing else "")
+
+    def median_mdd(self) -> float:
+        """Median minimum detectable difference of the comparisons with a test (NaN if none)."""
+        values = [c.test.mdd for c in self.comparisons if c.test is not None and np.isfinite(c.test.mdd)]
+        return float(np.median(values)) if values else math.nan
+
+    def as_dict(self) -> dict[str, Any]:
+        """Plain data (``claims.json``)."""
+        return {
+            "key": self.key,
+            "kind": self.kind,
+            "claim": self.claim,
+            "test": self.test,
+            "verdict": self.verdict,
+            "counts": self.counts(),
+            "median_mdd_80": self.median_mdd(),
+            "comparisons": [comparison.as_dict() for comparison in self.comparisons],
+            "missing": self.missing,
+        }
 
 
 class _Builder:
@@ -165,11 +215,14 @@ class _Builder:
         right: tuple[str, str],
         min_effect: float = 0.0,
     ) -> None:
-        a, b = self.stat(metric, *left), self.stat(metric, *right)
+        a, b = self.values(metric, *left), self.values(metric, *right)
         if a is None or b is None:
             result.missing.append(label)
             return
-        self._add(result, group, label, a, b, a - b, min_effect)
+        test = statistics.welch(list(a.values()), list(b.values()))
+        self._add(
+            result, group, label, Stat.of(list(a.values())), Stat.of(list(b.values())), test, min_effect
+        )
 
     def final_return_order(
         self,
@@ -201,20 +254,48 @@ class _Builder:
             result.missing.append(label)
             return
         seeds = sorted(set(a) & set(b))
-        diff = Stat.of([a[s] - b[s] for s in seeds])
+        test = statistics.paired([a[s] for s in seeds], [b[s] for s in seeds])
         left_stat, right_stat = Stat.of([a[s] for s in seeds]), Stat.of([b[s] for s in seeds])
-        self._add(result, group, label, left_stat, right_stat, diff, min_effect)
+        self._add(result, group, label, left_stat, right_stat, test, min_effect)
 
     def gap_change(
         self, result: ClaimResult, group: str, label: str, model: str, base: str, other: str
     ) -> None:
         # (model - GNN) on the symmetric base minus (model - GNN) on the asymmetric variant.
-        stats = [self.stat("final_return", c, m) for c in (base, other) for m in (model, "gnn")]
-        if any(s is None for s in stats):
+        cells = [self.values("final_return", c, m) for c in (base, other) for m in (model, "gnn")]
+        if any(c is None for c in cells):
             result.missing.append(label)
             return
-        gap_base, gap_other = stats[0] - stats[1], stats[2] - stats[3]
-        self._add(result, group, label, gap_base, gap_other, gap_base - gap_other)
+        values = [list(c.values()) for c in cells if c is not None]
+        test = statistics.contrast(list(zip(values, (1.0, -1.0, -1.0, 1.0))))
+        stats = [Stat.of(v) for v in values]
+        gap_base = Stat(
+            stats[0].mean - stats[1].mean, math.hypot(stats[0].se, stats[1].se), min(stats[0].n, stats[1].n)
+        )
+        gap_other = Stat(
+            stats[2].mean - stats[3].mean, math.hypot(stats[2].se, stats[3].se), min(stats[2].n, stats[3].n)
+        )
+        self._add(result, group, label, gap_base, gap_other, test)
+
+    def improvement(
+        self, result: ClaimResult, label: str, model: str, other: str, conditions: tuple[str, ...]
+    ) -> None:
+        """Probability of improvement of ``model`` over ``other`` in final return over ``conditions``."""
+        x, y, used = improvement_matrices(self.metrics, "final_return", model, other, conditions)
+        if not used:
+            result.missing.append(label)
+            return
+        interval = statistics.probability_of_improvement(x, y)
+        left = Stat.of(list(x.mean(axis=1)))
+        right = Stat.of(list(y.mean(axis=1)))
+        label = f"{label} ({len(used)} of {len(conditions)} conditions)"
+        result.comparisons.append(
+            Comparison("all", label, left, right, improvement_verdict(interval), improvement=interval)
+        )
+        if len(used) < len(conditions):
+            result.missing += [
+                f"{c}: {model_name(model)} vs {model_name(other)}" for c in conditions if c not in used
+            ]
 
     @staticmethod
     def _add(
@@ -223,11 +304,37 @@ class _Builder:
         label: str,
         left: Stat,
         right: Stat,
-        diff: Stat,
+        test: Difference,
         min_effect: float = 0.0,
     ) -> None:
-        verdict, z = verdict_of(diff, min_effect)
-        result.comparisons.append(Comparison(group, label, left, right, diff, verdict, z))
+        result.comparisons.append(
+            Comparison(group, label, left, right, verdict_of(test, min_effect), test=test)
+        )
+
+
+def improvement_matrices(
+    metrics: Metrics, metric: str, model: str, other: str, conditions: Sequence[str]
+) -> tuple[np.ndarray, np.ndarray, list[str]]:
+    """``(runs x conditions)`` scores of two models on the conditions both have, for rliable.
+
+    Each model keeps the seeds it has in every one of those conditions (rliable's matrices
+    have one row per run).
+
+    :return: ``(x, y, conditions used)``; empty arrays and ``[]`` if none.
+    """
+    table = metrics.get(metric, {})
+    used = [c for c in conditions if table.get((c, model)) and table.get((c, other))]
+
+    def matrix(name: str) -> np.ndarray:
+        seeds = sorted(set.intersection(*(set(table[(c, name)]) for c in used))) if used else []
+        return np.array([[table[(c, name)][s] for c in used] for s in seeds], dtype=float).reshape(
+            len(seeds), len(used)
+        )
+
+    x, y = matrix(model), matrix(other)
+    if x.shape[0] == 0 or y.shape[0] == 0:
+        return x, y, []
+    return x, y, used
 
 
 def _strict(result: ClaimResult) -> ClaimResult:
@@ -278,7 +385,8 @@ def _c2(b: _Builder) -> ClaimResult:
         "C2",
         "EGNN and E2GN2 degrade under Bias and Safety.",
         "returns of different conditions are on different scales, so degradation is measured against the GNN "
-        "(which the paper calls robust): (model - GNN) on None > (model - GNN) on Bias / Safety, final return",
+        "(which the paper calls robust): (model - GNN) on None > (model - GNN) on Bias / Safety, final return "
+        "(a contrast of four cells, Welch-Satterthwaite degrees of freedom)",
     )
     for base in NONE_IDS:
         stem = base.removesuffix("-v0")
@@ -410,10 +518,39 @@ def _c10(b: _Builder) -> ClaimResult:
     return _strict(r)
 
 
-CLAIMS: tuple[Callable[[_Builder], ClaimResult], ...] = (_c1, _c2, _c3, _c4, _c5, _c6, _c7, _c8, _c9, _c10)
+def _ablation(key: str, other: str, what: str) -> Callable[[_Builder], ClaimResult]:
+    def check(b: _Builder) -> ClaimResult:
+        r = ClaimResult(
+            key,
+            f"The learned symmetry score matters: PEnGUiN beats {what}.",
+            f"final return, probability that PEnGUiN improves on {model_name(other)} over the 8 MPE conditions "
+            "(rliable, stratified-bootstrap 95% interval; supports above 0.5, contradicts below)",
+            kind="ablation",
+        )
+        b.improvement(r, f"P(PEnGUiN > {model_name(other)})", "penguin", other, MPE_CONDITIONS)
+        return _strict(r)
+
+    return check
+
+
+CLAIMS: tuple[Callable[[_Builder], ClaimResult], ...] = (
+    _c1,
+    _c2,
+    _c3,
+    _c4,
+    _c5,
+    _c6,
+    _c7,
+    _c8,
+    _c9,
+    _c10,
+    _ablation("A1", "blend", "the Blend ablation (both branches at alpha = 0.5, no estimator)"),
+    _ablation("A2", "rpp", "the RPP ablation (alpha = 0.5 with Residual Pathway Priors' weight decay)"),
+)
 
 
 def check_claims(metrics: Metrics) -> list[ClaimResult]:
-    """Test every claim of the paper on ``metrics`` (see the module docstring for the rule)."""
+    """Test every claim of the paper and the two ablation checks on ``metrics`` (see the module
+    docstring for the rule)."""
     builder = _Builder(metrics)
     return [claim(builder) for claim in CLAIMS]

@@ -6,6 +6,7 @@ Examples::
     python -m sb3_penguin.experiments.reproduce --preset paper --dry-run            # the runs and the budget
     python -m sb3_penguin.experiments.reproduce --preset paper --envs Spread-v0,Tag-v0 --seeds 0-2
     python -m sb3_penguin.experiments.reproduce --preset paper --backend ray --ray-address auto
+    python -m sb3_penguin.experiments.reproduce --preset medium --dry-run            # plan, hours, CPU-hours, cap
     python -m sb3_penguin.experiments.reproduce --preset quick --resume logs/reproduce/quick-20250101-120000
     python -m sb3_penguin.experiments.reproduce --preset quick --out results/quick --aggregate-only
 
@@ -31,14 +32,33 @@ from pathlib import Path
 
 import yaml
 
-from sb3_penguin.experiments.reproduce.presets import PRESETS, Preset, Run, _plain, estimate_minutes, filtered
+from penguin_envs.families import MPE_IDS
+from sb3_penguin.experiments.reproduce.presets import (
+    PRESETS,
+    ROLLOUT_AGENT_STEPS,
+    Preset,
+    Run,
+    _plain,
+    cpu_hours,
+    estimate_minutes,
+    filtered,
+    largest_budget,
+)
 from sb3_penguin.experiments.reproduce.publish import aggregate
-from sb3_penguin.experiments.reproduce.runner import BACKENDS, PlanError, Terminated, is_finished, run_grid
+from sb3_penguin.experiments.reproduce.runner import (
+    BACKENDS,
+    KEEP_MODELS,
+    RAY_ADDRESS_VARIABLE,
+    PlanError,
+    Terminated,
+    is_finished,
+    run_grid,
+)
 
 #: Where new results folders go unless --root or $REPRODUCE_ROOT says otherwise (git-ignored).
 DEFAULT_ROOT = Path("logs") / "reproduce"
 ROOT_VARIABLE = "REPRODUCE_ROOT"
-ESTIMATE_NOTE = "at the measured MPE speeds (highway speeds are not measured)"
+ESTIMATE_NOTE = "at the planning speeds of presets.THROUGHPUT and presets.HIGHWAY_THROUGHPUT"
 
 
 class FolderError(RuntimeError):
@@ -96,7 +116,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--ray-address",
         default=None,
-        help="Ray cluster to join ('auto', 'ray://host:10001'); default: a one-node Ray",
+        help=f"Ray cluster to join ('auto', 'ray://host:10001'); default ${RAY_ADDRESS_VARIABLE}, "
+        "else a one-node Ray on this machine",
     )
     parser.add_argument(
         "--envs", default=None, help="comma-separated env IDs to keep (default: the preset's)"
@@ -119,13 +140,26 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--no-diagnostics",
         action="store_true",
-        help="skip equivariance errors, heatmaps and random-action returns",
+        help="skip equivariance errors, heatmaps, decoy alphas and random-action returns",
+    )
+    parser.add_argument(
+        "--refresh",
+        action="store_true",
+        help="recompute the cached diagnostics and random-action returns (<out>/cache) instead of reading them",
+    )
+    parser.add_argument(
+        "--keep-models",
+        default=None,
+        choices=KEEP_MODELS,
+        help="which finished runs keep model.zip: all, seed0 (seed 0 of each cell) or none; the others keep "
+        "their diagnostics in model_removed.json (default: the preset's; medium: seed0, others: all)",
     )
     return parser
 
 
 def describe(preset: Preset, workers: int, estimate: bool = True) -> str:
-    """The runs of a preset per model and (``estimate``) the estimated wall-clock time of all of them."""
+    """The runs of a preset per model and (``estimate``) the estimated wall-clock time of all of them,
+    their CPU-hours and, for a preset with a cap, whether it fits."""
     runs = preset.runs()
     per_model = Counter(run.model for run in runs)
     lines = [
@@ -133,10 +167,33 @@ def describe(preset: Preset, workers: int, estimate: bool = True) -> str:
         f"  {preset.description}",
     ]
     if estimate:
+        minutes = estimate_minutes(runs, workers)
         lines.append(
-            f"  estimated {estimate_minutes(runs, workers):.0f} min on {workers} worker(s) {ESTIMATE_NOTE}"
+            f"  whole plan: estimated {minutes:.0f} min ({minutes / 60:.1f} h) on {workers} worker(s), "
+            f"{cpu_hours(runs):.1f} CPU-hours at single-process speed, {ESTIMATE_NOTE}"
         )
+        lines += cap_lines(preset)
     return "\n".join(lines)
+
+
+def cap_lines(preset: Preset) -> list[str]:
+    """Whether a preset with a cap fits it, and the largest MPE budget that would."""
+    if preset.cap_hours is None:
+        return []
+    runs = preset.runs()
+    hours = estimate_minutes(runs, preset.cap_workers) / 60
+    fits = "fits" if hours <= preset.cap_hours else "DOES NOT FIT"
+    lines = [f"  cap: {preset.cap_hours:g} h on {preset.cap_workers} workers: {fits} ({hours:.2f} h)"]
+    mpe = sorted({run.env_id for run in runs if run.env_id in MPE_IDS})
+    if mpe:
+        budget = largest_budget(preset, mpe, preset.cap_hours, preset.cap_workers)
+        rollout = ROLLOUT_AGENT_STEPS[mpe[0]]
+        current = sorted({run.steps for run in runs if run.env_id in MPE_IDS})
+        lines.append(
+            f"  largest MPE budget that fits the cap at these speeds: {budget:,} agent-steps "
+            f"({budget // rollout} updates of {rollout:,}); the plan's: {', '.join(f'{s:,}' for s in current)}"
+        )
+    return lines
 
 
 def default_root(root: Path | None = None) -> Path:
@@ -290,7 +347,7 @@ def _run(args: argparse.Namespace, argv: list[str] | None) -> int:
     runs = preset.runs()
     finished = [run for run in runs if not new and is_finished(run.directory(out))]
     pending: list[Run] = [run for run in runs if new or not is_finished(run.directory(out))]
-    print(describe(preset, args.workers, estimate=False), flush=True)
+    print(describe(preset, args.workers, estimate=args.dry_run), flush=True)
     if new:
         note = " (not created: dry run)" if args.dry_run else ""
         print(f"new results folder {out}{note}")
@@ -301,16 +358,20 @@ def _run(args: argparse.Namespace, argv: list[str] | None) -> int:
     else:
         print(f"new results folder {out}{' (not created: dry run)' if args.dry_run else ''}")
     if not args.aggregate_only:
+        minutes = estimate_minutes(pending, args.workers)
         print(
             f"  {len(finished)} of {len(runs)} runs already finished there, {len(pending)} to train: estimated "
-            f"{estimate_minutes(pending, args.workers):.0f} min on {args.workers} worker(s) {ESTIMATE_NOTE}",
+            f"{minutes:.0f} min ({minutes / 60:.1f} h) on {args.workers} worker(s) {ESTIMATE_NOTE}",
             flush=True,
         )
+    keep_models = args.keep_models or preset.keep_models
     if args.dry_run:
         done = {run.directory(out) for run in finished}
+        print(f"  model files kept: {keep_models}; runs in plan order:")
         for run in runs:
             state = "finished" if run.directory(out) in done else "to train"
-            print(f"  {run.condition}/{run.model}/{run.seed}: {run.steps} agent-steps ({state})")
+            envs = f", subprocess envs ({run.cpus} CPUs)" if run.cpus > 1 else ""
+            print(f"  {run.condition}/{run.model}/{run.seed}: {run.steps} agent-steps{envs} ({state})")
         return 0
     if new:
         out.mkdir(parents=True)
@@ -325,6 +386,7 @@ def _run(args: argparse.Namespace, argv: list[str] | None) -> int:
                 args.threads,
                 backend=args.backend,
                 ray_address=args.ray_address,
+                keep_models=keep_models,
             )
         except PlanError as error:
             print(f"error: {error}", file=sys.stderr)
@@ -336,7 +398,14 @@ def _run(args: argparse.Namespace, argv: list[str] | None) -> int:
         ).strip() or "python -m sb3_penguin.experiments.reproduce " + " ".join(
             shlex.quote(a) for a in (argv if argv is not None else sys.argv[1:])
         )
-        results_ = aggregate(out, args.preset, command, diagnostics=not args.no_diagnostics)
+        results_ = aggregate(
+            out,
+            args.preset,
+            command,
+            diagnostics=not args.no_diagnostics,
+            refresh=args.refresh,
+            keep_models=keep_models,
+        )
         print(f"{len(results_.records)} finished runs aggregated under {out}: see {out / 'results.md'}")
         for claim in results_.claims:
             print(f"  {claim.key} {claim.verdict}: {claim.claim}")

@@ -1,13 +1,17 @@
-"""Diagnostics of trained models: equivariance error of the action distribution, alpha maps.
+"""Diagnostics of trained models: equivariance error of the action distribution, alpha maps,
+alpha on the decoys against alpha on the real objectives.
 
-Both use the package's own kit: :func:`sb3_penguin.equivariance.equivariance_error` with
-:func:`~sb3_penguin.equivariance.o2_samples`, on the channels that
-:data:`penguin_envs.graph.EQUIVARIANT_KEYS` declares equivariant.
+The equivariance error uses the package's own kit: :func:`sb3_penguin.equivariance.equivariance_error`
+with :func:`~sb3_penguin.equivariance.o2_samples`, on the channels that
+:data:`penguin_envs.graph.EQUIVARIANT_KEYS` declares equivariant. :func:`run_diagnostics` computes
+every diagnostic that applies to one trained run (what the aggregation caches, and what a run
+whose model file is removed keeps instead of it).
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -16,6 +20,20 @@ from gymnasium import spaces
 
 from penguin_envs.graph import EQUIVARIANT_KEYS
 from sb3_penguin.equivariance import equivariance_error, o2_samples
+
+#: Version of what :func:`run_diagnostics` computes: cached or recorded diagnostics of another
+#: version are recomputed (or, for a run whose model was removed, reported as missing).
+DIAGNOSTICS_VERSION = 2
+#: The condition of the alpha heatmaps.
+SAFETY_CONDITION = "TagSafety-v0"
+#: The (x, y) grid of the alpha heatmap (a little beyond the [-1, 1]^2 where agents start).
+HEATMAP_EXTENT = 1.5
+HEATMAP_POINTS = 61
+
+
+def heatmap_axis() -> np.ndarray:
+    """The x (and y) coordinates of the heatmap grid."""
+    return np.linspace(-HEATMAP_EXTENT, HEATMAP_EXTENT, HEATMAP_POINTS)
 
 
 def collect_observations(
@@ -157,3 +175,106 @@ def random_action_return(
     finally:
         env.close()
     return float(np.mean(totals))
+
+
+def node_roles(env_id: str, env_kwargs: Mapping[str, Any] | None = None) -> dict[str, list[int]]:
+    """Node indices of the real objectives and of the decoys in an MPE env's graph observations.
+
+    Decoys carry the node type of the objective (landmark on Spread, evader on Tag), so only
+    their place in the node order tells them apart: the team, then
+    :meth:`~penguin_envs.mpe.scenarios.AsymmetricScenarioMixin.other_nodes` in order. The
+    *objectives* are the non-decoy nodes of the decoys' type (Spread's real landmarks, Tag's
+    evader; Tag's obstacles are landmarks and are neither).
+
+    :return: ``{"objective": [...], "decoy": [...]}``, or ``{}`` for an env without decoys.
+    """
+    from penguin_envs.families import MPE_IDS
+
+    if env_id not in MPE_IDS:
+        return {}
+    from penguin_envs.mpe.core import MPECore
+
+    core = MPECore(env_id, **dict(env_kwargs or {}))
+    decoys = {id(decoy) for decoy in core.scenario.decoys}
+    if not decoys:
+        return {}
+    others = core.scenario.other_nodes(core.world)
+    decoy_types = {node_type for entity, node_type in others if id(entity) in decoys}
+    offset = core.n_agents
+    return {
+        "objective": [
+            offset + k
+            for k, (entity, node_type) in enumerate(others)
+            if id(entity) not in decoys and node_type in decoy_types
+        ],
+        "decoy": [offset + k for k, (entity, _) in enumerate(others) if id(entity) in decoys],
+    }
+
+
+def role_alpha(
+    policy: Any, observations: Mapping[str, np.ndarray], roles: Mapping[str, list[int]]
+) -> dict[str, float]:
+    """The policy network's mean alpha on the objective nodes and on the decoy nodes of ``observations``.
+
+    :param policy: a graph policy (:meth:`~sb3_penguin.policies.GraphActorCriticPolicy.symmetry_scores`).
+    :param observations: batched graph observations (e.g. from :func:`collect_observations`).
+    :param roles: :func:`node_roles` of their env.
+    :return: ``objective`` and ``decoy`` (mean alpha over those nodes and the observations),
+        ``difference`` (their difference, objective minus decoy) and ``observations`` (how many).
+    """
+    alpha = np.asarray(policy.symmetry_scores(dict(observations)), dtype=float)
+    objective = alpha[:, roles["objective"]].mean()
+    decoy = alpha[:, roles["decoy"]].mean()
+    return {
+        "objective": float(objective),
+        "decoy": float(decoy),
+        "difference": float(objective - decoy),
+        "observations": int(alpha.shape[0]),
+    }
+
+
+def has_estimator(policy: Any) -> bool:
+    """Whether a policy's alpha is learned (an Equivariance Estimator), not fixed or hand-designed."""
+    network = getattr(getattr(policy, "mlp_extractor", None), "policy_net", None)
+    return getattr(network, "estimator", None) is not None
+
+
+def run_diagnostics(
+    model_or_path: Any, condition: str, env_id: str, env_kwargs: Mapping[str, Any] | None = None
+) -> dict[str, Any]:
+    """Every diagnostic of one trained run that needs its model.
+
+    - ``equivariance``: :func:`policy_equivariance_error` on the policy's own observations
+      (:func:`collect_observations`);
+    - ``heatmap`` (a learned alpha on :data:`SAFETY_CONDITION`): :func:`alpha_grid` over
+      :func:`heatmap_axis` for an agent node, as nested lists;
+    - ``decoy_alpha`` (a learned alpha on an env with decoys): :func:`role_alpha` on the same
+      observations.
+
+    :param model_or_path: a trained SB3 model or its ``model.zip``.
+    :param condition: the run's condition (its results label).
+    :param env_id: the run's env.
+    :param env_kwargs: its env keyword arguments.
+    :return: ``{"version": DIAGNOSTICS_VERSION, ...}``.
+    """
+    model = model_or_path
+    if isinstance(model_or_path, (str, Path)):
+        from stable_baselines3 import PPO
+
+        import sb3_penguin  # noqa: F401 - policy aliases
+
+        model = PPO.load(model_or_path, device="cpu")
+    env_kwargs = dict(env_kwargs or {})
+    observations = collect_observations(model, env_id, env_kwargs)
+    result: dict[str, Any] = {
+        "version": DIAGNOSTICS_VERSION,
+        "equivariance": policy_equivariance_error(model, observations),
+    }
+    if has_estimator(model.policy):
+        if condition == SAFETY_CONDITION:
+            axis = heatmap_axis()
+            result["heatmap"] = alpha_grid(model.policy, axis, axis).tolist()
+        roles = node_roles(env_id, env_kwargs)
+        if roles:
+            result["decoy_alpha"] = role_alpha(model.policy, observations, roles)
+    return result

@@ -14,14 +14,16 @@ import numpy as np
 
 from sb3_penguin.experiments.reproduce.aggregation import (
     HEATMAP_EXTENT,
+    REFERENCE_MODEL,
     SAFETY_CONDITION,
     Results,
     RunRecord,
     heatmap_axis,
     sweep_points,
 )
-from sb3_penguin.experiments.reproduce.claims import Stat, model_name
+from sb3_penguin.experiments.reproduce.claims import model_name
 from sb3_penguin.experiments.reproduce.presets import HAND_ALPHA_MODEL
+from sb3_penguin.experiments.reproduce.statistics import bootstrap_mean_band
 
 #: The paper's figure: one row per scenario, one column per asymmetry.
 LAYOUT: tuple[tuple[str, ...], ...] = (
@@ -40,7 +42,8 @@ COLORS = {
     "blend": "tab:brown",
     "rpp": "tab:olive",
 }
-ALPHA_CONDITIONS = ("Tag-v0", "TagSafety-v0", "TagDecoy-v0")
+#: The conditions with decoys (their alpha on decoy and objective nodes is plotted).
+DECOY_CONDITIONS = ("SpreadDecoy-v0", "TagDecoy-v0")
 
 
 def _pyplot() -> Any:
@@ -52,35 +55,46 @@ def _pyplot() -> Any:
     return plt
 
 
-def mean_curve(records: list[RunRecord]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Steps, mean and standard error across seeds of binned learning curves."""
-    by_step: dict[int, list[float]] = defaultdict(list)
-    for record in records:
-        for step, value in record.curve:
-            by_step[step].append(value)
-    steps = np.array(sorted(by_step))
-    stats = [Stat.of(by_step[s]) for s in steps]
-    mean = np.array([s.mean for s in stats])
-    se = np.array([s.se if np.isfinite(s.se) else 0.0 for s in stats])
-    return steps, mean, se
+def mean_curve(records: list[RunRecord]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Steps, mean across seeds and its 95% bootstrap interval (low, high) of binned learning curves.
+
+    Only the bins that every seed has are used (the bootstrap resamples whole seeds).
+    """
+    curves = [dict(record.curve) for record in records if record.curve]
+    if not curves:
+        return (np.zeros(0),) * 4
+    steps = np.array(sorted(set.intersection(*(set(c) for c in curves))))
+    values = np.array([[curve[s] for s in steps] for curve in curves]).reshape(len(curves), len(steps))
+    mean, low, high = bootstrap_mean_band(values)
+    return steps, mean, low, high
 
 
 def _band(
-    ax: Any, x: np.ndarray, mean: np.ndarray, se: np.ndarray, label: str, color: str, **kwargs: Any
+    ax: Any,
+    x: np.ndarray,
+    mean: np.ndarray,
+    low: np.ndarray,
+    high: np.ndarray,
+    label: str,
+    color: str,
+    **kwargs: Any,
 ) -> None:
     ax.plot(x, mean, label=label, color=color, marker="o" if len(x) < 4 else None, **kwargs)
-    ax.fill_between(x, mean - se, mean + se, color=color, alpha=0.2, linewidth=0)
+    ax.fill_between(x, low, high, color=color, alpha=0.2, linewidth=0)
+
+
+def _layout(conditions: set[str]) -> list[tuple[str, ...]]:
+    # The paper's rows for the conditions present, then any others (sweep-only conditions have their own figure).
+    known = {c for row in LAYOUT for c in row}
+    rows = [tuple(c for c in row if c in conditions) for row in LAYOUT]
+    extra = tuple(sorted(c for c in conditions if c not in known and "_bias" not in c))
+    return [row for row in rows if row] + ([extra] if extra else [])
 
 
 def plot_learning_curves(results: Results, path: Path) -> Path | None:
-    """One panel per condition, mean ± s.e. across seeds, laid out as the paper's figures."""
+    """One panel per condition, mean across seeds with its 95% bootstrap interval, laid out as the paper's figures."""
     cells = results.cells()
-    conditions = {c for c, _ in cells}
-    rows = [tuple(c for c in row if c in conditions) for row in LAYOUT]
-    known = {c for row in LAYOUT for c in row}
-    # Sweep-only conditions (SpreadBias-v0_bias0.1...) have their own figure.
-    extra = tuple(sorted(c for c in conditions if c not in known and "_bias" not in c))
-    rows = [row for row in rows if row] + ([extra] if extra else [])
+    rows = _layout({c for c, _ in cells})
     if not rows:
         print("no learning curves: no finished runs")
         return None
@@ -100,8 +114,8 @@ def plot_learning_curves(results: Results, path: Path) -> Path | None:
                 if model == HAND_ALPHA_MODEL or (condition, model) not in cells:
                     continue
                 records = cells[(condition, model)]
-                x, mean, se = mean_curve(records)
-                _band(ax, x, mean, se, f"{model_name(model)} (n={len(records)})", COLORS[model])
+                x, mean, low, high = mean_curve(records)
+                _band(ax, x, mean, low, high, f"{model_name(model)} (n={len(records)})", COLORS[model])
             if condition in results.random:
                 ax.axhline(
                     results.random[condition], color="black", linestyle=":", linewidth=1, label="random"
@@ -110,7 +124,7 @@ def plot_learning_curves(results: Results, path: Path) -> Path | None:
             ax.set_xlabel("agent-steps")
             ax.set_ylabel("episode return per agent")
             ax.legend(fontsize=7)
-    fig.suptitle("Learning curves: mean ± standard error across seeds")
+    fig.suptitle("Learning curves: mean across seeds, band: 95% bootstrap interval of the mean")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -126,30 +140,63 @@ def _mean_alpha(records: list[RunRecord]) -> dict[str, np.ndarray]:
     out = {"step": steps}
     for key in ("mean", "min", "max"):
         out[key] = np.array([np.mean([row[key] for row in by_step[s]]) for s in steps])
+    # The band of the mean: the steps every seed logged (rollouts of one budget share them).
+    common = sorted(set.intersection(*({row["step"] for row in r.alpha} for r in records))) if records else []
+    if common:
+        values = np.array(
+            [[{row["step"]: row["mean"] for row in r.alpha}[s] for s in common] for r in records]
+        )
+        _, out["mean_low"], out["mean_high"] = bootstrap_mean_band(values)
+        out["band_step"] = np.array(common)
     return out
 
 
 def plot_alpha_training(results: Results, path: Path) -> Path | None:
-    """PEnGUiN's alpha (mean, min, max over the rollout's nodes, averaged over seeds) on Tag None/Safety/Decoy."""
+    """PEnGUiN's alpha over training on every condition: the rollout's mean, min and max alpha,
+    averaged over seeds, with the 95% bootstrap interval of the mean."""
     cells = results.cells()
-    present = [c for c in ALPHA_CONDITIONS if any(r.alpha for r in cells.get((c, "penguin"), []))]
-    if not present:
-        print("no alpha-over-training plot: no PEnGUiN runs on Tag-v0, TagSafety-v0 or TagDecoy-v0")
+    rows = [
+        tuple(c for c in row if any(r.alpha for r in cells.get((c, "penguin"), [])))
+        for row in _layout({c for c, _ in cells})
+    ]
+    rows = [row for row in rows if row]
+    if not rows:
+        print("no alpha-over-training plot: no PEnGUiN runs with a logged alpha")
         return None
     plt = _pyplot()
-    fig, axes = plt.subplots(1, len(present), figsize=(max(4.2 * len(present), 7.0), 3.3), squeeze=False)
-    for ax, condition in zip(axes[0], present):
-        records = cells[(condition, "penguin")]
-        alpha = _mean_alpha(records)
-        marker = "o" if len(alpha["step"]) < 4 else None
-        for key, style in (("max", "--"), ("mean", "-"), ("min", ":")):
-            ax.plot(alpha["step"], alpha[key], style, color="tab:red", marker=marker, label=key)
-        ax.set_ylim(-0.02, 1.02)
-        ax.set_title(f"{condition} (n={len(records)})")
-        ax.set_xlabel("agent-steps")
-        ax.set_ylabel("alpha")
-        ax.legend(fontsize=7)
-    fig.suptitle("PEnGUiN's symmetry score alpha over training, averaged over seeds")
+    n_cols = max(len(row) for row in rows)
+    fig, axes = plt.subplots(
+        len(rows), n_cols, figsize=(max(4.0 * n_cols, 7.0), 3.1 * len(rows)), squeeze=False
+    )
+    for r, row in enumerate(rows):
+        for c in range(n_cols):
+            ax = axes[r][c]
+            if c >= len(row):
+                ax.axis("off")
+                continue
+            condition = row[c]
+            records = [record for record in cells[(condition, "penguin")] if record.alpha]
+            alpha = _mean_alpha(records)
+            marker = "o" if len(alpha["step"]) < 4 else None
+            for key, style in (("max", "--"), ("mean", "-"), ("min", ":")):
+                ax.plot(alpha["step"], alpha[key], style, color="tab:red", marker=marker, label=key)
+            if "band_step" in alpha and len(records) > 1:
+                ax.fill_between(
+                    alpha["band_step"],
+                    alpha["mean_low"],
+                    alpha["mean_high"],
+                    color="tab:red",
+                    alpha=0.2,
+                    linewidth=0,
+                )
+            ax.set_ylim(-0.02, 1.02)
+            ax.set_title(f"{condition} (n={len(records)})")
+            ax.set_xlabel("agent-steps")
+            ax.set_ylabel("alpha")
+            ax.legend(fontsize=7)
+    fig.suptitle(
+        "PEnGUiN's symmetry score alpha over training: mean, min and max over the rollout's nodes, averaged over seeds"
+    )
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -169,13 +216,18 @@ def plot_alpha_heatmap(results: Results, path: Path) -> Path | None:
     gx, gy = np.meshgrid(axis, axis)
     hand = 1.0 - ((gx > 0) & (gy > 0)).astype(float)
     panels = [(f"learned, mean of {len(seeds)} seed(s)", mean)]
-    panels += [(f"learned, seed {s}", results.heatmaps[s]) for s in seeds[:3]] if len(seeds) > 1 else []
+    panels += [(f"learned, seed {s}", results.heatmaps[s]) for s in seeds] if len(seeds) > 1 else []
     panels.append(("hand-designed alpha", hand))
+    n_cols = min(len(panels), 4)
+    n_rows = -(-len(panels) // n_cols)
     fig, axes = plt.subplots(
-        1, len(panels), figsize=(3.3 * len(panels) + 1.0, 3.4), squeeze=False, layout="constrained"
+        n_rows, n_cols, figsize=(3.3 * n_cols + 1.0, 3.4 * n_rows), squeeze=False, layout="constrained"
     )
+    flat = list(axes.ravel())
+    for ax in flat[len(panels) :]:
+        ax.axis("off")
     image = None
-    for ax, (title, grid) in zip(axes[0], panels):
+    for ax, (title, grid) in zip(flat, panels):
         extent = (-HEATMAP_EXTENT, HEATMAP_EXTENT, -HEATMAP_EXTENT, HEATMAP_EXTENT)
         image = ax.imshow(grid, origin="lower", extent=extent, cmap="RdBu", vmin=0.0, vmax=1.0)
         # The region's two inner edges (the other two are the plot's border).
@@ -184,7 +236,7 @@ def plot_alpha_heatmap(results: Results, path: Path) -> Path | None:
         ax.set_title(title, fontsize=9)
         ax.set_xlabel("x")
         ax.set_ylabel("y")
-    fig.colorbar(image, ax=list(axes[0]), label="alpha (red: less equivariant)")
+    fig.colorbar(image, ax=flat[: len(panels)], label="alpha (red: less equivariant)")
     fig.suptitle(
         f"{SAFETY_CONDITION}: alpha of an agent node; safety region x > 0, y > 0 dashed", fontsize=10
     )
@@ -206,13 +258,14 @@ def plot_hand_alpha(results: Results, path: Path) -> Path | None:
         records = cells.get((SAFETY_CONDITION, model))
         if not records:
             continue
-        x, mean, se = mean_curve(records)
+        x, mean, low, high = mean_curve(records)
         main = model in (HAND_ALPHA_MODEL, "penguin")
         _band(
             left,
             x,
             mean,
-            se,
+            low,
+            high,
             f"{model_name(model)} (n={len(records)})",
             COLORS[model],
             linewidth=2 if main else 1,
@@ -287,10 +340,155 @@ def plot_asymmetry_sweep(results: Results, path: Path) -> Path | None:
     return path
 
 
+METRIC_NAMES = {"final_return": "final return", "auc": "AUC"}
+
+
+def _suite_models(results: Results, suite: str) -> list[str]:
+    present = {m for s, m in results.summary.aggregate.get("final_return", {}) if s == suite}
+    return [m for m in MODEL_ORDER if m in present] + sorted(present - set(MODEL_ORDER))
+
+
+def plot_aggregate_iqm(results: Results, path: Path) -> Path | None:
+    """IQM of the normalised final return and AUC per model and suite, with 95% intervals."""
+    suites = list(results.summary.suites)
+    if not suites:
+        print("no aggregate IQM plot: no suite with every model on every condition")
+        return None
+    plt = _pyplot()
+    fig, axes = plt.subplots(len(suites), 2, figsize=(9.5, 0.5 + 0.45 * 8 * len(suites)), squeeze=False)
+    for row, suite in enumerate(suites):
+        models = _suite_models(results, suite)
+        for col, metric in enumerate(("final_return", "auc")):
+            ax = axes[row][col]
+            table = results.summary.aggregate.get(metric, {})
+            for y, model in enumerate(models):
+                interval = table.get((suite, model))
+                if interval is None:
+                    continue
+                ax.errorbar(
+                    interval.estimate,
+                    y,
+                    xerr=[[interval.estimate - interval.low], [interval.high - interval.estimate]],
+                    fmt="o",
+                    capsize=4,
+                    color=COLORS.get(model, "black"),
+                )
+            ax.set_yticks(range(len(models)), [f"{model_name(m)}" for m in models])
+            ax.axvline(1.0, color="gray", linestyle=":", linewidth=1)
+            ax.axvline(0.0, color="gray", linestyle=":", linewidth=1)
+            ax.set_title(f"{suite} ({len(results.summary.suites[suite])} conditions): {METRIC_NAMES[metric]}")
+            ax.set_xlabel("normalised IQM (0: random actions, 1: best cell)")
+    fig.suptitle("IQM over runs x conditions with 95% stratified-bootstrap intervals (rliable)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plot_performance_profile(results: Results, path: Path) -> Path | None:
+    """Performance profiles (score distributions of the normalised final return) per suite, with 95% intervals."""
+    suites = [s for s in results.summary.profiles]
+    if not suites:
+        print("no performance profile: no suite with every model on every condition")
+        return None
+    plt = _pyplot()
+    fig, axes = plt.subplots(1, len(suites), figsize=(5.5 * len(suites), 3.8), squeeze=False)
+    for ax, suite in zip(axes[0], suites):
+        data = results.summary.profiles[suite]
+        taus = data["taus"]
+        for model in _suite_models(results, suite):
+            if model not in data:
+                continue
+            profile, low, high = data[model]
+            color = COLORS.get(model, "black")
+            ax.plot(taus, profile, color=color, label=model_name(model))
+            ax.fill_between(taus, low, high, color=color, alpha=0.2, linewidth=0)
+        ax.set_xlabel("normalised final return tau (0: random actions, 1: best cell)")
+        ax.set_ylabel("fraction of runs with score > tau")
+        ax.set_title(f"{suite}: performance profile")
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plot_probability_of_improvement(results: Results, path: Path) -> Path | None:
+    """P(PEnGUiN > model) of the final return per suite, with 95% intervals."""
+    rows = [(where, m) for (where, m) in results.summary.improvement if where in results.summary.suites]
+    if not rows:
+        print(
+            f"no probability-of-improvement plot: no {REFERENCE_MODEL} runs with other models on a whole suite"
+        )
+        return None
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(7.0, 0.8 + 0.45 * len(rows)))
+    for y, (where, model) in enumerate(rows):
+        interval = results.summary.improvement[(where, model)]
+        ax.errorbar(
+            interval.estimate,
+            y,
+            xerr=[[interval.estimate - interval.low], [interval.high - interval.estimate]],
+            fmt="o",
+            capsize=4,
+            color=COLORS.get(model, "black"),
+        )
+    ax.set_yticks(
+        range(len(rows)), [f"{model_name(REFERENCE_MODEL)} > {model_name(m)} ({w})" for w, m in rows]
+    )
+    ax.axvline(0.5, color="gray", linestyle=":", linewidth=1)
+    ax.set_xlim(-0.02, 1.02)
+    ax.set_xlabel("probability of improvement (final return), 95% stratified-bootstrap interval")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plot_decoy_alpha(results: Results, path: Path) -> Path | None:
+    """PEnGUiN's alpha on decoy nodes against alpha on real-objective nodes, one point per seed."""
+    objective = results.metrics.get("alpha_on_objectives", {})
+    decoy = results.metrics.get("alpha_on_decoys", {})
+    keys = [k for k in objective if k in decoy and k[0] in DECOY_CONDITIONS] or [
+        k for k in objective if k in decoy
+    ]
+    if not keys:
+        print("no decoy alpha plot: no learned-alpha runs on a condition with decoys")
+        return None
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(4.8, 4.4))
+    markers = ("o", "s", "^", "D")
+    for index, key in enumerate(sorted(keys)):
+        seeds = sorted(set(objective[key]) & set(decoy[key]))
+        ax.scatter(
+            [objective[key][s] for s in seeds],
+            [decoy[key][s] for s in seeds],
+            marker=markers[index % len(markers)],
+            color=COLORS.get(key[1], "black"),
+            label=f"{key[0]}, {model_name(key[1])} (n={len(seeds)})",
+        )
+    ax.plot([0, 1], [0, 1], color="gray", linestyle=":", linewidth=1)
+    ax.set_xlim(-0.02, 1.02)
+    ax.set_ylim(-0.02, 1.02)
+    ax.set_aspect("equal")
+    ax.set_xlabel("alpha on the real objective(s)")
+    ax.set_ylabel("alpha on the decoys")
+    ax.set_title("Decoy against objective nodes, per seed", fontsize=10)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
 FIGURES = {
     "learning_curves.png": plot_learning_curves,
+    "aggregate_iqm.png": plot_aggregate_iqm,
+    "performance_profile.png": plot_performance_profile,
+    "probability_of_improvement.png": plot_probability_of_improvement,
     "alpha_training.png": plot_alpha_training,
     "alpha_heatmap.png": plot_alpha_heatmap,
+    "decoy_alpha.png": plot_decoy_alpha,
     "hand_alpha.png": plot_hand_alpha,
     "asymmetry_sweep.png": plot_asymmetry_sweep,
 }

@@ -10,9 +10,11 @@ Budget arithmetic
 :func:`estimate_minutes` (what ``--dry-run`` prints) divides each run's agent-steps by the
 planning throughput of its model (:data:`THROUGHPUT`, agent-steps per second of one training
 process with one torch thread, from the committed one-thread bench run
-``bench/results-1thread.json``; highway runs also pay for their env, :data:`ENV_THROUGHPUT`),
-adds :data:`RUN_OVERHEAD_S` per run and spreads the total over the workers at
-:data:`PARALLEL_EFFICIENCY`.
+``bench/results-1thread.json``; highway runs use :data:`HIGHWAY_THROUGHPUT`, measured end to end
+with each way of stepping the env copies), adds :data:`RUN_OVERHEAD_S` per run, and spreads the
+total over the workers: a one-CPU run at :data:`PARALLEL_EFFICIENCY`, a run with subprocess envs
+(:attr:`Run.cpus` = :data:`SUBPROC_CPUS`) occupies that many workers at its measured speed.
+:func:`cpu_hours` is the same sum at single-process speed, in CPU-hours (what a cluster pays).
 """
 
 from __future__ import annotations
@@ -52,14 +54,33 @@ THROUGHPUT: dict[str, float] = {
     "blend": 1399.0,
     "rpp": 1399.0,
 }
-#: Env-only agent-steps per second of the highway envs (``make_vec_env(ID, n_envs=8)``, from the
-#: same bench run); a run's speed is estimated as ``1 / (1/policy + 1/env)``.
-#: The MPE speeds above already include the MPE env.
-ENV_THROUGHPUT: dict[str, float] = {"Racetrack-v0": 1280.0, "Roundabout-v0": 91.0}
+#: End-to-end PPO agent-steps per second of PEnGUiN on the highway envs (the zoo YAML: 8 copies x 2
+#: controlled vehicles, one torch thread), per way of stepping the copies (``Run.vec_env``), on an
+#: otherwise idle 2-core machine: SB3's ``time/fps`` over 10 updates (Roundabout-v0) and the wall
+#: time of 2 updates (Racetrack-v0) of ``train(ID, "penguin", vec_env=...)``. Every highway model
+#: is planned at PEnGUiN's speed (the other models are faster: the safe side). With
+#: ``"subproc"`` the run has both cores to itself (:data:`SUBPROC_CPUS`). Racetrack-v0's env is
+#: fast (about 630 env-steps/s in one process) and its PPO update dominates, so subprocess envs
+#: gain it nothing there (about 560 env-steps/s through 8 pipes): it runs in one process.
+HIGHWAY_THROUGHPUT: dict[str, dict[str, float]] = {
+    "Racetrack-v0": {"dummy": 760.0},
+    "Roundabout-v0": {"dummy": 77.0, "subproc": 120.0},
+}
+#: Workers (CPUs) that a run with subprocess envs occupies: its env processes use both cores.
+SUBPROC_CPUS = 2
 #: Fraction of the single-process speed that each of two workers on two cores keeps.
 PARALLEL_EFFICIENCY = 0.85
 #: Seconds of process and env start-up per run (imports, env and model construction, saving).
 RUN_OVERHEAD_S = 5.0
+#: Start-up of a run with subprocess envs (each of its 8 env processes imports the simulator).
+SUBPROC_OVERHEAD_S = 15.0
+#: Agent-steps of one PPO rollout with each zoo YAML (``n_envs x agents x n_steps``); budgets of
+#: whole rollouts train exactly what they say (:func:`~sb3_penguin.experiments.train.plan_budget`).
+ROLLOUT_AGENT_STEPS: dict[str, int] = {
+    **dict.fromkeys(MPE_IDS, 8 * 3 * 83),  # 1,992
+    "Racetrack-v0": 8 * 2 * 1500,  # 24,000
+    "Roundabout-v0": 8 * 2 * 11,  # 176
+}
 
 
 def _plain(value: Any) -> Any:
@@ -82,6 +103,9 @@ class Run:
     :param env_kwargs: env keyword arguments over the ID's defaults.
     :param policy_kwargs: policy keyword arguments over the YAML's; a ``symmetry_score`` that is
         a dotted path (``"pkg.module.fn"``) is imported in the worker, so specs stay plain data.
+    :param vec_env: how the env copies are stepped: ``""`` in the training process (the default),
+        ``"subproc"`` one process per copy (:attr:`cpus` workers; see
+        :func:`~sb3_penguin.experiments.train.train`).
     """
 
     env_id: str
@@ -93,6 +117,7 @@ class Run:
     model: str = ""
     env_kwargs: Mapping[str, Any] = field(default_factory=dict)
     policy_kwargs: Mapping[str, Any] = field(default_factory=dict)
+    vec_env: str = ""
 
     def __post_init__(self) -> None:
         if not self.condition:
@@ -105,27 +130,44 @@ class Run:
         return Path(out) / "runs" / self.condition / self.model / str(self.seed)
 
     def spec(self) -> dict[str, Any]:
-        """The run as plain data (written to ``cell.yml`` in the run folder)."""
-        return _plain(
-            {
-                "condition": self.condition,
-                "model": self.model,
-                "env_id": self.env_id,
-                "policy": self.policy,
-                "seed": self.seed,
-                "steps": self.steps,
-                "n_envs": self.n_envs,
-                "env_kwargs": dict(self.env_kwargs),
-                "policy_kwargs": dict(self.policy_kwargs),
-            }
-        )
+        """The run as plain data (written to ``cell.yml`` in the run folder).
+
+        ``vec_env`` appears only when set, so that the cells of folders made before it existed
+        still compare equal.
+        """
+        spec = {
+            "condition": self.condition,
+            "model": self.model,
+            "env_id": self.env_id,
+            "policy": self.policy,
+            "seed": self.seed,
+            "steps": self.steps,
+            "n_envs": self.n_envs,
+            "env_kwargs": dict(self.env_kwargs),
+            "policy_kwargs": dict(self.policy_kwargs),
+        }
+        if self.vec_env:
+            spec["vec_env"] = self.vec_env
+        return _plain(spec)
+
+    @property
+    def cpus(self) -> int:
+        """Workers this run occupies: :data:`SUBPROC_CPUS` with subprocess envs, else 1."""
+        return SUBPROC_CPUS if self.vec_env == "subproc" else 1
+
+    def throughput(self) -> float:
+        """Planned agent-steps per second of this run on its own (:data:`THROUGHPUT`, :data:`HIGHWAY_THROUGHPUT`)."""
+        if self.env_id in HIGHWAY_THROUGHPUT:
+            table = HIGHWAY_THROUGHPUT[self.env_id]
+            return table.get(self.vec_env or "dummy", min(table.values()))
+        return THROUGHPUT.get(self.policy, min(THROUGHPUT.values()))
 
     def estimated_seconds(self, efficiency: float = 1.0) -> float:
-        """Training time from :data:`THROUGHPUT` and :data:`ENV_THROUGHPUT` at ``efficiency``."""
-        rate = THROUGHPUT.get(self.policy, min(THROUGHPUT.values()))
-        if self.env_id in ENV_THROUGHPUT:
-            rate = 1.0 / (1.0 / rate + 1.0 / ENV_THROUGHPUT[self.env_id])
-        return self.steps / (rate * efficiency) + RUN_OVERHEAD_S
+        """Training time at :meth:`throughput` times ``efficiency`` (1 for a run with subprocess envs,
+        whose speed was measured with both cores), plus the start-up."""
+        if self.cpus > 1:
+            return self.steps / self.throughput() + SUBPROC_OVERHEAD_S
+        return self.steps / (self.throughput() * efficiency) + RUN_OVERHEAD_S
 
 
 @dataclass(frozen=True)
@@ -143,8 +185,32 @@ class Sweep:
 
 
 @dataclass(frozen=True)
+class Grid:
+    """A further ``envs x models x seeds`` block of a preset, with its own budget.
+
+    :param envs: env IDs.
+    :param models: models.
+    :param seeds: training seeds (a subset of the preset's, or others).
+    :param steps: agent-steps per run: one number, one per env ID, or None for each zoo YAML's.
+    """
+
+    envs: tuple[str, ...]
+    models: tuple[str, ...]
+    seeds: tuple[int, ...]
+    steps: int | Mapping[str, int] | None
+
+
+def _steps(steps: int | Mapping[str, int] | None, env_id: str, policy: str) -> int:
+    if isinstance(steps, Mapping):
+        return int(steps[env_id])
+    if steps is None:
+        return _yaml_steps(policy, env_id)
+    return int(steps)
+
+
+@dataclass(frozen=True)
 class Preset:
-    """A named grid: ``envs x models x seeds``, plus the hand-designed alpha and a sweep.
+    """A named grid: ``envs x models x seeds``, plus the hand-designed alpha, a sweep and further grids.
 
     :param name: the preset's name (also the default results folder ``results/<name>``).
     :param description: one paragraph on what it is for and what it costs.
@@ -158,6 +224,15 @@ class Preset:
     :param sweep: the asymmetry sweep, if any.
     :param edge_mlps: further ``edge_mlp`` forms (``"affine"``) of the main grid's graph models,
         each as the model ``<model>_<form>``; the main grid uses the default (``"reference"``).
+    :param extra: further grids with their own models, seeds and budgets (the medium preset's
+        highway block); their runs of a seed follow that seed's main-grid runs.
+    :param vec_envs: ``{env ID: Run.vec_env}`` for every run of the preset on that env (``"subproc"``:
+        subprocess envs, for an env whose simulator is the bottleneck).
+    :param cap_hours: the wall-clock the preset is meant to fit on ``cap_workers`` workers (by
+        :func:`estimate_minutes`), printed by ``--dry-run``; None for no cap.
+    :param cap_workers: the workers of that cap.
+    :param keep_models: which finished runs keep ``model.zip`` unless ``--keep-models`` says
+        otherwise (:data:`~sb3_penguin.experiments.reproduce.runner.KEEP_MODELS`).
     """
 
     name: str
@@ -170,63 +245,84 @@ class Preset:
     hand_alpha_envs: tuple[str, ...] = ()
     sweep: Sweep | None = None
     edge_mlps: tuple[str, ...] = ()
+    extra: tuple[Grid, ...] = ()
+    vec_envs: Mapping[str, str] = field(default_factory=dict)
+    cap_hours: float | None = None
+    cap_workers: int = 2
+    keep_models: str = "all"
 
     def steps_for(self, env_id: str, policy: str = "penguin") -> int:
-        """The budget of a run on ``env_id`` (0 if it comes from a YAML entry that does not exist;
-        :func:`~sb3_penguin.experiments.reproduce.runner.check_plan` then refuses the plan, naming the entry)."""
-        if isinstance(self.steps, Mapping):
-            return int(self.steps[env_id])
-        if self.steps is None:
-            return _yaml_steps(policy, env_id)
-        return int(self.steps)
+        """The budget of a main-grid run on ``env_id`` (0 if it comes from a YAML entry that does not
+        exist; :func:`~sb3_penguin.experiments.reproduce.runner.check_plan` then refuses the plan, naming the entry)."""
+        return _steps(self.steps, env_id, policy)
+
+    def _run(self, env_id: str, policy: str, seed: int, steps: int, **kwargs: Any) -> Run:
+        return Run(env_id, policy, seed, steps, self.n_envs, vec_env=self.vec_envs.get(env_id, ""), **kwargs)
 
     def runs(self) -> list[Run]:
-        """Every run of the preset, ordered seed by seed (so that an early stop leaves whole seeds)."""
+        """Every run of the preset, ordered seed by seed.
+
+        Within a seed: the main grid (condition by condition, every model of a condition in turn,
+        ablations included), the hand-designed alpha, the sweep, then the further grids (the
+        highway block). An early stop so leaves whole seeds of everything trained so far, and a
+        grid that stops after its first seed already holds every kind of run.
+        """
         runs: list[Run] = []
-        for seed in self.seeds:
-            for env_id in self.envs:
-                for model in self.models:
-                    runs.append(Run(env_id, model, seed, self.steps_for(env_id, model), self.n_envs))
-                for edge_mlp in self.edge_mlps:
-                    for model in (m for m in self.models if m != "mlp"):
-                        runs.append(
-                            Run(
-                                env_id,
-                                model,
-                                seed,
-                                self.steps_for(env_id, model),
-                                self.n_envs,
-                                model=f"{model}_{edge_mlp}",
-                                policy_kwargs={"edge_mlp": edge_mlp},
-                            )
-                        )
-            for env_id in self.hand_alpha_envs:
-                runs.append(
-                    Run(
-                        env_id,
-                        "penguin",
-                        seed,
-                        self.steps_for(env_id),
-                        self.n_envs,
-                        model=HAND_ALPHA_MODEL,
-                        policy_kwargs={"symmetry_score": HAND_ALPHA_SCORE},
-                    )
-                )
-            if self.sweep is not None:
-                for value in self.sweep.values:
-                    for model in self.sweep.models:
-                        runs.append(
-                            Run(
-                                self.sweep.env_id,
-                                model,
-                                seed,
-                                self.steps_for(self.sweep.env_id, model),
-                                self.n_envs,
-                                condition=f"{self.sweep.env_id}_bias{value:g}",
-                                env_kwargs={"obs_bias": (float(value), 0.0)},
-                            )
-                        )
+        seeds = list(dict.fromkeys([*self.seeds, *(seed for grid in self.extra for seed in grid.seeds)]))
+        for seed in seeds:
+            if seed in self.seeds:
+                runs += self._seed_of_main_grid(seed)
+            for grid in self.extra:
+                if seed in grid.seeds:
+                    runs += [
+                        self._run(env_id, model, seed, _steps(grid.steps, env_id, model))
+                        for env_id in grid.envs
+                        for model in grid.models
+                    ]
         return deduplicate(runs)
+
+    def _seed_of_main_grid(self, seed: int) -> list[Run]:
+        runs: list[Run] = []
+        for env_id in self.envs:
+            for model in self.models:
+                runs.append(self._run(env_id, model, seed, self.steps_for(env_id, model)))
+            for edge_mlp in self.edge_mlps:
+                for model in (m for m in self.models if m != "mlp"):
+                    runs.append(
+                        self._run(
+                            env_id,
+                            model,
+                            seed,
+                            self.steps_for(env_id, model),
+                            model=f"{model}_{edge_mlp}",
+                            policy_kwargs={"edge_mlp": edge_mlp},
+                        )
+                    )
+        for env_id in self.hand_alpha_envs:
+            runs.append(
+                self._run(
+                    env_id,
+                    "penguin",
+                    seed,
+                    self.steps_for(env_id),
+                    model=HAND_ALPHA_MODEL,
+                    policy_kwargs={"symmetry_score": HAND_ALPHA_SCORE},
+                )
+            )
+        if self.sweep is not None:
+            for value in self.sweep.values:
+                for model in self.sweep.models:
+                    runs.append(
+                        self._run(
+                            self.sweep.env_id,
+                            model,
+                            seed,
+                            self.steps_for(self.sweep.env_id, model),
+                            condition=f"{self.sweep.env_id}_bias{value:g}",
+                            env_kwargs={"obs_bias": (float(value), 0.0)},
+                        )
+                    )
+        return runs
 
 
 @functools.cache
@@ -279,17 +375,74 @@ def deduplicate(runs: Iterable[Run]) -> list[Run]:
 
 
 def estimate_minutes(runs: Iterable[Run], workers: int) -> float:
-    """Wall-clock estimate of a grid on ``workers`` workers (from :data:`THROUGHPUT`)."""
+    """Wall-clock estimate of a grid on ``workers`` workers (from :data:`THROUGHPUT`).
+
+    A run occupies ``min(run.cpus, workers)`` workers for its estimated time; the total of those
+    worker-seconds is spread over the workers. The idle worker while a two-CPU run waits for
+    the run before it to end is not counted (at most one run's time per block of highway runs).
+    """
     runs = list(runs)
     if not runs:
         return 0.0
+    workers = max(1, workers)
     efficiency = 1.0 if workers <= 1 else PARALLEL_EFFICIENCY
-    total = sum(run.estimated_seconds(efficiency) for run in runs)
-    return total / max(1, min(workers, len(runs))) / 60.0
+    slots = [min(run.cpus, workers) for run in runs]
+    total = sum(run.estimated_seconds(efficiency) * slot for run, slot in zip(runs, slots))
+    return total / min(workers, sum(slots)) / 60.0
+
+
+def cpu_hours(runs: Iterable[Run]) -> float:
+    """CPU-hours of a grid at single-process speed (each run's time times its CPUs): what a cluster pays."""
+    return sum(run.estimated_seconds(1.0) * run.cpus for run in runs) / 3600.0
+
+
+def largest_budget(preset: Preset, env_ids: Iterable[str], hours: float, workers: int) -> int:
+    """The largest budget of whole PPO rollouts for the runs on ``env_ids`` that keeps ``preset``
+    within ``hours`` on ``workers`` workers by :func:`estimate_minutes` (the other runs as they are).
+
+    :return: agent-steps (a multiple of the env's :data:`ROLLOUT_AGENT_STEPS`), 0 if none fits.
+    """
+    env_ids = tuple(env_ids)
+    rollouts = {ROLLOUT_AGENT_STEPS[env_id] for env_id in env_ids}
+    if len(rollouts) != 1:
+        raise ValueError(f"{env_ids} do not share one rollout size: {sorted(rollouts)}")
+    rollout = rollouts.pop()
+    runs = preset.runs()
+
+    def minutes(updates: int) -> float:
+        return estimate_minutes(
+            [replace(run, steps=updates * rollout) if run.env_id in env_ids else run for run in runs], workers
+        )
+
+    base, slope = minutes(0), minutes(1) - minutes(0)
+    if slope <= 0 or base > hours * 60:
+        return 0
+    updates = int((hours * 60 - base) / slope)
+    while updates > 0 and minutes(updates) > hours * 60:
+        updates -= 1
+    return updates * rollout
 
 
 # Quick preset: 2 seeds x 99,600 agent-steps (50 PPO updates of 24 slots x 83 steps).
 QUICK_STEPS = 99_600
+#: Medium preset: the wall-clock it must fit on :data:`MEDIUM_WORKERS` workers (by
+#: :func:`estimate_minutes`; a test checks the committed budgets against it).
+MEDIUM_CAP_HOURS = 10.0
+MEDIUM_WORKERS = 2
+#: Medium preset: agent-steps of every MPE run, whole PPO rollouts of 1,992. 500k (251 updates)
+#: or more is the aim; the largest budget that fits :data:`MEDIUM_CAP_HOURS` at the committed
+#: :data:`THROUGHPUT` is what ``--dry-run`` prints as "largest MPE budget that fits"; raise this to
+#: it when the figures improve (into a new results folder: finished runs of another budget are
+#: never overwritten).
+MEDIUM_MPE_STEPS = 170 * ROLLOUT_AGENT_STEPS["Spread-v0"]  # 338,640
+#: Medium preset: agent-steps of the highway runs, whole rollouts (Racetrack-v0: 8 updates of
+#: 24,000; Roundabout-v0: 200 updates of 176), about 1.5 h of the cap.
+MEDIUM_HIGHWAY_STEPS: dict[str, int] = {
+    "Racetrack-v0": 8 * ROLLOUT_AGENT_STEPS["Racetrack-v0"],
+    "Roundabout-v0": 200 * ROLLOUT_AGENT_STEPS["Roundabout-v0"],
+}
+#: The highway envs step their copies in subprocesses where that is faster (see :data:`HIGHWAY_THROUGHPUT`).
+HIGHWAY_VEC_ENVS: dict[str, str] = {"Roundabout-v0": "subproc"}
 # Paper preset: each zoo YAML's n_timesteps, i.e. 2M agent-steps per MPE run (~1,004 updates),
 # 1M on Racetrack-v0 (~42 updates of 24,000) and 200k on Roundabout-v0 (~1,136 updates of 176).
 # The paper states no budget; these are ours.
@@ -311,6 +464,29 @@ PRESETS: dict[str, Preset] = {
         hand_alpha_envs=("TagSafety-v0",),
         sweep=Sweep("SpreadBias-v0", ("penguin", "e2gn2"), (0.0, 0.1, 0.3, 0.6)),
     ),
+    "medium": Preset(
+        name="medium",
+        description=(
+            "Every MPE condition x {PEnGUiN, E2GN2, EGNN, GNN} and the ablations {Blend, RPP}, 5 seeds x "
+            f"{MEDIUM_MPE_STEPS:,} agent-steps; the hand-designed alpha on TagSafety-v0 and the SpreadBias-v0 "
+            "sweep (bias 0.1, 0.6 for PEnGUiN and E2GN2), 5 seeds each; Racetrack-v0 and Roundabout-v0 x "
+            f"{{PEnGUiN, E2GN2, EGNN, GNN}}, 3 seeds x {MEDIUM_HIGHWAY_STEPS['Racetrack-v0']:,} and "
+            f"{MEDIUM_HIGHWAY_STEPS['Roundabout-v0']:,} agent-steps (Roundabout-v0 with subprocess envs): "
+            f"289 runs, meant to fit {MEDIUM_CAP_HOURS:g} h on {MEDIUM_WORKERS} workers; only seed 0's model "
+            "file of each cell is kept."
+        ),
+        envs=MPE_IDS,
+        models=(*GRAPH_MODELS, *ABLATION_MODELS),
+        seeds=tuple(range(5)),
+        steps=MEDIUM_MPE_STEPS,
+        hand_alpha_envs=("TagSafety-v0",),
+        sweep=Sweep("SpreadBias-v0", ("penguin", "e2gn2"), (0.0, 0.1, 0.3, 0.6)),
+        extra=(Grid(HIGHWAY_IDS, GRAPH_MODELS, (0, 1, 2), MEDIUM_HIGHWAY_STEPS),),
+        vec_envs=HIGHWAY_VEC_ENVS,
+        cap_hours=MEDIUM_CAP_HOURS,
+        cap_workers=MEDIUM_WORKERS,
+        keep_models="seed0",
+    ),
     "paper": Preset(
         name="paper",
         description=(
@@ -326,6 +502,7 @@ PRESETS: dict[str, Preset] = {
         steps=None,
         hand_alpha_envs=("TagSafety-v0",),
         sweep=Sweep("SpreadBias-v0", ("penguin", "e2gn2"), (0.0, 0.1, 0.3, 0.6)),
+        vec_envs=HIGHWAY_VEC_ENVS,
     ),
     # The layout of results/learning-check/ (one seed, a fixed budget per run).
     "edge-mlp-check": Preset(
@@ -370,17 +547,23 @@ def filtered(
 ) -> Preset:
     """A copy of ``preset`` restricted to some envs, models or seeds, or with another budget.
 
-    Restricting envs or models also restricts the hand-designed alpha and the sweep.
+    Restricting envs or models also restricts the hand-designed alpha, the sweep and the further
+    grids. ``envs`` and ``models`` that the preset lacks are added to its main grid; ``seeds``
+    replace the main grid's seeds, and a further grid keeps those of its own seeds among them.
+    ``steps`` is the budget of every run.
     """
     changes: dict[str, Any] = {}
+    extra = list(preset.extra)
     if envs is not None:
         envs = tuple(envs)
+        elsewhere = {e for grid in preset.extra for e in grid.envs}
         changes["envs"] = tuple(e for e in preset.envs if e in envs) + tuple(
-            e for e in envs if e not in preset.envs
+            e for e in envs if e not in preset.envs and e not in elsewhere
         )
         changes["hand_alpha_envs"] = tuple(e for e in preset.hand_alpha_envs if e in envs)
         if preset.sweep is not None and preset.sweep.env_id not in envs:
             changes["sweep"] = None
+        extra = [replace(grid, envs=tuple(e for e in grid.envs if e in envs)) for grid in extra]
     if models is not None:
         models = tuple(models)
         changes["models"] = models
@@ -390,8 +573,12 @@ def filtered(
         if sweep is not None:
             kept = tuple(m for m in sweep.models if m in models)
             changes["sweep"] = replace(sweep, models=kept) if kept else None
+        extra = [replace(grid, models=tuple(m for m in grid.models if m in models)) for grid in extra]
     if seeds is not None:
         changes["seeds"] = tuple(seeds)
+        extra = [replace(grid, seeds=tuple(s for s in grid.seeds if s in changes["seeds"])) for grid in extra]
     if steps is not None:
         changes["steps"] = int(steps)
+        extra = [replace(grid, steps=int(steps)) for grid in extra]
+    changes["extra"] = tuple(grid for grid in extra if grid.envs and grid.models and grid.seeds)
     return replace(preset, **changes)

@@ -1,23 +1,44 @@
-"""``results.md``: the results table, the extras, the claims check and the figures of a results folder."""
+"""``results.md``: provenance, power, the results tables, the rliable statistics, the alpha
+diagnostics, the claims check and the figures of a results folder."""
 
 from __future__ import annotations
 
+import math
 import time
 from collections import Counter
 from pathlib import Path
 
 import numpy as np
+from scipy import stats as scipy_stats
 
 from sb3_penguin.experiments.reproduce import claims as claims_module
-from sb3_penguin.experiments.reproduce.aggregation import SAFETY_CONDITION, Results, sweep_points
-from sb3_penguin.experiments.reproduce.claims import Stat, model_name
+from sb3_penguin.experiments.reproduce import statistics
+from sb3_penguin.experiments.reproduce.aggregation import (
+    REFERENCE_MODEL,
+    SAFETY_CONDITION,
+    Results,
+    provenance,
+    sweep_points,
+)
+from sb3_penguin.experiments.reproduce.claims import ALPHA_MIN_EFFECT, ClaimResult, Stat, model_name
 from sb3_penguin.experiments.reproduce.plots import LAYOUT, MODEL_ORDER
 from sb3_penguin.experiments.reproduce.presets import HAND_ALPHA_MODEL
+from sb3_penguin.experiments.reproduce.runner import MODEL_RECORD
+from sb3_penguin.experiments.reproduce.statistics import Interval
 
 FIGURE_TEXT = {
-    "learning_curves.png": "learning curves, one panel per condition, mean ± s.e. across seeds (dotted: random actions)",
-    "alpha_training.png": "PEnGUiN's alpha over training on Tag, TagSafety, TagDecoy: mean, min, max, averaged over seeds",
-    "alpha_heatmap.png": "trained Equivariance Estimator's alpha for an agent node over (x, y) on TagSafety",
+    "learning_curves.png": "learning curves, one panel per condition: mean across seeds with its 95% bootstrap "
+    "interval (dotted: random actions)",
+    "aggregate_iqm.png": "IQM of the normalised final return and AUC over the conditions of each suite, with 95% "
+    "stratified-bootstrap intervals",
+    "performance_profile.png": "performance profiles: the fraction of runs whose normalised final return exceeds "
+    "tau, with 95% intervals",
+    "probability_of_improvement.png": "probability that PEnGUiN's final return exceeds each other model's, with "
+    "95% intervals (0.5: no difference)",
+    "alpha_training.png": "PEnGUiN's alpha over training on every condition: mean over seeds of the rollout's mean, "
+    "min and max alpha (band: 95% bootstrap interval of the mean)",
+    "alpha_heatmap.png": "trained Equivariance Estimator's alpha for an agent node over (x, y) on TagSafety, every seed",
+    "decoy_alpha.png": "PEnGUiN's alpha on the decoy nodes against the real-objective nodes, per seed",
     "hand_alpha.png": "hand-designed against learned alpha on TagSafety: return and alpha over training",
     "asymmetry_sweep.png": "SpreadBias-v0 with bias 0, 0.1, 0.3, 0.6: final return and PEnGUiN's alpha",
 }
@@ -46,12 +67,18 @@ def _fmt_error(stat: Stat) -> str:
     return f"{stat.mean:.1e}" if stat.n < 2 else f"{stat.mean:.1e} ± {stat.se:.0e}"
 
 
+def _interval(interval: Interval | None, digits: int = 2) -> str:
+    return "-" if interval is None else interval.text(digits)
+
+
 def main_table(results: Results) -> list[str]:
-    """Per condition and model: seeds, final return, AUC, equivariance error, final mean alpha."""
+    """Per condition and model: seeds, final return, AUC (mean ± s.e. and IQM [95% CI]), equivariance
+    error, final mean alpha."""
     cells = results.cells()
     lines = [
-        "| condition | model | seeds | final return | AUC | equivariance error (relative) | final mean alpha |",
-        "|---|---|---|---|---|---|---|",
+        "| condition | model | seeds | final return | final return IQM [95% CI] | AUC | AUC IQM [95% CI] | "
+        "equivariance error (relative) | final mean alpha |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for condition in _ordered_conditions({c for c, _ in cells}):
         models = _ordered_models({m for c, m in cells if c == condition})
@@ -64,13 +91,16 @@ def main_table(results: Results) -> list[str]:
             relative = results.stat("relative_equivariance_error", condition, model)
             alpha = results.stat("alpha_final_mean", condition, model)
             error_text = "-" if error.n == 0 else f"{_fmt_error(error)} ({relative.mean:.1e})"
+            final_iqm = results.summary.cells.get("final_return", {}).get((condition, model))
+            auc_iqm = results.summary.cells.get("auc", {}).get((condition, model))
             lines.append(
                 f"| {condition} | {model_name(model)} | {len(cells[(condition, model)])} | {final_text[model]} | "
-                f"{auc_text[model]} | {error_text} | {alpha.text() if alpha.n else '-'} |"
+                f"{_interval(final_iqm)} | {auc_text[model]} | {_interval(auc_iqm)} | {error_text} | "
+                f"{alpha.text() if alpha.n else '-'} |"
             )
         if condition in results.random:
             lines.append(
-                f"| {condition} | random actions | - | {results.random[condition]:.2f} | - | - | - |"
+                f"| {condition} | random actions | - | {results.random[condition]:.2f} | - | - | - | - | - |"
             )
     return lines
 
@@ -91,6 +121,11 @@ def wide_table(results: Results) -> list[str]:
     return lines
 
 
+def _return_comparisons(results: Results) -> list[ClaimResult]:
+    # The claims whose comparisons are final returns of two cells (their MDDs are in return units).
+    return [c for c in results.claims if c.key in ("C1", "C3", "C4", "C5", "C10")]
+
+
 def _power_section(results: Results) -> list[str]:
     seeds = Counter(len(records) for records in results.cells().values())
     steps = sorted({r.agent_steps for r in results.records})
@@ -105,23 +140,44 @@ def _power_section(results: Results) -> list[str]:
         f"- Runs: {len(results.records)} finished; seeds per cell: "
         + ", ".join(f"{n} ({count} cells)" for n, count in sorted(seeds.items()))
         + f"; agent-steps per run: {', '.join(f'{s:,}' for s in steps)}.",
+        f"- Verdicts: the {statistics.CONFIDENCE:.0%} confidence interval of each difference from Welch's t-test at "
+        "the seeds there are (a paired t-test for alpha at the start and the end of the same runs); see the rule "
+        "under the claims check.",
+        f"- Descriptive statistics (rliable): IQM with {statistics.CONFIDENCE:.0%} stratified-bootstrap intervals "
+        f"(percentile, {statistics.BOOTSTRAP_REPS:,} replications, `numpy.random.RandomState({statistics.BOOTSTRAP_SEED})` "
+        "for every estimate: rerunning the aggregation reproduces every number).",
     ]
     if ses:
         median = float(np.median(ses))
+        lines.append(f"- Median standard error of a cell's final return: {median:.2f}.")
+    mdds = [
+        c.test.mdd
+        for claim in _return_comparisons(results)
+        for c in claim.comparisons
+        if c.test is not None and np.isfinite(c.test.mdd)
+    ]
+    if mdds:
         lines.append(
-            f"- Median standard error of a cell's final return: {median:.2f}; so the 2-s.e. rule below "
-            f"resolves differences of about 2·√2·{median:.2f} = {2 * np.sqrt(2) * median:.2f} and larger between two cells."
+            f"- **Power**: the final-return comparisons of two cells (C1, C3-C5, C10) detect, with {statistics.POWER:.0%} "
+            f"power at the {statistics.SIGNIFICANCE:.0%} level, true differences of {float(np.median(mdds)):.2f} "
+            f"return (median over {len(mdds)} comparisons; range {min(mdds):.2f} to {max(mdds):.2f}) at the observed "
+            "spread and seeds. A smaller true difference is likely to come out a tie. Every comparison below states "
+            "its own (MDD)."
         )
     if max(seeds, default=0) < 2:
         lines.append(
-            "- **One seed per cell: there is no standard error.** Every comparison is n/a and every claim is "
+            "- **One seed per cell: there are no intervals.** Every comparison is n/a and every claim is "
             "inconclusive; the numbers are single runs."
         )
-    elif min(seeds) < 5:
+    elif min(seeds) < statistics.FEW_SEEDS:
+        n = min(seeds)
+        critical = float(scipy_stats.t.ppf(1 - statistics.SIGNIFICANCE / 2, 2 * (n - 1)))
         lines.append(
-            f"- With {min(seeds)} seed(s) per cell each standard error rests on {min(seeds) - 1} degree(s) of freedom: "
-            "it is itself very noisy, and |z| > 2 is far more lenient than a t-test at this n (|t| > 12.7 at 1 "
-            "d.o.f.). Treat every verdict below as indicative, not as a replication."
+            f"- **The intervals are wide.** With {n} seed(s) per cell a two-sample Welch test has at most "
+            f"{2 * (n - 1)} degree(s) of freedom (t critical value {critical:.1f}, and as low as 1 degree of freedom "
+            "when one cell's spread dominates: 12.7), and a bootstrap interval of "
+            f"{n} values spans little more than their range. Few comparisons can be decided at this n; a tie here is "
+            "not evidence of no difference."
         )
     lines.append(
         "- The paper trained 10 seeds for an unstated budget (its learning curves have no numeric tables); "
@@ -131,21 +187,101 @@ def _power_section(results: Results) -> list[str]:
 
 
 def _provenance(results: Results) -> list[str]:
-    commits = Counter(
-        str(r.config.get("versions", {}).get("git_commit", "unknown"))[:10] for r in results.records
+    data = provenance(results)
+    commits = ", ".join(f"`{c[:10]}` ({n} runs)" for c, n in data["git_commits"].items())
+    locks = data["lock_sha256"]
+    lock_text = ", ".join(
+        ("not recorded" if h in ("None", "") else f"`{h[:12]}`") + f" ({n} runs)" for h, n in locks.items()
     )
     first = results.records[0].config.get("versions", {}) if results.records else {}
-    versions = ", ".join(f"{k} {v}" for k, v in first.items() if k not in ("git_commit", "platform"))
-    return [
-        f"- Git commits of the runs: {', '.join(f'`{c}` ({n} runs)' for c, n in commits.most_common())}.",
-        f"- Versions (first run): {versions}; platform: {first.get('platform', 'unknown')}.",
+    skipped = ("git_commit", "platform", "lock_sha256", "differs_from_lock", "lock_note")
+    versions = ", ".join(f"{k} {v}" for k, v in first.items() if k not in skipped)
+    several = [name for name, values in data["versions"].items() if len(values) > 1 and name != "platform"]
+    lines = [
+        f"- Git commits of the runs: {commits or 'none'}; runs from a tree with uncommitted changes: "
+        f"{data['git_dirty_runs']}.",
+        f"- Lock (`requirements/lock.txt`) SHA-256 of the runs: {lock_text or 'none'}"
+        + (
+            f"; packages that differed from the lock: {', '.join(data['packages_differing_from_lock'])}."
+            if data["packages_differing_from_lock"]
+            else "."
+        ),
+        f"- Versions (first run): {versions}; platform: {first.get('platform', 'unknown')}"
+        + (f"; differing between runs: {', '.join(several)} (see `provenance.json`)." if several else "."),
+        f"- Aggregated at commit `{str(data['aggregated_by']['git_commit'])[:10]}`"
+        + (" (with uncommitted changes)" if data["aggregated_by"].get("git_dirty") else "")
+        + f" with rliable {data['aggregated_by'].get('rliable')}.",
         "- Every run folder (`runs/<condition>/<model>/<seed>/`) holds its `config.yml` (resolved hyperparameters, "
-        "seed, versions, git commit) and `cell.yml` (the grid cell).",
+        "seed, versions, git commit, lock hash) and `cell.yml` (the grid cell); `provenance.json` sums them up.",
     ]
+    removed = len(results.records) - data["models_kept"]
+    if removed:
+        lines.append(
+            f"- Model files: {data['models_kept']} runs keep `model.zip` (seed 0 of each cell); the other {removed} "
+            f"runs' models were removed after their diagnostics were computed, which their `{MODEL_RECORD}` keeps "
+            "with the model's SHA-256."
+        )
+    return lines
+
+
+def _aggregate_section(results: Results) -> list[str]:
+    summary = results.summary
+    if not summary.suites:
+        return []
+    lines = [
+        "## Aggregate statistics (rliable)",
+        "",
+        "Returns are normalised per condition as (return - low) / (high - low): **high** is the best cell's mean "
+        "final return in that condition (any model), **low** the return of random actions (the worst cell's mean "
+        "where no random-action return is below the best), so 0 is random and 1 the best model's mean; AUC uses the "
+        "same two numbers. The IQM (interquartile mean of all runs x conditions) of each model over a suite's "
+        "conditions, with its 95% stratified-bootstrap interval:",
+        "",
+        "| suite | model | seeds | final return (normalised IQM) | AUC (normalised IQM) |",
+        "|---|---|---|---|---|",
+    ]
+    for suite, conditions in summary.suites.items():
+        for model in _ordered_models({m for s, m in summary.aggregate.get("final_return", {}) if s == suite}):
+            final = summary.aggregate["final_return"].get((suite, model))
+            auc = summary.aggregate.get("auc", {}).get((suite, model))
+            lines.append(
+                f"| {suite} ({len(conditions)} condition{'' if len(conditions) == 1 else 's'}) | {model_name(model)} | {final.n if final else '-'} | "
+                f"{_interval(final)} | {_interval(auc)} |"
+            )
+    lines += ["", "Normalisation of each condition (final return):", ""]
+    lines += ["| condition | low | from | high |", "|---|---|---|---|"]
+    for condition in _ordered_conditions(set(summary.normalisers)):
+        n = summary.normalisers[condition]
+        lines.append(f"| {condition} | {n['low']:.2f} | {n['low_is']} | {n['high']:.2f} |")
+    lines.append("")
+    lines += _improvement_table(results)
+    if summary.notes:
+        lines += ["", *[f"- {note}" for note in summary.notes]]
+    return lines + [""]
+
+
+def _improvement_table(results: Results) -> list[str]:
+    summary = results.summary
+    if not summary.improvement:
+        return []
+    others = _ordered_models({m for _, m in summary.improvement})
+    places = [s for s in summary.suites if any((s, m) in summary.improvement for m in others)]
+    places += _ordered_conditions({w for w, _ in summary.improvement if w not in summary.suites})
+    lines = [
+        f"Probability of improvement of {model_name(REFERENCE_MODEL)} over each model (final return; "
+        "rliable, 95% stratified-bootstrap interval; 0.5 is no difference, above 0.5 favours "
+        f"{model_name(REFERENCE_MODEL)}). Per condition it rests on that condition's seeds alone:",
+        "",
+        "| over | " + " | ".join(places) + " |",
+        "|---" * (len(places) + 1) + "|",
+    ]
+    for other in others:
+        row = [_interval(summary.improvement.get((where, other))) for where in places]
+        lines.append(f"| {model_name(other)} | " + " | ".join(row) + " |")
+    return lines
 
 
 def _hand_alpha_section(results: Results) -> list[str]:
-
     if (SAFETY_CONDITION, HAND_ALPHA_MODEL) not in results.cells():
         return []
     lines = [
@@ -154,18 +290,20 @@ def _hand_alpha_section(results: Results) -> list[str]:
         "alpha = 0 where x > 0 and y > 0, 1 elsewhere (`penguin_envs.mpe.asymmetries.safety_region_score`), against the "
         "learned Equivariance Estimator.",
         "",
-        "| model | seeds | final return | AUC |",
-        "|---|---|---|---|",
+        "| model | seeds | final return | AUC | AUC IQM [95% CI] |",
+        "|---|---|---|---|---|",
     ]
     for model in (HAND_ALPHA_MODEL, "penguin"):
         final = results.stat("final_return", SAFETY_CONDITION, model)
         auc = results.stat("auc", SAFETY_CONDITION, model)
-        lines.append(f"| {model_name(model)} | {final.n} | {final.text()} | {auc.text()} |")
+        auc_iqm = results.summary.cells.get("auc", {}).get((SAFETY_CONDITION, model))
+        lines.append(
+            f"| {model_name(model)} | {final.n} | {final.text()} | {auc.text()} | {_interval(auc_iqm)} |"
+        )
     return lines + [""]
 
 
 def _sweep_section(results: Results) -> list[str]:
-
     points = sweep_points(results.records)
     if len(points) < 2:
         return []
@@ -182,12 +320,175 @@ def _sweep_section(results: Results) -> list[str]:
     return lines + [""]
 
 
+def _alpha_section(results: Results) -> list[str]:
+    cells = results.cells()
+    conditions = _ordered_conditions({c for c, m in cells if m == "penguin"})
+    if not any(results.stat("alpha_first_mean", c, "penguin").n for c in conditions):
+        return []
+    lines = [
+        "## Alpha diagnostics",
+        "",
+        "PEnGUiN's alpha over training (`symmetry_score/*` of `progress.csv`: the policy network's alpha over every "
+        "node of each rollout), initial (first rollout) and final (mean of the last 10% of rollouts), mean ± s.e. "
+        "over seeds, with the paired change final - initial [95% CI]:",
+        "",
+        "| condition | seeds | mean alpha: initial | final | change [95% CI] | min alpha: initial | final | "
+        "change [95% CI] |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for condition in conditions:
+        row = [condition, str(results.stat("alpha_first_mean", condition, "penguin").n)]
+        for key in ("mean", "min"):
+            first = results.metrics.get(f"alpha_first_{key}", {}).get((condition, "penguin"), {})
+            final = results.metrics.get(f"alpha_final_{key}", {}).get((condition, "penguin"), {})
+            seeds = sorted(set(first) & set(final))
+            test = statistics.paired([final[s] for s in seeds], [first[s] for s in seeds])
+            change = (
+                f"{test.estimate:+.3f} [{test.low:+.3f}, {test.high:+.3f}]"
+                if test.available
+                else (f"{test.estimate:+.3f}" if seeds else "-")
+            )
+            row += [
+                Stat.of([first[s] for s in seeds]).text(3),
+                Stat.of([final[s] for s in seeds]).text(3),
+                change,
+            ]
+        lines.append("| " + " | ".join(row) + " |")
+    lines.append("")
+    if results.heatmaps:
+        axis_note = "over the grid's points with x > 0 and y > 0 (inside) and elsewhere (outside)"
+        lines += [
+            f"Heatmaps ({SAFETY_CONDITION}, `alpha_heatmap.png`, every seed): the trained estimator's alpha for an agent "
+            f"node, mean {axis_note}:",
+            "",
+            "| seed | inside | outside | outside - inside |",
+            "|---|---|---|---|",
+        ]
+        inside = results.metrics.get("heat_inside", {}).get((SAFETY_CONDITION, "penguin"), {})
+        outside = results.metrics.get("heat_outside", {}).get((SAFETY_CONDITION, "penguin"), {})
+        for seed in sorted(inside):
+            lines.append(
+                f"| {seed} | {inside[seed]:.3f} | {outside[seed]:.3f} | {outside[seed] - inside[seed]:+.3f} |"
+            )
+        lines.append("")
+    lines += _decoy_section(results)
+    return lines
+
+
+def _decoy_section(results: Results) -> list[str]:
+    objective = results.metrics.get("alpha_on_objectives", {})
+    decoy = results.metrics.get("alpha_on_decoys", {})
+    keys = [key for key in objective if key in decoy]
+    if not keys:
+        return []
+    lines = [
+        "Decoys: the trained policy's alpha on the real-objective nodes (Spread's landmarks, Tag's evader) and on the "
+        "decoy nodes (same node type, told apart only by their place in the node order), mean over the observations "
+        "of one deterministic episode of 2 copies, then over seeds; the difference is paired over seeds:",
+        "",
+        "| condition | model | seeds | alpha on objectives | alpha on decoys | objectives - decoys [95% CI] |",
+        "|---|---|---|---|---|---|",
+    ]
+    for condition, model in sorted(keys):
+        a, b = objective[(condition, model)], decoy[(condition, model)]
+        seeds = sorted(set(a) & set(b))
+        test = statistics.paired([a[s] for s in seeds], [b[s] for s in seeds])
+        difference = (
+            f"{test.estimate:+.3f} [{test.low:+.3f}, {test.high:+.3f}]"
+            if test.available
+            else f"{test.estimate:+.3f}"
+        )
+        lines.append(
+            f"| {condition} | {model_name(model)} | {len(seeds)} | {Stat.of([a[s] for s in seeds]).text(3)} | "
+            f"{Stat.of([b[s] for s in seeds]).text(3)} | {difference} |"
+        )
+    return lines + [""]
+
+
+def _equivariance_note(results: Results) -> list[str]:
+    relative = {
+        m: results.stat("relative_equivariance_error", c, m)
+        for c, m in results.cells()
+        if results.stat("relative_equivariance_error", c, m).n
+    }
+    if not relative:
+        return []
+    return [
+        "The trained policies' equivariance errors are in the table of every cell above (the column "
+        "'equivariance error'); E2GN2 and EGNN are equivariant by construction and sit at float32 round-off.",
+        "",
+    ]
+
+
+def _blend_section(results: Results) -> list[str]:
+    ablation = next((c for c in results.claims if c.key == "A1"), None)
+    cells = results.cells()
+    conditions = _ordered_conditions({c for c, m in cells if m == "blend" and (c, "penguin") in cells})
+    if ablation is None or not conditions:
+        return []
+    lines = [
+        "## Does the learned score matter? (PEnGUiN against Blend)",
+        "",
+        "Blend is PEnGUiN's layer with alpha fixed at 0.5 on every node and no Equivariance Estimator, trained the same "
+        "way: the difference between the two is what learning alpha adds.",
+        "",
+        "| condition | seeds | PEnGUiN final return | Blend final return | d [95% CI] | MDD | P(PEnGUiN > Blend) | "
+        "PEnGUiN final mean alpha |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    decided = 0
+    near_half = 0
+    for condition in conditions:
+        a = results.metrics["final_return"].get((condition, "penguin"), {})
+        b = results.metrics["final_return"].get((condition, "blend"), {})
+        test = statistics.welch(list(a.values()), list(b.values()))
+        decided += claims_module.verdict_of(test) != "tie" and test.available
+        alpha = results.stat("alpha_final_mean", condition, "penguin")
+        near_half += alpha.n > 0 and abs(alpha.mean - 0.5) <= ALPHA_MIN_EFFECT
+        difference = f"{test.estimate:+.2f} [{test.low:+.2f}, {test.high:+.2f}]" if test.available else "-"
+        poi = results.summary.improvement.get((condition, "blend"))
+        lines.append(
+            f"| {condition} | {min(len(a), len(b))} | {Stat.of(list(a.values())).text()} | "
+            f"{Stat.of(list(b.values())).text()} | {difference} | {test.mdd:.2f} | {_interval(poi)} | "
+            f"{alpha.text(3) if alpha.n else '-'} |"
+        )
+    overall = results.summary.improvement.get(("MPE", "blend"))
+    if ablation.verdict == "supports":
+        verdict = (
+            f"**Yes**: PEnGUiN improves on Blend over the MPE conditions (P = {_interval(overall)}): the learned score "
+            "matters at this budget."
+        )
+    elif ablation.verdict == "contradicts":
+        verdict = (
+            f"**Yes, the other way**: Blend beats PEnGUiN over the MPE conditions (P = {_interval(overall)}): at this "
+            "budget learning alpha costs return."
+        )
+    else:
+        verdict = (
+            f"**Not detectably** at this n: over the MPE conditions P = {_interval(overall)} includes 0.5, and "
+            f"{decided} of {len(conditions)} per-condition differences are decided; the MDD column says how large a "
+            "difference could go unseen."
+        )
+    lines += [
+        "",
+        verdict
+        + f" PEnGUiN's final mean alpha is within {ALPHA_MIN_EFFECT} of Blend's fixed 0.5 in {near_half} of "
+        f"{len(conditions)} conditions{': there the learned score has barely left where Blend fixes it' if near_half else ''}.",
+        "",
+    ]
+    return lines
+
+
 def _claims_section(results: Results) -> list[str]:
     rule = (claims_module.__doc__ or "").split("**The rule.**", 1)[-1].strip()
     lines = ["## Claims check", "", "**Rule.** " + " ".join(rule.split()), ""]
-    lines += ["| claim | verdict | comparisons |", "|---|---|---|"]
+    lines += ["| claim | verdict | comparisons | median MDD |", "|---|---|---|---|"]
     for claim in results.claims:
-        lines.append(f"| {claim.key}: {claim.claim} | **{claim.verdict}** | {claim.counts()} |")
+        mdd = claim.median_mdd()
+        lines.append(
+            f"| {claim.key}: {claim.claim} | **{claim.verdict}** | {claim.counts()} | "
+            f"{'-' if not math.isfinite(mdd) else f'{mdd:.2f}'} |"
+        )
     lines.append("")
     for claim in results.claims:
         lines.append(f"**{claim.key}** ({claim.verdict}): {claim.claim} Test: {claim.test}.")
@@ -217,7 +518,7 @@ def write_report(
     lines = [
         title,
         "",
-        f"Made by `{command or f'make reproduce PRESET={preset_name or out.name}'}` on {time.strftime('%Y-%m-%d %H:%M')}"
+        f"Report written by `{command or f'make reproduce PRESET={preset_name or out.name}'}` on {time.strftime('%Y-%m-%d %H:%M')}"
         + (f"; {len(results.records)} of {planned} planned runs are finished." if planned else "."),
         "",
         *_provenance(results),
@@ -228,7 +529,8 @@ def write_report(
         "",
         "Return = per-agent episode return (higher is better). **Final return**: mean over the episodes of the last "
         "10% of agent-steps; **AUC**: mean of the 20-bin learning curve (area under it / budget); both mean ± s.e. "
-        "across seeds, best of each condition in bold (bold is the highest mean, not a significance test). "
+        "across seeds, best of each condition in bold (bold is the highest mean, not a significance test), and the "
+        "IQM across seeds with its 95% stratified-bootstrap interval. "
         "**Equivariance error**: max over the trained policy's own observations (one 25-step episode, 2 copies) and "
         "8 random O(2) elements of |mean(g·obs) − g·mean(obs)|, mean over seeds; in brackets relative to the mean "
         "norm of the action mean. Exactly equivariant models (E2GN2, EGNN) sit at float32 round-off.",
@@ -241,8 +543,12 @@ def write_report(
         "",
         *main_table(results),
         "",
+        *_equivariance_note(results),
+        *_aggregate_section(results),
         *_hand_alpha_section(results),
         *_sweep_section(results),
+        *_alpha_section(results),
+        *_blend_section(results),
         *_claims_section(results),
         "## Figures",
         "",
@@ -257,9 +563,10 @@ def write_report(
         "## Files",
         "",
         "`curves.csv` (condition, env, model, policy, seed, step, return: the binned curves), `alpha.csv` "
-        "(alpha mean/min/max per rollout), `runs.csv` (one row per run), `summary.csv` (mean and s.e. per cell), "
-        "`alpha_heatmap.csv` (seed, x, y, alpha), `claims.json`, `plan.yml` (the "
-        "grid), `grid.log` (what the runner did).",
+        "(alpha mean/min/max per rollout), `runs.csv` (one row per run), `summary.csv` (mean, s.e. and IQM with its "
+        "interval per cell), `alpha_heatmap.csv` (seed, x, y, alpha), `claims.json` (every comparison with its "
+        "interval, p-value and MDD), `statistics.json` (the rliable estimates, the normalisation, the performance "
+        "profiles), `provenance.json`, `plan.yml` (the grid), `grid.log` (what the runner did).",
         "",
     ]
     path = out / "results.md"

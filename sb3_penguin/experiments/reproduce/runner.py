@@ -4,7 +4,10 @@ Layout of a results folder ``<out>``:
 
 - ``runs/<condition>/<model>/<seed>/``: finished runs only (``model.zip``, ``config.yml`` with
   the resolved hyperparameters, versions and git commit, ``cell.yml`` with the grid cell,
-  ``monitor.csv``, ``progress.csv``, tensorboard events);
+  ``monitor.csv``, ``progress.csv``, tensorboard events). With ``keep_models="seed0"`` only seed
+  0's ``model.zip`` of each cell is kept: the others are replaced by ``model_removed.json``
+  (:data:`MODEL_RECORD`: the model's SHA-256 and every diagnostic that needs the model,
+  computed before it was deleted);
 - ``staging/<condition>/<model>/<seed>/``: runs in progress. A run trains here and is renamed
   into ``runs/`` (an atomic rename on one filesystem) only once :func:`~sb3_penguin.experiments.train.train`
   has returned normally;
@@ -14,20 +17,27 @@ Layout of a results folder ``<out>``:
 
 A finished run is skipped. A finished run whose cell differs from the requested one (another
 budget, say) is never touched: the grid refuses to start and names it.
+
+Scheduling: a run occupies :attr:`~sb3_penguin.experiments.reproduce.presets.Run.cpus` workers
+(two for a run with subprocess envs). The local pool starts runs in plan order as workers free
+up; a two-CPU run waits for two free workers (the runs behind it wait too, so the order holds).
+On Ray each run is a task with ``num_cpus = threads x cpus``.
 """
 
 from __future__ import annotations
 
 import contextlib
 import fcntl
+import hashlib
+import json
 import multiprocessing
 import os
 import shutil
 import signal
 import time
 import traceback
-from collections.abc import Iterator, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from collections.abc import Iterator, Mapping, Sequence
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -39,7 +49,14 @@ from sb3_penguin.experiments.reproduce.presets import Run, _plain
 from sb3_penguin.experiments.train import remove_empty_parents
 
 CELL_FILE = "cell.yml"
+#: What replaces ``model.zip`` in a run folder whose model was removed (``keep_models``).
+MODEL_RECORD = "model_removed.json"
 BACKENDS = ("local", "ray")
+#: Which trained models a results folder keeps: every one, seed 0's of each cell, or none (the
+#: others are replaced by :data:`MODEL_RECORD`, see :func:`remove_model`).
+KEEP_MODELS = ("all", "seed0", "none")
+#: The Ray cluster to join when ``--ray-address`` is not given (Ray's own variable).
+RAY_ADDRESS_VARIABLE = "RAY_ADDRESS"
 
 
 class Terminated(KeyboardInterrupt):
@@ -61,9 +78,11 @@ class RunResult:
 
 
 def is_finished(run_dir: Path) -> bool:
-    """Whether ``run_dir`` holds a run that ended normally (model saved, not interrupted)."""
+    """Whether ``run_dir`` holds a run that ended normally (model saved, or removed with its
+    diagnostics recorded in :data:`MODEL_RECORD`; not interrupted)."""
     config_path = run_dir / "config.yml"
-    if not (run_dir / "model.zip").is_file() or not config_path.is_file():
+    has_model = (run_dir / "model.zip").is_file() or (run_dir / MODEL_RECORD).is_file()
+    if not has_model or not config_path.is_file():
         return False
     try:
         config = yaml.safe_load(config_path.read_text()) or {}
@@ -125,13 +144,57 @@ def import_symmetry_score(policy_kwargs: dict[str, Any]) -> dict[str, Any]:
     return resolved
 
 
-def execute_run(run: Run, out: Path, threads: int = 1, config_dir: Path | None = None) -> RunResult:
+def keeps_model(seed: int, keep_models: str) -> bool:
+    """Whether a run of ``seed`` keeps its ``model.zip`` under the policy ``keep_models`` (:data:`KEEP_MODELS`)."""
+    if keep_models not in KEEP_MODELS:
+        raise ValueError(f"keep_models must be one of {KEEP_MODELS}, got {keep_models!r}")
+    return keep_models == "all" or (keep_models == "seed0" and seed == 0)
+
+
+def remove_model(
+    run_dir: Path,
+    condition: str,
+    env_id: str,
+    env_kwargs: Mapping[str, Any],
+    diagnostics: Mapping[str, Any] | None = None,
+    reason: str = "",
+) -> Path:
+    """Replace ``run_dir/model.zip`` by :data:`MODEL_RECORD`: the model's SHA-256 and size, and the
+    run's diagnostics (computed from the model first unless given).
+
+    :return: the record's path.
+    """
+    from sb3_penguin.experiments.reproduce.diagnostics import run_diagnostics
+
+    model_path = Path(run_dir) / "model.zip"
+    data = model_path.read_bytes()
+    if diagnostics is None:
+        diagnostics = run_diagnostics(model_path, condition, env_id, env_kwargs)
+    record = {
+        "removed": time.strftime("%Y-%m-%d %H:%M:%S"),
+        "reason": reason or "keep_models: only seed 0's model of each cell is kept",
+        "model_sha256": hashlib.sha256(data).hexdigest(),
+        "model_bytes": len(data),
+        "diagnostics": dict(diagnostics),
+    }
+    path = Path(run_dir) / MODEL_RECORD
+    path.write_text(json.dumps(record))
+    model_path.unlink()
+    return path
+
+
+def execute_run(
+    run: Run, out: Path, threads: int = 1, config_dir: Path | None = None, keep_models: str = "all"
+) -> RunResult:
     """Train ``run`` unless it is finished; what a worker process or a Ray task executes.
 
     :param run: the grid cell.
     :param out: the results folder.
     :param threads: torch threads of this run.
     :param config_dir: the zoo YAML folder (default ``zoo_configs/``).
+    :param keep_models: :data:`KEEP_MODELS`; a run that does not keep its model has it replaced
+        by :data:`MODEL_RECORD` before it moves into ``runs/`` (if its diagnostics fail, the
+        model stays and the message says so).
     """
     from sb3_penguin.experiments.train import CONFIG_DIR, train
 
@@ -147,7 +210,13 @@ def execute_run(run: Run, out: Path, threads: int = 1, config_dir: Path | None =
     if staging.exists():
         moved.append(move_aside(staging, out))
     staging.mkdir(parents=True)
-    cell = {**run.spec(), "git_dirty": git_dirty(), "torch_threads": threads, "host": os.uname().nodename}
+    cell = {
+        **run.spec(),
+        "git_dirty": git_dirty(),
+        "torch_threads": threads,
+        "cpus": run.cpus,
+        "host": os.uname().nodename,
+    }
     (staging / CELL_FILE).write_text(yaml.safe_dump(cell, sort_keys=False))
     made = train(
         run.env_id,
@@ -162,20 +231,33 @@ def execute_run(run: Run, out: Path, threads: int = 1, config_dir: Path | None =
         progress_bar=False,
         verbose=0,
         threads=threads,
+        vec_env=run.vec_env or "dummy",
     )
+    notes = []
+    if not keeps_model(run.seed, keep_models):
+        config = yaml.safe_load((made / "config.yml").read_text()) or {}
+        try:
+            remove_model(made, run.condition, run.env_id, config.get("env_kwargs") or {})
+            notes.append(f"model removed (keep_models={keep_models}), diagnostics kept in {MODEL_RECORD}")
+        except Exception as error:  # noqa: BLE001 - the run is fine; its model stays
+            notes.append(f"model kept: its diagnostics failed ({type(error).__name__}: {error})")
     shutil.copy2(staging / CELL_FILE, made / CELL_FILE)
     final.parent.mkdir(parents=True, exist_ok=True)
     made.rename(final)
     (staging / CELL_FILE).unlink()
     remove_empty_parents(made.parent, Path(out))
-    note = f" (moved aside: {', '.join(map(str, moved))})" if moved else ""
+    if moved:
+        notes.append(f"moved aside: {', '.join(map(str, moved))}")
+    note = f" ({'; '.join(notes)})" if notes else ""
     return RunResult(run, "done", time.time() - start, f"{final}{note}")
 
 
-def _safe_execute(run: Run, out: Path, threads: int, config_dir: Path | None = None) -> RunResult:
+def _safe_execute(
+    run: Run, out: Path, threads: int, config_dir: Path | None = None, keep_models: str = "all"
+) -> RunResult:
     # Failures come back as results so that one bad cell does not stop the others.
     try:
-        return execute_run(run, out, threads, config_dir)
+        return execute_run(run, out, threads, config_dir, keep_models)
     except Exception as error:  # noqa: BLE001 - reported per run, the grid goes on
         return RunResult(run, "failed", message=f"{type(error).__name__}: {error}\n{traceback.format_exc()}")
 
@@ -280,13 +362,35 @@ class _Log:
                 handle.write(result.message + "\n")
 
 
+def startable(queue: Sequence[Run], free: int, workers: int) -> int:
+    """How many runs from the head of ``queue`` start now with ``free`` of ``workers`` workers idle.
+
+    Runs start in plan order; a run needs ``min(run.cpus, workers)`` workers, and one that does
+    not fit yet holds back the runs behind it (so the order, and whole seeds, hold).
+    """
+    count = 0
+    for run in queue:
+        need = min(run.cpus, workers)
+        if need > free:
+            break
+        free -= need
+        count += 1
+    return count
+
+
 def _run_local(
-    runs: Sequence[Run], out: Path, workers: int, threads: int, log: _Log, config_dir: Path | None
+    runs: Sequence[Run],
+    out: Path,
+    workers: int,
+    threads: int,
+    log: _Log,
+    config_dir: Path | None,
+    keep_models: str = "all",
 ) -> list[RunResult]:
     results: list[RunResult] = []
     if workers <= 1:
         for run in runs:
-            result = _safe_execute(run, out, threads, config_dir)
+            result = _safe_execute(run, out, threads, config_dir, keep_models)
             log(result)
             results.append(result)
         return results
@@ -294,15 +398,26 @@ def _run_local(
     # variables of thread_environment() before they import torch.
     context = multiprocessing.get_context("spawn")
     pool = ProcessPoolExecutor(workers, mp_context=context)
+    queue = list(runs)
+    running: dict[Future, Run] = {}
+    free = workers
     try:
-        futures = {pool.submit(_safe_execute, run, out, threads, config_dir): run for run in runs}
-        for future in as_completed(futures):
-            try:
-                result = future.result()
-            except (Exception, SystemExit) as error:  # noqa: BLE001 - a crashed worker, an interrupted run
-                result = RunResult(futures[future], "failed", message=f"worker died: {error!r}")
-            log(result)
-            results.append(result)
+        while queue or running:
+            # In plan order, as long as the next run's CPUs are free (a two-CPU run waits for both).
+            for _ in range(startable(queue, free, workers)):
+                run = queue.pop(0)
+                running[pool.submit(_safe_execute, run, out, threads, config_dir, keep_models)] = run
+                free -= min(run.cpus, workers)
+            done, _ = wait(running, return_when=FIRST_COMPLETED)
+            for future in done:
+                run = running.pop(future)
+                free += min(run.cpus, workers)
+                try:
+                    result = future.result()
+                except (Exception, SystemExit) as error:  # noqa: BLE001 - a crashed worker, an interrupted run
+                    result = RunResult(run, "failed", message=f"worker died: {error!r}")
+                log(result)
+                results.append(result)
     except KeyboardInterrupt as interrupt:
         print("Interrupted: waiting for the running workers to save their runs...", flush=True)
         if isinstance(interrupt, Terminated):
@@ -326,6 +441,7 @@ def _run_ray(
     address: str | None,
     init_kwargs: dict[str, Any] | None,
     config_dir: Path | None,
+    keep_models: str = "all",
 ) -> list[RunResult]:
     try:
         import ray
@@ -333,6 +449,7 @@ def _run_ray(
         raise PlanError("--backend ray needs Ray: pip install -e '.[ray]'") from error
     thread_env = {name: str(threads) for name in THREAD_VARIABLES}
     started = False
+    address = address or os.environ.get(RAY_ADDRESS_VARIABLE) or None
     if not ray.is_initialized():
         kwargs: dict[str, Any] = {
             "include_dashboard": False,
@@ -343,14 +460,17 @@ def _run_ray(
             kwargs["address"] = address
         else:
             # No cluster address: a one-node Ray on this machine with room for `workers` runs.
-            kwargs["num_cpus"] = workers * threads
+            kwargs["num_cpus"] = max(workers, max((run.cpus for run in runs), default=1)) * threads
         kwargs.update(init_kwargs or {})
         ray.init(**kwargs)
         started = True
     # Each run is one Ray task; a retried task (lost node) moves its partial run aside itself.
     task = ray.remote(num_cpus=threads, max_retries=1)(_safe_execute)
     config = str(config_dir) if config_dir else None
-    pending = {task.remote(run, str(out), threads, config): run for run in runs}
+    pending = {
+        task.options(num_cpus=threads * run.cpus).remote(run, str(out), threads, config, keep_models): run
+        for run in runs
+    }
     results: list[RunResult] = []
     try:
         while pending:
@@ -382,6 +502,7 @@ def run_grid(
     ray_address: str | None = None,
     ray_init_kwargs: dict[str, Any] | None = None,
     config_dir: Path | None = None,
+    keep_models: str = "all",
 ) -> list[RunResult]:
     """Run every cell that is not finished yet and return what happened to each.
 
@@ -391,14 +512,17 @@ def run_grid(
         one-node cluster it starts).
     :param threads: torch threads per run.
     :param backend: ``"local"`` (process pool) or ``"ray"`` (one Ray task per run).
-    :param ray_address: a Ray cluster to join (``"auto"``, ``"ray://host:10001"``); None starts a
-        one-node Ray here. On a multi-node cluster ``out`` must be on storage every node shares.
+    :param ray_address: a Ray cluster to join (``"auto"``, ``"ray://host:10001"``); None takes
+        ``$RAY_ADDRESS``, and without it starts a one-node Ray here. On a multi-node cluster
+        ``out`` must be on storage every node shares.
     :param ray_init_kwargs: extra ``ray.init`` arguments (e.g. a ``runtime_env``).
     :param config_dir: the zoo YAML folder (default ``zoo_configs/``).
+    :param keep_models: :data:`KEEP_MODELS`: which finished runs keep ``model.zip``.
     :raises PlanError: before anything trains, if the plan cannot run.
     """
     if backend not in BACKENDS:
         raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
+    keeps_model(0, keep_models)  # an unknown policy fails before anything trains
     out = Path(out)
     problems = check_plan(runs, out, config_dir)
     if problems:
@@ -416,7 +540,9 @@ def run_grid(
         if not pending:
             return skipped
         if backend == "ray":
-            done = _run_ray(pending, out, workers, threads, log, ray_address, ray_init_kwargs, config_dir)
+            done = _run_ray(
+                pending, out, workers, threads, log, ray_address, ray_init_kwargs, config_dir, keep_models
+            )
         else:
-            done = _run_local(pending, out, workers, threads, log, config_dir)
+            done = _run_local(pending, out, workers, threads, log, config_dir, keep_models)
     return skipped + done
