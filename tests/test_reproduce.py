@@ -888,3 +888,26 @@ def test_report_says_whether_the_learned_score_matters(
     text = "\n".join(_blend_section(results))
     assert expected in text, text
     assert "within 0.05 of Blend's fixed 0.5 in 8 of 8 conditions" in text
+
+
+def test_a_results_folder_being_written_does_not_make_the_tree_dirty(tmp_path, monkeypatch) -> None:
+    import subprocess
+
+    from sb3_penguin.experiments import provenance
+
+    def git(*args: str) -> None:
+        subprocess.run(["git", "-c", "user.email=t@t", "-c", "user.name=t", *args], cwd=tmp_path, check=True)
+
+    (tmp_path / "results").mkdir()
+    (tmp_path / "results" / "report.md").write_text("a\n")
+    (tmp_path / "code.py").write_text("x = 1\n")
+    git("init", "-q")
+    git("add", ".")
+    git("commit", "-qm", "start")
+    monkeypatch.setattr(provenance, "REPOSITORY", tmp_path)
+    assert provenance.git_dirty() is False
+    (tmp_path / "results" / "report.md").write_text("b\n")
+    assert provenance.git_dirty() is True
+    assert provenance.git_dirty(exclude=tmp_path / "results") is False
+    (tmp_path / "code.py").write_text("x = 2\n")
+    assert provenance.git_dirty(exclude=tmp_path / "results") is True

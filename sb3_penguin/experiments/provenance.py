@@ -32,9 +32,19 @@ def git_commit() -> str:
     return (out.stdout.strip() if out is not None and out.returncode == 0 else "") or "unknown"
 
 
-def git_dirty() -> bool | None:
-    """Whether tracked files differ from the commit (None outside a checkout)."""
-    out = _git("status", "--porcelain", "--untracked-files=no")
+def git_dirty(exclude: Path | None = None) -> bool | None:
+    """Whether tracked files differ from the commit (None outside a checkout).
+
+    :param exclude: a folder whose changes do not count: a results folder that a grid is writing
+        into, whose earlier runs and reports may be committed while it runs.
+    """
+    pathspec = []
+    if exclude is not None:
+        try:
+            pathspec = ["--", ".", f":(exclude){Path(exclude).resolve().relative_to(REPOSITORY)}"]
+        except ValueError:  # outside the checkout: nothing of it is tracked
+            pathspec = []
+    out = _git("status", "--porcelain", "--untracked-files=no", *pathspec)
     return bool(out.stdout.strip()) if out is not None and out.returncode == 0 else None
 
 

@@ -436,7 +436,7 @@ def provenance(results: Results) -> dict[str, Any]:
         "models_kept": sum(r.model_kept for r in results.records),
         "aggregated_by": {
             "git_commit": IMPORTED_AT_COMMIT,
-            "git_dirty": git_dirty(),
+            "git_dirty": git_dirty(exclude=results.out),
             **{
                 name: package_version(name)
                 for name in ("sb3-penguin", "rliable", "numpy", "scipy", "matplotlib")

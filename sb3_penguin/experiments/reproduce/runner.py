@@ -212,7 +212,7 @@ def execute_run(
     staging.mkdir(parents=True)
     cell = {
         **run.spec(),
-        "git_dirty": git_dirty(),
+        "git_dirty": git_dirty(exclude=out),
         "torch_threads": threads,
         "cpus": run.cpus,
         "host": os.uname().nodename,
