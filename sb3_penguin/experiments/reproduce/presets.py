@@ -41,18 +41,18 @@ HAND_ALPHA_MODEL = "penguin_hand"
 HAND_ALPHA_SCORE = "penguin_envs.mpe.asymmetries.safety_region_score"
 
 #: Planning estimates of agent-steps per second of one training process with one torch thread
-#: (PPO with the paper's MPE settings), from ``python -m sb3_penguin.experiments.bench --threads 1
-#: --output bench/results-1thread.json``. The MLP is assumed as fast as the GNN (it measured
-#: faster), which keeps the estimate on the safe side.
+#: (PPO with the paper's MPE settings, the reference edge MLP, the network kernel), from
+#: ``python -m sb3_penguin.experiments.bench --threads 1 --output bench/results-1thread.json``.
+#: The MLP is assumed as fast as the GNN (it measured faster), which keeps the estimate on the
+#: safe side.
 THROUGHPUT: dict[str, float] = {
-    "penguin": 1399.0,
-    "e2gn2": 2142.0,
-    "egnn": 2304.0,
-    "gnn": 3267.0,
-    "mlp": 3267.0,
-    # Not measured: both branches and no estimator, assumed as slow as PEnGUiN (the safe side).
-    "blend": 1399.0,
-    "rpp": 1399.0,
+    "penguin": 1384.9,
+    "e2gn2": 2122.6,
+    "egnn": 2259.6,
+    "gnn": 2837.9,
+    "mlp": 2837.9,
+    "blend": 1464.8,
+    "rpp": 1483.1,
 }
 #: End-to-end PPO agent-steps per second of PEnGUiN on the highway envs (the zoo YAML: 8 copies x 2
 #: controlled vehicles, one torch thread), per way of stepping the copies (``Run.vec_env``), on an
