@@ -342,3 +342,38 @@ def test_a_layer_missing_a_part_runs_on_pytorch(monkeypatch) -> None:
     monkeypatch.setattr(network_kernel._Call, "forward", lambda *a: calls.append(1) or original(*a))
     out = network(*inputs)
     assert calls == [] and type(out.h.grad_fn).__name__ != "_NativeNetworkBackward"
+
+
+@needs_native
+@pytest.mark.parametrize(
+    "run",
+    [
+        "quick/runs/TagSafety-v0/penguin/0",
+        "quick/runs/SpreadBias-v0/egnn/0",
+        "edge-mlp-check/runs/TagSafety-v0/penguin/0",
+    ],
+)
+def test_committed_models_act_as_before_on_the_network_kernel(run: str) -> None:
+    """Models saved before the network kernel (affine-era and reference-form ones) give the same
+    deterministic actions and values as on the PyTorch layers, to float32 round-off."""
+    import numpy as np
+    from conftest import ROOT
+    from stable_baselines3 import PPO
+
+    path = ROOT / "results" / run / "model.zip"
+    if not path.exists():
+        pytest.fail(f"committed model {path} is missing")
+    model = PPO.load(path, device="cpu")
+    model.observation_space.seed(0)
+    samples = [model.observation_space.sample() for _ in range(16)]
+    obs = {key: np.stack([s[key] for s in samples]) for key in samples[0]}
+    obs["mask"] = np.ones_like(obs["mask"])
+    obs_tensor, _ = model.policy.obs_to_tensor(obs)
+    outputs = {}
+    for name, switch in (("kernel", True), ("layers", False)):
+        with network_kernel.use_network_kernel(switch), th.no_grad():
+            actions, _ = model.predict(obs, deterministic=True)
+            values = model.policy.predict_values(obs_tensor)
+        outputs[name] = (actions, values.numpy())
+    np.testing.assert_allclose(outputs["kernel"][0], outputs["layers"][0], rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(outputs["kernel"][1], outputs["layers"][1], rtol=1e-5, atol=1e-5)
