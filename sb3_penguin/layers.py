@@ -360,6 +360,18 @@ class PartiallyEquivariantLayer(nn.Module):
         """Whether the layer has the non-equivariant branch (it was not built for alpha = 1)."""
         return self.constant_score != 1.0
 
+    def branches(self, symmetry_score: th.Tensor | float) -> tuple[bool, bool]:
+        """``(equivariant, non-equivariant)``: which branches a forward at this alpha runs.
+
+        A branch runs where the layer has it, unless alpha is the float that weights it by zero
+        (1 for the non-equivariant branch, 0 for the equivariant one).
+        """
+        constant = not isinstance(symmetry_score, th.Tensor)
+        return (
+            self.has_equivariant_branch and not (constant and float(symmetry_score) == 0.0),
+            self.has_non_equivariant_branch and not (constant and float(symmetry_score) == 1.0),
+        )
+
     def forward(
         self,
         h: th.Tensor,
@@ -388,8 +400,7 @@ class PartiallyEquivariantLayer(nn.Module):
         """
         alpha = symmetry_score if isinstance(symmetry_score, th.Tensor) else float(symmetry_score)
         check_symmetry_score(alpha, self.constant_score)
-        use_eq = self.has_equivariant_branch and not (isinstance(alpha, float) and alpha == 0.0)
-        use_neq = self.has_non_equivariant_branch and not (isinstance(alpha, float) and alpha == 1.0)
+        use_eq, use_neq = self.branches(alpha)
         h_all, u_all, vectors_all = h, u, vectors
         if n_receivers is not None:
             h, u, vectors = h[:, :n_receivers], u[:, :n_receivers], vectors[:, :n_receivers]

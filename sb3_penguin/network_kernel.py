@@ -356,13 +356,7 @@ def network_forward(
     last = len(network.layers) - 1
     n_receivers = [1 if agent_only and index == last else n_nodes for index in range(last + 1)]
     constant = isinstance(score, float)
-    branches = [
-        (
-            layer.has_equivariant_branch and not (constant and score == 0.0),
-            layer.has_non_equivariant_branch and not (constant and score == 1.0),
-        )
-        for layer in network.layers
-    ]
+    branches = [layer.branches(score) for layer in network.layers]
     plans = network.__dict__.setdefault("_native_plans", {})
     key = (tuple(branches), tuple(n_receivers))
     plan = plans.get(key)

@@ -68,25 +68,6 @@ def assert_same(native, pytorch, tol: float) -> None:
 
 
 @needs_native
-@pytest.mark.parametrize("model", sorted(MODEL_CONFIGS))
-@pytest.mark.parametrize("edge_mlp", ["reference", "affine"])
-@pytest.mark.parametrize("agent_only", [False, True])
-@pytest.mark.parametrize("padded", [False, True])
-@pytest.mark.parametrize("final_coordinates", [True, False])
-def test_native_forward_matches_pytorch_in_float64(
-    model, edge_mlp, agent_only, padded, final_coordinates
-) -> None:
-    th.manual_seed(0)
-    network = build_network(
-        model, 4, 1, edge_mlp=edge_mlp, compute_final_coordinates=final_coordinates
-    ).double()
-    positions, vectors, features = graphs()
-    mask = padding(4, 5) if padded else None
-    native, pytorch = both_paths(network, positions, vectors, features, mask, agent_only=agent_only)
-    assert_same(native, pytorch, 1e-12)
-
-
-@needs_native
 @pytest.mark.parametrize("model", ["penguin", "gnn"])
 def test_native_forward_matches_pytorch_in_float32(model) -> None:
     th.manual_seed(0)
@@ -143,15 +124,15 @@ def test_given_and_hand_designed_scores_take_the_native_path() -> None:
 @pytest.mark.parametrize("agent_only", [False, True])
 @pytest.mark.parametrize("padded", [False, True])
 @pytest.mark.parametrize("final_coordinates", [True, False])
-def test_native_gradients_match_pytorch_in_float64(
-    model, edge_mlp, agent_only, padded, final_coordinates
-) -> None:
-    """Every parameter's gradient (the estimator's through alpha too) against the PyTorch layers."""
+def test_native_matches_pytorch_in_float64(model, edge_mlp, agent_only, padded, final_coordinates) -> None:
+    """The forward with gradients off, and with them on every parameter's gradient (the
+    estimator's through alpha too), against the PyTorch layers."""
     th.manual_seed(0)
     network = build_network(
         model, 4, 1, edge_mlp=edge_mlp, compute_final_coordinates=final_coordinates
     ).double()
     inputs = (*graphs(), padding(4, 5) if padded else None)
+    assert_same(*both_paths(network, *inputs, agent_only=agent_only), 1e-12)
     native, native_grads = gradients(network, "auto", *inputs, agent_only=agent_only)
     assert type(native.h.grad_fn).__name__ == "_NativeNetworkBackward"
     pytorch, pytorch_grads = gradients(network, "torch", *inputs, agent_only=agent_only)

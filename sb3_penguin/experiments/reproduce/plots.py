@@ -91,6 +91,25 @@ def _layout(conditions: set[str]) -> list[tuple[str, ...]]:
     return [row for row in rows if row] + ([extra] if extra else [])
 
 
+def _panels(
+    plt: Any, rows: list[tuple[str, ...]], width: float, height: float
+) -> tuple[Any, list[tuple[Any, str]]]:
+    """A figure laid out as ``rows`` (one panel per condition, unused panels switched off), and its
+    ``(axes, condition)`` pairs."""
+    n_cols = max(len(row) for row in rows)
+    fig, axes = plt.subplots(
+        len(rows), n_cols, figsize=(max(width * n_cols, 7.0), height * len(rows)), squeeze=False
+    )
+    panels = []
+    for r, row in enumerate(rows):
+        for c in range(n_cols):
+            if c < len(row):
+                panels.append((axes[r][c], row[c]))
+            else:
+                axes[r][c].axis("off")
+    return fig, panels
+
+
 def plot_learning_curves(results: Results, path: Path) -> Path | None:
     """One panel per condition, mean across seeds with its 95% bootstrap interval, laid out as the paper's figures."""
     cells = results.cells()
@@ -99,31 +118,20 @@ def plot_learning_curves(results: Results, path: Path) -> Path | None:
         print("no learning curves: no finished runs")
         return None
     plt = _pyplot()
-    n_cols = max(len(row) for row in rows)
-    fig, axes = plt.subplots(
-        len(rows), n_cols, figsize=(max(4.2 * n_cols, 7.0), 3.3 * len(rows)), squeeze=False
-    )
-    for r, row in enumerate(rows):
-        for c in range(n_cols):
-            ax = axes[r][c]
-            if c >= len(row):
-                ax.axis("off")
+    fig, panels = _panels(plt, rows, 4.2, 3.3)
+    for ax, condition in panels:
+        for model in MODEL_ORDER:
+            if model == HAND_ALPHA_MODEL or (condition, model) not in cells:
                 continue
-            condition = row[c]
-            for model in MODEL_ORDER:
-                if model == HAND_ALPHA_MODEL or (condition, model) not in cells:
-                    continue
-                records = cells[(condition, model)]
-                x, mean, low, high = mean_curve(records)
-                _band(ax, x, mean, low, high, f"{model_name(model)} (n={len(records)})", COLORS[model])
-            if condition in results.random:
-                ax.axhline(
-                    results.random[condition], color="black", linestyle=":", linewidth=1, label="random"
-                )
-            ax.set_title(condition)
-            ax.set_xlabel("agent-steps")
-            ax.set_ylabel("episode return per agent")
-            ax.legend(fontsize=7)
+            records = cells[(condition, model)]
+            x, mean, low, high = mean_curve(records)
+            _band(ax, x, mean, low, high, f"{model_name(model)} (n={len(records)})", COLORS[model])
+        if condition in results.random:
+            ax.axhline(results.random[condition], color="black", linestyle=":", linewidth=1, label="random")
+        ax.set_title(condition)
+        ax.set_xlabel("agent-steps")
+        ax.set_ylabel("episode return per agent")
+        ax.legend(fontsize=7)
     fig.suptitle("Learning curves: mean across seeds, band: 95% bootstrap interval of the mean")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
@@ -164,36 +172,27 @@ def plot_alpha_training(results: Results, path: Path) -> Path | None:
         print("no alpha-over-training plot: no PEnGUiN runs with a logged alpha")
         return None
     plt = _pyplot()
-    n_cols = max(len(row) for row in rows)
-    fig, axes = plt.subplots(
-        len(rows), n_cols, figsize=(max(4.0 * n_cols, 7.0), 3.1 * len(rows)), squeeze=False
-    )
-    for r, row in enumerate(rows):
-        for c in range(n_cols):
-            ax = axes[r][c]
-            if c >= len(row):
-                ax.axis("off")
-                continue
-            condition = row[c]
-            records = [record for record in cells[(condition, "penguin")] if record.alpha]
-            alpha = _mean_alpha(records)
-            marker = "o" if len(alpha["step"]) < 4 else None
-            for key, style in (("max", "--"), ("mean", "-"), ("min", ":")):
-                ax.plot(alpha["step"], alpha[key], style, color="tab:red", marker=marker, label=key)
-            if "band_step" in alpha and len(records) > 1:
-                ax.fill_between(
-                    alpha["band_step"],
-                    alpha["mean_low"],
-                    alpha["mean_high"],
-                    color="tab:red",
-                    alpha=0.2,
-                    linewidth=0,
-                )
-            ax.set_ylim(-0.02, 1.02)
-            ax.set_title(f"{condition} (n={len(records)})")
-            ax.set_xlabel("agent-steps")
-            ax.set_ylabel("alpha")
-            ax.legend(fontsize=7)
+    fig, panels = _panels(plt, rows, 4.0, 3.1)
+    for ax, condition in panels:
+        records = [record for record in cells[(condition, "penguin")] if record.alpha]
+        alpha = _mean_alpha(records)
+        marker = "o" if len(alpha["step"]) < 4 else None
+        for key, style in (("max", "--"), ("mean", "-"), ("min", ":")):
+            ax.plot(alpha["step"], alpha[key], style, color="tab:red", marker=marker, label=key)
+        if "band_step" in alpha and len(records) > 1:
+            ax.fill_between(
+                alpha["band_step"],
+                alpha["mean_low"],
+                alpha["mean_high"],
+                color="tab:red",
+                alpha=0.2,
+                linewidth=0,
+            )
+        ax.set_ylim(-0.02, 1.02)
+        ax.set_title(f"{condition} (n={len(records)})")
+        ax.set_xlabel("agent-steps")
+        ax.set_ylabel("alpha")
+        ax.legend(fontsize=7)
     fig.suptitle(
         "PEnGUiN's symmetry score alpha over training: mean, min and max over the rollout's nodes, averaged over seeds"
     )
