@@ -91,6 +91,14 @@ def _layout(conditions: set[str]) -> list[tuple[str, ...]]:
     return [row for row in rows if row] + ([extra] if extra else [])
 
 
+def _save(plt: Any, fig: Any, path: Path) -> Path:
+    """Lay out, write and close a figure; its path."""
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
 def _panels(
     plt: Any, rows: list[tuple[str, ...]], width: float, height: float
 ) -> tuple[Any, list[tuple[Any, str]]]:
@@ -133,10 +141,7 @@ def plot_learning_curves(results: Results, path: Path) -> Path | None:
         ax.set_ylabel("episode return per agent")
         ax.legend(fontsize=7)
     fig.suptitle("Learning curves: mean across seeds, band: 95% bootstrap interval of the mean")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(plt, fig, path)
 
 
 def _mean_alpha(records: list[RunRecord]) -> dict[str, np.ndarray]:
@@ -196,10 +201,7 @@ def plot_alpha_training(results: Results, path: Path) -> Path | None:
     fig.suptitle(
         "PEnGUiN's symmetry score alpha over training: mean, min and max over the rollout's nodes, averaged over seeds"
     )
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(plt, fig, path)
 
 
 def plot_alpha_heatmap(results: Results, path: Path) -> Path | None:
@@ -283,10 +285,7 @@ def plot_hand_alpha(results: Results, path: Path) -> Path | None:
     right.set_xlabel("agent-steps")
     right.set_ylim(-0.02, 1.02)
     right.legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(plt, fig, path)
 
 
 def plot_asymmetry_sweep(results: Results, path: Path) -> Path | None:
@@ -333,10 +332,7 @@ def plot_asymmetry_sweep(results: Results, path: Path) -> Path | None:
     right.set_xlabel("observation bias in x")
     right.set_ylabel("PEnGUiN's final mean alpha")
     right.set_title("SpreadBias: PEnGUiN's alpha")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(plt, fig, path)
 
 
 METRIC_NAMES = {"final_return": "final return", "auc": "AUC"}
@@ -378,10 +374,7 @@ def plot_aggregate_iqm(results: Results, path: Path) -> Path | None:
             ax.set_title(f"{suite} ({len(results.summary.suites[suite])} conditions): {METRIC_NAMES[metric]}")
             ax.set_xlabel("normalised IQM (0: random actions, 1: best cell)")
     fig.suptitle("IQM over runs x conditions with 95% stratified-bootstrap intervals (rliable)")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(plt, fig, path)
 
 
 def plot_performance_profile(results: Results, path: Path) -> Path | None:
@@ -406,10 +399,7 @@ def plot_performance_profile(results: Results, path: Path) -> Path | None:
         ax.set_ylabel("fraction of runs with score > tau")
         ax.set_title(f"{suite}: performance profile")
         ax.legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(plt, fig, path)
 
 
 def plot_probability_of_improvement(results: Results, path: Path) -> Path | None:
@@ -438,10 +428,7 @@ def plot_probability_of_improvement(results: Results, path: Path) -> Path | None
     ax.axvline(0.5, color="gray", linestyle=":", linewidth=1)
     ax.set_xlim(-0.02, 1.02)
     ax.set_xlabel("probability of improvement (final return), 95% stratified-bootstrap interval")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(plt, fig, path)
 
 
 def plot_decoy_alpha(results: Results, path: Path) -> Path | None:
@@ -474,10 +461,7 @@ def plot_decoy_alpha(results: Results, path: Path) -> Path | None:
     ax.set_ylabel("alpha on the decoys")
     ax.set_title("Decoy against objective nodes, per seed", fontsize=10)
     ax.legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(plt, fig, path)
 
 
 FIGURES = {
