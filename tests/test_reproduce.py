@@ -900,14 +900,18 @@ def test_a_results_folder_being_written_does_not_make_the_tree_dirty(tmp_path, m
 
     (tmp_path / "results").mkdir()
     (tmp_path / "results" / "report.md").write_text("a\n")
+    (tmp_path / "grid").mkdir()
+    (tmp_path / "grid" / "grid.log").write_text("a\n")
     (tmp_path / "code.py").write_text("x = 1\n")
     git("init", "-q")
     git("add", ".")
     git("commit", "-qm", "start")
     monkeypatch.setattr(provenance, "REPOSITORY", tmp_path)
     assert provenance.git_dirty() is False
-    (tmp_path / "results" / "report.md").write_text("b\n")
+    (tmp_path / "results" / "report.md").write_text("b\n")  # results never count
+    assert provenance.git_dirty() is False
+    (tmp_path / "grid" / "grid.log").write_text("b\n")  # a results folder elsewhere, being written
     assert provenance.git_dirty() is True
-    assert provenance.git_dirty(exclude=tmp_path / "results") is False
+    assert provenance.git_dirty(exclude=tmp_path / "grid") is False
     (tmp_path / "code.py").write_text("x = 2\n")
-    assert provenance.git_dirty(exclude=tmp_path / "results") is True
+    assert provenance.git_dirty(exclude=tmp_path / "grid") is True

@@ -33,17 +33,17 @@ def git_commit() -> str:
 
 
 def git_dirty(exclude: Path | None = None) -> bool | None:
-    """Whether tracked files differ from the commit (None outside a checkout).
+    """Whether tracked files other than results differ from the commit (None outside a checkout).
 
-    :param exclude: a folder whose changes do not count: a results folder that a grid is writing
-        into, whose earlier runs and reports may be committed while it runs.
+    Changes under ``results/`` never count (a grid commits its runs while it, or another grid,
+    writes there), nor, where given, under ``exclude``: the results folder being written.
     """
-    pathspec = []
+    pathspec = ["--", ".", ":(exclude)results"]
     if exclude is not None:
         try:
-            pathspec = ["--", ".", f":(exclude){Path(exclude).resolve().relative_to(REPOSITORY)}"]
+            pathspec.append(f":(exclude){Path(exclude).resolve().relative_to(REPOSITORY)}")
         except ValueError:  # outside the checkout: nothing of it is tracked
-            pathspec = []
+            pass
     out = _git("status", "--porcelain", "--untracked-files=no", *pathspec)
     return bool(out.stdout.strip()) if out is not None and out.returncode == 0 else None
 
