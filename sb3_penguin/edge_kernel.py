@@ -28,7 +28,10 @@ The kernel is compiled on first use with the system C++ compiler (``$CXX``, defa
 ``-O3 -march=native -fopenmp``) into ``~/.cache/sb3_penguin`` (or ``$SB3_PENGUIN_CACHE``), keyed
 by its source, the compiler and the CPU. It splits the batch over torch's intra-op threads
 (``torch.set_num_threads``; ``$SB3_PENGUIN_KERNEL_THREADS`` overrides) in torch's own OpenMP
-runtime. Where it cannot be built, for tensors that are not CPU float32/float64, or with
+runtime. Inside the kernels, on every thread, subnormal floats are flushed to zero and read as
+zero (x86 FTZ/DAZ, restored on return): weights that weight decay pulls towards zero (the RPP
+ablation) otherwise make slow subnormal arithmetic, and the results differ only below the
+smallest normal float. Where it cannot be built, for tensors that are not CPU float32/float64, or with
 ``SB3_PENGUIN_NATIVE=0``, :func:`edge_messages` runs the PyTorch reference
 :func:`edge_messages_reference` instead; the two are tested against each other in float64,
 values and gradients (``tests/test_edge_kernel.py``).

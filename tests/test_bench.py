@@ -6,7 +6,7 @@ import json
 
 import pytest
 
-from sb3_penguin.experiments import bench_envs
+from sb3_penguin.experiments import bench_envs, bench_highway
 from sb3_penguin.experiments.bench import main
 
 
@@ -40,7 +40,24 @@ def test_bench_smoke_writes_every_section(tmp_path, capsys) -> None:
     assert results["envs"]["mpe2_backend"]["supersuit"] > 0
     assert results["envs"]["batched_backend"]["batched"]["8"] > 0
     assert results["ppo"]["ratio_penguin_to_mlp"] > 0
-    assert results["highway"]["Roundabout-v0"]["agent_steps_per_s"] > 0
+    roundabout = results["highway"]["Roundabout-v0"]
+    assert roundabout["agent_steps_per_s"] > 0
+    assert (
+        set(roundabout["vec_env_steps_per_s"])
+        == set(roundabout["ppo_agent_steps_per_s"])
+        == {"dummy", "subproc"}
+    )
+    assert all(
+        rate > 0
+        for rate in (
+            *roundabout["vec_env_steps_per_s"].values(),
+            *roundabout["ppo_agent_steps_per_s"].values(),
+        )
+    )
+    assert (
+        "| `Roundabout-v0` | PPO PEnGUiN, `subproc`, one torch thread |"
+        in (tmp_path / "results.md").read_text()
+    )
     printed = capsys.readouterr().out
     assert "End-to-end PPO" in printed and "(1.00x)" in printed
     assert "| 6 |" in (tmp_path / "results.md").read_text()
@@ -60,3 +77,30 @@ def test_env_bench_entry_point_runs(capsys) -> None:
     bench_envs.main(["--seconds", "0.05", "--rounds", "1", "--n-envs", "2"])
     out = capsys.readouterr().out
     assert "agent-steps/s" in out and "ratio:" in out
+
+
+def test_highway_bench_writes_its_results(tmp_path, monkeypatch) -> None:
+    row = {
+        "env_steps_per_s": 40.0,
+        "agent_steps_per_s": 80.0,
+        "upstream_roundabout-v0_env_steps_per_s": 30.0,
+        "n_envs": 8,
+        "vec_env_steps_per_s": {"dummy": 39.0, "subproc": 70.0},
+        "ppo_agent_steps_per_s": {"dummy": 77.0, "subproc": 120.0},
+    }
+    monkeypatch.setattr(bench_highway, "measure", lambda *args, **kwargs: {"Roundabout-v0": row})
+    output = tmp_path / "highway.json"
+    bench_highway.main(["--seconds", "1", "--output", str(output)])
+    written = json.loads(output.read_text())
+    assert written == {
+        "command": f"python -m sb3_penguin.experiments.bench_highway --seconds 1 --output {output}",
+        "highway": {"Roundabout-v0": row},
+    }
+    markdown = output.with_suffix(".md").read_text()
+    assert "| `Roundabout-v0` | 8 copies, `subproc`, random actions | 70.0 | 140.0 |" in markdown
+    assert "| `roundabout-v0` (upstream, 1 vehicle) | one env, random actions | 30.0 | - |" in markdown
+
+
+def test_highway_bench_names_a_bad_vec_env() -> None:
+    with pytest.raises(ValueError, match=r"vec_env must be one of \('dummy', 'subproc'\), got 'threads'"):
+        bench_highway.vec_env_steps_per_second("Roundabout-v0", "threads", 0.1)

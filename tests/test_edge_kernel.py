@@ -185,6 +185,24 @@ def test_loading_the_kernel_keeps_denormals() -> None:
     assert (tiny * 1.0).item() != 0.0
 
 
+@needs_native
+@pytest.mark.parametrize("threads", ["1", "2"])
+@pytest.mark.parametrize("form", FORMS)
+def test_native_flushes_subnormals_and_restores_the_callers_mode(monkeypatch, threads, form) -> None:
+    """Subnormal inputs read as zero inside the kernel (no slow subnormal arithmetic), on every
+    thread; the PyTorch reference keeps them, which shows that the test can fail."""
+    monkeypatch.setenv("SB3_PENGUIN_KERNEL_THREADS", threads)
+    inputs = make_inputs(th.float32, batch=64, positions=False, gate=False, scale=1e-39, form=form)
+    if form == "reference":  # b_m = 0, so that c_ij = silu(W_m a_ij) is subnormal too
+        inputs["message_bias"] = th.zeros_like(inputs["message_bias"])
+    with th.no_grad():
+        native, _ = edge_messages(**inputs, backend="native")
+        reference, _ = edge_messages(**inputs, backend="torch")
+    assert reference.abs().max() > 0.0
+    assert th.equal(native, th.zeros_like(native))
+    assert (th.tensor([1e-40], dtype=th.float32) * 1.0).item() != 0.0
+
+
 @pytest.mark.parametrize(
     ("change", "message"),
     [

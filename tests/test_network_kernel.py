@@ -77,6 +77,20 @@ def test_native_forward_matches_pytorch_in_float32(model) -> None:
 
 
 @needs_native
+@pytest.mark.parametrize("model", ["penguin", "gnn"])
+def test_network_kernel_reads_subnormal_weights_as_zero(model) -> None:
+    """Weights that weight decay has pulled into the subnormals (the RPP ablation) would make the
+    arithmetic slow; the kernel reads them as zero. The PyTorch layers keep them, so this can fail."""
+    network = build_network(model, 4, 1).float()
+    with th.no_grad():
+        for parameter in network.parameters():
+            parameter.fill_(1e-39)
+    native, pytorch = both_paths(network, *graphs(batch=50, dtype=th.float32), agent_only=True)
+    assert pytorch.h.abs().max() > 0.0
+    assert th.equal(native.h, th.zeros_like(native.h))
+
+
+@needs_native
 @pytest.mark.parametrize(
     ("hidden_dim", "n_vectors", "n_features", "n_layers"),
     [(16, 0, 3, 1), (48, 2, 5, 3), (20, 1, 4, 2), (64, 1, 4, 2)],

@@ -35,12 +35,14 @@ from sb3_penguin.experiments.reproduce.presets import (
     GRAPH_MODELS,
     HAND_ALPHA_MODEL,
     HIGHWAY_IDS,
+    HIGHWAY_THROUGHPUT,
     MEDIUM_CAP_HOURS,
     MEDIUM_HIGHWAY_STEPS,
     MEDIUM_MPE_STEPS,
     MEDIUM_WORKERS,
     MPE_IDS,
     ROLLOUT_AGENT_STEPS,
+    THROUGHPUT,
     cpu_hours,
     estimate_minutes,
     filtered,
@@ -642,6 +644,26 @@ def test_medium_preset_fits_its_cap_with_the_committed_throughput(capsys: pytest
     assert f"{cpu_hours(runs):.1f} CPU-hours" in out
     assert f"cap: {MEDIUM_CAP_HOURS:g} h on 2 workers: fits" in out
     assert "Roundabout-v0/penguin/0: 35200 agent-steps, subprocess envs (2 CPUs) (to train)" in out
+
+
+def test_planning_speeds_are_the_committed_bench_figures() -> None:
+    """THROUGHPUT and HIGHWAY_THROUGHPUT restate the committed bench runs that their comments name."""
+    ppo = json.loads((REPO / "bench" / "results-1thread.json").read_text())["ppo"]
+    classes = {
+        "penguin": "Penguin",
+        "e2gn2": "E2GN2",
+        "egnn": "EGNN",
+        "gnn": "GNN",
+        "blend": "Blend",
+        "rpp": "RPP",
+    }
+    for model, prefix in classes.items():
+        assert THROUGHPUT[model] == round(ppo[f"{prefix}Policy/batched"], 1), model
+    highway = json.loads((REPO / "bench" / "highway.json").read_text())["highway"]
+    assert HIGHWAY_THROUGHPUT == {
+        env_id: {vec_env: round(rate, 1) for vec_env, rate in row["ppo_agent_steps_per_s"].items()}
+        for env_id, row in highway.items()
+    }
 
 
 def test_medium_preset_order_leaves_whole_seeds_of_every_kind_of_run() -> None:

@@ -20,8 +20,28 @@
 #endif
 #include <thread>
 #include <vector>
+#if defined(__SSE__) || defined(__x86_64__)
+#include <xmmintrin.h>
+#define SB3_PENGUIN_MXCSR 1
+#endif
 
 namespace {
+
+// Flushes subnormal floats to zero (FTZ) and reads them as zero (DAZ) in this thread while in
+// scope, and restores the caller's mode on exit. Weights that a strong weight decay pulls towards
+// zero (the RPP ablation) make subnormal products, which x86 computes many times slower: without
+// this, an RPP run's updates slowed 4x over training (results/medium/runs/*/rpp/0/progress.csv).
+// Results differ only below 1.2e-38 (float) and 2.2e-308 (double).
+class FlushDenormals {
+ public:
+#ifdef SB3_PENGUIN_MXCSR
+  FlushDenormals() : saved_(_mm_getcsr()) { _mm_setcsr(saved_ | 0x8040u); }  // FTZ | DAZ
+  ~FlushDenormals() { _mm_setcsr(saved_); }
+
+ private:
+  unsigned int saved_;
+#endif
+};
 
 constexpr int64_t kMaxWidth = 512;  // the Python side falls back to PyTorch above this
 constexpr int64_t kStash = 64;      // edges whose gradients are batched into one W_g (or W_m) update
@@ -569,12 +589,17 @@ void parallel(int64_t B, int64_t n, F fn) {
 #ifdef _OPENMP
 #pragma omp parallel num_threads(n)
   {
+    FlushDenormals flush;
     const int64_t k = omp_get_thread_num(), threads = omp_get_num_threads();
     fn(k, B * k / threads, B * (k + 1) / threads);
   }
 #else
   std::vector<std::thread> workers;
-  for (int64_t k = 1; k < n; ++k) workers.emplace_back(fn, k, B * k / n, B * (k + 1) / n);
+  for (int64_t k = 1; k < n; ++k)
+    workers.emplace_back([&fn, k, B, n] {
+      FlushDenormals flush;
+      fn(k, B * k / n, B * (k + 1) / n);
+    });
   fn(int64_t(0), int64_t(0), B / n);
   for (auto& w : workers) w.join();
 #endif
@@ -640,6 +665,7 @@ const T* zeros() {
                                         const T* wgt, const T* bg, const T* wo, const T* wmt,           \
                                         const T* bm, T* y, T* pair, int64_t B, int64_t R, int64_t N,    \
                                         int64_t H, int64_t G, int n_threads) {                          \
+    FlushDenormals flush; /* the calling thread's part */                                   \
     const Args<T> A{r, s, u, we ? we : zeros<T>(), mask, nullptr, wgt, bg, wo, nullptr, wmt, bm,        \
                     B, R, N, H, G};                                                                     \
     forward<T>(A, y, wgt ? pair : nullptr, n_threads);                                                  \
@@ -649,6 +675,7 @@ const T* zeros() {
       const T* bg, const T* wo, const T* wm, const T* wmt, const T* bm, const T* gy, const T* gpair,    \
       T* gr, T* gs, T* gu, T* gwe, T* gwg, T* gbg, T* gwo, T* gwm, T* gbm, int64_t B, int64_t R,        \
       int64_t N, int64_t H, int64_t G, int n_threads) {                                                 \
+    FlushDenormals flush; /* the calling thread's part */                                   \
     const Args<T> A{r, s, u, we ? we : zeros<T>(), mask, wg, wgt, bg, wo, wm, wmt, bm, B, R, N, H, G};  \
     backward<T>(A, gy, gpair, gr, gs, gu, gwe, gwg, gbg, gwo, gwm, gbm, n_threads);                     \
   }

@@ -889,6 +889,7 @@ void network_forward(const Network<T>& net, T* tape, T* h_out, T* u_out, int n_t
                                            const T* mask, const T* neighbours, T* tape, T* h_out, T* u_out,     \
                                            int64_t B, int64_t N, int64_t F, int64_t V, int64_t H, int64_t L,    \
                                            int n_threads) {                                                     \
+    FlushDenormals flush; /* the calling thread's part */                                           \
     const Network<T> net{weights, flags, embedding, embedding_bias, positions, vectors, features, alpha, mask,  \
                          neighbours, T(alpha_constant), B, N, F, V, H, L};                                      \
     network_forward(net, tape, h_out, u_out, n_threads);                                                        \
@@ -899,6 +900,7 @@ void network_forward(const Network<T>& net, T* tape, T* h_out, T* u_out, int n_t
       const T* mask, const T* neighbours, const T* tape, const T* dh_out, const T* du_out, T* const* grads,     \
       T* grad_embedding, T* grad_embedding_bias, T* dalpha, int64_t B, int64_t N, int64_t F, int64_t V,         \
       int64_t H, int64_t L, int n_threads) {                                                                    \
+    FlushDenormals flush; /* the calling thread's part */                                           \
     const Network<T> net{weights, flags, embedding, embedding_bias, positions, vectors, features, alpha, mask,  \
                          neighbours, T(alpha_constant), B, N, F, V, H, L};                                      \
     network_backward(net, tape, dh_out, du_out, grads, grad_embedding, grad_embedding_bias, dalpha, n_threads); \

@@ -423,34 +423,14 @@ def bench_envs(
     return {"mpe2_backend": result, "batched_backend": batched}
 
 
-def bench_highway(seconds: float = 10.0, controlled_vehicles: int = 2) -> dict:
-    """Highway env steps/s with random actions, against upstream's single-vehicle envs."""
-    import warnings
+def bench_highway(seconds: float = 10.0, smoke: bool = False) -> dict:
+    """Highway throughput: one env, 8 copies in one process and in subprocesses, and PPO with each
+    (:mod:`sb3_penguin.experiments.bench_highway`)."""
+    from sb3_penguin.experiments import bench_highway
 
-    import gymnasium as gym
-    import highway_env  # noqa: F401 - registers upstream's IDs
-
-    import penguin_envs  # noqa: F401 - registers ours
-    from sb3_penguin.experiments.bench_highway import steps_per_second
-
-    results: dict = {}
-    print(f"Highway env throughput, random actions, {controlled_vehicles} controlled vehicles")
-    for env_id, upstream_id in (("Racetrack-v0", "racetrack-v0"), ("Roundabout-v0", "roundabout-v0")):
-        env = gym.make(env_id, controlled_vehicles=controlled_vehicles).unwrapped
-        rate, _ = steps_per_second(env, seconds)
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")  # upstream's "v1 exists" notice
-            upstream_rate, _ = steps_per_second(gym.make(upstream_id).unwrapped, seconds)
-        results[env_id] = {
-            "env_steps_per_s": rate,
-            "agent_steps_per_s": rate * controlled_vehicles,
-            f"upstream_{upstream_id}_env_steps_per_s": upstream_rate,
-        }
-        print(
-            f"  {env_id:<14} {rate:7.1f} env-steps/s ({rate * controlled_vehicles:7.1f} agent-steps/s); "
-            f"upstream {upstream_id} (1 vehicle): {upstream_rate:7.1f} env-steps/s"
-        )
-    return results
+    if smoke:  # Roundabout-v0 only: its slow env is where subprocess envs matter
+        return bench_highway.measure(seconds, **bench_highway.SMOKE, env_ids=("Roundabout-v0",))
+    return bench_highway.measure(seconds)
 
 
 def to_markdown(results: dict) -> str:
@@ -521,12 +501,15 @@ def to_markdown(results: dict) -> str:
         lines.append(
             f"| `make_vec_env('SpreadBias-v0', {copies}, backend='batched')` | {rate:,.0f} | {batched['ratio'][copies]:.1f}x |"
         )
-    for env_id, row in results.get("highway", {}).items():
-        upstream = next(v for k, v in row.items() if k.startswith("upstream"))
-        lines.append(
-            f"| `{env_id}`, 2 controlled vehicles (upstream single-vehicle env: {upstream:,.0f} env-steps/s) "
-            f"| {row['agent_steps_per_s']:,.0f} | - |"
-        )
+    if "highway" in results:
+        from sb3_penguin.experiments.bench_highway import to_markdown as highway_rows
+
+        lines += [
+            "",
+            "**Highway throughput** (2 controlled vehicles):",
+            "",
+            *highway_rows(results["highway"]),
+        ]
     base = ppo["mlp_supersuit_simple_spread"]
     seconds = ppo["seconds_per_update"]
 
@@ -594,7 +577,7 @@ def main(argv: list[str] | None = None) -> None:
             rounds=1 if args.smoke else 3,
             batched_copies=(8,) if args.smoke else (8, 64, 256),
         ),
-        "highway": bench_highway(0.5 if args.smoke else 10.0),
+        "highway": bench_highway(0.5 if args.smoke else 10.0, smoke=args.smoke),
         "ppo": bench_ppo(
             args.ppo_updates,
             rounds=1 if args.smoke else args.ppo_rounds,

@@ -56,15 +56,15 @@ THROUGHPUT: dict[str, float] = {
 }
 #: End-to-end PPO agent-steps per second of PEnGUiN on the highway envs (the zoo YAML: 8 copies x 2
 #: controlled vehicles, one torch thread), per way of stepping the copies (``Run.vec_env``), on an
-#: otherwise idle 2-core machine: SB3's ``time/fps`` over 10 updates (Roundabout-v0) and the wall
-#: time of 2 updates (Racetrack-v0) of ``train(ID, "penguin", vec_env=...)``. Every highway model
-#: is planned at PEnGUiN's speed (the other models are faster: the safe side). With
-#: ``"subproc"`` the run has both cores to itself (:data:`SUBPROC_CPUS`). Racetrack-v0's env is
-#: fast (about 630 env-steps/s in one process) and its PPO update dominates, so subprocess envs
-#: gain it nothing there (about 560 env-steps/s through 8 pipes): it runs in one process.
+#: otherwise idle 2-core machine, from ``python -m sb3_penguin.experiments.bench_highway --output
+#: bench/highway.json`` (SB3's ``time/fps`` after 2 Racetrack-v0 and 10 Roundabout-v0 updates; a
+#: test checks these against that file). Every highway model is planned at PEnGUiN's speed (the
+#: other models are faster: the safe side). With ``"subproc"`` a run has both cores to itself
+#: (:data:`SUBPROC_CPUS`). Racetrack-v0's env is fast and its PPO update dominates: subprocess envs
+#: gain it 12% on two cores, less than a second run in parallel does, so it runs in one process.
 HIGHWAY_THROUGHPUT: dict[str, dict[str, float]] = {
-    "Racetrack-v0": {"dummy": 760.0},
-    "Roundabout-v0": {"dummy": 77.0, "subproc": 120.0},
+    "Racetrack-v0": {"dummy": 826.0, "subproc": 929.0},
+    "Roundabout-v0": {"dummy": 74.0, "subproc": 115.0},
 }
 #: Workers (CPUs) that a run with subprocess envs occupies: its env processes use both cores.
 SUBPROC_CPUS = 2
