@@ -441,8 +441,16 @@ def test_two_run_grid_on_ray(tmp_path: Path) -> None:
     assert [r.status for r in run_grid(runs, tmp_path, workers=2, backend="ray")] == ["skipped", "skipped"]
 
 
+def _ignore_sigint() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
 @pytest.mark.expensive
-def test_terminated_grid_saves_running_runs_as_interrupted_and_resumes(tmp_path: Path) -> None:
+# In the background (`nohup make reproduce ... &`) a grid starts with SIGINT ignored.
+@pytest.mark.parametrize("in_background", [False, True])
+def test_terminated_grid_saves_running_runs_as_interrupted_and_resumes(
+    tmp_path: Path, in_background: bool
+) -> None:
     # SIGTERM reaches only the grid's process; it forwards SIGINT so that each train() saves.
     command = [
         sys.executable,
@@ -455,7 +463,14 @@ def test_terminated_grid_saves_running_runs_as_interrupted_and_resumes(tmp_path:
     ]
     command += ["--steps", "30000", "--no-aggregate"]
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
-    process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
+    process = subprocess.Popen(
+        command,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        env=env,
+        preexec_fn=_ignore_sigint if in_background else None,
+    )
     started = 0
     for line in process.stdout:
         started += "Training" in line

@@ -252,6 +252,14 @@ def execute_run(
     return RunResult(run, "done", time.time() - start, f"{final}{note}")
 
 
+def _listen_for_interrupts() -> None:
+    """Make SIGINT raise KeyboardInterrupt in a pool worker, so that its train() saves the run.
+
+    A grid started in the background (``nohup make reproduce ... &``) inherits SIGINT ignored, and
+    Python then installs no handler: the SIGINT that a terminated grid forwards would be lost."""
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+
+
 def _safe_execute(
     run: Run, out: Path, threads: int, config_dir: Path | None = None, keep_models: str = "all"
 ) -> RunResult:
@@ -397,7 +405,7 @@ def _run_local(
     # spawn: workers start clean (no forked torch/OpenMP state) and inherit the thread
     # variables of thread_environment() before they import torch.
     context = multiprocessing.get_context("spawn")
-    pool = ProcessPoolExecutor(workers, mp_context=context)
+    pool = ProcessPoolExecutor(workers, mp_context=context, initializer=_listen_for_interrupts)
     queue = list(runs)
     running: dict[Future, Run] = {}
     free = workers
