@@ -401,8 +401,9 @@ class RPPPolicy(GraphActorCriticPolicy):
     ``RL/RPPRegularizer.py`` and the ``loss`` of its ``experiments/*`` scripts). Torch's
     ``weight_decay=c`` adds ``c * w`` to the gradient, the gradient of ``(c / 2) * sum w^2``, so
     each group gets ``weight_decay = 2 * wd``. That is coupled L2 for Adam (the default), RMSprop
-    (A2C's) and SGD, the same as RPP's loss term, except that SB3 clips the loss gradient
-    (``max_grad_norm``) before the optimizer adds the decay.
+    (A2C's) and SGD, the same as RPP's loss term, except that where SB3 clips the loss gradient
+    (a finite ``max_grad_norm``; the zoo YAML does not clip), it clips before the optimizer adds
+    the decay.
 
     **Defaults.** ``basic_wd = 1.0`` and ``equiv_wd = 1e-4``, the defaults of RPP's
     ``experiments/perfect-symmetry/pendulum_runner.py`` (lines 108-116) and

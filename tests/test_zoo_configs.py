@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import re
 from pathlib import Path
 
@@ -39,6 +40,10 @@ PAPER_HIGHWAY = {
     "gamma": 0.99,
     "gae_lambda": 0.95,
 }
+#: PPO settings that the tables leave out, from the paper's PPO (RLlib): no gradient clipping
+#: (RLlib's ``grad_clip=None``; SB3's default ``max_grad_norm=0.5`` would clip the separate policy
+#: and value networks' gradients together).
+RLLIB_DEFAULTS = {"max_grad_norm": math.inf}
 #: Episode lengths in policy steps (highway-env's durations: 300 s at 5 Hz, 11 s at 1 Hz).
 HIGHWAY_EPISODE_LENGTH = {"Racetrack-v0": 1500, "Roundabout-v0": 11}
 POLICY_CLASSES = {
@@ -70,6 +75,8 @@ def test_mpe_entries_match_the_paper(model: str, env_id: str) -> None:
     assert abs(entry["batch_size"] - PAPER_MPE["minibatch"]) / PAPER_MPE["minibatch"] < 0.005
     for key in ("clip_range", "learning_rate", "n_epochs", "gamma", "gae_lambda"):
         assert entry[key] == pytest.approx(PAPER_MPE[key], rel=1e-12), key
+    for key, value in RLLIB_DEFAULTS.items():
+        assert entry[key] == value, key
     assert isinstance(entry["n_timesteps"], float) and entry["n_timesteps"] >= 1e5
     assert entry["policy"].rsplit(".", 1)[-1] == POLICY_CLASSES[model]
 
@@ -107,6 +114,8 @@ def test_highway_entries_match_the_paper(model: str, env_id: str) -> None:
     assert entry["batch_size"] == length * PAPER_HIGHWAY["minibatch_episodes"]
     for key in ("clip_range", "learning_rate", "n_epochs", "gamma", "gae_lambda"):
         assert entry[key] == pytest.approx(PAPER_HIGHWAY[key], rel=1e-12), key
+    for key, value in RLLIB_DEFAULTS.items():
+        assert entry[key] == value, key
     assert isinstance(entry["n_timesteps"], float) and entry["n_timesteps"] >= 1e5
     assert entry["policy"].rsplit(".", 1)[-1] == POLICY_CLASSES[model]
     assert entry["policy_kwargs"] == load(model)["SpreadBias-v0"]["policy_kwargs"]

@@ -19,6 +19,7 @@
   gamma: 0.99
   gae_lambda: 0.95
   clip_range: 0.2
+  max_grad_norm: .inf  # RLlib's grad_clip=None, the paper's PPO (SB3's default 0.5: docs/training.md)
   vec_env_wrapper: penguin_envs.vec_env.AgentSlotsVecEnv
   callback: penguin_envs.zoo.TeamEvaluation
   policy_kwargs: "dict(n_layers=2, hidden_dim=32)"
@@ -50,6 +51,7 @@ TagDecoy-v0: *mpe
   gamma: 0.99
   gae_lambda: 0.95
   clip_range: 0.2
+  max_grad_norm: .inf  # RLlib's grad_clip=None, the paper's PPO (SB3's default 0.5: docs/training.md)
   vec_env_wrapper: penguin_envs.vec_env.AgentSlotsVecEnv
   callback: penguin_envs.zoo.TeamEvaluation
   env_kwargs:

@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import json
+import math
 import platform
 import sys
 import time
@@ -286,6 +287,7 @@ PAPER_PPO = {
     "gamma": 0.99,
     "gae_lambda": 0.95,
     "clip_range": 0.2,
+    "max_grad_norm": math.inf,  # as zoo_configs/: the paper's PPO (RLlib) does not clip gradients
 }
 
 
