@@ -952,3 +952,25 @@ def test_a_results_folder_being_written_does_not_make_the_tree_dirty(tmp_path, m
     assert provenance.git_dirty(exclude=tmp_path / "grid") is False
     (tmp_path / "code.py").write_text("x = 2\n")
     assert provenance.git_dirty(exclude=tmp_path / "grid") is True
+
+
+@pytest.mark.parametrize(
+    ("rows", "expected"),
+    [
+        # a value loss that blows up, and a policy that stops moving for two of four updates
+        (
+            [("", ""), ("8.0", "0.004"), ("2e5", "0.0"), ("3e9", "0.0"), ("7.0", "0.01")],
+            {"max_value_loss": 3e9, "stalled_fraction": 0.5},
+        ),
+        ([("", "")], {}),  # no update logged
+    ],
+)
+def test_training_health_reads_the_value_loss_and_stalled_updates(tmp_path: Path, rows, expected) -> None:
+    from sb3_penguin.experiments.reproduce.aggregation import read_health
+
+    path = tmp_path / "progress.csv"
+    lines = ["time/total_timesteps,train/value_loss,train/approx_kl"]
+    lines += [f"{i},{loss},{kl}" for i, (loss, kl) in enumerate(rows)]
+    path.write_text("\n".join(lines) + "\n")
+    assert read_health(path) == expected
+    assert read_health(tmp_path / "missing.csv") == {}

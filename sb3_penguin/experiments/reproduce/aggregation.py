@@ -67,6 +67,11 @@ SUITES: dict[str, tuple[str, ...]] = {"MPE": MPE_IDS, "highway": HIGHWAY_IDS}
 REFERENCE_MODEL = "penguin"
 #: Points of the performance profiles' tau axis.
 PROFILE_POINTS = 81
+#: A run's value network *diverged* when its PPO value loss ever exceeded this (returns here are
+#: tens per episode, so healthy value losses stay below about 10^3).
+DIVERGED_VALUE_LOSS = 1e4
+#: An update *stalled* when the policy did not move: SB3's ``train/approx_kl`` below this.
+STALLED_KL = 1e-6
 
 
 @dataclass
@@ -89,6 +94,7 @@ class RunRecord:
     auc: float = math.nan
     n_episodes: int = 0
     alpha: list[dict[str, float]] = field(default_factory=list)
+    health: dict[str, float] = field(default_factory=dict)
     diagnostics: dict[str, Any] = field(default_factory=dict)
 
     @property
@@ -159,6 +165,28 @@ def read_alpha(path: Path) -> list[dict[str, float]]:
     return rows
 
 
+def read_health(path: Path) -> dict[str, float]:
+    """Training health from a run's ``progress.csv``: the largest PPO value loss, and the fraction
+    of updates after which the policy had not moved (``approx_kl`` below :data:`STALLED_KL`).
+
+    Empty when the file has no ``train/`` columns (no update was logged)."""
+    if not path.is_file():
+        return {}
+    value_losses, kls = [], []
+    with path.open() as handle:
+        for row in csv.DictReader(handle):
+            if row.get("train/value_loss") not in (None, ""):
+                value_losses.append(float(row["train/value_loss"]))
+            if row.get("train/approx_kl") not in (None, ""):
+                kls.append(float(row["train/approx_kl"]))
+    if not value_losses or not kls:
+        return {}
+    return {
+        "max_value_loss": float(np.max(value_losses)),
+        "stalled_fraction": float(np.mean(np.abs(kls) < STALLED_KL)),
+    }
+
+
 def load_run(run_dir: Path) -> RunRecord:
     """Read one finished run folder (``cell.yml`` if present, else the folder names)."""
     config = yaml.safe_load((run_dir / "config.yml").read_text()) or {}
@@ -189,6 +217,7 @@ def load_run(run_dir: Path) -> RunRecord:
             record.auc = float(np.mean([value for _, value in record.curve]))
             record.n_episodes = int(steps.size)
     record.alpha = read_alpha(run_dir / "progress.csv")
+    record.health = read_health(run_dir / "progress.csv")
     return record
 
 
@@ -482,6 +511,7 @@ def write_tables(results: Results) -> None:
                 **r.alpha_summary(),
                 "alpha_on_objectives": (r.diagnostics.get("decoy_alpha") or {}).get("objective"),
                 "alpha_on_decoys": (r.diagnostics.get("decoy_alpha") or {}).get("decoy"),
+                **r.health,
                 "git_commit": r.config.get("versions", {}).get("git_commit"),
                 "model_file": "model.zip" if r.model_kept else MODEL_RECORD,
                 "run_dir": str(r.path.relative_to(out)),
@@ -500,6 +530,8 @@ def write_tables(results: Results) -> None:
             *alpha_cols,
             "alpha_on_objectives",
             "alpha_on_decoys",
+            "max_value_loss",
+            "stalled_fraction",
             "git_commit",
             "model_file",
             "run_dir",

@@ -14,8 +14,10 @@ from scipy import stats as scipy_stats
 from sb3_penguin.experiments.reproduce import claims as claims_module
 from sb3_penguin.experiments.reproduce import statistics
 from sb3_penguin.experiments.reproduce.aggregation import (
+    DIVERGED_VALUE_LOSS,
     REFERENCE_MODEL,
     SAFETY_CONDITION,
+    STALLED_KL,
     Results,
     provenance,
     sweep_points,
@@ -118,6 +120,49 @@ def wide_table(results: Results) -> list[str]:
         stats = {m: results.stat("final_return", condition, m) for m in models}
         texts = _bold_best({m: s.text() for m, s in stats.items()}, stats)
         lines.append(f"| {condition} | " + " | ".join(texts[m] for m in models) + " |")
+    return lines
+
+
+def _health_section(results: Results) -> list[str]:
+    """Per cell: how many runs' value networks diverged, and the share of stalled updates."""
+    cells = {key: records for key, records in results.cells().items() if any(r.health for r in records)}
+    if not cells:
+        return []
+    models = _ordered_models({m for _, m in cells})
+    conditions = _ordered_conditions({c for c, _ in cells})
+    lines = [
+        "## Training health",
+        "",
+        f"Each cell: the runs whose PPO value loss ever exceeded {DIVERGED_VALUE_LOSS:.0e} (a diverged value "
+        f"network) out of its runs, and in brackets the mean share of updates after which the policy had not moved "
+        f"(`train/approx_kl` < {STALLED_KL:g}: where the policy and value gradients are clipped together, a finite "
+        "`max_grad_norm`, a diverged value network's gradient takes the whole clipped norm). From each run's "
+        "`progress.csv`.",
+        "",
+        "| condition | " + " | ".join(model_name(m) for m in models) + " |",
+        "|---" * (len(models) + 1) + "|",
+    ]
+    diverged_runs = stalled_runs = 0
+    for condition in conditions:
+        row = []
+        for model in models:
+            records = [r for r in cells.get((condition, model), []) if r.health]
+            if not records:
+                row.append("-")
+                continue
+            diverged = sum(r.health["max_value_loss"] > DIVERGED_VALUE_LOSS for r in records)
+            stalled = float(np.mean([r.health["stalled_fraction"] for r in records]))
+            diverged_runs += diverged
+            stalled_runs += sum(r.health["stalled_fraction"] > 0.1 for r in records)
+            row.append(f"{diverged}/{len(records)} ({100 * stalled:.0f}%)")
+        lines.append(f"| {condition} | " + " | ".join(row) + " |")
+    total = sum(len([r for r in records if r.health]) for records in cells.values())
+    lines += [
+        "",
+        f"{diverged_runs} of {total} runs had a diverged value network; in {stalled_runs} the policy stalled "
+        "after more than 10% of the updates.",
+        "",
+    ]
     return lines
 
 
@@ -544,6 +589,7 @@ def write_report(
         *main_table(results),
         "",
         *_equivariance_note(results),
+        *_health_section(results),
         *_aggregate_section(results),
         *_hand_alpha_section(results),
         *_sweep_section(results),
