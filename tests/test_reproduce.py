@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 import os
 import re
 import signal
@@ -142,6 +143,31 @@ def test_paper_preset_refuses_to_start_without_highway_hyperparameters(tmp_path:
     with pytest.raises(PlanError, match="Racetrack-v0"):
         run_grid(runs, tmp_path / "out", workers=1, config_dir=configs)
     assert not (tmp_path / "out" / "runs").exists()
+
+
+@pytest.mark.parametrize(
+    ("recorded", "problem"),
+    [
+        ({"max_grad_norm": math.inf}, None),  # trained as the YAML says
+        ({}, "max_grad_norm: 'not set' there, inf now"),  # trained before the YAML set it
+        ({"max_grad_norm": 0.5}, "max_grad_norm: 0.5 there, inf now"),
+        ({"max_grad_norm": math.inf, "learning_rate": 1e-3}, "learning_rate: 0.001 there, 0.0003 now"),
+    ],
+)
+def test_a_finished_run_of_other_hyperparameters_is_never_resumed(tmp_path: Path, recorded, problem) -> None:
+    run = Run("Spread-v0", "gnn", 0, 100)
+    _fake_finished(run, tmp_path)
+    entry = yaml.safe_load((CONFIG_DIR / "gnn.yml").read_text())["Spread-v0"]
+    keys = ("n_steps", "batch_size", "n_epochs", "learning_rate", "gamma", "gae_lambda", "clip_range")
+    hyperparams = {key: entry[key] for key in keys} | {"n_steps": 4, "policy_kwargs": "{}"} | recorded
+    config_path = run.directory(tmp_path) / "config.yml"
+    config = yaml.safe_load(config_path.read_text()) | {"hyperparams": hyperparams}
+    config_path.write_text(yaml.safe_dump(config))
+    problems = check_plan([run], tmp_path)
+    if problem is None:
+        assert problems == []
+    else:
+        assert len(problems) == 1 and problem in problems[0] and "use another --out" in problems[0], problems
 
 
 @pytest.mark.expensive

@@ -283,6 +283,7 @@ def check_plan(runs: Sequence[Run], out: Path, config_dir: Path | None = None) -
 
     config_dir = config_dir or CONFIG_DIR
     problems: list[str] = []
+    hyperparams: dict[tuple[str, str], dict[str, Any]] = {}
     for env_id in sorted({run.env_id for run in runs}):
         if env_id not in gymnasium.registry:
             problems.append(
@@ -290,7 +291,7 @@ def check_plan(runs: Sequence[Run], out: Path, config_dir: Path | None = None) -
             )
     for policy, env_id in sorted({(run.policy, run.env_id) for run in runs}):
         try:
-            load_hyperparams(policy, env_id, config_dir)
+            hyperparams[policy, env_id] = load_hyperparams(policy, env_id, config_dir)
         except (ValueError, OSError) as error:
             problems.append(f"no hyperparameters for {policy} on {env_id}: {error}")
     for run in runs:
@@ -306,7 +307,31 @@ def check_plan(runs: Sequence[Run], out: Path, config_dir: Path | None = None) -
                     f"{final} holds a finished run of another cell ({mismatch}); it is never overwritten: "
                     "use another --out, or move it away yourself"
                 )
+            elif (run.policy, run.env_id) in hyperparams:
+                changed = hyperparameter_mismatch(hyperparams[run.policy, run.env_id], final)
+                if changed:
+                    problems.append(
+                        f"{final} was trained with other hyperparameters than {config_dir} now gives ({changed}); "
+                        "a grid never mixes them: use another --out"
+                    )
     return problems
+
+
+def hyperparameter_mismatch(hyperparams: dict[str, Any], run_dir: Path) -> str | None:
+    """Which PPO hyperparameters of the YAML entry ``hyperparams`` the finished run in ``run_dir``
+    did not train with (None when it did). ``n_steps``, which a small budget may shorten, and
+    ``policy_kwargs``, which the cell extends, are compared by the cell check instead."""
+    from sb3_penguin.experiments.train import NON_ALGO_KEYS
+
+    recorded = (yaml.safe_load((run_dir / "config.yml").read_text()) or {}).get("hyperparams")
+    if recorded is None:  # written before config.yml recorded them
+        return None
+    changes = [
+        f"{key}: {recorded.get(key, 'not set')!r} there, {value!r} now"
+        for key, value in hyperparams.items()
+        if key not in (*NON_ALGO_KEYS, "n_steps", "policy_kwargs") and recorded.get(key, "not set") != value
+    ]
+    return "; ".join(changes) or None
 
 
 @contextlib.contextmanager
