@@ -216,6 +216,7 @@ def test_second_invocation_skips_and_aggregates(
     with (out / "runs.csv").open() as handle:
         runs = list(csv.DictReader(handle))
     assert len(runs) == 6 and all(float(r["equivariance_error"]) >= 0 for r in runs)
+    assert all(float(r["max_value_loss"]) > 0 and int(r["updates"]) >= 1 for r in runs)
     for name in FIGURES:
         assert (out / name).stat().st_size > 5000, name
     heat = np.loadtxt(out / "alpha_heatmap.csv", delimiter=",", skiprows=1)
@@ -231,6 +232,8 @@ def test_second_invocation_skips_and_aggregates(
         "## Aggregate statistics (rliable)",
         "## Alpha diagnostics",
         "RandomState(0)",
+        "## Training health",
+        "| Spread-v0 | 0/1 (",
     ):
         assert text in report, text
     claims = json.loads((out / "claims.json").read_text())
@@ -986,7 +989,12 @@ def test_a_results_folder_being_written_does_not_make_the_tree_dirty(tmp_path, m
         # a value loss that blows up, and a policy that stops moving for two of four updates
         (
             [("", ""), ("8.0", "0.004"), ("2e5", "0.0"), ("3e9", "0.0"), ("7.0", "0.01")],
-            {"max_value_loss": 3e9, "stalled_fraction": 0.5},
+            {"max_value_loss": 3e9, "stalled_fraction": 0.5, "jumps": 0, "updates": 4},
+        ),
+        # an update that moved the policy far
+        (
+            [("", ""), ("8.0", "0.004"), ("9.0", "15.7")],
+            {"max_value_loss": 9.0, "stalled_fraction": 0.0, "jumps": 1, "updates": 2},
         ),
         ([("", "")], {}),  # no update logged
     ],

@@ -72,6 +72,9 @@ PROFILE_POINTS = 81
 DIVERGED_VALUE_LOSS = 1e4
 #: An update *stalled* when the policy did not move: SB3's ``train/approx_kl`` below this.
 STALLED_KL = 1e-6
+#: An update *jumped* when it moved the policy far: ``train/approx_kl`` above this (PPO's usual
+#: updates stay near 0.01).
+JUMP_KL = 0.1
 
 
 @dataclass
@@ -166,8 +169,9 @@ def read_alpha(path: Path) -> list[dict[str, float]]:
 
 
 def read_health(path: Path) -> dict[str, float]:
-    """Training health from a run's ``progress.csv``: the largest PPO value loss, and the fraction
-    of updates after which the policy had not moved (``approx_kl`` below :data:`STALLED_KL`).
+    """Training health from a run's ``progress.csv``: the largest PPO value loss, the fraction of
+    updates after which the policy had not moved (``approx_kl`` below :data:`STALLED_KL`), and
+    the number of updates that moved it far (above :data:`JUMP_KL`).
 
     Empty when the file has no ``train/`` columns (no update was logged)."""
     if not path.is_file():
@@ -184,6 +188,8 @@ def read_health(path: Path) -> dict[str, float]:
     return {
         "max_value_loss": float(np.max(value_losses)),
         "stalled_fraction": float(np.mean(np.abs(kls) < STALLED_KL)),
+        "jumps": int(np.sum(np.asarray(kls) > JUMP_KL)),
+        "updates": len(kls),
     }
 
 
@@ -532,6 +538,8 @@ def write_tables(results: Results) -> None:
             "alpha_on_decoys",
             "max_value_loss",
             "stalled_fraction",
+            "jumps",
+            "updates",
             "git_commit",
             "model_file",
             "run_dir",

@@ -15,6 +15,7 @@ from sb3_penguin.experiments.reproduce import claims as claims_module
 from sb3_penguin.experiments.reproduce import statistics
 from sb3_penguin.experiments.reproduce.aggregation import (
     DIVERGED_VALUE_LOSS,
+    JUMP_KL,
     REFERENCE_MODEL,
     SAFETY_CONDITION,
     STALLED_KL,
@@ -156,11 +157,14 @@ def _health_section(results: Results) -> list[str]:
             stalled_runs += sum(r.health["stalled_fraction"] > 0.1 for r in records)
             row.append(f"{diverged}/{len(records)} ({100 * stalled:.0f}%)")
         lines.append(f"| {condition} | " + " | ".join(row) + " |")
-    total = sum(len([r for r in records if r.health]) for records in cells.values())
+    healthy = [r for records in cells.values() for r in records if r.health]
+    jumps = sum(r.health["jumps"] for r in healthy)
+    updates = sum(r.health["updates"] for r in healthy)
     lines += [
         "",
-        f"{diverged_runs} of {total} runs had a diverged value network; in {stalled_runs} the policy stalled "
-        "after more than 10% of the updates.",
+        f"{diverged_runs} of {len(healthy)} runs had a diverged value network; in {stalled_runs} the policy stalled "
+        f"after more than 10% of the updates. {jumps} of {updates} updates moved the policy far "
+        f"(`train/approx_kl` > {JUMP_KL:g}), in {sum(r.health['jumps'] > 0 for r in healthy)} runs.",
         "",
     ]
     return lines
