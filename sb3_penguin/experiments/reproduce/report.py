@@ -160,11 +160,12 @@ def _health_section(results: Results) -> list[str]:
     healthy = [r for records in cells.values() for r in records if r.health]
     jumps = sum(r.health["jumps"] for r in healthy)
     updates = sum(r.health["updates"] for r in healthy)
+    jumped = sum(r.health["jumps"] > 0 for r in healthy)
     lines += [
         "",
         f"{diverged_runs} of {len(healthy)} runs had a diverged value network; in {stalled_runs} the policy stalled "
         f"after more than 10% of the updates. {jumps} of {updates} updates moved the policy far "
-        f"(`train/approx_kl` > {JUMP_KL:g}), in {sum(r.health['jumps'] > 0 for r in healthy)} runs.",
+        f"(`train/approx_kl` > {JUMP_KL:g}), in {jumped} run{'s' if jumped != 1 else ''}.",
         "",
     ]
     return lines
