@@ -23,7 +23,7 @@ from sb3_penguin.experiments.reproduce.aggregation import (
 )
 from sb3_penguin.experiments.reproduce.claims import model_name
 from sb3_penguin.experiments.reproduce.presets import HAND_ALPHA_MODEL
-from sb3_penguin.experiments.reproduce.statistics import bootstrap_mean_band
+from sb3_penguin.experiments.reproduce.statistics import Interval, bootstrap_mean_band
 
 #: The paper's figure: one row per scenario, one column per asymmetry.
 LAYOUT: tuple[tuple[str, ...], ...] = (
@@ -343,6 +343,18 @@ def _suite_models(results: Results, suite: str) -> list[str]:
     return [m for m in MODEL_ORDER if m in present] + sorted(present - set(MODEL_ORDER))
 
 
+def _interval_point(ax: Any, interval: Interval, y: float, model: str) -> None:
+    """One estimate with its interval as a horizontal error bar at height ``y``, in the model's colour."""
+    ax.errorbar(
+        interval.estimate,
+        y,
+        xerr=[[interval.estimate - interval.low], [interval.high - interval.estimate]],
+        fmt="o",
+        capsize=4,
+        color=COLORS.get(model, "black"),
+    )
+
+
 def plot_aggregate_iqm(results: Results, path: Path) -> Path | None:
     """IQM of the normalised final return and AUC per model and suite, with 95% intervals."""
     suites = list(results.summary.suites)
@@ -360,14 +372,7 @@ def plot_aggregate_iqm(results: Results, path: Path) -> Path | None:
                 interval = table.get((suite, model))
                 if interval is None:
                     continue
-                ax.errorbar(
-                    interval.estimate,
-                    y,
-                    xerr=[[interval.estimate - interval.low], [interval.high - interval.estimate]],
-                    fmt="o",
-                    capsize=4,
-                    color=COLORS.get(model, "black"),
-                )
+                _interval_point(ax, interval, y, model)
             ax.set_yticks(range(len(models)), [f"{model_name(m)}" for m in models])
             ax.axvline(1.0, color="gray", linestyle=":", linewidth=1)
             ax.axvline(0.0, color="gray", linestyle=":", linewidth=1)
@@ -414,14 +419,7 @@ def plot_probability_of_improvement(results: Results, path: Path) -> Path | None
     fig, ax = plt.subplots(figsize=(7.0, 0.8 + 0.45 * len(rows)))
     for y, (where, model) in enumerate(rows):
         interval = results.summary.improvement[(where, model)]
-        ax.errorbar(
-            interval.estimate,
-            y,
-            xerr=[[interval.estimate - interval.low], [interval.high - interval.estimate]],
-            fmt="o",
-            capsize=4,
-            color=COLORS.get(model, "black"),
-        )
+        _interval_point(ax, interval, y, model)
     ax.set_yticks(
         range(len(rows)), [f"{model_name(REFERENCE_MODEL)} > {model_name(m)} ({w})" for w, m in rows]
     )
