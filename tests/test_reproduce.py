@@ -152,6 +152,10 @@ def test_paper_preset_refuses_to_start_without_highway_hyperparameters(tmp_path:
         ({}, "max_grad_norm: 'not set' there, inf now"),  # trained before the YAML set it
         ({"max_grad_norm": 0.5}, "max_grad_norm: 0.5 there, inf now"),
         ({"max_grad_norm": math.inf, "learning_rate": 1e-3}, "learning_rate: 0.001 there, 0.0003 now"),
+        (
+            {"max_grad_norm": math.inf, "policy_kwargs": "{'n_layers': 2, 'hidden_dim': 64}"},
+            "policy_kwargs hidden_dim=32 now",
+        ),
     ],
 )
 def test_a_finished_run_of_other_hyperparameters_is_never_resumed(tmp_path: Path, recorded, problem) -> None:
@@ -159,7 +163,10 @@ def test_a_finished_run_of_other_hyperparameters_is_never_resumed(tmp_path: Path
     _fake_finished(run, tmp_path)
     entry = yaml.safe_load((CONFIG_DIR / "gnn.yml").read_text())["Spread-v0"]
     keys = ("n_steps", "batch_size", "n_epochs", "learning_rate", "gamma", "gae_lambda", "clip_range")
-    hyperparams = {key: entry[key] for key in keys} | {"n_steps": 4, "policy_kwargs": "{}"} | recorded
+    policy_kwargs = "{'n_layers': 2, 'hidden_dim': 32}"  # how config.yml records the YAML's
+    hyperparams = (
+        {key: entry[key] for key in keys} | {"n_steps": 4, "policy_kwargs": policy_kwargs} | recorded
+    )
     config_path = run.directory(tmp_path) / "config.yml"
     config = yaml.safe_load(config_path.read_text()) | {"hyperparams": hyperparams}
     config_path.write_text(yaml.safe_dump(config))

@@ -308,7 +308,7 @@ def check_plan(runs: Sequence[Run], out: Path, config_dir: Path | None = None) -
                     "use another --out, or move it away yourself"
                 )
             elif (run.policy, run.env_id) in hyperparams:
-                changed = hyperparameter_mismatch(hyperparams[run.policy, run.env_id], final)
+                changed = hyperparameter_mismatch(hyperparams[run.policy, run.env_id], run, final)
                 if changed:
                     problems.append(
                         f"{final} was trained with other hyperparameters than {config_dir} now gives ({changed}); "
@@ -317,11 +317,12 @@ def check_plan(runs: Sequence[Run], out: Path, config_dir: Path | None = None) -
     return problems
 
 
-def hyperparameter_mismatch(hyperparams: dict[str, Any], run_dir: Path) -> str | None:
-    """Which PPO hyperparameters of the YAML entry ``hyperparams`` the finished run in ``run_dir``
-    did not train with (None when it did). ``n_steps``, which a small budget may shorten, and
-    ``policy_kwargs``, which the cell extends, are compared by the cell check instead."""
-    from sb3_penguin.experiments.train import NON_ALGO_KEYS
+def hyperparameter_mismatch(hyperparams: dict[str, Any], run: Run, run_dir: Path) -> str | None:
+    """Which PPO hyperparameters of the YAML entry ``hyperparams`` the finished run ``run`` in
+    ``run_dir`` did not train with (None when it did). ``n_steps`` is left out (a small budget
+    shortens it; the cell check compares the budget), and of ``policy_kwargs`` the YAML's own keys
+    that the cell does not set: ``config.yml`` records them as a repr."""
+    from sb3_penguin.experiments.train import NON_ALGO_KEYS, parse_policy_kwargs
 
     recorded = (yaml.safe_load((run_dir / "config.yml").read_text()) or {}).get("hyperparams")
     if recorded is None:  # written before config.yml recorded them
@@ -330,6 +331,12 @@ def hyperparameter_mismatch(hyperparams: dict[str, Any], run_dir: Path) -> str |
         f"{key}: {recorded.get(key, 'not set')!r} there, {value!r} now"
         for key, value in hyperparams.items()
         if key not in (*NON_ALGO_KEYS, "n_steps", "policy_kwargs") and recorded.get(key, "not set") != value
+    ]
+    recorded_policy = str(recorded.get("policy_kwargs", ""))
+    changes += [
+        f"policy_kwargs {key}={value!r} now, not in {recorded_policy}"
+        for key, value in parse_policy_kwargs(hyperparams.get("policy_kwargs")).items()
+        if key not in run.policy_kwargs and f"{key!r}: {value!r}" not in recorded_policy
     ]
     return "; ".join(changes) or None
 
