@@ -67,9 +67,11 @@ SUITES: dict[str, tuple[str, ...]] = {"MPE": MPE_IDS, "highway": HIGHWAY_IDS}
 REFERENCE_MODEL = "penguin"
 #: Points of the performance profiles' tau axis.
 PROFILE_POINTS = 81
-#: A run's value network *diverged* when its PPO value loss ever exceeded this (returns here are
-#: tens per episode, so healthy value losses stay below about 10^3).
-DIVERGED_VALUE_LOSS = 1e4
+#: A run's value network *diverged* when its PPO value loss grew to more than this many times its
+#: first update's. A fresh value network predicts about 0, so the first loss is about the mean
+#: squared return: a scale that adapts to each env's rewards (TagSafety's first losses are ~5e3,
+#: Spread's ~1e2), where a fixed threshold would not.
+DIVERGED_GROWTH = 100.0
 #: An update *stalled* when the policy did not move: SB3's ``train/approx_kl`` below this.
 STALLED_KL = 1e-6
 #: An update *jumped* when it moved the policy far: ``train/approx_kl`` above this (PPO's usual
@@ -169,9 +171,10 @@ def read_alpha(path: Path) -> list[dict[str, float]]:
 
 
 def read_health(path: Path) -> dict[str, float]:
-    """Training health from a run's ``progress.csv``: the largest PPO value loss, the fraction of
-    updates after which the policy had not moved (``approx_kl`` below :data:`STALLED_KL`), and
-    the number of updates that moved it far (above :data:`JUMP_KL`).
+    """Training health from a run's ``progress.csv``: the PPO value loss of the first and the last
+    update and its largest, the fraction of updates after which the policy had not moved
+    (``approx_kl`` below :data:`STALLED_KL`), and the number of updates that moved it far (above
+    :data:`JUMP_KL`). :func:`value_network_diverged` reads the value losses.
 
     Empty when the file has no ``train/`` columns (no update was logged)."""
     if not path.is_file():
@@ -186,11 +189,20 @@ def read_health(path: Path) -> dict[str, float]:
     if not value_losses or not kls:
         return {}
     return {
+        "first_value_loss": value_losses[0],
+        "final_value_loss": value_losses[-1],
         "max_value_loss": float(np.max(value_losses)),
         "stalled_fraction": float(np.mean(np.abs(kls) < STALLED_KL)),
         "jumps": int(np.sum(np.asarray(kls) > JUMP_KL)),
         "updates": len(kls),
     }
+
+
+def value_network_diverged(health: dict[str, float], at_end: bool = False) -> bool:
+    """Whether a run's value loss ever grew (or, with ``at_end``, had grown at its last update) to
+    more than :data:`DIVERGED_GROWTH` times its first update's, from :func:`read_health`."""
+    loss = health["final_value_loss"] if at_end else health["max_value_loss"]
+    return loss > DIVERGED_GROWTH * health["first_value_loss"]
 
 
 def load_run(run_dir: Path) -> RunRecord:
@@ -536,6 +548,8 @@ def write_tables(results: Results) -> None:
             *alpha_cols,
             "alpha_on_objectives",
             "alpha_on_decoys",
+            "first_value_loss",
+            "final_value_loss",
             "max_value_loss",
             "stalled_fraction",
             "jumps",

@@ -14,7 +14,7 @@ from scipy import stats as scipy_stats
 from sb3_penguin.experiments.reproduce import claims as claims_module
 from sb3_penguin.experiments.reproduce import statistics
 from sb3_penguin.experiments.reproduce.aggregation import (
-    DIVERGED_VALUE_LOSS,
+    DIVERGED_GROWTH,
     JUMP_KL,
     REFERENCE_MODEL,
     SAFETY_CONDITION,
@@ -22,6 +22,7 @@ from sb3_penguin.experiments.reproduce.aggregation import (
     Results,
     provenance,
     sweep_points,
+    value_network_diverged,
 )
 from sb3_penguin.experiments.reproduce.claims import ALPHA_MIN_EFFECT, ClaimResult, Stat, model_name
 from sb3_penguin.experiments.reproduce.plots import LAYOUT, MODEL_ORDER
@@ -134,16 +135,17 @@ def _health_section(results: Results) -> list[str]:
     lines = [
         "## Training health",
         "",
-        f"Each cell: the runs whose PPO value loss ever exceeded {DIVERGED_VALUE_LOSS:.0e} (a diverged value "
-        f"network) out of its runs, and in brackets the mean share of updates after which the policy had not moved "
-        f"(`train/approx_kl` < {STALLED_KL:g}: where the policy and value gradients are clipped together, a finite "
-        "`max_grad_norm`, a diverged value network's gradient takes the whole clipped norm). From each run's "
-        "`progress.csv`.",
+        f"Each cell: the runs whose PPO value loss ever grew to more than {DIVERGED_GROWTH:g} times its first "
+        "update's (a diverged value network: a fresh one predicts about 0, so its first loss is about the mean "
+        "squared return) out of its runs, how many of them were still that far off at the last update, and in "
+        f"brackets the mean share of updates after which the policy had not moved (`train/approx_kl` < "
+        f"{STALLED_KL:g}: where the policy and value gradients are clipped together, a finite `max_grad_norm`, a "
+        "diverged value network's gradient takes the whole clipped norm). From each run's `progress.csv`.",
         "",
         "| condition | " + " | ".join(model_name(m) for m in models) + " |",
         "|---" * (len(models) + 1) + "|",
     ]
-    diverged_runs = stalled_runs = 0
+    diverged_runs = diverged_at_end = stalled_runs = 0
     for condition in conditions:
         row = []
         for model in models:
@@ -151,19 +153,28 @@ def _health_section(results: Results) -> list[str]:
             if not records:
                 row.append("-")
                 continue
-            diverged = sum(r.health["max_value_loss"] > DIVERGED_VALUE_LOSS for r in records)
+            diverged = sum(value_network_diverged(r.health) for r in records)
+            at_end = sum(value_network_diverged(r.health, at_end=True) for r in records)
             stalled = float(np.mean([r.health["stalled_fraction"] for r in records]))
             diverged_runs += diverged
+            diverged_at_end += at_end
             stalled_runs += sum(r.health["stalled_fraction"] > 0.1 for r in records)
-            row.append(f"{diverged}/{len(records)} ({100 * stalled:.0f}%)")
+            row.append(f"{diverged}/{len(records)}, {at_end} at the end ({100 * stalled:.0f}%)")
         lines.append(f"| {condition} | " + " | ".join(row) + " |")
     healthy = [r for records in cells.values() for r in records if r.health]
     jumps = sum(r.health["jumps"] for r in healthy)
     updates = sum(r.health["updates"] for r in healthy)
     jumped = sum(r.health["jumps"] > 0 for r in healthy)
+    by_model = []
+    for model in models:
+        runs = [r for (_, m), records in cells.items() if m == model for r in records if r.health]
+        by_model.append(f"{model_name(model)} {sum(value_network_diverged(r.health) for r in runs)}/{len(runs)}")
     lines += [
         "",
-        f"{diverged_runs} of {len(healthy)} runs had a diverged value network; in {stalled_runs} the policy stalled "
+        "Diverged value networks by model, over every condition: " + ", ".join(by_model) + ".",
+        "",
+        f"{diverged_runs} of {len(healthy)} runs had a diverged value network, {diverged_at_end} of them still at the "
+        f"last update; in {stalled_runs} the policy stalled "
         f"after more than 10% of the updates. {jumps} of {updates} updates moved the policy far "
         f"(`train/approx_kl` > {JUMP_KL:g}), in {jumped} run{'s' if jumped != 1 else ''}.",
         "",
