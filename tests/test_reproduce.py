@@ -1041,7 +1041,9 @@ def test_training_health_reads_the_value_loss_and_stalled_updates(tmp_path: Path
         (100.0, 1e4, 6.0, False, False),  # exactly 100x is not above it
     ],
 )
-def test_a_diverged_value_network_is_judged_against_its_first_loss(first, largest, last, diverged, at_end) -> None:
+def test_a_diverged_value_network_is_judged_against_its_first_loss(
+    first, largest, last, diverged, at_end
+) -> None:
     from sb3_penguin.experiments.reproduce.aggregation import value_network_diverged
 
     health = {"first_value_loss": first, "max_value_loss": largest, "final_value_loss": last}

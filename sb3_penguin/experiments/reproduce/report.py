@@ -168,7 +168,9 @@ def _health_section(results: Results) -> list[str]:
     by_model = []
     for model in models:
         runs = [r for (_, m), records in cells.items() if m == model for r in records if r.health]
-        by_model.append(f"{model_name(model)} {sum(value_network_diverged(r.health) for r in runs)}/{len(runs)}")
+        by_model.append(
+            f"{model_name(model)} {sum(value_network_diverged(r.health) for r in runs)}/{len(runs)}"
+        )
     lines += [
         "",
         "Diverged value networks by model, over every condition: " + ", ".join(by_model) + ".",
