@@ -208,7 +208,7 @@ def _power_section(results: Results) -> list[str]:
         "under the claims check.",
         f"- Descriptive statistics (rliable): IQM with {statistics.CONFIDENCE:.0%} stratified-bootstrap intervals "
         f"(percentile, {statistics.BOOTSTRAP_REPS:,} replications, `numpy.random.RandomState({statistics.BOOTSTRAP_SEED})` "
-        "for every estimate: rerunning the aggregation reproduces every number).",
+        "for every estimate: rerunning the aggregation on the same returns reproduces every interval).",
     ]
     if ses:
         median = float(np.median(ses))
