@@ -193,6 +193,24 @@ def test_native_gradients_pass_gradcheck(edge_mlp) -> None:
 
 
 @needs_native
+@pytest.mark.parametrize("dtype", [th.float32, th.float64])
+@pytest.mark.parametrize("hidden_dim", [16, 20, 64, 128])
+def test_native_gradients_match_at_every_width(dtype, hidden_dim) -> None:
+    """Weight gradients of up to 4 whole SIMD vectors of inputs, with a partial one (20), and of
+    more than 4 (64 and 128 at every vector width in float64, 128 in float32), which the blocks do
+    not hold."""
+    th.manual_seed(0)
+    network = build_network("penguin", 4, 1, hidden_dim=hidden_dim).to(dtype)
+    inputs = (*graphs(dtype=dtype), padding(4, 5, dtype=dtype))
+    native, native_grads = gradients(network, "auto", *inputs, agent_only=True)
+    pytorch, pytorch_grads = gradients(network, "torch", *inputs, agent_only=True)
+    tol = 1e-12 if dtype == th.float64 else 1e-4
+    assert_same(native, pytorch, tol)
+    for name, grad in pytorch_grads.items():
+        assert (native_grads[name] - grad).abs().max() <= tol * (1.0 + grad.abs().max()), name
+
+
+@needs_native
 @pytest.mark.parametrize("threads", ["1", "2", "3"])
 def test_native_gradients_match_on_a_batch_split_over_threads(monkeypatch, threads) -> None:
     monkeypatch.setenv("SB3_PENGUIN_KERNEL_THREADS", threads)

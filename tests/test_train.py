@@ -17,6 +17,7 @@ import torch as th
 import yaml
 from conftest import ROOT
 
+from sb3_penguin import edge_kernel
 from sb3_penguin.experiments.enjoy import latest_run, record
 from sb3_penguin.experiments.provenance import LOCK_FILE, lock_record
 from sb3_penguin.experiments.train import fresh_run_dir, load_hyperparams, main, plan_budget, train
@@ -37,6 +38,7 @@ def test_train_entry_point_writes_every_artifact(tmp_path, capsys) -> None:
     config = yaml.safe_load((run / "config.yml").read_text())
     assert config["env_id"] == "SpreadBias-v0" and config["seed"] == 0 and config["num_timesteps"] >= 100
     assert config["hyperparams"]["learning_rate"] == pytest.approx(3e-4)
+    assert config["native_kernel"] is edge_kernel.native_available()
     versions = config["versions"]
     assert versions["git_commit"]
     for name in ("mpe2", "pettingzoo", "highway_env", "supersuit", "numpy", "stable_baselines3", "gymnasium"):

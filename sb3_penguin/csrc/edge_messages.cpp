@@ -299,17 +299,25 @@ void backward_range(const Args<T>& A, const T* __restrict__ gy, const T* __restr
 
 // ---------------------------------------------------------------------------------------------
 // Fast path for H = G = 32 with explicit SIMD vectors (GCC/Clang vector extensions): each row of
-// 32 channels is kRow vectors of 64 bytes, exp is an inline polynomial, and the gate's matrix
+// 32 channels is kRow vectors of one register each, exp is an inline polynomial, and the gate's matrix
 // products are done for a block of up to kBlock edges at a time, so each weight row loaded from
 // L1 feeds kBlock fused multiply-adds.
 // ---------------------------------------------------------------------------------------------
 constexpr int64_t kWidth = 32;
 constexpr int64_t kBlock = 6;
+/* One vector register: 64 bytes with AVX-512, else 32. 64-byte vectors on a 32-byte machine are
+   split into register pairs, and with 16 registers instead of 32 the blocks spill: about 10x
+   slower than PyTorch on an AVX2 CPU. */
+#ifdef __AVX512F__
+#define SB3P_VECTOR_BYTES 64
+#else
+#define SB3P_VECTOR_BYTES 32
+#endif
 
 template <typename T>
 struct Simd {
-  typedef T V __attribute__((vector_size(64)));
-  static constexpr int64_t kLanes = 64 / sizeof(T);
+  typedef T V __attribute__((vector_size(SB3P_VECTOR_BYTES)));
+  static constexpr int64_t kLanes = SB3P_VECTOR_BYTES / sizeof(T);
   static constexpr int64_t kRow = kWidth / kLanes;
   using Row = V[kRow];
 
@@ -342,13 +350,13 @@ struct Simd {
     V p = splat(inverse_factorial(degree));
     for (int k = degree - 1; k >= 0; --k) p = p * r + inverse_factorial(k);  // Horner: one FMA a term
     if constexpr (single) {
-      typedef int32_t I __attribute__((vector_size(64)));
+      typedef int32_t I __attribute__((vector_size(SB3P_VECTOR_BYTES)));
       const I bits = (__builtin_convertvector(n, I) + 127) << 23;
       V scale;
       std::memcpy(&scale, &bits, sizeof(V));
       return p * scale;
     } else {
-      typedef int64_t I __attribute__((vector_size(64)));
+      typedef int64_t I __attribute__((vector_size(SB3P_VECTOR_BYTES)));
       const I bits = (__builtin_convertvector(n, I) + 1023) << 52;
       V scale;
       std::memcpy(&scale, &bits, sizeof(V));

@@ -306,7 +306,8 @@ void weight_grad(const T* dy, int64_t rows, int64_t out, const T* x, int64_t in,
   if (!dw || in == 0) return;
   constexpr int64_t L = Simd<T>::kLanes;
   const bool tail = in % L != 0;
-  switch (4 * std::min<int64_t>(in / L, 4) + (in / L <= 3 && tail)) {
+  // More than 4 vectors of columns go the scalar way below (the blocks hold at most 4).
+  switch (in > 4 * L ? -1 : 4 * (in / L) + tail) {
     case 1: return weight_grad_simd<T, 0, true>(dy, rows, out, x, in, x_stride, dw, ld, c0);
     case 4: return weight_grad_simd<T, 1, false>(dy, rows, out, x, in, x_stride, dw, ld, c0);
     case 5: return weight_grad_simd<T, 1, true>(dy, rows, out, x, in, x_stride, dw, ld, c0);
@@ -314,8 +315,7 @@ void weight_grad(const T* dy, int64_t rows, int64_t out, const T* x, int64_t in,
     case 9: return weight_grad_simd<T, 2, true>(dy, rows, out, x, in, x_stride, dw, ld, c0);
     case 12: return weight_grad_simd<T, 3, false>(dy, rows, out, x, in, x_stride, dw, ld, c0);
     case 13: return weight_grad_simd<T, 3, true>(dy, rows, out, x, in, x_stride, dw, ld, c0);
-    case 16: if (!tail) return weight_grad_simd<T, 4, false>(dy, rows, out, x, in, x_stride, dw, ld, c0);
-      break;
+    case 16: return weight_grad_simd<T, 4, false>(dy, rows, out, x, in, x_stride, dw, ld, c0);
     default: break;
   }
   for (int64_t r = 0; r < rows; ++r)

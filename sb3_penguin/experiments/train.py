@@ -32,6 +32,7 @@ import torch as th
 import yaml
 from torch import nn
 
+from sb3_penguin import edge_kernel
 from sb3_penguin.experiments.provenance import PACKAGED_CONFIGS, REPOSITORY, run_metadata
 
 #: The rl-zoo YAML files: shipped inside the package by a wheel, else a checkout's ``zoo_configs/``.
@@ -382,6 +383,8 @@ def train(
         "algo": "ppo",
         "hyperparams": {k: (repr(v) if k == "policy_kwargs" else v) for k, v in algo_kwargs.items()},
         "torch_threads": n_threads,
+        # the native kernel or PyTorch's layers: the same function, at different speeds
+        "native_kernel": edge_kernel.native_available(),
         "versions": run_metadata(),
         "started": time.strftime("%Y-%m-%d %H:%M:%S"),
     }
