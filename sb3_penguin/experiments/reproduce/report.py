@@ -146,6 +146,7 @@ def _health_section(results: Results) -> list[str]:
         "|---" * (len(models) + 1) + "|",
     ]
     diverged_runs = diverged_at_end = stalled_runs = 0
+    by_model = {model: [0, 0] for model in models}  # diverged runs, runs with health
     for condition in conditions:
         row = []
         for model in models:
@@ -158,6 +159,8 @@ def _health_section(results: Results) -> list[str]:
             stalled = float(np.mean([r.health["stalled_fraction"] for r in records]))
             diverged_runs += diverged
             diverged_at_end += at_end
+            by_model[model][0] += diverged
+            by_model[model][1] += len(records)
             stalled_runs += sum(r.health["stalled_fraction"] > 0.1 for r in records)
             row.append(f"{diverged}/{len(records)}, {at_end} at the end ({100 * stalled:.0f}%)")
         lines.append(f"| {condition} | " + " | ".join(row) + " |")
@@ -165,15 +168,11 @@ def _health_section(results: Results) -> list[str]:
     jumps = sum(r.health["jumps"] for r in healthy)
     updates = sum(r.health["updates"] for r in healthy)
     jumped = sum(r.health["jumps"] > 0 for r in healthy)
-    by_model = []
-    for model in models:
-        runs = [r for (_, m), records in cells.items() if m == model for r in records if r.health]
-        by_model.append(
-            f"{model_name(model)} {sum(value_network_diverged(r.health) for r in runs)}/{len(runs)}"
-        )
     lines += [
         "",
-        "Diverged value networks by model, over every condition: " + ", ".join(by_model) + ".",
+        "Diverged value networks by model, over every condition: "
+        + ", ".join(f"{model_name(m)} {d}/{n}" for m, (d, n) in by_model.items())
+        + ".",
         "",
         f"{diverged_runs} of {len(healthy)} runs had a diverged value network, {diverged_at_end} of them still at the "
         f"last update; in {stalled_runs} the policy stalled "
