@@ -242,6 +242,7 @@ def test_second_invocation_skips_and_aggregates(
         "## Training health",
         "| Spread-v0 | 0/1, 0 at the end (",
         "Diverged value networks by model, over every condition: PEnGUiN 0/",
+        "Runs with at least one update that moved the policy far (`train/approx_kl` > 0.1), by model: PEnGUiN ",
     ):
         assert text in report, text
     claims = json.loads((out / "claims.json").read_text())

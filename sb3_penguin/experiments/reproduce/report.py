@@ -146,7 +146,7 @@ def _health_section(results: Results) -> list[str]:
         "|---" * (len(models) + 1) + "|",
     ]
     diverged_runs = diverged_at_end = stalled_runs = 0
-    by_model = {model: [0, 0] for model in models}  # diverged runs, runs with health
+    by_model = {model: [0, 0, 0] for model in models}  # diverged runs, runs with a far move, runs
     for condition in conditions:
         row = []
         for model in models:
@@ -160,7 +160,8 @@ def _health_section(results: Results) -> list[str]:
             diverged_runs += diverged
             diverged_at_end += at_end
             by_model[model][0] += diverged
-            by_model[model][1] += len(records)
+            by_model[model][1] += sum(r.health["jumps"] > 0 for r in records)
+            by_model[model][2] += len(records)
             stalled_runs += sum(r.health["stalled_fraction"] > 0.1 for r in records)
             row.append(f"{diverged}/{len(records)}, {at_end} at the end ({100 * stalled:.0f}%)")
         lines.append(f"| {condition} | " + " | ".join(row) + " |")
@@ -171,7 +172,11 @@ def _health_section(results: Results) -> list[str]:
     lines += [
         "",
         "Diverged value networks by model, over every condition: "
-        + ", ".join(f"{model_name(m)} {d}/{n}" for m, (d, n) in by_model.items())
+        + ", ".join(f"{model_name(m)} {d}/{n}" for m, (d, _, n) in by_model.items())
+        + ".",
+        "",
+        f"Runs with at least one update that moved the policy far (`train/approx_kl` > {JUMP_KL:g}), by model: "
+        + ", ".join(f"{model_name(m)} {j}/{n}" for m, (_, j, n) in by_model.items())
         + ".",
         "",
         f"{diverged_runs} of {len(healthy)} runs had a diverged value network, {diverged_at_end} of them still at the "
