@@ -4,7 +4,7 @@
 # `target_kl: $TARGET_KL`, into results/kl-check/runs/; summarise.py compares every run with the
 # same cell of results/medium/runs/ (trained without target_kl; training is deterministic at one
 # thread, so those runs are what this command gives without the early stop).
-# Usage: bash results/kl-check/run.sh   (2 runs at a time, one thread each; about 20 min)
+# Usage: bash results/kl-check/run.sh   (2 runs at a time, one thread each; about 25 min)
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 PY=${PY:-.venv/bin/python}
@@ -34,4 +34,8 @@ for env in SpreadBias-v0 SpreadSafety-v0; do
 done
 rm -rf "$OUT/staging"
 "$PY" "$OUT/summarise.py" > "$OUT/results.md"
-cat "$OUT/results.md"
+# The first far update of two of the runs above without target_kl, replayed one optimizer step.
+{ "$PY" "$OUT/probe.py" --env SpreadSafety-v0 --policy penguin --seed 1 --update 21
+  echo
+  "$PY" "$OUT/probe.py" --env SpreadBias-v0 --policy e2gn2 --seed 1 --update 43; } > "$OUT/probe.md"
+cat "$OUT/results.md" "$OUT/probe.md"
