@@ -145,7 +145,7 @@ def _health_section(results: Results) -> list[str]:
         "| condition | " + " | ".join(model_name(m) for m in models) + " |",
         "|---" * (len(models) + 1) + "|",
     ]
-    diverged_runs = diverged_at_end = stalled_runs = 0
+    diverged_at_end = stalled_runs = 0
     by_model = {model: [0, 0, 0] for model in models}  # diverged runs, runs with a far move, runs
     for condition in conditions:
         row = []
@@ -157,7 +157,6 @@ def _health_section(results: Results) -> list[str]:
             diverged = sum(value_network_diverged(r.health) for r in records)
             at_end = sum(value_network_diverged(r.health, at_end=True) for r in records)
             stalled = float(np.mean([r.health["stalled_fraction"] for r in records]))
-            diverged_runs += diverged
             diverged_at_end += at_end
             by_model[model][0] += diverged
             by_model[model][1] += sum(r.health["jumps"] > 0 for r in records)
@@ -168,7 +167,8 @@ def _health_section(results: Results) -> list[str]:
     healthy = [r for records in cells.values() for r in records if r.health]
     jumps = sum(r.health["jumps"] for r in healthy)
     updates = sum(r.health["updates"] for r in healthy)
-    jumped = sum(r.health["jumps"] > 0 for r in healthy)
+    diverged_runs = sum(d for d, _, _ in by_model.values())
+    jumped = sum(j for _, j, _ in by_model.values())
     lines += [
         "",
         "Diverged value networks by model, over every condition: "
