@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sb3_penguin.experiments.reproduce.aggregation import JUMP_KL, load_run, value_network_diverged
+from sb3_penguin.experiments.reproduce.aggregation import JUMP_KL, RunRecord, load_run, value_network_diverged
 from sb3_penguin.experiments.reproduce.claims import model_name
 
 HERE = Path(__file__).resolve().parent
@@ -48,22 +48,21 @@ def early_stops(run_dir: Path) -> str:
     return f"{len(stops)} | {len(first)}" + (f" ({max(first):.2g})" if first else "")
 
 
-def describe(run_dir: Path) -> tuple[float, str, bool, bool]:
-    """Final return, the table cells, whether the value network diverged and whether any update jumped."""
+def describe(run_dir: Path) -> tuple[RunRecord, str, bool, bool]:
+    """The run, its table cells, whether its value network diverged and whether any update jumped."""
     record = load_run(run_dir)
     health = record.health
-    diverged = "no"
-    if value_network_diverged(health):
-        diverged = "yes, " + (
-            "still at the end" if value_network_diverged(health, at_end=True) else "recovered"
-        )
+    diverged = value_network_diverged(health)
+    text = "no"
+    if diverged:
+        text = "yes, " + ("still at the end" if value_network_diverged(health, at_end=True) else "recovered")
     cells = [
         f"{record.final_return:.2f}",
         f"{max_kl(run_dir):.2g}",
         f"{health['jumps']}/{health['updates']}",
-        diverged,
+        text,
     ]
-    return record.final_return, " | ".join(cells), value_network_diverged(health), health["jumps"] > 0
+    return record, " | ".join(cells), diverged, health["jumps"] > 0
 
 
 def main() -> None:
@@ -76,11 +75,11 @@ def main() -> None:
         baseline = BASELINE / condition / model / seed
         if not (baseline / "config.yml").is_file():
             raise SystemExit(f"{baseline} is missing: train that cell of the medium grid first")
-        target_kl.add(str(load_run(run_dir).config["hyperparams"].get("target_kl")))
-        base_return, base_text, *base_flags = describe(baseline)
-        new_return, new_text, *new_flags = describe(run_dir)
+        base, base_text, *base_flags = describe(baseline)
+        new, new_text, *new_flags = describe(run_dir)
+        target_kl.add(str(new.config["hyperparams"].get("target_kl")))
         counts += np.array([base_flags, new_flags], dtype=int)
-        differences.append(new_return - base_return)
+        differences.append(new.final_return - base.final_return)
         lines.append(
             f"| {condition} | {model_name(model)} | {seed} | {base_text} | {new_text} | {early_stops(run_dir)} | {first_difference(baseline, run_dir)} |"
         )
