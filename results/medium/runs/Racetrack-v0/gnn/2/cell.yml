@@ -1,0 +1,13 @@
+condition: Racetrack-v0
+model: gnn
+env_id: Racetrack-v0
+policy: gnn
+seed: 2
+steps: 192000
+n_envs: null
+env_kwargs: {}
+policy_kwargs: {}
+git_dirty: false
+torch_threads: 1
+cpus: 1
+host: vm
