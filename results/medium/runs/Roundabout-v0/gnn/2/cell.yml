@@ -1,0 +1,14 @@
+condition: Roundabout-v0
+model: gnn
+env_id: Roundabout-v0
+policy: gnn
+seed: 2
+steps: 35200
+n_envs: null
+env_kwargs: {}
+policy_kwargs: {}
+vec_env: subproc
+git_dirty: false
+torch_threads: 1
+cpus: 2
+host: vm
