@@ -1,0 +1,13 @@
+condition: TagDecoy-v0
+model: rpp
+env_id: TagDecoy-v0
+policy: rpp
+seed: 4
+steps: 338640
+n_envs: null
+env_kwargs: {}
+policy_kwargs: {}
+git_dirty: false
+torch_threads: 1
+cpus: 1
+host: vm
