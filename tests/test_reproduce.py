@@ -932,6 +932,29 @@ def test_committed_quick_report_is_the_statistics_of_its_runs() -> None:
     assert "**The intervals are wide.**" in report and "## Aggregate statistics (rliable)" in report
 
 
+def test_committed_medium_report_is_the_statistics_of_its_runs() -> None:
+    """results/medium: every planned run finished, and its tables are the statistics of those runs."""
+    folder = REPO / "results" / "medium"
+    plan = yaml.safe_load((folder / "plan.yml").read_text())
+    with open(folder / "runs.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == len(plan) == len(list((folder / "runs").glob("*/*/*/cell.yml")))
+    assert "289 of 289 planned runs are finished" in (folder / "results.md").read_text()
+    returns: dict[tuple[str, str], list[float]] = {}
+    for row in rows:
+        returns.setdefault((row["condition"], row["model"]), []).append(float(row["final_return"]))
+    with open(folder / "summary.csv") as f:
+        summary = {(r["condition"], r["model"]): r for r in csv.DictReader(f)}
+    assert summary.keys() == returns.keys()
+    for cell, values in returns.items():
+        assert int(summary[cell]["seeds"]) == len(values)
+        assert float(summary[cell]["final_return_mean"]) == pytest.approx(np.mean(values), rel=1e-9)
+    claims = json.loads((folder / "claims.json").read_text())
+    assert [c["key"] for c in claims] == [f"C{i}" for i in range(1, 11)] + ["A1", "A2"]
+    seeds = {x["test"]["n"] for c in claims if c["key"] != "C10" for x in c["comparisons"] if "test" in x}
+    assert seeds == {5} and {x["test"]["n"] for x in claims[9]["comparisons"]} == {3}
+
+
 @pytest.mark.parametrize(
     ("penguin", "blend", "expected"),
     [
@@ -963,6 +986,31 @@ def test_report_says_whether_the_learned_score_matters(
     text = "\n".join(_blend_section(results))
     assert expected in text, text
     assert "within 0.05 of Blend's fixed 0.5 in 8 of 8 conditions" in text
+
+
+@pytest.mark.parametrize(
+    ("seeds", "expected"),
+    [
+        ({"penguin": 3, "gnn": 3}, "With 3 seed(s) per cell a two-sample Welch test has at most 4 degree(s)"),
+        ({"penguin": 3, "gnn": 4}, "With 3 seed(s) in 8 of 16 cells (the others have up to 4) a two-sample"),
+    ],
+)
+def test_report_names_the_cells_whose_seeds_bound_the_intervals(
+    tmp_path: Path, seeds: dict[str, int], expected: str
+) -> None:
+    from sb3_penguin.experiments.reproduce.aggregation import Results, RunRecord, Summary
+    from sb3_penguin.experiments.reproduce.report import _power_section
+
+    rng = np.random.default_rng(0)
+    records, finals = [], {}
+    for cond in MPE_IDS:
+        for model, n in seeds.items():
+            finals[(cond, model)] = dict(enumerate(rng.standard_normal(n).tolist()))
+            records += [RunRecord(tmp_path, cond, model, cond, model, seed, {}, {}) for seed in range(n)]
+    metrics = {"final_return": finals}
+    results = Results(tmp_path, records, metrics, {}, {}, check_claims(metrics), Summary())
+    text = "\n".join(_power_section(results))
+    assert expected in text, text
 
 
 def test_a_results_folder_being_written_does_not_make_the_tree_dirty(tmp_path, monkeypatch) -> None:

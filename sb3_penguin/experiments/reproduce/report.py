@@ -239,8 +239,13 @@ def _power_section(results: Results) -> list[str]:
     elif min(seeds) < statistics.FEW_SEEDS:
         n = min(seeds)
         critical = float(scipy_stats.t.ppf(1 - statistics.SIGNIFICANCE / 2, 2 * (n - 1)))
+        where = (
+            "per cell"
+            if len(seeds) == 1
+            else f"in {seeds[n]} of {sum(seeds.values())} cells (the others have up to {max(seeds)})"
+        )
         lines.append(
-            f"- **The intervals are wide.** With {n} seed(s) per cell a two-sample Welch test has at most "
+            f"- **The intervals are wide.** With {n} seed(s) {where} a two-sample Welch test has at most "
             f"{2 * (n - 1)} degree(s) of freedom (t critical value {critical:.1f}, and as low as 1 degree of freedom "
             "when one cell's spread dominates: 12.7), and a bootstrap interval of "
             f"{n} values spans little more than their range. Few comparisons can be decided at this n; a tie here is "
@@ -253,12 +258,16 @@ def _power_section(results: Results) -> list[str]:
     return lines
 
 
+def _runs(n: int) -> str:
+    return f"{n} run" if n == 1 else f"{n} runs"
+
+
 def _provenance(results: Results) -> list[str]:
     data = provenance(results)
-    commits = ", ".join(f"`{c[:10]}` ({n} runs)" for c, n in data["git_commits"].items())
+    commits = ", ".join(f"`{c[:10]}` ({_runs(n)})" for c, n in data["git_commits"].items())
     locks = data["lock_sha256"]
     lock_text = ", ".join(
-        ("not recorded" if h in ("None", "") else f"`{h[:12]}`") + f" ({n} runs)" for h, n in locks.items()
+        ("not recorded" if h in ("None", "") else f"`{h[:12]}`") + f" ({_runs(n)})" for h, n in locks.items()
     )
     first = results.records[0].config.get("versions", {}) if results.records else {}
     skipped = ("git_commit", "platform", "lock_sha256", "differs_from_lock", "lock_note")
