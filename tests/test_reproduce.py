@@ -1082,6 +1082,48 @@ def test_training_health_reads_the_value_loss_and_stalled_updates(tmp_path: Path
 
 
 @pytest.mark.parametrize(
+    ("elapsed", "expected"),
+    [(["1", "3", ""], 3.0), (["2", "410"], 410.0), (["", ""], math.nan)],  # the last logged value
+)
+def test_training_seconds_are_sb3s_last_time_elapsed(
+    tmp_path: Path, elapsed: list[str], expected: float
+) -> None:
+    from sb3_penguin.experiments.reproduce.aggregation import read_training_seconds
+
+    path = tmp_path / "progress.csv"
+    path.write_text(
+        "time/total_timesteps,time/time_elapsed\n" + "".join(f"{i},{t}\n" for i, t in enumerate(elapsed))
+    )
+    assert read_training_seconds(path) == pytest.approx(expected, nan_ok=True)
+    assert math.isnan(read_training_seconds(tmp_path / "missing.csv"))
+
+
+@pytest.mark.parametrize(("seconds", "ratio"), [(100.0, "(1.00)"), (200.0, "(0.50)")])
+def test_report_sets_the_measured_training_speed_against_the_plan(
+    tmp_path: Path, seconds: float, ratio: str
+) -> None:
+    from sb3_penguin.experiments.reproduce.aggregation import Results, RunRecord, Summary
+    from sb3_penguin.experiments.reproduce.presets import PARALLEL_EFFICIENCY, RUN_OVERHEAD_S, THROUGHPUT
+    from sb3_penguin.experiments.reproduce.report import _time_section
+
+    steps = round(THROUGHPUT["gnn"] * 100)  # 100 s at the planning speed
+    records = []
+    for seed in range(2):
+        run = Run("Spread-v0", "gnn", seed, steps)
+        cell = {**run.spec(), "host": "vm", "cpus": 1}
+        record = RunRecord(
+            tmp_path, "Spread-v0", "gnn", "Spread-v0", "gnn", seed, {}, {"num_timesteps": steps}, cell
+        )
+        record.training_seconds = seconds
+        records.append(record)
+    records.append(RunRecord(tmp_path, "Tag-v0", "gnn", "Tag-v0", "gnn", 0, {}, {}))  # not timed: left out
+    text = "\n".join(_time_section(Results(tmp_path, records, {}, {}, {}, [], Summary())))
+    assert f"| Spread-v0 | {steps / seconds:,.0f} {ratio} |" in text and "Tag-v0" not in text, text
+    estimate = (100 / PARALLEL_EFFICIENCY + RUN_OVERHEAD_S) * 2 / 2 / 3600
+    assert f"{2 * seconds / 3600:.1f} worker-hours" in text and f"was {estimate:.1f} h on 2 workers" in text
+
+
+@pytest.mark.parametrize(
     ("first", "largest", "last", "diverged", "at_end"),
     [
         (5e3, 5.6e4, 8e3, False, False),  # a large first loss from large returns grows ~10x: healthy

@@ -100,6 +100,7 @@ class RunRecord:
     n_episodes: int = 0
     alpha: list[dict[str, float]] = field(default_factory=list)
     health: dict[str, float] = field(default_factory=dict)
+    training_seconds: float = math.nan
     diagnostics: dict[str, Any] = field(default_factory=dict)
 
     @property
@@ -198,6 +199,19 @@ def read_health(path: Path) -> dict[str, float]:
     }
 
 
+def read_training_seconds(path: Path) -> float:
+    """Seconds the run trained for: SB3's last ``time/time_elapsed`` in its ``progress.csv`` (from the
+    start of ``learn`` to the last rollout; start-up and saving excluded), NaN when not logged."""
+    if not path.is_file():
+        return math.nan
+    elapsed = math.nan
+    with path.open() as handle:
+        for row in csv.DictReader(handle):
+            if row.get("time/time_elapsed") not in (None, ""):
+                elapsed = float(row["time/time_elapsed"])
+    return elapsed
+
+
 def value_network_diverged(health: dict[str, float], at_end: bool = False) -> bool:
     """Whether a run's value loss ever grew (or, with ``at_end``, had grown at its last update) to
     more than :data:`DIVERGED_GROWTH` times its first update's, from :func:`read_health`."""
@@ -236,6 +250,7 @@ def load_run(run_dir: Path) -> RunRecord:
             record.n_episodes = int(steps.size)
     record.alpha = read_alpha(run_dir / "progress.csv")
     record.health = read_health(run_dir / "progress.csv")
+    record.training_seconds = read_training_seconds(run_dir / "progress.csv")
     return record
 
 
@@ -530,6 +545,7 @@ def write_tables(results: Results) -> None:
                 "alpha_on_objectives": (r.diagnostics.get("decoy_alpha") or {}).get("objective"),
                 "alpha_on_decoys": (r.diagnostics.get("decoy_alpha") or {}).get("decoy"),
                 **r.health,
+                "training_seconds": r.training_seconds,
                 "git_commit": r.config.get("versions", {}).get("git_commit"),
                 "model_file": "model.zip" if r.model_kept else MODEL_RECORD,
                 "run_dir": str(r.path.relative_to(out)),
@@ -554,6 +570,7 @@ def write_tables(results: Results) -> None:
             "stalled_fraction",
             "jumps",
             "updates",
+            "training_seconds",
             "git_commit",
             "model_file",
             "run_dir",

@@ -22,7 +22,7 @@ from __future__ import annotations
 import functools
 import json
 from collections.abc import Iterable, Mapping
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -124,6 +124,13 @@ class Run:
             object.__setattr__(self, "condition", self.env_id)
         if not self.model:
             object.__setattr__(self, "model", self.policy)
+
+    @classmethod
+    def from_spec(cls, spec: Mapping[str, Any]) -> Run:
+        """The run that :meth:`spec` (a ``plan.yml`` entry, or the cell part of ``cell.yml``) describes;
+        keys that are not fields of a run (``cell.yml``'s ``host``, ``cpus``, ...) are ignored."""
+        names = {f.name for f in fields(cls)}
+        return cls(**{key: value for key, value in spec.items() if key in names})
 
     def directory(self, out: Path) -> Path:
         """Where the finished run lives: ``<out>/runs/<condition>/<model>/<seed>``."""

@@ -26,7 +26,12 @@ from sb3_penguin.experiments.reproduce.aggregation import (
 )
 from sb3_penguin.experiments.reproduce.claims import ALPHA_MIN_EFFECT, ClaimResult, Stat, model_name
 from sb3_penguin.experiments.reproduce.plots import LAYOUT, MODEL_ORDER
-from sb3_penguin.experiments.reproduce.presets import HAND_ALPHA_MODEL
+from sb3_penguin.experiments.reproduce.presets import (
+    HAND_ALPHA_MODEL,
+    PARALLEL_EFFICIENCY,
+    Run,
+    estimate_minutes,
+)
 from sb3_penguin.experiments.reproduce.runner import MODEL_RECORD
 from sb3_penguin.experiments.reproduce.statistics import Interval
 
@@ -183,6 +188,52 @@ def _health_section(results: Results) -> list[str]:
         f"last update; in {stalled_runs} the policy stalled "
         f"after more than 10% of the updates. {jumps} of {updates} updates moved the policy far "
         f"(`train/approx_kl` > {JUMP_KL:g}), in {jumped} run{'s' if jumped != 1 else ''}.",
+        "",
+    ]
+    return lines
+
+
+def _time_section(results: Results, workers: int = 2) -> list[str]:
+    """Measured training speed of every cell against the planning speed that sized the grid."""
+    timed = [(r, Run.from_spec(r.cell)) for r in results.records if r.cell and r.training_seconds > 0]
+    if not timed:
+        return []
+    models = _ordered_models({r.model for r, _ in timed})
+    conditions = _ordered_conditions({r.condition for r, _ in timed})
+    speeds: dict[tuple[str, str], list[float]] = {}
+    for record, _ in timed:
+        speeds.setdefault((record.condition, record.model), []).append(
+            record.agent_steps / record.training_seconds
+        )
+    lines = [
+        "## Training time",
+        "",
+        "Each cell: the median over its runs of the agent-steps per second it trained at (agent-steps / SB3's last "
+        "`time/time_elapsed`, start-up excluded), and in brackets that speed over the planning speed the grid's "
+        "estimate used for it (`presets.THROUGHPUT`, `presets.HIGHWAY_THROUGHPUT`: one process on an otherwise "
+        f"idle machine; a one-CPU run on {workers} workers is planned at {PARALLEL_EFFICIENCY:.0%} of it).",
+        "",
+        "| condition | " + " | ".join(model_name(m) for m in models) + " |",
+        "|---" * (len(models) + 1) + "|",
+    ]
+    planned = {(r.condition, r.model): run.throughput() for r, run in timed}
+    for condition in conditions:
+        row = []
+        for model in models:
+            values = speeds.get((condition, model))
+            if not values:
+                row.append("-")
+                continue
+            median = float(np.median(values))
+            row.append(f"{median:,.0f} ({median / planned[(condition, model)]:.2f})")
+        lines.append(f"| {condition} | " + " | ".join(row) + " |")
+    worker_seconds = sum(r.training_seconds * run.cpus for r, run in timed)
+    estimate = estimate_minutes([run for _, run in timed], workers) / 60
+    lines += [
+        "",
+        f"The {len(timed)} runs trained for {worker_seconds / 3600:.1f} worker-hours ({worker_seconds / 3600 / workers:.1f} h "
+        f"on {workers} workers, without start-up and idle workers); the grid's estimate for them was {estimate:.1f} h "
+        f"on {workers} workers ({worker_seconds / 3600 / workers / estimate:.2f} times as long).",
         "",
     ]
     return lines
@@ -621,6 +672,7 @@ def write_report(
         "",
         *_equivariance_note(results),
         *_health_section(results),
+        *_time_section(results),
         *_aggregate_section(results),
         *_hand_alpha_section(results),
         *_sweep_section(results),
