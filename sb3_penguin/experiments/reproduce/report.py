@@ -209,9 +209,9 @@ def _time_section(results: Results, workers: int = 2) -> list[str]:
         "## Training time",
         "",
         "Each cell: the median over its runs of the agent-steps per second it trained at (agent-steps / SB3's last "
-        "`time/time_elapsed`, start-up excluded), and in brackets that speed over the planning speed the grid's "
-        "estimate used for it (`presets.THROUGHPUT`, `presets.HIGHWAY_THROUGHPUT`: one process on an otherwise "
-        f"idle machine; a one-CPU run on {workers} workers is planned at {PARALLEL_EFFICIENCY:.0%} of it).",
+        "`time/time_elapsed`, start-up excluded), and in brackets that speed over its planning speed at the "
+        "aggregation (`presets.THROUGHPUT`, `presets.HIGHWAY_THROUGHPUT`: one process on an otherwise idle "
+        f"machine; a one-CPU run on {workers} workers is planned at {PARALLEL_EFFICIENCY:.0%} of it).",
         "",
         "| condition | " + " | ".join(model_name(m) for m in models) + " |",
         "|---" * (len(models) + 1) + "|",
@@ -232,7 +232,7 @@ def _time_section(results: Results, workers: int = 2) -> list[str]:
     lines += [
         "",
         f"The {len(timed)} runs trained for {worker_seconds / 3600:.1f} worker-hours ({worker_seconds / 3600 / workers:.1f} h "
-        f"on {workers} workers, without start-up and idle workers); the grid's estimate for them was {estimate:.1f} h "
+        f"on {workers} workers, without start-up and idle workers); the estimate for them at those planning speeds was {estimate:.1f} h "
         f"on {workers} workers ({worker_seconds / 3600 / workers / estimate:.2f} times as long).",
         "",
     ]
