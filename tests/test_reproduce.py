@@ -1083,19 +1083,23 @@ def test_training_health_reads_the_value_loss_and_stalled_updates(tmp_path: Path
 
 @pytest.mark.parametrize(
     ("elapsed", "expected"),
-    [(["1", "3", ""], 3.0), (["2", "410"], 410.0), (["", ""], math.nan)],  # the last logged value
+    [
+        (["1", "3", ""], {"training_seconds": 3.0}),
+        (["2", "410"], {"training_seconds": 410.0}),
+        (["", ""], {}),
+    ],
 )
-def test_training_seconds_are_sb3s_last_time_elapsed(
-    tmp_path: Path, elapsed: list[str], expected: float
+def test_training_health_has_sb3s_last_time_elapsed(
+    tmp_path: Path, elapsed: list[str], expected: dict
 ) -> None:
-    from sb3_penguin.experiments.reproduce.aggregation import read_training_seconds
+    from sb3_penguin.experiments.reproduce.aggregation import read_health
 
     path = tmp_path / "progress.csv"
-    path.write_text(
-        "time/total_timesteps,time/time_elapsed\n" + "".join(f"{i},{t}\n" for i, t in enumerate(elapsed))
-    )
-    assert read_training_seconds(path) == pytest.approx(expected, nan_ok=True)
-    assert math.isnan(read_training_seconds(tmp_path / "missing.csv"))
+    rows = "".join(f"{i},{t},8.0,0.01\n" for i, t in enumerate(elapsed))
+    path.write_text("time/total_timesteps,time/time_elapsed,train/value_loss,train/approx_kl\n" + rows)
+    health = read_health(path)
+    assert {k: v for k, v in health.items() if k == "training_seconds"} == expected
+    assert health["updates"] == len(elapsed)
 
 
 @pytest.mark.parametrize(("seconds", "ratio"), [(100.0, "(1.00)"), (200.0, "(0.50)")])
@@ -1114,7 +1118,7 @@ def test_report_sets_the_measured_training_speed_against_the_plan(
         record = RunRecord(
             tmp_path, "Spread-v0", "gnn", "Spread-v0", "gnn", seed, {}, {"num_timesteps": steps}, cell
         )
-        record.training_seconds = seconds
+        record.health = {"training_seconds": seconds}
         records.append(record)
     records.append(RunRecord(tmp_path, "Tag-v0", "gnn", "Tag-v0", "gnn", 0, {}, {}))  # not timed: left out
     text = "\n".join(_time_section(Results(tmp_path, records, {}, {}, {}, [], Summary())))

@@ -100,7 +100,6 @@ class RunRecord:
     n_episodes: int = 0
     alpha: list[dict[str, float]] = field(default_factory=list)
     health: dict[str, float] = field(default_factory=dict)
-    training_seconds: float = math.nan
     diagnostics: dict[str, Any] = field(default_factory=dict)
 
     @property
@@ -174,22 +173,28 @@ def read_alpha(path: Path) -> list[dict[str, float]]:
 def read_health(path: Path) -> dict[str, float]:
     """Training health from a run's ``progress.csv``: the PPO value loss of the first and the last
     update and its largest, the fraction of updates after which the policy had not moved
-    (``approx_kl`` below :data:`STALLED_KL`), and the number of updates that moved it far (above
-    :data:`JUMP_KL`). :func:`value_network_diverged` reads the value losses.
+    (``approx_kl`` below :data:`STALLED_KL`), the number of updates that moved it far (above
+    :data:`JUMP_KL`), and, where logged, ``training_seconds``: SB3's last ``time/time_elapsed`` (from
+    the start of ``learn`` to the last rollout, start-up and saving excluded).
+    :func:`value_network_diverged` reads the value losses.
 
     Empty when the file has no ``train/`` columns (no update was logged)."""
     if not path.is_file():
         return {}
-    value_losses, kls = [], []
+    value_losses, kls, elapsed = [], [], []
     with path.open() as handle:
         for row in csv.DictReader(handle):
             if row.get("train/value_loss") not in (None, ""):
                 value_losses.append(float(row["train/value_loss"]))
             if row.get("train/approx_kl") not in (None, ""):
                 kls.append(float(row["train/approx_kl"]))
+            if row.get("time/time_elapsed") not in (None, ""):
+                elapsed.append(float(row["time/time_elapsed"]))
     if not value_losses or not kls:
         return {}
+    timing = {"training_seconds": elapsed[-1]} if elapsed else {}
     return {
+        **timing,
         "first_value_loss": value_losses[0],
         "final_value_loss": value_losses[-1],
         "max_value_loss": float(np.max(value_losses)),
@@ -197,19 +202,6 @@ def read_health(path: Path) -> dict[str, float]:
         "jumps": int(np.sum(np.asarray(kls) > JUMP_KL)),
         "updates": len(kls),
     }
-
-
-def read_training_seconds(path: Path) -> float:
-    """Seconds the run trained for: SB3's last ``time/time_elapsed`` in its ``progress.csv`` (from the
-    start of ``learn`` to the last rollout; start-up and saving excluded), NaN when not logged."""
-    if not path.is_file():
-        return math.nan
-    elapsed = math.nan
-    with path.open() as handle:
-        for row in csv.DictReader(handle):
-            if row.get("time/time_elapsed") not in (None, ""):
-                elapsed = float(row["time/time_elapsed"])
-    return elapsed
 
 
 def value_network_diverged(health: dict[str, float], at_end: bool = False) -> bool:
@@ -250,7 +242,6 @@ def load_run(run_dir: Path) -> RunRecord:
             record.n_episodes = int(steps.size)
     record.alpha = read_alpha(run_dir / "progress.csv")
     record.health = read_health(run_dir / "progress.csv")
-    record.training_seconds = read_training_seconds(run_dir / "progress.csv")
     return record
 
 
@@ -545,7 +536,6 @@ def write_tables(results: Results) -> None:
                 "alpha_on_objectives": (r.diagnostics.get("decoy_alpha") or {}).get("objective"),
                 "alpha_on_decoys": (r.diagnostics.get("decoy_alpha") or {}).get("decoy"),
                 **r.health,
-                "training_seconds": r.training_seconds,
                 "git_commit": r.config.get("versions", {}).get("git_commit"),
                 "model_file": "model.zip" if r.model_kept else MODEL_RECORD,
                 "run_dir": str(r.path.relative_to(out)),

@@ -195,16 +195,19 @@ def _health_section(results: Results) -> list[str]:
 
 def _time_section(results: Results, workers: int = 2) -> list[str]:
     """Measured training speed of every cell against the planning speed that sized the grid."""
-    timed = [(r, Run.from_spec(r.cell)) for r in results.records if r.cell and r.training_seconds > 0]
+    timed = [
+        (r, Run.from_spec(r.cell)) for r in results.records if r.cell and r.health.get("training_seconds")
+    ]
     if not timed:
         return []
     models = _ordered_models({r.model for r, _ in timed})
     conditions = _ordered_conditions({r.condition for r, _ in timed})
     speeds: dict[tuple[str, str], list[float]] = {}
-    for record, _ in timed:
-        speeds.setdefault((record.condition, record.model), []).append(
-            record.agent_steps / record.training_seconds
-        )
+    planned: dict[tuple[str, str], float] = {}
+    for record, run in timed:
+        key = (record.condition, record.model)
+        speeds.setdefault(key, []).append(record.agent_steps / record.health["training_seconds"])
+        planned[key] = run.throughput()
     lines = [
         "## Training time",
         "",
@@ -216,7 +219,6 @@ def _time_section(results: Results, workers: int = 2) -> list[str]:
         "| condition | " + " | ".join(model_name(m) for m in models) + " |",
         "|---" * (len(models) + 1) + "|",
     ]
-    planned = {(r.condition, r.model): run.throughput() for r, run in timed}
     for condition in conditions:
         row = []
         for model in models:
@@ -227,7 +229,7 @@ def _time_section(results: Results, workers: int = 2) -> list[str]:
             median = float(np.median(values))
             row.append(f"{median:,.0f} ({median / planned[(condition, model)]:.2f})")
         lines.append(f"| {condition} | " + " | ".join(row) + " |")
-    worker_seconds = sum(r.training_seconds * run.cpus for r, run in timed)
+    worker_seconds = sum(r.health["training_seconds"] * run.cpus for r, run in timed)
     estimate = estimate_minutes([run for _, run in timed], workers) / 60
     lines += [
         "",
