@@ -130,6 +130,10 @@ def wide_table(results: Results) -> list[str]:
     return lines
 
 
+def _runs(n: int) -> str:
+    return f"{n} run" if n == 1 else f"{n} runs"
+
+
 def _health_section(results: Results) -> list[str]:
     """Per cell: how many runs' value networks diverged, and the share of stalled updates."""
     cells = {key: records for key, records in results.cells().items() if any(r.health for r in records)}
@@ -187,7 +191,7 @@ def _health_section(results: Results) -> list[str]:
         f"{diverged_runs} of {len(healthy)} runs had a diverged value network, {diverged_at_end} of them still at the "
         f"last update; in {stalled_runs} the policy stalled "
         f"after more than 10% of the updates. {jumps} of {updates} updates moved the policy far "
-        f"(`train/approx_kl` > {JUMP_KL:g}), in {jumped} run{'s' if jumped != 1 else ''}.",
+        f"(`train/approx_kl` > {JUMP_KL:g}), in {_runs(jumped)}.",
         "",
     ]
     return lines
@@ -309,10 +313,6 @@ def _power_section(results: Results) -> list[str]:
         "`PRESET=paper` is 10 seeds x 2M agent-steps per MPE run."
     )
     return lines
-
-
-def _runs(n: int) -> str:
-    return f"{n} run" if n == 1 else f"{n} runs"
 
 
 def _provenance(results: Results) -> list[str]:
