@@ -24,6 +24,7 @@ from stable_baselines3.common.type_aliases import Schedule
 from torch import nn
 
 from penguin_envs.graph import FEATURES, MASK, POSITIONS, VECTORS, check_graph_space
+from sb3_penguin.bounds import check_bound, radial_squash
 from sb3_penguin.layers import (
     CoordinateUpdate,
     EdgeMLPForm,
@@ -73,13 +74,30 @@ class GraphActorCriticNetworks(nn.Module):
     :param n_vectors: extra vector channels per node.
     :param network_kwargs: keyword arguments of both :class:`GraphNetwork`.
     :param equivariant_actions: the actor's latent is ``u^L_0`` (2-D) instead of ``h^L_0``.
+    :param action_bound: radially squash ``u^L_0`` to norms below this
+        (:func:`~sb3_penguin.bounds.radial_squash`); None: no bound. Equivariant actions only.
+    :param value_position_bound: the value network reads the positions radially squashed to norms
+        below this; None: the positions as observed.
     """
 
     def __init__(
-        self, n_features: int, n_vectors: int, network_kwargs: dict[str, Any], equivariant_actions: bool
+        self,
+        n_features: int,
+        n_vectors: int,
+        network_kwargs: dict[str, Any],
+        equivariant_actions: bool,
+        action_bound: float | None = None,
+        value_position_bound: float | None = None,
     ) -> None:
         super().__init__()
         self.equivariant_actions = equivariant_actions
+        self.action_bound = check_bound("action_bound", action_bound)
+        self.value_position_bound = check_bound("value_position_bound", value_position_bound)
+        if self.action_bound is not None and not equivariant_actions:
+            raise ValueError(
+                "action_bound squashes the equivariant action mean u^L_0; this policy's actions come from "
+                "an invariant head (action_head='invariant'): pass action_bound=None"
+            )
         self.n_features, self.n_vectors = n_features, n_vectors
         # Both networks read the same observation, so it is validated once per call, here.
         network_kwargs = {**network_kwargs, "check_inputs": False}
@@ -122,10 +140,16 @@ class GraphActorCriticNetworks(nn.Module):
 
     def _actor(self, inputs: tuple[th.Tensor, ...]) -> th.Tensor:
         out = self.policy_net(*inputs, agent_only=True)
-        return out.u[:, 0] if self.equivariant_actions else out.h[:, 0]
+        if not self.equivariant_actions:
+            return out.h[:, 0]
+        mean = out.u[:, 0]
+        return mean if self.action_bound is None else radial_squash(mean, self.action_bound)
 
     def _critic(self, inputs: tuple[th.Tensor, ...]) -> th.Tensor:
-        return self.value_net(*inputs, agent_only=True).h[:, 0]
+        positions, *rest = inputs
+        if self.value_position_bound is not None:
+            positions = radial_squash(positions, self.value_position_bound)
+        return self.value_net(positions, *rest, agent_only=True).h[:, 0]
 
 
 class GraphActorCriticPolicy(ActorCriticPolicy):
@@ -148,6 +172,19 @@ class GraphActorCriticPolicy(ActorCriticPolicy):
         (faster: no final SiLU, so the second Linear runs per node); see :class:`~sb3_penguin.layers.EdgeMLP`.
     :param action_head: ``"equivariant"`` (mean = ``u^L_0``, isotropic std; 2-D Box only),
         ``"invariant"`` (a Linear head on ``h^L_0``), or ``"auto"`` (equivariant for 2-D Box).
+    :param action_bound: the bound ``b`` of an equivariant squash of the action mean,
+        ``v -> v b tanh(|v| / b) / |v|`` (:func:`~sb3_penguin.bounds.radial_squash`): it keeps the
+        direction, so the action distribution stays exactly O(2)-equivariant, and bounds the norm
+        by ``b``. None (the paper's networks): the mean is ``u^L_0`` unbounded. Equivariant action
+        head only.
+    :param value_position_bound: the value network reads every position radially squashed to a
+        norm below this bound (the same squash, about the world origin), so that its output stays
+        bounded when the observed geometry grows; exactly O(2)-invariant. None: the positions as
+        observed.
+    :param estimator_lr_scale: the Equivariance Estimators' learning rate, as a multiple of the
+        algorithm's (their own optimizer parameter group, scaled at every optimizer step, so
+        SB3's learning-rate schedule still applies); 1: one learning rate for every parameter.
+        Only for a learned symmetry score.
     :param ortho_init: SB3's orthogonal re-initialisation; off by default because it would
         overwrite EGNN's small coordinate-MLP initialisation.
     :param kwargs: the remaining :class:`ActorCriticPolicy` arguments (``log_std_init``,
@@ -170,10 +207,18 @@ class GraphActorCriticPolicy(ActorCriticPolicy):
         coordinate_update: CoordinateUpdate | None = None,
         edge_mlp: EdgeMLPForm | None = None,
         action_head: ActionHead = "auto",
+        action_bound: float | None = None,
+        value_position_bound: float | None = None,
+        estimator_lr_scale: float = 1.0,
         ortho_init: bool = False,
         **kwargs: Any,
     ) -> None:
         self.n_nodes, self.n_features, self.n_vectors = check_graph_space(observation_space)
+        self.action_bound = check_bound("action_bound", action_bound)
+        self.value_position_bound = check_bound("value_position_bound", value_position_bound)
+        if check_bound("estimator_lr_scale", estimator_lr_scale) is None:
+            raise ValueError(f"estimator_lr_scale must be a finite number > 0, got {estimator_lr_scale!r}")
+        self.estimator_lr_scale = float(estimator_lr_scale)
         if action_head not in ACTION_HEADS:
             raise ValueError(f"action_head must be one of {ACTION_HEADS}, got {action_head!r}")
         is_planar_box = isinstance(action_space, spaces.Box) and action_space.shape == (2,)
@@ -209,6 +254,12 @@ class GraphActorCriticPolicy(ActorCriticPolicy):
             coordinate_update=coordinate_update,
             edge_mlp=edge_mlp,
         )
+        if self.estimator_lr_scale != 1.0 and self.network_kwargs["symmetry_score"] != "learned":
+            raise ValueError(
+                f"estimator_lr_scale={estimator_lr_scale!r} needs an Equivariance Estimator, but {self.model!r} "
+                f"has symmetry_score={self.network_kwargs['symmetry_score']!r}; use it with a learned score "
+                "(PenguinPolicy) or leave it at 1"
+            )
         self._lr_schedule = lr_schedule
         super().__init__(
             observation_space,
@@ -221,7 +272,12 @@ class GraphActorCriticPolicy(ActorCriticPolicy):
 
     def _build_mlp_extractor(self) -> None:
         self.mlp_extractor = GraphActorCriticNetworks(
-            self.n_features, self.n_vectors, self.network_kwargs, self.action_head == "equivariant"
+            self.n_features,
+            self.n_vectors,
+            self.network_kwargs,
+            self.action_head == "equivariant",
+            action_bound=self.action_bound,
+            value_position_bound=self.value_position_bound,
         )
 
     def _build(self, lr_schedule: Schedule) -> None:
@@ -232,9 +288,36 @@ class GraphActorCriticPolicy(ActorCriticPolicy):
             # would break the O(2) equivariance of the action distribution.
             self.action_net = nn.Identity()
             self.log_std = nn.Parameter(th.full((1,), float(self.log_std_init)))
-            self.optimizer = self.optimizer_class(
-                self.parameters(), lr=lr_schedule(1), **self.optimizer_kwargs
-            )
+        self.optimizer = self.optimizer_class(
+            self.parameter_groups(), lr=lr_schedule(1), **self.optimizer_kwargs
+        )
+        if any(group.get("lr_scale", 1.0) != 1.0 for group in self.optimizer.param_groups):
+            self.optimizer.register_step_pre_hook(_scale_learning_rates)
+            self.optimizer.register_step_post_hook(_unscale_learning_rates)
+
+    def parameter_groups(self) -> list[dict[str, Any]]:
+        """The optimizer's parameter groups.
+
+        One group of every parameter, unless ``estimator_lr_scale`` differs from 1: then the
+        Equivariance Estimators' parameters form the group ``"estimator"`` with that
+        ``lr_scale``, and the rest the group ``"rest"``.
+        """
+        if self.estimator_lr_scale == 1.0:
+            return [{"params": list(self.parameters())}]
+        estimators = {
+            id(p)
+            for network in (self.mlp_extractor.policy_net, self.mlp_extractor.value_net)
+            if network.estimator is not None
+            for p in network.estimator.parameters()
+        }
+        return [
+            {
+                "name": "estimator",
+                "params": [p for p in self.parameters() if id(p) in estimators],
+                "lr_scale": self.estimator_lr_scale,
+            },
+            {"name": "rest", "params": [p for p in self.parameters() if id(p) not in estimators]},
+        ]
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()
@@ -250,6 +333,9 @@ class GraphActorCriticPolicy(ActorCriticPolicy):
             coordinate_update=self.network_kwargs["coordinate_update"],
             edge_mlp=self.network_kwargs["edge_mlp"],
             action_head=self.action_head,
+            action_bound=self.action_bound,
+            value_position_bound=self.value_position_bound,
+            estimator_lr_scale=self.estimator_lr_scale,
         )
         return data
 
@@ -280,6 +366,19 @@ class GraphActorCriticPolicy(ActorCriticPolicy):
             alpha = self.mlp_extractor.policy_net.symmetry_scores(tensors[POSITIONS], tensors[FEATURES])
         alpha = alpha.cpu().numpy()
         return alpha if vectorized else alpha[0]
+
+
+def _scale_learning_rates(optimizer: th.optim.Optimizer, *_: Any) -> None:
+    # SB3 sets every group's lr to the schedule's value before each update; a group's lr_scale
+    # applies during the step only, so the schedule's value is what the group holds otherwise.
+    for group in optimizer.param_groups:
+        group["unscaled_lr"] = group["lr"]
+        group["lr"] = group["lr"] * group.get("lr_scale", 1.0)
+
+
+def _unscale_learning_rates(optimizer: th.optim.Optimizer, *_: Any) -> None:
+    for group in optimizer.param_groups:
+        group["lr"] = group.pop("unscaled_lr")
 
 
 class PenguinPolicy(GraphActorCriticPolicy):
@@ -463,12 +562,6 @@ class RPPPolicy(GraphActorCriticPolicy):
             for branch, named in branch_parameters(self).items()
             if named
         ]
-
-    def _build(self, lr_schedule: Schedule) -> None:
-        super()._build(lr_schedule)
-        self.optimizer = self.optimizer_class(
-            self.parameter_groups(), lr=lr_schedule(1), **self.optimizer_kwargs
-        )
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()
