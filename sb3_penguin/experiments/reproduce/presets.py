@@ -106,6 +106,8 @@ class Run:
     :param vec_env: how the env copies are stepped: ``""`` in the training process (the default),
         ``"subproc"`` one process per copy (:attr:`cpus` workers; see
         :func:`~sb3_penguin.experiments.train.train`).
+    :param algo: the algorithm (:data:`~sb3_penguin.experiments.train.ALGORITHMS`): ``""`` for SB3's
+        PPO (the default), ``"rllib_ppo"`` for RLlib's PPO loss.
     """
 
     env_id: str
@@ -118,6 +120,7 @@ class Run:
     env_kwargs: Mapping[str, Any] = field(default_factory=dict)
     policy_kwargs: Mapping[str, Any] = field(default_factory=dict)
     vec_env: str = ""
+    algo: str = ""
 
     def __post_init__(self) -> None:
         if not self.condition:
@@ -139,8 +142,8 @@ class Run:
     def spec(self) -> dict[str, Any]:
         """The run as plain data (written to ``cell.yml`` in the run folder).
 
-        ``vec_env`` appears only when set, so that the cells of folders made before it existed
-        still compare equal.
+        ``vec_env`` and ``algo`` appear only when set, so that the cells of folders made before
+        they existed still compare equal.
         """
         spec = {
             "condition": self.condition,
@@ -155,6 +158,8 @@ class Run:
         }
         if self.vec_env:
             spec["vec_env"] = self.vec_env
+        if self.algo:
+            spec["algo"] = self.algo
         return _plain(spec)
 
     @property
@@ -372,7 +377,15 @@ def deduplicate(runs: Iterable[Run]) -> list[Run]:
         )
         spec = run.spec()
         key = json.dumps(
-            [env_key, spec["policy"], spec["policy_kwargs"], spec["seed"], spec["steps"], spec["n_envs"]],
+            [
+                env_key,
+                spec["policy"],
+                spec["policy_kwargs"],
+                spec["seed"],
+                spec["steps"],
+                spec["n_envs"],
+                spec.get("algo", ""),
+            ],
             sort_keys=True,
         )
         if key not in seen:

@@ -232,6 +232,7 @@ def execute_run(
         verbose=0,
         threads=threads,
         vec_env=run.vec_env or "dummy",
+        algo=run.algo or "ppo",
     )
     notes = []
     if not keeps_model(run.seed, keep_models):

@@ -1,0 +1,477 @@
+"""The stability screen: the medium grid's failed runs (and healthy controls) trained again under
+each training setting, side by side.
+
+Each screen run is a (condition, model, seed) of ``results/medium`` at the medium budget
+(:data:`~sb3_penguin.experiments.reproduce.presets.MEDIUM_MPE_STEPS`); each
+:data:`SETTINGS` entry is an algorithm and policy keywords over the zoo YAML. A run trains in the
+ignored raw folder (``logs/raw/<out name>/``, through the resumable grid runner) and, once
+finished, is summarised into ``<out>/runs/<setting>/<condition>/<model>/<seed>.json``: its cell,
+configuration, learning curve, per-update training statistics, alpha, training health and the
+diagnostics that need the model (equivariance error, output growth, alpha heatmap). Those
+summaries are what the report is built from, and what a later session resumes from: a run with
+a summary is finished.
+
+Examples::
+
+    python -m sb3_penguin.experiments.stability run --out results/stability-screen --workers 2
+    python -m sb3_penguin.experiments.stability summarise --out results/stability-screen
+    python -m sb3_penguin.experiments.stability report --out results/stability-screen
+    python -m sb3_penguin.experiments.stability run --out DIR --dry-run
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import platform
+import statistics
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import numpy as np
+import yaml
+
+from sb3_penguin.experiments.reproduce.presets import MEDIUM_MPE_STEPS, Run, estimate_minutes
+
+
+class Setting(NamedTuple):
+    """One training setting of the screen.
+
+    :param algo: the algorithm (``""``: SB3's PPO; ``"rllib_ppo"``: RLlib's PPO loss).
+    :param policy_kwargs: policy keywords over the zoo YAML's.
+    :param description: what it is, for the report.
+    """
+
+    algo: str
+    policy_kwargs: Mapping[str, Any]
+    description: str
+
+
+#: The settings of the screen, in the report's order.
+SETTINGS: dict[str, Setting] = {
+    "medium": Setting("", {}, "the medium grid's settings (SB3's PPO, the zoo YAML)"),
+    "rllib": Setting("rllib_ppo", {}, "the paper's PPO: RLlib's loss (RLlibPPO), the zoo YAML otherwise"),
+    "squash": Setting(
+        "", {"action_bound": 3.0}, "action_bound=3: the action mean radially squashed to norm < 3"
+    ),
+    "value-bound": Setting(
+        "",
+        {"value_position_bound": 3.0},
+        "value_position_bound=3: the value network reads positions squashed to norm < 3",
+    ),
+    "combined": Setting(
+        "",
+        {"action_bound": 3.0, "value_position_bound": 3.0},
+        "action_bound=3 and value_position_bound=3",
+    ),
+}
+
+
+class ScreenRun(NamedTuple):
+    """A (condition, model, seed) of ``results/medium`` and why it is screened."""
+
+    env_id: str
+    policy: str
+    seed: int
+    role: str
+
+
+#: The screened runs: the medium grid's collapsed runs of PEnGUiN, E2GN2 and Blend (a final return
+#: below random + 0.5 x (the cell's median - random)), its smooth value runaway, and healthy
+#: controls, where a cure must not cost return. Ordered so that an early stop has the most
+#: informative ones.
+SCREEN: tuple[ScreenRun, ...] = (
+    ScreenRun("Spread-v0", "penguin", 4, "collapsed"),
+    ScreenRun("TagSafety-v0", "penguin", 1, "value runaway"),
+    ScreenRun("Tag-v0", "penguin", 0, "control"),
+    ScreenRun("SpreadBias-v0", "penguin", 1, "collapsed"),
+    ScreenRun("Spread-v0", "e2gn2", 3, "collapsed"),
+    ScreenRun("Spread-v0", "penguin", 1, "control"),
+    ScreenRun("SpreadDecoy-v0", "penguin", 1, "collapsed"),
+    ScreenRun("TagDecoy-v0", "blend", 0, "collapsed"),
+    ScreenRun("SpreadSafety-v0", "penguin", 3, "collapsed"),
+    ScreenRun("TagBias-v0", "penguin", 0, "control"),
+    ScreenRun("SpreadBias-v0", "e2gn2", 4, "collapsed"),
+    ScreenRun("TagSafety-v0", "blend", 4, "collapsed"),
+    ScreenRun("SpreadDecoy-v0", "penguin", 4, "collapsed"),
+    ScreenRun("SpreadDecoy-v0", "e2gn2", 0, "control"),
+    ScreenRun("SpreadSafety-v0", "e2gn2", 1, "collapsed"),
+    ScreenRun("SpreadDecoy-v0", "blend", 4, "collapsed"),
+    ScreenRun("SpreadSafety-v0", "penguin", 4, "collapsed"),
+    ScreenRun("SpreadSafety-v0", "penguin", 0, "control"),
+    ScreenRun("SpreadDecoy-v0", "e2gn2", 4, "collapsed"),
+    ScreenRun("TagDecoy-v0", "e2gn2", 1, "collapsed"),
+    ScreenRun("TagDecoy-v0", "blend", 1, "control"),
+    ScreenRun("TagDecoy-v0", "e2gn2", 3, "collapsed"),
+)
+#: Agent-steps of every screen run: the medium grid's budget.
+SCREEN_STEPS = MEDIUM_MPE_STEPS
+#: Position scales of the output-growth diagnostic of every trained run.
+GROWTH_SCALES: tuple[float, ...] = (1.0, 4.0, 16.0)
+#: Columns of ``train/`` kept per update in a summary (those a run logged).
+UPDATE_COLUMNS: tuple[str, ...] = (
+    "train/approx_kl",
+    "train/value_loss",
+    "train/explained_variance",
+    "train/clip_fraction",
+    "train/std",
+    "train/kl_coeff",
+)
+#: Significant digits of the per-update series in a summary.
+DIGITS = 5
+
+
+def model_label(policy: str, setting: str) -> str:
+    """The grid's model label of a screen run: ``<policy>-<setting>`` (policies have no ``-``)."""
+    return f"{policy}-{setting}"
+
+
+def split_label(label: str) -> tuple[str, str]:
+    """``(policy, setting)`` of :func:`model_label`."""
+    policy, _, setting = label.partition("-")
+    return policy, setting
+
+
+def screen_runs(settings: Sequence[str] | None = None, runs: Sequence[ScreenRun] = SCREEN) -> list[Run]:
+    """Every screen run under every setting, run by run (each run's settings together).
+
+    :param settings: names of :data:`SETTINGS` (default: all).
+    :raises ValueError: for an unknown setting, naming the valid ones.
+    """
+    settings = list(settings or SETTINGS)
+    unknown = [name for name in settings if name not in SETTINGS]
+    if unknown:
+        raise ValueError(f"unknown settings {unknown}; valid settings are {list(SETTINGS)}")
+    return [
+        Run(
+            screen.env_id,
+            screen.policy,
+            screen.seed,
+            SCREEN_STEPS,
+            model=model_label(screen.policy, name),
+            policy_kwargs=dict(SETTINGS[name].policy_kwargs),
+            algo=SETTINGS[name].algo,
+        )
+        for screen in runs
+        for name in settings
+    ]
+
+
+def summary_path(out: Path, run: Run) -> Path:
+    """``<out>/runs/<setting>/<condition>/<policy>/<seed>.json``."""
+    policy, setting = split_label(run.model)
+    return Path(out) / "runs" / setting / run.condition / policy / f"{run.seed}.json"
+
+
+def raw_folder(out: Path) -> Path:
+    """Where the screen in ``out`` trains: ``logs/raw/<out's name>`` (ignored by git)."""
+    return Path("logs") / "raw" / Path(out).name
+
+
+def _rounded(value: float) -> float:
+    return float(f"{value:.{DIGITS}g}") if math.isfinite(value) else value
+
+
+def read_updates(progress: Path) -> dict[str, list[float]]:
+    """The per-update columns of :data:`UPDATE_COLUMNS` that ``progress.csv`` logged, and the
+    agent-steps of the row each was logged in, rounded to :data:`DIGITS` significant digits."""
+    series: dict[str, list[float]] = {"time/total_timesteps": []}
+    with progress.open() as handle:
+        for row in csv.DictReader(handle):
+            if row.get("train/value_loss") in (None, ""):
+                continue
+            series["time/total_timesteps"].append(float(row.get("time/total_timesteps") or "nan"))
+            for column in UPDATE_COLUMNS:
+                if row.get(column) not in (None, ""):
+                    series.setdefault(column, []).append(_rounded(float(row[column])))
+    return series
+
+
+def cpu_model() -> str:
+    """The CPU's model name from ``/proc/cpuinfo`` (``platform.processor()`` elsewhere)."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown"
+
+
+def summarise_run(run: Run, run_dir: Path) -> dict[str, Any]:
+    """The compact summary of one finished screen run in ``run_dir`` (see the module docstring)."""
+    from stable_baselines3 import PPO
+
+    import sb3_penguin  # noqa: F401 - policy aliases
+    from sb3_penguin.experiments.output_growth import output_growth, reset_observations
+    from sb3_penguin.experiments.reproduce.aggregation import load_run
+    from sb3_penguin.experiments.reproduce.diagnostics import run_diagnostics
+
+    record = load_run(run_dir)
+    policy, setting = split_label(run.model)
+    model = PPO.load(run_dir / "model.zip", device="cpu")
+    venv, obs = reset_observations(run.env_id, record.env_kwargs)
+    growth = output_growth(model.policy, obs, GROWTH_SCALES)
+    venv.close()
+    return {
+        "setting": setting,
+        "condition": run.condition,
+        "policy": policy,
+        "seed": run.seed,
+        "cell": run.spec(),
+        "config": {
+            key: record.config.get(key)
+            for key in ("algo", "hyperparams", "num_timesteps", "torch_threads", "native_kernel", "versions")
+        },
+        "cpu": cpu_model(),
+        "curve": record.curve,
+        "final_return": record.final_return,
+        "first_return": record.first_return,
+        "mean_return": record.mean_return,
+        "auc": record.auc,
+        "n_episodes": record.n_episodes,
+        "alpha": [{key: _rounded(value) for key, value in row.items()} for row in record.alpha],
+        "health": record.health,
+        "updates": read_updates(run_dir / "progress.csv"),
+        "diagnostics": run_diagnostics(model, run.condition, run.env_id, record.env_kwargs),
+        "growth": growth,
+    }
+
+
+def summarise(out: Path, runs: Sequence[Run]) -> list[Path]:
+    """Write the summary of every finished raw run of ``runs`` that has none yet; return the paths written."""
+    from sb3_penguin.experiments.reproduce.runner import is_finished
+
+    written = []
+    for run in runs:
+        path = summary_path(out, run)
+        run_dir = run.directory(raw_folder(out))
+        if path.is_file() or not is_finished(run_dir):
+            continue
+        summary = summarise_run(run, run_dir)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(summary, sort_keys=True) + "\n")
+        written.append(path)
+    return written
+
+
+def pending(out: Path, runs: Sequence[Run]) -> list[Run]:
+    """The runs of ``runs`` without a summary in ``out``."""
+    return [run for run in runs if not summary_path(out, run).is_file()]
+
+
+def load_summaries(out: Path) -> list[dict[str, Any]]:
+    """Every summary in ``<out>/runs``."""
+    return [json.loads(path.read_text()) for path in sorted((Path(out) / "runs").glob("*/*/*/*.json"))]
+
+
+# --- the report ---------------------------------------------------------------------------------
+
+
+def medium_reference(runs_csv: Path) -> dict[tuple[str, str], float]:
+    """``(condition, model) -> median final return`` of the medium grid's cells (its ``runs.csv``)."""
+    cells: dict[tuple[str, str], list[float]] = {}
+    with runs_csv.open() as handle:
+        for row in csv.DictReader(handle):
+            cells.setdefault((row["condition"], row["model"]), []).append(float(row["final_return"]))
+    return {cell: statistics.median(values) for cell, values in cells.items()}
+
+
+def random_returns(out: Path, env_ids: Sequence[str]) -> dict[str, float]:
+    """Random-action return of each env (computed once, kept in ``<out>/random_returns.json``)."""
+    from sb3_penguin.experiments.reproduce.diagnostics import random_action_return
+
+    path = Path(out) / "random_returns.json"
+    known = json.loads(path.read_text()) if path.is_file() else {}
+    for env_id in env_ids:
+        if env_id not in known:
+            known[env_id] = float(random_action_return(env_id, {}))
+    path.write_text(json.dumps(known, sort_keys=True, indent=1) + "\n")
+    return known
+
+
+def collapsed(final_return: float, median: float, random: float) -> bool:
+    """The medium grid's collapse rule: a final return below ``random + 0.5 (median - random)``."""
+    return final_return < random + 0.5 * (median - random)
+
+
+def alpha_inside_outside(heatmap: list[list[float]]) -> tuple[float, float]:
+    """Mean alpha of the agent node inside (x > 0, y > 0) and outside TagSafety-v0's penalty region."""
+    from sb3_penguin.experiments.reproduce.diagnostics import heatmap_axis
+
+    axis = heatmap_axis()
+    grid = np.asarray(heatmap)
+    inside = (axis[None, :] > 0) & (axis[:, None] > 0)
+    return float(grid[inside].mean()), float(grid[~inside].mean())
+
+
+def _interval(values: Sequence[float]) -> str:
+    from sb3_penguin.experiments.reproduce.statistics import bootstrap_mean_band
+
+    values = [v for v in values if math.isfinite(v)]
+    if not values:
+        return "-"
+    mean = float(np.mean(values))
+    if len(values) < 2:
+        return f"{mean:.2f}"
+    _, low, high = bootstrap_mean_band(np.asarray(values)[:, None])
+    return f"{mean:.2f} [{float(low[0]):.2f}, {float(high[0]):.2f}]"
+
+
+def report(out: Path, medium_runs: Path, command: str) -> str:
+    """``results.md`` of the screen: per setting, the collapsed runs, the flagged value networks,
+    the largest approx_kl, the normalised final return and AUC with 95% bootstrap intervals, the
+    equivariance error, the output growth and alpha's signal; then every run side by side."""
+    from sb3_penguin.experiments.reproduce.aggregation import value_network_diverged
+
+    summaries = load_summaries(out)
+    medians = medium_reference(medium_runs)
+    randoms = random_returns(out, sorted({s["condition"] for s in summaries}))
+    by_setting: dict[str, list[dict[str, Any]]] = {name: [] for name in SETTINGS}
+    for summary in summaries:
+        by_setting.setdefault(summary["setting"], []).append(summary)
+    cpus = sorted({s["cpu"] for s in summaries})
+    lines = [
+        "# Stability screen",
+        "",
+        f"Made by `{command}` from the run summaries in `runs/` (raw logs are not kept in git).",
+        f"{len(summaries)} of {len(SCREEN) * len(SETTINGS)} runs finished; CPU: {', '.join(cpus) or '-'}.",
+        f"Each run: a (condition, model, seed) of `results/medium` at {SCREEN_STEPS:,} agent-steps.",
+        "**Collapsed**: final return below random + 0.5 x (the medium cell's median - random).",
+        "**Flagged**: a value network whose loss exceeded 100 x the rollout's mean squared episode return",
+        "(`aggregation.value_network_diverged`). **Normalised**: (return - random) / (medium median - random),",
+        "mean with a 95% bootstrap interval over the setting's runs. **Growth**: the largest action-mean norm",
+        f"and |V| with every observed position multiplied by {GROWTH_SCALES[-1]:g}, over those at 1 (median over runs).",
+        "",
+        "| setting | runs | collapsed | flagged | largest approx_kl | runs with approx_kl > 1 | normalised final | normalised AUC | max equivariance error | action growth | value growth | alpha final mean / min |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for name, rows in by_setting.items():
+        if not rows:
+            lines.append(f"| {name} | 0 | - | - | - | - | - | - | - | - | - | - |")
+            continue
+        finals, aucs, n_collapsed, flagged, kls, big = [], [], 0, 0, [], 0
+        action_growth, value_growth, alpha_mean, alpha_min, errors = [], [], [], [], []
+        for row in rows:
+            median = medians[(row["condition"], row["policy"])]
+            random = randoms[row["condition"]]
+            finals.append((row["final_return"] - random) / (median - random))
+            aucs.append((row["auc"] - random) / (median - random))
+            n_collapsed += collapsed(row["final_return"], median, random)
+            flagged += bool(row["health"]) and value_network_diverged(row["health"])
+            kl = max(row["updates"].get("train/approx_kl", [math.nan]))
+            kls.append(kl)
+            big += kl > 1.0
+            growth = row["growth"]
+            action_growth.append(growth[-1]["action_norm"] / growth[0]["action_norm"])
+            value_growth.append(growth[-1]["value"] / growth[0]["value"])
+            errors.append(row["diagnostics"]["equivariance"]["error"])
+            if row["alpha"]:
+                alpha_mean.append(
+                    np.mean([a["mean"] for a in row["alpha"][-max(1, len(row["alpha"]) // 10) :]])
+                )
+                alpha_min.append(
+                    np.mean([a["min"] for a in row["alpha"][-max(1, len(row["alpha"]) // 10) :]])
+                )
+        alpha = f"{np.mean(alpha_mean):.2f} / {np.mean(alpha_min):.2f}" if alpha_mean else "-"
+        lines.append(
+            f"| {name} | {len(rows)} | {n_collapsed} | {flagged} | {np.nanmax(kls):.3g} | {big} | {_interval(finals)} | "
+            f"{_interval(aucs)} | {max(errors):.2g} | {np.median(action_growth):.3g} | {np.median(value_growth):.3g} | {alpha} |"
+        )
+    lines += ["", "## Settings", ""]
+    lines += [f"- **{name}**: {setting.description}." for name, setting in SETTINGS.items()]
+    lines += [
+        "",
+        "## Every run",
+        "",
+        "Final return / largest approx_kl / largest value-loss ratio (value loss over the rollout's mean squared"
+        " episode return); **C** collapsed, **F** flagged. TagSafety-v0 PEnGUiN runs also give alpha inside /"
+        " outside the penalty region.",
+        "",
+        "| run | role | medium (committed) | " + " | ".join(SETTINGS) + " |",
+        "|---|---|---|" + "---|" * len(SETTINGS),
+    ]
+    index = {(s["setting"], s["condition"], s["policy"], s["seed"]): s for s in summaries}
+    committed = _committed_finals(medium_runs)
+    for screen in SCREEN:
+        cells = []
+        for name in SETTINGS:
+            row = index.get((name, screen.env_id, screen.policy, screen.seed))
+            if row is None:
+                cells.append("-")
+                continue
+            median = medians[(screen.env_id, screen.policy)]
+            random = randoms[screen.env_id]
+            marks = ("C" if collapsed(row["final_return"], median, random) else "") + (
+                "F" if row["health"] and value_network_diverged(row["health"]) else ""
+            )
+            kl = max(row["updates"].get("train/approx_kl", [math.nan]))
+            ratio = row["health"].get("max_value_ratio", math.nan)
+            text = f"{row['final_return']:.1f} / {kl:.2g} / {ratio:.2g}" + (f" **{marks}**" if marks else "")
+            heatmap = row["diagnostics"].get("heatmap")
+            if heatmap:
+                inside, outside = alpha_inside_outside(heatmap)
+                text += f"; alpha {inside:.2f} / {outside:.2f}"
+            cells.append(text)
+        reference = committed.get((screen.env_id, screen.policy, screen.seed), math.nan)
+        lines.append(
+            f"| {screen.env_id} {screen.policy} {screen.seed} | {screen.role} | {reference:.1f} | "
+            + " | ".join(cells)
+            + " |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def _committed_finals(runs_csv: Path) -> dict[tuple[str, str, int], float]:
+    with runs_csv.open() as handle:
+        return {
+            (row["condition"], row["model"], int(row["seed"])): float(row["final_return"])
+            for row in csv.DictReader(handle)
+        }
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Command-line entry point: ``run``, ``summarise`` or ``report``."""
+    parser = argparse.ArgumentParser(description="The stability screen (see the module docstring).")
+    parser.add_argument("command", choices=("run", "summarise", "report"))
+    parser.add_argument("--out", type=Path, required=True, help="the screen's folder of summaries and report")
+    parser.add_argument("--settings", default=None, help="comma-separated settings (default: all)")
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument(
+        "--dry-run", action="store_true", help="print the pending runs and their estimated time"
+    )
+    parser.add_argument("--medium-runs", type=Path, default=Path("results") / "medium" / "runs.csv")
+    args = parser.parse_args(argv)
+    settings = [s.strip() for s in args.settings.split(",")] if args.settings else None
+    runs = screen_runs(settings)
+    todo = pending(args.out, runs)
+    if args.command == "run":
+        from sb3_penguin.experiments.reproduce.runner import run_grid
+
+        hours = estimate_minutes(todo, args.workers) / 60
+        print(
+            f"{len(runs) - len(todo)} of {len(runs)} runs summarised; {len(todo)} to train, about {hours:.1f} h"
+        )
+        if args.dry_run or not todo:
+            return 0
+        raw = raw_folder(args.out)
+        raw.mkdir(parents=True, exist_ok=True)
+        (raw / "screen.yml").write_text(yaml.safe_dump({"out": str(args.out)}))
+        run_grid(todo, raw, workers=args.workers, threads=1)
+        for path in summarise(args.out, runs):
+            print(f"summarised {path}")
+    elif args.command == "summarise":
+        for path in summarise(args.out, runs):
+            print(f"summarised {path}")
+    else:
+        command = "python -m sb3_penguin.experiments.stability report --out " + str(args.out)
+        (Path(args.out) / "results.md").write_text(report(args.out, args.medium_runs, command))
+        print(f"wrote {Path(args.out) / 'results.md'}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

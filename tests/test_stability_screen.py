@@ -1,0 +1,93 @@
+"""The stability screen (:mod:`sb3_penguin.experiments.stability`): its plan, its compact run
+summaries and its report."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import pytest
+from conftest import ROOT
+
+from sb3_penguin.experiments import stability
+from sb3_penguin.experiments.reproduce.runner import run_grid
+
+MEDIUM_RUNS = ROOT / "results" / "medium" / "runs.csv"
+
+
+def test_every_screen_run_trains_under_every_setting_run_by_run() -> None:
+    runs = stability.screen_runs()
+    assert len(runs) == len(stability.SCREEN) * len(stability.SETTINGS)
+    assert len({(run.condition, run.model, run.seed) for run in runs}) == len(runs)
+    first = runs[: len(stability.SETTINGS)]
+    assert {run.env_id for run in first} == {stability.SCREEN[0].env_id}
+    assert [stability.split_label(run.model)[1] for run in first] == list(stability.SETTINGS)
+    assert all(run.steps == stability.SCREEN_STEPS for run in runs)
+    rllib = [run for run in runs if stability.split_label(run.model)[1] == "rllib"]
+    assert rllib and all(run.algo == "rllib_ppo" and run.spec()["algo"] == "rllib_ppo" for run in rllib)
+
+
+def test_an_unknown_setting_is_named() -> None:
+    with pytest.raises(ValueError, match="unknown settings \\['squish'\\]; valid settings are"):
+        stability.screen_runs(["squish"])
+
+
+def medium_random_returns() -> dict[str, float]:
+    """The random-action return of every condition, as the committed medium report gives it."""
+    randoms = {}
+    for line in (ROOT / "results" / "medium" / "results.md").read_text().splitlines():
+        cells = [cell.strip() for cell in line.split("|")]
+        if len(cells) > 4 and cells[2] == "random actions":
+            randoms[cells[1]] = float(cells[4])
+    return randoms
+
+
+def test_the_screened_runs_are_what_their_roles_say_in_the_medium_grid() -> None:
+    medians = stability.medium_reference(MEDIUM_RUNS)
+    finals = stability._committed_finals(MEDIUM_RUNS)
+    randoms = medium_random_returns()
+    roles = {"collapsed": 0, "control": 0, "value runaway": 0}
+    for screen in stability.SCREEN:
+        roles[screen.role] += 1
+        cell = (screen.env_id, screen.policy)
+        fell = stability.collapsed(finals[(*cell, screen.seed)], medians[cell], randoms[screen.env_id])
+        assert fell == (screen.role == "collapsed"), screen
+    assert roles == {"collapsed": 15, "control": 6, "value runaway": 1}
+
+
+def test_the_collapse_rule() -> None:
+    assert stability.collapsed(-50.0, median=-15.0, random=-25.0)
+    assert not stability.collapsed(-19.0, median=-15.0, random=-25.0)
+    assert stability.collapsed(10.0, median=70.0, random=0.0)
+
+
+def test_a_screen_run_is_summarised_once_and_reported(tmp_path, monkeypatch) -> None:
+    monkeypatch.chdir(tmp_path)
+    out = tmp_path / "screen"
+    screened = stability.SCREEN[1]  # TagSafety-v0 PEnGUiN: alpha's heatmap too
+    runs = [
+        dataclasses.replace(run, steps=1992)
+        for run in stability.screen_runs(["medium", "combined"], runs=[screened])
+    ]
+    assert stability.pending(out, runs) == runs
+    run_grid(runs, stability.raw_folder(out), workers=1, threads=1)
+    written = stability.summarise(out, runs)
+    assert written == [stability.summary_path(out, run) for run in runs]
+    assert stability.pending(out, runs) == []
+    assert stability.summarise(out, runs) == []  # a summarised run is finished
+    summary = json.loads(written[1].read_text())
+    assert summary["setting"] == "combined" and summary["cell"]["policy_kwargs"] == {
+        "action_bound": 3.0,
+        "value_position_bound": 3.0,
+    }
+    assert len(summary["growth"]) == len(stability.GROWTH_SCALES)
+    assert all(row["action_norm"] <= 3.0 * (1 + 1e-6) for row in summary["growth"])
+    assert summary["updates"]["train/value_loss"] and summary["diagnostics"]["heatmap"]
+    assert summary["cpu"]
+    # Only summaries are needed from here on: the raw runs may go.
+    for path in stability.raw_folder(out).rglob("*.csv"):
+        path.unlink()
+    text = stability.report(out, MEDIUM_RUNS, "test")
+    assert "2 of 110 runs finished" in text
+    assert "| medium | 1 |" in text and "| combined | 1 |" in text and "| rllib | 0 |" in text
+    assert f"| {screened.env_id} {screened.policy} {screened.seed} | value runaway |" in text
