@@ -16,6 +16,8 @@ POLICY ?= penguin
 # 100k agent-steps of PEnGUiN on SpreadBias-v0 take a few minutes on 2 cores.
 STEPS ?= 100000
 SEED ?= 0
+# ALGO: ppo (SB3's PPO) or rllib_ppo (RLlib's PPO loss, the paper's: sb3_penguin.ppo.RLlibPPO).
+ALGO ?= ppo
 N_ENVS ?=
 RUN ?=
 LOG_DIR ?= logs
@@ -47,10 +49,11 @@ REPRODUCE_MAKE_VARS = $(if $(DRY_RUN),DRY_RUN=$(DRY_RUN)) $(if $(RESUME),RESUME=
 
 help:
 	@echo "make test | test-fast | test-oldest | test-latest | lock | lint | format | docs"
-	@echo "make train ENV=SpreadBias-v0 POLICY=penguin [STEPS=] [SEED=] [N_ENVS=] | enjoy | bench | reproduce PRESET=quick|medium|paper [WORKERS=2] [BACKEND=local|ray]"
+	@echo "make train ENV=SpreadBias-v0 POLICY=penguin [ALGO=ppo] [STEPS=] [SEED=] [N_ENVS=] | enjoy | bench | reproduce PRESET=quick|medium|paper [WORKERS=2] [BACKEND=local|ray]"
 	@echo "Variables:"
 	@echo "  ENV=SpreadBias-v0      Gymnasium ID to train/enjoy (penguin_envs.ENV_IDS)"
 	@echo "  POLICY=penguin         penguin|e2gn2|egnn|gnn|mlp|blend|rpp (blend, rpp: the ablations)"
+	@echo "  ALGO=ppo               train: ppo (SB3's PPO) or rllib_ppo (RLlib's PPO loss, the paper's)"
 	@echo "  STEPS=100000           agent-steps budget, rounded up to whole PPO rollouts"
 	@echo "  SEED=0                 seed of the run"
 	@echo "  N_ENVS=                env copies (default: the YAML's n_envs)"
@@ -107,7 +110,7 @@ format: venv
 	$(VENV)/bin/ruff format .
 
 train: venv
-	$(PY) -m sb3_penguin.experiments.train --env $(ENV) --policy $(POLICY) --seed $(SEED) --threads $(THREADS) --log-dir $(LOG_DIR) \
+	$(PY) -m sb3_penguin.experiments.train --env $(ENV) --policy $(POLICY) --algo $(ALGO) --seed $(SEED) --threads $(THREADS) --log-dir $(LOG_DIR) \
 		$(if $(STEPS),--steps $(STEPS)) $(if $(N_ENVS),--n-envs $(N_ENVS))
 
 enjoy: venv

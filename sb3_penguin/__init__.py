@@ -29,6 +29,7 @@ from sb3_penguin.policies import (  # noqa: E402
     RPPPolicy,
     register_policy_aliases,
 )
+from sb3_penguin.ppo import RLlibPPO  # noqa: E402
 
 register_policy_aliases()
 __all__ += [
@@ -39,5 +40,6 @@ __all__ += [
     "GraphActorCriticPolicy",
     "PenguinExtractor",
     "PenguinPolicy",
+    "RLlibPPO",
     "RPPPolicy",
 ]

@@ -10,8 +10,9 @@ Every run writes, under ``logs/<env>/<policy>/<seed>/`` (a fresh suffix if that 
 
 PPO trains whole rollouts (``n_steps x copies x agents`` agent-steps), so ``--steps`` is rounded
 up to whole rollouts (printed before training); a budget below one rollout trains one rollout
-of a smaller ``n_steps`` unless ``--n-steps`` fixes it. The env ID, the YAML and every
-hyperparameter and policy keyword are checked before anything is built or written.
+of a smaller ``n_steps`` unless ``--n-steps`` fixes it. ``--algo rllib_ppo`` trains with RLlib's
+PPO loss (:class:`sb3_penguin.ppo.RLlibPPO`, the paper's PPO) instead of SB3's. The env ID, the
+YAML and every hyperparameter and policy keyword are checked before anything is built or written.
 """
 
 from __future__ import annotations
@@ -43,6 +44,9 @@ POLICY_CHOICES = ("penguin", "e2gn2", "egnn", "gnn", "mlp", "blend", "rpp")
 #: ``DummyVecEnv``, or the MPE batched backend's own VecEnv), ``"subproc"`` one process per copy
 #: (SB3's ``SubprocVecEnv``; for envs whose simulator, not the policy, is the bottleneck: highway).
 VEC_ENV_CHOICES = ("dummy", "subproc")
+#: The algorithms ``--algo`` picks, by name: SB3's PPO, or RLlib's PPO loss (the paper's PPO,
+#: :class:`sb3_penguin.ppo.RLlibPPO`). The YAML files hold the hyperparameters of either.
+ALGORITHMS: dict[str, str] = {"ppo": "stable_baselines3.PPO", "rllib_ppo": "sb3_penguin.ppo.RLlibPPO"}
 #: rl-zoo keys that configure the env or the run rather than the algorithm.
 NON_ALGO_KEYS = (
     "n_timesteps",
@@ -122,21 +126,30 @@ def unknown_key_error(what: str, key: str, valid: list[str], source: str) -> Val
     return ValueError(f"{source}: unknown {what} {key!r}{hint} Valid keys: {', '.join(sorted(valid))}")
 
 
-def algo_keys() -> list[str]:
-    """Every key a zoo YAML entry may hold: PPO's constructor arguments and :data:`NON_ALGO_KEYS`."""
-    from stable_baselines3 import PPO
+def algorithm_class(algo: str) -> type:
+    """The algorithm class named ``algo`` in :data:`ALGORITHMS`.
 
-    parameters = inspect.signature(PPO.__init__).parameters
+    :raises ValueError: for a name not in :data:`ALGORITHMS`, listing the valid ones.
+    """
+    if algo not in ALGORITHMS:
+        raise ValueError(f"unknown algo {algo!r}; valid algos are {list(ALGORITHMS)}")
+    return resolve_class(ALGORITHMS[algo])
+
+
+def algo_keys(algo: str = "ppo") -> list[str]:
+    """Every key a zoo YAML entry may hold: the constructor arguments of ``algo``'s class and
+    :data:`NON_ALGO_KEYS`."""
+    parameters = inspect.signature(algorithm_class(algo).__init__).parameters
     return [name for name in parameters if name not in ("self", "policy", "env")] + list(NON_ALGO_KEYS)
 
 
-def check_algo_keys(hyperparams: dict[str, Any], source: str) -> None:
-    """Check a YAML entry's keys against PPO's constructor (and the rl-zoo keys).
+def check_algo_keys(hyperparams: dict[str, Any], source: str, algo: str = "ppo") -> None:
+    """Check a YAML entry's keys against the constructor of ``algo``'s class (and the rl-zoo keys).
 
     :param source: where the entry comes from, for the message (file and env ID).
     :raises ValueError: for an unknown key, naming the closest valid one and listing them all.
     """
-    valid = algo_keys()
+    valid = algo_keys(algo)
     for key in hyperparams:
         if key not in valid:
             raise unknown_key_error("hyperparameter", str(key), valid, source)
@@ -282,6 +295,8 @@ def train(
     backend: str | None = None,
     n_steps: int | None = None,
     vec_env: str = "dummy",
+    *,
+    algo: str = "ppo",
 ) -> Path:
     """Train PPO on ``env_id`` with the YAML hyperparameters of ``policy`` and return the run folder.
 
@@ -300,10 +315,11 @@ def train(
         the budget when given.
     :param vec_env: ``"dummy"`` (the copies step in this process) or ``"subproc"`` (one process per
         copy, SB3's ``SubprocVecEnv``; not for the MPE batched backend, which steps every copy at once).
-    :raises ValueError: for an unknown env ID (checked first), policy, hyperparameter or policy
-        keyword, malformed YAML, or a budget below one rollout of an explicit ``n_steps``.
+    :param algo: a name in :data:`ALGORITHMS`: ``"ppo"`` (SB3's PPO) or ``"rllib_ppo"`` (RLlib's
+        PPO loss, :class:`sb3_penguin.ppo.RLlibPPO`); recorded in ``config.yml``.
+    :raises ValueError: for an unknown env ID (checked first), algo, policy, hyperparameter or
+        policy keyword, malformed YAML, or a budget below one rollout of an explicit ``n_steps``.
     """
-    from stable_baselines3 import PPO
     from stable_baselines3.common.callbacks import CallbackList
     from stable_baselines3.common.logger import configure
     from stable_baselines3.common.monitor import ResultsWriter
@@ -317,10 +333,11 @@ def train(
     family = penguin_envs.family_of(env_id)  # an unknown ID is named before any YAML is read
     if vec_env not in VEC_ENV_CHOICES:
         raise ValueError(f"vec_env must be one of {VEC_ENV_CHOICES}, got {vec_env!r}")
+    algo_class = algorithm_class(algo)
     n_threads = set_torch_threads(threads)
     hyperparams = load_hyperparams(policy, env_id, config_dir)
     source = f"{hyperparams_path(policy, config_dir)} ({env_id})"
-    check_algo_keys(hyperparams, source)
+    check_algo_keys(hyperparams, source, algo)
     requested_steps = int(steps if steps is not None else hyperparams["n_timesteps"])
     copies = int(n_envs if n_envs is not None else hyperparams.get("n_envs", 1))
     env_kwargs = {**hyperparams.get("env_kwargs", {}), **(env_kwargs or {})}
@@ -329,7 +346,9 @@ def train(
     algo_kwargs["policy_kwargs"] = {**yaml_policy_kwargs, **(policy_kwargs or {})}
     policy_name = hyperparams["policy"]
     policy_class = resolve_class(policy_name) if "." in policy_name else policy_name
-    policy_type = policy_class if isinstance(policy_class, type) else PPO.policy_aliases.get(policy_class)
+    policy_type = (
+        policy_class if isinstance(policy_class, type) else algo_class.policy_aliases.get(policy_class)
+    )
     if policy_type is not None:
         for key in algo_kwargs["policy_kwargs"]:
             where = source if key in yaml_policy_kwargs else "the policy_kwargs argument"
@@ -352,7 +371,7 @@ def train(
     )
     try:
         yaml_n_steps = int(
-            algo_kwargs.get("n_steps", inspect.signature(PPO.__init__).parameters["n_steps"].default)
+            algo_kwargs.get("n_steps", inspect.signature(algo_class.__init__).parameters["n_steps"].default)
         )
         rollout_steps, total_steps, budget = plan_budget(
             requested_steps,
@@ -363,7 +382,7 @@ def train(
         )
         algo_kwargs["n_steps"] = rollout_steps
         env = VecMonitor(venv)
-        model = PPO(policy_class, env, seed=seed, verbose=verbose, **algo_kwargs)
+        model = algo_class(policy_class, env, seed=seed, verbose=verbose, **algo_kwargs)
     except BaseException:
         venv.close()
         raise
@@ -380,7 +399,7 @@ def train(
         "env_kwargs": env_kwargs,
         "backend": backend,
         "vec_env": vec_env,
-        "algo": "ppo",
+        "algo": algo,
         "hyperparams": {k: (repr(v) if k == "policy_kwargs" else v) for k, v in algo_kwargs.items()},
         "torch_threads": n_threads,
         # the native kernel or PyTorch's layers: the same function, at different speeds
@@ -406,7 +425,8 @@ def train(
         raise
     print(budget)
     print(
-        f"Training {policy} ({policy_name}) on {env_id} for {total_steps:,} agent-steps; logging to {run_dir}"
+        f"Training {policy} ({policy_name}) with {algo} on {env_id} for {total_steps:,} agent-steps; "
+        f"logging to {run_dir}"
     )
     interrupted = failed_early = False
     try:
@@ -466,6 +486,12 @@ def main(argv: list[str] | None = None) -> None:
         choices=VEC_ENV_CHOICES,
         help="dummy: the copies step in this process; subproc: one process per copy (highway)",
     )
+    parser.add_argument(
+        "--algo",
+        default="ppo",
+        choices=list(ALGORITHMS),
+        help="ppo: SB3's PPO; rllib_ppo: RLlib's PPO loss, the paper's (sb3_penguin.ppo.RLlibPPO)",
+    )
     parser.add_argument("--no-progress-bar", action="store_true")
     args = parser.parse_args(argv)
     train(
@@ -481,6 +507,7 @@ def main(argv: list[str] | None = None) -> None:
         backend=args.backend,
         n_steps=args.n_steps,
         vec_env=args.vec_env,
+        algo=args.algo,
     )
 
 
