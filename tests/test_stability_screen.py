@@ -17,7 +17,7 @@ MEDIUM_RUNS = ROOT / "results" / "medium" / "runs.csv"
 
 def test_every_screen_run_trains_under_every_setting_run_by_run() -> None:
     runs = stability.screen_runs()
-    assert len(runs) == len(stability.SCREEN) * len(stability.SETTINGS)
+    assert len(runs) == len(stability.SCREEN) * len(stability.SETTINGS) + 4
     assert len({(run.condition, run.model, run.seed) for run in runs}) == len(runs)
     first = runs[: len(stability.SETTINGS)]
     assert {run.env_id for run in first} == {stability.SCREEN[0].env_id}
@@ -88,6 +88,6 @@ def test_a_screen_run_is_summarised_once_and_reported(tmp_path, monkeypatch) -> 
     for path in stability.raw_folder(out).rglob("*.csv"):
         path.unlink()
     text = stability.report(out, MEDIUM_RUNS, "test")
-    assert "2 of 110 runs finished" in text
+    assert "2 of 114 runs finished" in text
     assert "| medium | 1 |" in text and "| combined | 1 |" in text and "| rllib | 0 |" in text
     assert f"| {screened.env_id} {screened.policy} {screened.seed} | value runaway |" in text

@@ -127,6 +127,7 @@ def write_study(rows: list[dict[str, Any]], out: Path, command: str) -> None:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    import matplotlib.ticker
 
     from sb3_penguin.experiments.reproduce.plots import COLORS
 
@@ -158,13 +159,15 @@ def write_study(rows: list[dict[str, Any]], out: Path, command: str) -> None:
                             marker="o",
                             markersize=3,
                         )
+            axis.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
             axis.set_xlabel("largest node distance in an observation")
             axis.set_ylabel("largest action-mean norm" if quantity == "action_norm" else "largest |V|")
             axis.set_title(env_id)
             if quantity == "action_norm":
                 axis.axhline(1.0, color="grey", linewidth=0.8)
-    axes[0][0].legend(fontsize=6, ncol=2)
-    figure.tight_layout()
+    handles, labels = axes[0][0].get_legend_handles_labels()
+    figure.legend(handles, labels, loc="lower center", ncol=len(MODELS), fontsize=7)
+    figure.tight_layout(rect=(0, 0.08, 1, 1))
     figure.savefig(out / "growth.png", dpi=110)
     plt.close(figure)
     lines = [

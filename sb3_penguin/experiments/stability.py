@@ -34,7 +34,7 @@ from typing import Any, NamedTuple
 import numpy as np
 import yaml
 
-from sb3_penguin.experiments.reproduce.presets import MEDIUM_MPE_STEPS, Run, estimate_minutes
+from sb3_penguin.experiments.reproduce.presets import MEDIUM_MPE_STEPS, Run, deduplicate, estimate_minutes
 
 
 class Setting(NamedTuple):
@@ -68,6 +68,16 @@ SETTINGS: dict[str, Setting] = {
         "action_bound=3 and value_position_bound=3",
     ),
 }
+#: Settings trained only on :data:`ESTIMATOR_RUNS`: does a faster Equivariance Estimator move alpha?
+ESTIMATOR_SETTINGS: dict[str, Setting] = {
+    "estimator-lr10": Setting(
+        "",
+        {"estimator_lr_scale": 10.0},
+        "estimator_lr_scale=10: the Equivariance Estimators at 10x the learning rate",
+    ),
+}
+#: Every setting by name.
+ALL_SETTINGS: dict[str, Setting] = {**SETTINGS, **ESTIMATOR_SETTINGS}
 
 
 class ScreenRun(NamedTuple):
@@ -107,6 +117,13 @@ SCREEN: tuple[ScreenRun, ...] = (
     ScreenRun("TagDecoy-v0", "blend", 1, "control"),
     ScreenRun("TagDecoy-v0", "e2gn2", 3, "collapsed"),
 )
+#: The PEnGUiN runs trained under :data:`ESTIMATOR_SETTINGS` and the medium settings, where alpha's
+#: signal is reported (TagSafety-v0) and where it should not matter (Tag-v0).
+ESTIMATOR_RUNS: tuple[ScreenRun, ...] = (
+    ScreenRun("TagSafety-v0", "penguin", 0, "alpha"),
+    ScreenRun("TagSafety-v0", "penguin", 1, "value runaway"),
+    ScreenRun("Tag-v0", "penguin", 0, "control"),
+)
 #: Agent-steps of every screen run: the medium grid's budget.
 SCREEN_STEPS = MEDIUM_MPE_STEPS
 #: Position scales of the output-growth diagnostic of every trained run.
@@ -135,29 +152,38 @@ def split_label(label: str) -> tuple[str, str]:
     return policy, setting
 
 
-def screen_runs(settings: Sequence[str] | None = None, runs: Sequence[ScreenRun] = SCREEN) -> list[Run]:
-    """Every screen run under every setting, run by run (each run's settings together).
+def _run(screen: ScreenRun, name: str) -> Run:
+    setting = ALL_SETTINGS[name]
+    return Run(
+        screen.env_id,
+        screen.policy,
+        screen.seed,
+        SCREEN_STEPS,
+        model=model_label(screen.policy, name),
+        policy_kwargs=dict(setting.policy_kwargs),
+        algo=setting.algo,
+    )
 
-    :param settings: names of :data:`SETTINGS` (default: all).
+
+def screen_runs(settings: Sequence[str] | None = None, runs: Sequence[ScreenRun] = SCREEN) -> list[Run]:
+    """Every screen run under every setting, run by run (each run's settings together), then
+    :data:`ESTIMATOR_RUNS` under :data:`ESTIMATOR_SETTINGS` and the medium settings (those not
+    trained already).
+
+    :param settings: names of :data:`SETTINGS` and :data:`ESTIMATOR_SETTINGS` (default: all).
+    :param runs: the screened runs of :data:`SETTINGS`.
     :raises ValueError: for an unknown setting, naming the valid ones.
     """
-    settings = list(settings or SETTINGS)
-    unknown = [name for name in settings if name not in SETTINGS]
+    settings = list(settings or ALL_SETTINGS)
+    unknown = [name for name in settings if name not in ALL_SETTINGS]
     if unknown:
-        raise ValueError(f"unknown settings {unknown}; valid settings are {list(SETTINGS)}")
-    return [
-        Run(
-            screen.env_id,
-            screen.policy,
-            screen.seed,
-            SCREEN_STEPS,
-            model=model_label(screen.policy, name),
-            policy_kwargs=dict(SETTINGS[name].policy_kwargs),
-            algo=SETTINGS[name].algo,
-        )
-        for screen in runs
-        for name in settings
-    ]
+        raise ValueError(f"unknown settings {unknown}; valid settings are {list(ALL_SETTINGS)}")
+    plan = [_run(screen, name) for screen in runs for name in settings if name in SETTINGS]
+    estimator = [name for name in settings if name in ESTIMATOR_SETTINGS]
+    if estimator:
+        for screen in ESTIMATOR_RUNS:
+            plan += [_run(screen, name) for name in ("medium", *estimator) if name in settings]
+    return deduplicate(plan)
 
 
 def summary_path(out: Path, run: Run) -> Path:
@@ -241,14 +267,17 @@ def summarise_run(run: Run, run_dir: Path) -> dict[str, Any]:
     }
 
 
-def summarise(out: Path, runs: Sequence[Run]) -> list[Path]:
-    """Write the summary of every finished raw run of ``runs`` that has none yet; return the paths written."""
+def summarise(out: Path, runs: Sequence[Run], raw: Path | None = None) -> list[Path]:
+    """Write the summary of every finished raw run of ``runs`` that has none yet; return the paths written.
+
+    :param raw: the folder the runs trained in (default :func:`raw_folder`).
+    """
     from sb3_penguin.experiments.reproduce.runner import is_finished
 
     written = []
     for run in runs:
         path = summary_path(out, run)
-        run_dir = run.directory(raw_folder(out))
+        run_dir = run.directory(raw or raw_folder(out))
         if path.is_file() or not is_finished(run_dir):
             continue
         summary = summarise_run(run, run_dir)
@@ -330,7 +359,7 @@ def report(out: Path, medium_runs: Path, command: str) -> str:
     summaries = load_summaries(out)
     medians = medium_reference(medium_runs)
     randoms = random_returns(out, sorted({s["condition"] for s in summaries}))
-    by_setting: dict[str, list[dict[str, Any]]] = {name: [] for name in SETTINGS}
+    by_setting: dict[str, list[dict[str, Any]]] = {name: [] for name in ALL_SETTINGS}
     for summary in summaries:
         by_setting.setdefault(summary["setting"], []).append(summary)
     cpus = sorted({s["cpu"] for s in summaries})
@@ -338,7 +367,7 @@ def report(out: Path, medium_runs: Path, command: str) -> str:
         "# Stability screen",
         "",
         f"Made by `{command}` from the run summaries in `runs/` (raw logs are not kept in git).",
-        f"{len(summaries)} of {len(SCREEN) * len(SETTINGS)} runs finished; CPU: {', '.join(cpus) or '-'}.",
+        f"{len(summaries)} of {len(screen_runs())} runs finished; CPU: {', '.join(cpus) or '-'}.",
         f"Each run: a (condition, model, seed) of `results/medium` at {SCREEN_STEPS:,} agent-steps.",
         "**Collapsed**: final return below random + 0.5 x (the medium cell's median - random).",
         "**Flagged**: a value network whose loss exceeded 100 x the rollout's mean squared episode return",
@@ -382,7 +411,7 @@ def report(out: Path, medium_runs: Path, command: str) -> str:
             f"{_interval(aucs)} | {max(errors):.2g} | {np.median(action_growth):.3g} | {np.median(value_growth):.3g} | {alpha} |"
         )
     lines += ["", "## Settings", ""]
-    lines += [f"- **{name}**: {setting.description}." for name, setting in SETTINGS.items()]
+    lines += [f"- **{name}**: {setting.description}." for name, setting in ALL_SETTINGS.items()]
     lines += [
         "",
         "## Every run",
@@ -422,7 +451,44 @@ def report(out: Path, medium_runs: Path, command: str) -> str:
             + " | ".join(cells)
             + " |"
         )
+    lines += _estimator_section(index)
     return "\n".join(lines) + "\n"
+
+
+def _alpha_movement(row: dict[str, Any]) -> str:
+    alpha = row["alpha"]
+    if not alpha:
+        return "-"
+    tail = alpha[-max(1, len(alpha) // 10) :]
+    final_mean, final_min = np.mean([a["mean"] for a in tail]), np.mean([a["min"] for a in tail])
+    text = f"{alpha[0]['mean']:.2f} -> {final_mean:.2f} / {alpha[0]['min']:.2f} -> {final_min:.2f}"
+    heatmap = row["diagnostics"].get("heatmap")
+    if heatmap:
+        inside, outside = alpha_inside_outside(heatmap)
+        text += f"; inside {inside:.2f}, outside {outside:.2f}"
+    return text
+
+
+def _estimator_section(index: Mapping[tuple[str, str, str, int], dict[str, Any]]) -> list[str]:
+    names = ("medium", *ESTIMATOR_SETTINGS)
+    lines = [
+        "",
+        "## Does a faster Equivariance Estimator move alpha?",
+        "",
+        "PEnGUiN under the medium settings and with the estimator's learning rate scaled. Each cell: alpha's"
+        " mean, first rollout -> last 10% of rollouts / its minimum, the same; on TagSafety-v0 the trained"
+        " agent node's alpha inside and outside the penalty region; then the final return.",
+        "",
+        "| run | " + " | ".join(names) + " |",
+        "|---|" + "---|" * len(names),
+    ]
+    for screen in ESTIMATOR_RUNS:
+        cells = []
+        for name in names:
+            row = index.get((name, screen.env_id, screen.policy, screen.seed))
+            cells.append("-" if row is None else f"{_alpha_movement(row)}; return {row['final_return']:.1f}")
+        lines.append(f"| {screen.env_id} {screen.policy} {screen.seed} | " + " | ".join(cells) + " |")
+    return lines
 
 
 def _committed_finals(runs_csv: Path) -> dict[tuple[str, str, int], float]:
@@ -444,6 +510,12 @@ def main(argv: list[str] | None = None) -> int:
         "--dry-run", action="store_true", help="print the pending runs and their estimated time"
     )
     parser.add_argument("--medium-runs", type=Path, default=Path("results") / "medium" / "runs.csv")
+    parser.add_argument(
+        "--raw",
+        type=Path,
+        default=None,
+        help="where the runs train (default: logs/raw/<the --out folder's name>)",
+    )
     args = parser.parse_args(argv)
     settings = [s.strip() for s in args.settings.split(",")] if args.settings else None
     runs = screen_runs(settings)
@@ -457,14 +529,14 @@ def main(argv: list[str] | None = None) -> int:
         )
         if args.dry_run or not todo:
             return 0
-        raw = raw_folder(args.out)
+        raw = args.raw or raw_folder(args.out)
         raw.mkdir(parents=True, exist_ok=True)
         (raw / "screen.yml").write_text(yaml.safe_dump({"out": str(args.out)}))
         run_grid(todo, raw, workers=args.workers, threads=1)
-        for path in summarise(args.out, runs):
+        for path in summarise(args.out, runs, raw):
             print(f"summarised {path}")
     elif args.command == "summarise":
-        for path in summarise(args.out, runs):
+        for path in summarise(args.out, runs, args.raw):
             print(f"summarised {path}")
     else:
         command = "python -m sb3_penguin.experiments.stability report --out " + str(args.out)
