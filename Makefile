@@ -18,6 +18,9 @@ STEPS ?= 100000
 SEED ?= 0
 # ALGO: ppo (SB3's PPO) or rllib_ppo (RLlib's PPO loss, the paper's: sb3_penguin.ppo.RLlibPPO).
 ALGO ?= ppo
+# HYPERPARAMS: rl-zoo's --hyperparams, entries that replace the YAML's, e.g.
+# HYPERPARAMS='policy_kwargs:"dict(action_bound=3.0, value_position_bound=3.0)"'
+HYPERPARAMS ?=
 N_ENVS ?=
 RUN ?=
 LOG_DIR ?= logs
@@ -54,6 +57,7 @@ help:
 	@echo "  ENV=SpreadBias-v0      Gymnasium ID to train/enjoy (penguin_envs.ENV_IDS)"
 	@echo "  POLICY=penguin         penguin|e2gn2|egnn|gnn|mlp|blend|rpp (blend, rpp: the ablations)"
 	@echo "  ALGO=ppo               train: ppo (SB3's PPO) or rllib_ppo (RLlib's PPO loss, the paper's)"
+	@echo "  HYPERPARAMS=           train: KEY:VALUE entries over the YAML, as rl-zoo's --hyperparams"
 	@echo "  STEPS=100000           agent-steps budget, rounded up to whole PPO rollouts"
 	@echo "  SEED=0                 seed of the run"
 	@echo "  N_ENVS=                env copies (default: the YAML's n_envs)"
@@ -111,7 +115,7 @@ format: venv
 
 train: venv
 	$(PY) -m sb3_penguin.experiments.train --env $(ENV) --policy $(POLICY) --algo $(ALGO) --seed $(SEED) --threads $(THREADS) --log-dir $(LOG_DIR) \
-		$(if $(STEPS),--steps $(STEPS)) $(if $(N_ENVS),--n-envs $(N_ENVS))
+		$(if $(STEPS),--steps $(STEPS)) $(if $(N_ENVS),--n-envs $(N_ENVS)) $(if $(HYPERPARAMS),--hyperparams $(HYPERPARAMS))
 
 enjoy: venv
 	$(PY) -m sb3_penguin.experiments.enjoy --env $(ENV) --policy $(POLICY) --log-dir $(LOG_DIR) $(if $(RUN),--run $(RUN))

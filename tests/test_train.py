@@ -16,11 +16,19 @@ import pytest
 import torch as th
 import yaml
 from conftest import ROOT
+from stable_baselines3 import PPO
 
 from sb3_penguin import edge_kernel
 from sb3_penguin.experiments.enjoy import latest_run, record
 from sb3_penguin.experiments.provenance import LOCK_FILE, lock_record
-from sb3_penguin.experiments.train import fresh_run_dir, load_hyperparams, main, plan_budget, train
+from sb3_penguin.experiments.train import (
+    fresh_run_dir,
+    load_hyperparams,
+    main,
+    parse_hyperparams,
+    plan_budget,
+    train,
+)
 
 ENV = {**os.environ, "OMP_NUM_THREADS": "1"}
 
@@ -257,3 +265,41 @@ def test_a_run_that_fails_before_its_first_update_leaves_no_folder(tmp_path, mon
     with pytest.raises(ValueError, match="smaller than one rollout"):  # an explicit n_steps too large
         train("Spread-v0", "mlp", steps=30, n_envs=1, n_steps=83, log_root=tmp_path, verbose=0)
     assert list(tmp_path.iterdir()) == []
+
+
+def test_hyperparams_replace_yaml_entries_as_rl_zoo_does(tmp_path) -> None:
+    overrides = parse_hyperparams(
+        ["policy_kwargs:dict(action_bound=3.0, value_position_bound=2.0)", "gamma:0.9"]
+    )
+    assert overrides == {"policy_kwargs": "dict(action_bound=3.0, value_position_bound=2.0)", "gamma": 0.9}
+    run = train(
+        "Spread-v0",
+        "penguin",
+        steps=60,
+        n_envs=1,
+        log_root=tmp_path,
+        progress_bar=False,
+        verbose=0,
+        hyperparams=overrides,
+    )
+    config = yaml.safe_load((run / "config.yml").read_text())
+    assert config["hyperparams"]["gamma"] == 0.9
+    assert "'action_bound': 3.0" in config["hyperparams"]["policy_kwargs"]
+    model = PPO.load(run / "model.zip")
+    assert model.policy.action_bound == 3.0 and model.policy.value_position_bound == 2.0
+
+
+@pytest.mark.parametrize(
+    ("items", "message"),
+    [(["gamma0.9"], "KEY:VALUE"), (["gamma:zero"], "is not a Python value")],
+)
+def test_malformed_hyperparams_are_named(items, message) -> None:
+    with pytest.raises(ValueError, match=message):
+        parse_hyperparams(items)
+
+
+def test_an_unknown_hyperparam_is_named_with_its_source(tmp_path) -> None:
+    with pytest.raises(
+        ValueError, match=r"--hyperparams.*unknown hyperparameter 'gama'; did you mean 'gamma'"
+    ):
+        train("Spread-v0", "gnn", steps=100, log_root=tmp_path, verbose=0, hyperparams={"gama": 0.9})

@@ -235,6 +235,27 @@ def parse_policy_kwargs(value: str | dict | None) -> dict[str, Any]:
     return dict(value)
 
 
+def parse_hyperparams(items: list[str]) -> dict[str, Any]:
+    """rl-zoo's ``--hyperparams KEY:VALUE ...``: each value evaluated as Python (``policy_kwargs``
+    stays the string that :func:`parse_policy_kwargs` evaluates).
+
+    :raises ValueError: for an item without ``:`` or a value that does not evaluate.
+    """
+    parsed: dict[str, Any] = {}
+    for item in items:
+        key, colon, text = item.partition(":")
+        if not colon or not key:
+            raise ValueError(f"--hyperparams takes KEY:VALUE items, got {item!r}")
+        if key == "policy_kwargs":
+            parsed[key] = text
+            continue
+        try:
+            parsed[key] = eval(text, {"nn": nn, "th": th, "dict": dict})  # noqa: S307 - rl-zoo's own convention
+        except Exception as error:
+            raise ValueError(f"--hyperparams {key}: {text!r} is not a Python value ({error})") from error
+    return parsed
+
+
 def resolve_class(path: str) -> Any:
     """Import ``package.module.Name``."""
     module, _, name = path.rpartition(".")
@@ -297,6 +318,7 @@ def train(
     vec_env: str = "dummy",
     *,
     algo: str = "ppo",
+    hyperparams: dict[str, Any] | None = None,
 ) -> Path:
     """Train PPO on ``env_id`` with the YAML hyperparameters of ``policy`` and return the run folder.
 
@@ -317,6 +339,9 @@ def train(
         copy, SB3's ``SubprocVecEnv``; not for the MPE batched backend, which steps every copy at once).
     :param algo: a name in :data:`ALGORITHMS`: ``"ppo"`` (SB3's PPO) or ``"rllib_ppo"`` (RLlib's
         PPO loss, :class:`sb3_penguin.ppo.RLlibPPO`); recorded in ``config.yml``.
+    :param hyperparams: entries that replace the YAML entry's, as rl-zoo's ``--hyperparams`` does
+        (``{"policy_kwargs": "dict(action_bound=3.0)"}`` replaces the YAML's ``policy_kwargs``);
+        checked like the YAML's.
     :raises ValueError: for an unknown env ID (checked first), algo, policy, hyperparameter or
         policy keyword, malformed YAML, or a budget below one rollout of an explicit ``n_steps``.
     """
@@ -335,7 +360,9 @@ def train(
         raise ValueError(f"vec_env must be one of {VEC_ENV_CHOICES}, got {vec_env!r}")
     algo_class = algorithm_class(algo)
     n_threads = set_torch_threads(threads)
-    hyperparams = load_hyperparams(policy, env_id, config_dir)
+    overrides = dict(hyperparams or {})
+    check_algo_keys(overrides, "the hyperparams argument (--hyperparams)", algo)
+    hyperparams = {**load_hyperparams(policy, env_id, config_dir), **overrides}
     source = f"{hyperparams_path(policy, config_dir)} ({env_id})"
     check_algo_keys(hyperparams, source, algo)
     requested_steps = int(steps if steps is not None else hyperparams["n_timesteps"])
@@ -492,6 +519,13 @@ def main(argv: list[str] | None = None) -> None:
         choices=list(ALGORITHMS),
         help="ppo: SB3's PPO; rllib_ppo: RLlib's PPO loss, the paper's (sb3_penguin.ppo.RLlibPPO)",
     )
+    parser.add_argument(
+        "--hyperparams",
+        nargs="+",
+        default=[],
+        metavar="KEY:VALUE",
+        help='replace YAML entries, as rl-zoo does: --hyperparams policy_kwargs:"dict(action_bound=3.0)" kl_coeff:0.3',
+    )
     parser.add_argument("--no-progress-bar", action="store_true")
     args = parser.parse_args(argv)
     train(
@@ -508,6 +542,7 @@ def main(argv: list[str] | None = None) -> None:
         n_steps=args.n_steps,
         vec_env=args.vec_env,
         algo=args.algo,
+        hyperparams=parse_hyperparams(args.hyperparams),
     )
 
 
