@@ -20,6 +20,8 @@ from __future__ import annotations
 
 import argparse
 import csv
+import shlex
+import sys
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -210,8 +212,9 @@ def main(argv: list[str] | None = None) -> None:
     )
     args = parser.parse_args(argv)
     th.set_num_threads(1)
-    command = "python -m sb3_penguin.experiments.output_growth " + " ".join(argv or [])
-    write_study(study(args.models_from), args.out, command.strip())
+    given = sys.argv[1:] if argv is None else argv
+    command = shlex.join(["python", "-m", "sb3_penguin.experiments.output_growth", *given])
+    write_study(study(args.models_from), args.out, command)
 
 
 if __name__ == "__main__":
