@@ -450,3 +450,15 @@ def test_zoo_train_trains_rllib_ppo(tmp_path) -> None:
     assert out.returncode == 0, (out.stdout + out.stderr)[-3000:]
     model = RLlibPPO.load(tmp_path / "rllib_ppo" / "Spread-v0_1" / "Spread-v0.zip")
     assert model.num_timesteps >= 200 and "kl_coeff" in out.stdout
+
+
+def test_a_reproduction_grid_trains_rllib_ppo(tmp_path) -> None:
+    from sb3_penguin.experiments.reproduce.presets import PRESETS, filtered
+    from sb3_penguin.experiments.reproduce.runner import run_grid
+
+    runs = filtered(PRESETS["smoke"], models=["gnn"], algo="rllib_ppo").runs()
+    assert [run.spec()["algo"] for run in runs] == ["rllib_ppo"]
+    assert "algo" not in filtered(PRESETS["smoke"], algo="ppo").runs()[0].spec()
+    run_grid(runs, tmp_path, workers=1)
+    config = yaml.safe_load((runs[0].directory(tmp_path) / "config.yml").read_text())
+    assert config["algo"] == "rllib_ppo"

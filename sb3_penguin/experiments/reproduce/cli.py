@@ -54,6 +54,7 @@ from sb3_penguin.experiments.reproduce.runner import (
     is_finished,
     run_grid,
 )
+from sb3_penguin.experiments.train import ALGORITHMS
 
 #: Where new results folders go unless --root or $REPRODUCE_ROOT says otherwise (git-ignored).
 DEFAULT_ROOT = Path("logs") / "reproduce"
@@ -126,6 +127,12 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--seeds", default=None, help="seeds, e.g. 0,1 or 0-4")
     parser.add_argument("--steps", type=int, default=None, help="override the agent-steps of every run")
     parser.add_argument(
+        "--algo",
+        default=None,
+        choices=list(ALGORITHMS),
+        help="the algorithm of every run: ppo (SB3's PPO, the default) or rllib_ppo (RLlib's PPO loss, the paper's)",
+    )
+    parser.add_argument(
         "--dry-run",
         action="store_true",
         help="the target folder, the runs already finished there, the runs to train and their "
@@ -165,6 +172,7 @@ def describe(preset: Preset, workers: int, estimate: bool = True) -> str:
     lines = [
         f"preset {preset.name}: {len(runs)} runs ({', '.join(f'{m} {n}' for m, n in sorted(per_model.items()))})",
         f"  {preset.description}",
+        f"  algorithm: {preset.algo or 'ppo'} (--algo)",
     ]
     if estimate:
         minutes = estimate_minutes(runs, workers)
@@ -337,7 +345,7 @@ def _resume_hint(preset_name: str, out: Path) -> str:
 
 def _run(args: argparse.Namespace, argv: list[str] | None) -> int:
     preset = filtered(
-        PRESETS[args.preset], _list(args.envs), _list(args.models), _seeds(args.seeds), args.steps
+        PRESETS[args.preset], _list(args.envs), _list(args.models), _seeds(args.seeds), args.steps, args.algo
     )
     try:
         out, new = resolve_folder(args, preset)

@@ -245,6 +245,7 @@ class Preset:
     :param cap_workers: the workers of that cap.
     :param keep_models: which finished runs keep ``model.zip`` unless ``--keep-models`` says
         otherwise (:data:`~sb3_penguin.experiments.reproduce.runner.KEEP_MODELS`).
+    :param algo: the algorithm of every run (:attr:`Run.algo`; ``""``: SB3's PPO).
     """
 
     name: str
@@ -262,6 +263,7 @@ class Preset:
     cap_hours: float | None = None
     cap_workers: int = 2
     keep_models: str = "all"
+    algo: str = ""
 
     def steps_for(self, env_id: str, policy: str = "penguin") -> int:
         """The budget of a main-grid run on ``env_id`` (0 if it comes from a YAML entry that does not
@@ -269,7 +271,16 @@ class Preset:
         return _steps(self.steps, env_id, policy)
 
     def _run(self, env_id: str, policy: str, seed: int, steps: int, **kwargs: Any) -> Run:
-        return Run(env_id, policy, seed, steps, self.n_envs, vec_env=self.vec_envs.get(env_id, ""), **kwargs)
+        return Run(
+            env_id,
+            policy,
+            seed,
+            steps,
+            self.n_envs,
+            vec_env=self.vec_envs.get(env_id, ""),
+            algo=self.algo,
+            **kwargs,
+        )
 
     def runs(self) -> list[Run]:
         """Every run of the preset, ordered seed by seed.
@@ -564,15 +575,19 @@ def filtered(
     models: Iterable[str] | None = None,
     seeds: Iterable[int] | None = None,
     steps: int | None = None,
+    algo: str | None = None,
 ) -> Preset:
-    """A copy of ``preset`` restricted to some envs, models or seeds, or with another budget.
+    """A copy of ``preset`` restricted to some envs, models or seeds, or with another budget or algorithm.
 
     Restricting envs or models also restricts the hand-designed alpha, the sweep and the further
     grids. ``envs`` and ``models`` that the preset lacks are added to its main grid; ``seeds``
     replace the main grid's seeds, and a further grid keeps those of its own seeds among them.
-    ``steps`` is the budget of every run.
+    ``steps`` is the budget of every run; ``algo`` its algorithm (``"ppo"``, SB3's, is the default
+    ``""`` of :attr:`Run.algo`).
     """
     changes: dict[str, Any] = {}
+    if algo is not None:
+        changes["algo"] = "" if algo == "ppo" else algo
     extra = list(preset.extra)
     if envs is not None:
         envs = tuple(envs)
