@@ -91,3 +91,47 @@ def test_a_screen_run_is_summarised_once_and_reported(tmp_path, monkeypatch) -> 
     assert "2 of 114 runs finished" in text
     assert "| medium | 1 |" in text and "| combined | 1 |" in text and "| rllib | 0 |" in text
     assert f"| {screened.env_id} {screened.policy} {screened.seed} | value runaway |" in text
+
+
+def test_the_confirmation_stage_trains_whole_cells_under_one_setting() -> None:
+    runs = stability.confirmation_runs("combined")
+    assert len(runs) == 80
+    cells = {(run.env_id, run.policy) for run in runs}
+    assert cells == set(stability.CONFIRMATION_CELLS) and len(cells) == 16
+    assert {run.seed for run in runs} == set(range(5))
+    assert all(run.policy_kwargs == {"action_bound": 3.0, "value_position_bound": 3.0} for run in runs)
+    with pytest.raises(ValueError, match="unknown setting 'squish'"):
+        stability.confirmation_runs("squish")
+
+
+def fake_summary(
+    out, setting: str, env_id: str, policy: str, seed: int, final: float, kl: float, ratio: float
+):
+    path = out / "runs" / setting / env_id / policy / f"{seed}.json"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    health = {"max_value_ratio": ratio, "final_value_ratio": ratio}
+    summary = {"setting": setting, "condition": env_id, "policy": policy, "seed": seed, "final_return": final}
+    summary.update(cpu="test CPU", health=health, updates={"train/approx_kl": [0.01, kl]})
+    path.write_text(json.dumps(summary))
+
+
+def test_the_confirmation_report_counts_failures_and_compares_with_the_healthy_medium_seeds(tmp_path) -> None:
+    randoms = medium_random_returns()
+    (tmp_path / "random_returns.json").write_text(json.dumps(randoms))
+    # Spread-v0 PEnGUiN's healthy medium seeds end near -16.8; E2GN2's near -10.1.
+    for seed, final in enumerate([-15.0, -16.0, -17.0]):
+        fake_summary(tmp_path, "combined", "Spread-v0", "penguin", seed, final, 0.02, 1.0)
+    fake_summary(
+        tmp_path, "combined", "Spread-v0", "e2gn2", 0, -40.0, 3.0, 500.0
+    )  # collapsed, flagged, a jump
+    fake_summary(tmp_path, "combined", "Spread-v0", "e2gn2", 1, -39.0, 0.02, 1.0)
+    text = stability.confirmation_report(tmp_path, "combined", MEDIUM_RUNS, "test")
+    lines = {line.split(" |")[0]: line for line in text.splitlines() if line.startswith("| Spread-v0 ")}
+    assert lines["| Spread-v0 penguin"].startswith("| Spread-v0 penguin | 3 | 0 | 0 | 0 |")
+    assert lines["| Spread-v0 penguin"].endswith("| yes |")
+    assert lines["| Spread-v0 e2gn2"].startswith("| Spread-v0 e2gn2 | 2 | 2 | 1 | 1 | 3 |")
+    assert lines["| Spread-v0 e2gn2"].endswith("| **no** |")
+    assert (
+        "In all: 5 runs, 2 collapsed, 1 flagged value networks, 1 runs with an update of approx_kl > 1."
+        in text
+    )

@@ -26,7 +26,9 @@ import csv
 import json
 import math
 import platform
+import shlex
 import statistics
+import sys
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any, NamedTuple
@@ -34,6 +36,7 @@ from typing import Any, NamedTuple
 import numpy as np
 import yaml
 
+from penguin_envs.families import MPE_IDS
 from sb3_penguin.experiments.reproduce.presets import MEDIUM_MPE_STEPS, Run, deduplicate, estimate_minutes
 
 
@@ -49,6 +52,9 @@ class Setting(NamedTuple):
     policy_kwargs: Mapping[str, Any]
     description: str
 
+
+#: The four Spread conditions.
+SPREAD_IDS: tuple[str, ...] = tuple(env_id for env_id in MPE_IDS if env_id.startswith("Spread"))
 
 #: The settings of the screen, in the report's order.
 SETTINGS: dict[str, Setting] = {
@@ -184,6 +190,29 @@ def screen_runs(settings: Sequence[str] | None = None, runs: Sequence[ScreenRun]
         for screen in ESTIMATOR_RUNS:
             plan += [_run(screen, name) for name in ("medium", *estimator) if name in settings]
     return deduplicate(plan)
+
+
+#: The confirmation stage's cells: whole cells of the medium grid, trained under the chosen setting.
+CONFIRMATION_CELLS: tuple[tuple[str, str], ...] = (
+    *((env_id, policy) for env_id in SPREAD_IDS for policy in ("penguin", "blend", "e2gn2")),
+    *((env_id, policy) for env_id in ("TagSafety-v0", "Tag-v0") for policy in ("penguin", "e2gn2")),
+)
+#: The confirmation stage's seeds: the medium grid's.
+CONFIRMATION_SEEDS: tuple[int, ...] = tuple(range(5))
+
+
+def confirmation_runs(setting: str) -> list[Run]:
+    """The confirmation stage: every seed of :data:`CONFIRMATION_CELLS` under ``setting``, seed by seed.
+
+    :raises ValueError: for an unknown setting, naming the valid ones.
+    """
+    if setting not in ALL_SETTINGS:
+        raise ValueError(f"unknown setting {setting!r}; valid settings are {list(ALL_SETTINGS)}")
+    return [
+        _run(ScreenRun(env_id, policy, seed, "confirmation"), setting)
+        for seed in CONFIRMATION_SEEDS
+        for env_id, policy in CONFIRMATION_CELLS
+    ]
 
 
 def summary_path(out: Path, run: Run) -> Path:
@@ -491,6 +520,67 @@ def _estimator_section(index: Mapping[tuple[str, str, str, int], dict[str, Any]]
     return lines
 
 
+def confirmation_report(out: Path, setting: str, medium_runs: Path, command: str) -> str:
+    """``results.md`` of the confirmation stage: per cell, the setting's collapsed runs, flagged
+    value networks, largest approx_kl and final return against the medium grid's non-collapsed seeds
+    of the same cell (mean and 95% bootstrap interval each)."""
+    from sb3_penguin.experiments.reproduce.aggregation import value_network_diverged
+
+    summaries = [row for row in load_summaries(out) if row["setting"] == setting]
+    medians = medium_reference(medium_runs)
+    committed = _committed_finals(medium_runs)
+    randoms = random_returns(out, sorted({env_id for env_id, _ in CONFIRMATION_CELLS}))
+    lines = [
+        f"# Confirmation of the setting {setting!r}",
+        "",
+        f"Made by `{command}` from the run summaries in `runs/`. {ALL_SETTINGS[setting].description}.",
+        f"{len(summaries)} of {len(confirmation_runs(setting))} runs finished; CPU: "
+        f"{', '.join(sorted({row['cpu'] for row in summaries})) or '-'}. **Medium, healthy**: the medium grid's"
+        " seeds of the same cell that did not collapse (final return at least random + 0.5 x (median - random)).",
+        "**Not worse**: the setting's interval reaches the healthy medium seeds' mean.",
+        "",
+        "| cell | runs | collapsed | flagged | approx_kl > 1 | largest approx_kl | final return | medium, healthy | not worse |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    totals = [0, 0, 0, 0]
+    for env_id, policy in CONFIRMATION_CELLS:
+        rows = [row for row in summaries if (row["condition"], row["policy"]) == (env_id, policy)]
+        median, random = medians[(env_id, policy)], randoms[env_id]
+        healthy = [
+            final
+            for (cell_env, cell_policy, _), final in committed.items()
+            if (cell_env, cell_policy) == (env_id, policy) and not collapsed(final, median, random)
+        ]
+        if not rows:
+            lines.append(f"| {env_id} {policy} | 0 | - | - | - | - | - | {_interval(healthy)} | - |")
+            continue
+        finals = [row["final_return"] for row in rows]
+        kls = [max(row["updates"].get("train/approx_kl", [math.nan])) for row in rows]
+        counts = [
+            len(rows),
+            sum(collapsed(final, median, random) for final in finals),
+            sum(bool(row["health"]) and value_network_diverged(row["health"]) for row in rows),
+            sum(kl > 1.0 for kl in kls),
+        ]
+        totals = [a + b for a, b in zip(totals, counts)]
+        not_worse = "-"
+        if len(finals) > 1:
+            from sb3_penguin.experiments.reproduce.statistics import bootstrap_mean_band
+
+            _, _, high = bootstrap_mean_band(np.asarray(finals)[:, None])
+            not_worse = "yes" if float(high[0]) >= float(np.mean(healthy)) else "**no**"
+        lines.append(
+            f"| {env_id} {policy} | {counts[0]} | {counts[1]} | {counts[2]} | {counts[3]} | {np.nanmax(kls):.3g} | "
+            f"{_interval(finals)} | {_interval(healthy)} | {not_worse} |"
+        )
+    lines += [
+        "",
+        f"In all: {totals[0]} runs; collapsed: {totals[1]}; flagged value networks: {totals[2]}; "
+        f"with an update of approx_kl > 1: {totals[3]}.",
+    ]
+    return "\n".join(lines) + "\n"
+
+
 def _committed_finals(runs_csv: Path) -> dict[tuple[str, str, int], float]:
     with runs_csv.open() as handle:
         return {
@@ -504,7 +594,17 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description="The stability screen (see the module docstring).")
     parser.add_argument("command", choices=("run", "summarise", "report"))
     parser.add_argument("--out", type=Path, required=True, help="the screen's folder of summaries and report")
-    parser.add_argument("--settings", default=None, help="comma-separated settings (default: all)")
+    parser.add_argument(
+        "--stage",
+        default="screen",
+        choices=("screen", "confirmation"),
+        help="screen: every screened run under every setting; confirmation: whole cells under one setting",
+    )
+    parser.add_argument(
+        "--settings",
+        default=None,
+        help="comma-separated settings (default: all; the confirmation stage takes exactly one)",
+    )
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument(
         "--dry-run", action="store_true", help="print the pending runs and their estimated time"
@@ -518,7 +618,11 @@ def main(argv: list[str] | None = None) -> int:
     )
     args = parser.parse_args(argv)
     settings = [s.strip() for s in args.settings.split(",")] if args.settings else None
-    runs = screen_runs(settings)
+    if args.stage == "confirmation" and (settings is None or len(settings) != 1):
+        parser.error(f"--stage confirmation takes one --settings name, one of {list(ALL_SETTINGS)}")
+    runs = (
+        confirmation_runs(settings[0]) if args.stage == "confirmation" and settings else screen_runs(settings)
+    )
     todo = pending(args.out, runs)
     if args.command == "run":
         from sb3_penguin.experiments.reproduce.runner import run_grid
@@ -539,8 +643,14 @@ def main(argv: list[str] | None = None) -> int:
         for path in summarise(args.out, runs, args.raw):
             print(f"summarised {path}")
     else:
-        command = "python -m sb3_penguin.experiments.stability report --out " + str(args.out)
-        (Path(args.out) / "results.md").write_text(report(args.out, args.medium_runs, command))
+        command = shlex.join(
+            ["python", "-m", "sb3_penguin.experiments.stability", *(sys.argv[1:] if argv is None else argv)]
+        )
+        if args.stage == "confirmation" and settings:
+            text = confirmation_report(args.out, settings[0], args.medium_runs, command)
+        else:
+            text = report(args.out, args.medium_runs, command)
+        (Path(args.out) / "results.md").write_text(text)
         print(f"wrote {Path(args.out) / 'results.md'}")
     return 0
 
