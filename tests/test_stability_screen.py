@@ -131,5 +131,6 @@ def test_the_confirmation_report_counts_failures_and_compares_with_the_healthy_m
     assert lines["| Spread-v0 penguin"].endswith("| yes |")
     assert lines["| Spread-v0 e2gn2"].startswith("| Spread-v0 e2gn2 | 2 | 2 | 1 | 1 | 3 |")
     assert lines["| Spread-v0 e2gn2"].endswith("| **no** |")
-    assert "In all: 5 runs; collapsed: 2; flagged value networks: 1; with an update of approx_kl > 1: 1." in text
+    assert (
+        "In all: 5 runs; collapsed: 2; flagged value networks: 1; with an update of approx_kl > 1: 1." in text
     )
