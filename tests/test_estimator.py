@@ -19,16 +19,33 @@ minus inside alpha; losses as MSE):
 The test runs seed 0, the weakest of the six. PEnGUiN's lead over the GNN is a lead in speed:
 the GNN catches up later (2,000 steps, seeds 0-2: PEnGUiN 0.014 to 0.016, GNN 0.011 to 0.022; see
 ``results/estimator-check``), so more steps do not make that assertion safer.
+
+``estimator_lr_scale`` gives the estimator's parameters their own Adam learning rate. Adam's first
+step moves every parameter by about its learning rate, whatever the gradient's size, so at scale
+10 the estimator moves 10 times as far in the first step (measured 9.99998) and every other
+parameter exactly as far; after 25 steps the ratio is still 9.18 (seed 0), against a required 5.
+At scale 1 the two-group optimizer is the single-group one, bit for bit.
 """
 
 from __future__ import annotations
 
+import json
 from collections.abc import Iterator
+from pathlib import Path
 
 import pytest
 import torch as th
 
-from sb3_penguin.experiments.estimator_check import Evaluation, train
+from sb3_penguin.experiments.estimator_check import (
+    LEARNING_RATE,
+    Evaluation,
+    fit,
+    main,
+    make_optimizer,
+    seeded_network,
+    train,
+)
+from sb3_penguin.networks import GraphNetwork
 
 N_NODES = 3
 STEPS = 400
@@ -36,6 +53,9 @@ SEED = 0
 #: Required gap, outside minus inside mean alpha of node 0: seed 0 measured 0.074 at 400 steps
 #: (0.098 at 500), the control 0.014 in absolute value, so the margin sits between the two.
 MARGIN = 0.05
+#: Adam steps of the learning-rate-scale checks: the first steps, where the scale sets how far
+#: the estimator moves.
+LR_STEPS = 25
 
 
 @pytest.fixture(scope="module", autouse=True)
@@ -87,3 +107,66 @@ def test_control_shows_no_gap() -> None:
     assert abs(alpha_gap(final)) < MARGIN, final
     # The control task is learnable, and learned: the absent gap is not an untrained network.
     assert final.loss < 0.1 * history[0].loss, (history[0], final)
+
+
+def split_parameters(net: GraphNetwork) -> tuple[th.Tensor, th.Tensor]:
+    """The estimator's parameters and all the others, each flattened into one tensor (copies)."""
+    assert net.estimator is not None
+    in_estimator = {id(p) for p in net.estimator.parameters()}
+    estimator = [p.detach().flatten() for p in net.parameters() if id(p) in in_estimator]
+    rest = [p.detach().flatten() for p in net.parameters() if id(p) not in in_estimator]
+    return th.cat(estimator), th.cat(rest)
+
+
+def movement(estimator_lr_scale: float, n_steps: int) -> tuple[float, th.Tensor]:
+    """How far the estimator's parameters move in ``n_steps`` (L2), and the other parameters after."""
+    net = seeded_network("penguin", SEED)
+    estimator_before, _ = split_parameters(net)
+    fit(net, make_optimizer(net, estimator_lr_scale=estimator_lr_scale), SEED, n_steps, N_NODES)
+    estimator_after, rest_after = split_parameters(net)
+    return (estimator_after - estimator_before).norm().item(), rest_after
+
+
+def test_estimator_lr_scale_first_step() -> None:
+    # Same weights, same batch, same gradients: only the estimator's step is scaled.
+    slow, rest_slow = movement(1.0, 1)
+    fast, rest_fast = movement(10.0, 1)
+    assert fast == pytest.approx(10 * slow, rel=1e-3), (slow, fast)
+    assert th.equal(rest_slow, rest_fast)
+
+
+def test_estimator_lr_scale_moves_estimator_further() -> None:
+    slow, _ = movement(1.0, LR_STEPS)
+    fast, _ = movement(10.0, LR_STEPS)
+    assert fast > 5 * slow, (slow, fast)
+
+
+def test_estimator_lr_scale_one_is_plain_adam() -> None:
+    # Negative control: scale 1 must not change a single bit of the single-group run.
+    scaled, plain = seeded_network("penguin", SEED), seeded_network("penguin", SEED)
+    history = fit(scaled, make_optimizer(scaled, LEARNING_RATE, 1.0), SEED, LR_STEPS, N_NODES, eval_every=5)
+    reference = fit(
+        plain, th.optim.Adam(plain.parameters(), lr=LEARNING_RATE), SEED, LR_STEPS, N_NODES, eval_every=5
+    )
+    assert history == reference
+    assert all(th.equal(a, b) for a, b in zip(scaled.parameters(), plain.parameters()))
+    assert train("penguin", SEED, LR_STEPS, N_NODES, eval_every=5) == reference
+
+
+def test_estimator_lr_scale_needs_an_estimator() -> None:
+    with pytest.raises(ValueError, match="Equivariance Estimator"):
+        make_optimizer(seeded_network("gnn", SEED), estimator_lr_scale=10.0)
+    for scale in (0.0, -1.0, float("nan")):
+        with pytest.raises(ValueError, match="finite number > 0"):
+            make_optimizer(seeded_network("penguin", SEED), estimator_lr_scale=scale)
+
+
+def test_estimator_lr_scales_cli(tmp_path: Path) -> None:
+    argv = ["--out", str(tmp_path), "--steps", "4", "--seeds", "0", "--eval-every", "2", "--checkpoint", "2"]
+    results = main([*argv, "--estimator-lr-scales", "1,10"])
+    assert list(results["runs"]) == ["penguin", "e2gn2", "gnn", "penguin_lr10"]
+    assert results["config"]["estimator_lr_scales"] == {"penguin": 1.0, "penguin_lr10": 10.0}
+    assert "alpha_inside" in results["summary"]["checkpoint"]["penguin_lr10"]
+    assert results["runs"]["penguin_lr10"]["0"]["loss"] != results["runs"]["penguin"]["0"]["loss"]
+    assert json.loads((tmp_path / "estimator_check.json").read_text())["runs"] == results["runs"]
+    assert (tmp_path / "estimator_check.png").stat().st_size > 0

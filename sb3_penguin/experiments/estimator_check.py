@@ -10,6 +10,10 @@ PEnGUiN fits the task faster than both fixed-alpha networks (E2GN2 cannot fit th
 GNN can, and catches up with longer training). On the same task without the region (the control)
 no such gap appears.
 
+``--estimator-lr-scales`` adds a row ``penguin_lr<scale>`` per scale other than 1: PEnGUiN with
+the estimator's parameters at ``scale`` times the learning rate (:func:`make_optimizer`), trained
+on the same seeds, to see whether a faster estimator moves alpha further.
+
 The network computes alpha once from the inputs and every layer uses it, so the alpha measured
 (:attr:`~sb3_penguin.networks.GraphOutput.symmetry_score` of node 0) is the one that gates node
 0's coordinate output.
@@ -24,6 +28,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import shlex
 import sys
 import time
@@ -149,6 +154,80 @@ def evaluate(net: GraphNetwork, batch: TaskBatch, step: int = 0) -> Evaluation:
     )
 
 
+def seeded_network(model: str, seed: int, **network_kwargs: Any) -> GraphNetwork:
+    """The network of ``model`` for the task, its initial weights drawn after seeding torch with ``seed``.
+
+    :param model: ``"penguin"``, ``"e2gn2"``, ``"egnn"`` or ``"gnn"``.
+    :param seed: the seed of the initial weights.
+    :param network_kwargs: passed to :func:`~sb3_penguin.networks.build_network`.
+    """
+    th.manual_seed(seed)
+    return build_network(model, N_FEATURES, N_VECTORS, **network_kwargs)
+
+
+def make_optimizer(
+    net: GraphNetwork, learning_rate: float = LEARNING_RATE, estimator_lr_scale: float = 1.0
+) -> th.optim.Adam:
+    """Adam with the Equivariance Estimator's parameters at ``estimator_lr_scale`` times the learning rate.
+
+    Two parameter groups, the estimator's (empty without one) and the rest; Adam updates every
+    parameter on its own, so at scale 1 the steps are those of one group at ``learning_rate``.
+
+    :param net: the network to optimize.
+    :param learning_rate: Adam's learning rate of every parameter outside the estimator.
+    :param estimator_lr_scale: the estimator's learning rate as a multiple of ``learning_rate``.
+    :raises ValueError: for a scale that is not a finite number > 0, or other than 1 for a network
+        without an estimator.
+    """
+    if not math.isfinite(estimator_lr_scale) or estimator_lr_scale <= 0:
+        raise ValueError(f"estimator_lr_scale must be a finite number > 0, got {estimator_lr_scale!r}")
+    if net.estimator is None and estimator_lr_scale != 1.0:
+        raise ValueError(
+            f"estimator_lr_scale={estimator_lr_scale!r} needs a network with an Equivariance Estimator"
+        )
+    estimator = [] if net.estimator is None else list(net.estimator.parameters())
+    in_estimator = {id(p) for p in estimator}
+    rest = [p for p in net.parameters() if id(p) not in in_estimator]
+    return th.optim.Adam(
+        [{"params": estimator, "lr": learning_rate * estimator_lr_scale}, {"params": rest}], lr=learning_rate
+    )
+
+
+def fit(
+    net: GraphNetwork,
+    optimizer: th.optim.Optimizer,
+    seed: int,
+    n_steps: int,
+    n_nodes: int = 3,
+    region: bool = True,
+    eval_every: int = 0,
+    batch_size: int = BATCH_SIZE,
+) -> list[Evaluation]:
+    """Train ``net`` on the task with ``optimizer`` and evaluate it on the held-out batch.
+
+    :param net: the network, trained in place.
+    :param optimizer: the optimizer of its parameters.
+    :param seed: seeds the training batches.
+    :param n_steps: optimizer steps.
+    :param n_nodes: nodes per graph.
+    :param region: False for the control task, equivariant everywhere.
+    :param eval_every: also evaluate every this many steps (0: only before and after training).
+    :param batch_size: graphs per step.
+    :return: the evaluations, from step 0 to ``n_steps`` (the last is the final one).
+    """
+    generator = th.Generator().manual_seed(seed)
+    held_out = eval_batch(n_nodes, region)
+    history = [evaluate(net, held_out, 0)]
+    for step in range(1, n_steps + 1):
+        loss, _ = node0_loss(net, make_batch(batch_size, n_nodes, generator, region))
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+        if step == n_steps or (eval_every and step % eval_every == 0):
+            history.append(evaluate(net, held_out, step))
+    return history
+
+
 def train(
     model: str,
     seed: int,
@@ -158,6 +237,7 @@ def train(
     eval_every: int = 0,
     learning_rate: float = LEARNING_RATE,
     batch_size: int = BATCH_SIZE,
+    estimator_lr_scale: float = 1.0,
     **network_kwargs: Any,
 ) -> list[Evaluation]:
     """Train a model on the task with Adam, seeded, and evaluate it on the held-out batch.
@@ -170,23 +250,34 @@ def train(
     :param eval_every: also evaluate every this many steps (0: only before and after training).
     :param learning_rate: Adam's learning rate.
     :param batch_size: graphs per Adam step.
+    :param estimator_lr_scale: the Equivariance Estimator's learning rate as a multiple of
+        ``learning_rate`` (:func:`make_optimizer`).
     :param network_kwargs: passed to :func:`~sb3_penguin.networks.build_network`.
     :return: the evaluations, from step 0 to ``n_steps`` (the last is the final one).
     """
-    th.manual_seed(seed)
-    net = build_network(model, N_FEATURES, N_VECTORS, **network_kwargs)
-    optimizer = th.optim.Adam(net.parameters(), lr=learning_rate)
-    generator = th.Generator().manual_seed(seed)
-    held_out = eval_batch(n_nodes, region)
-    history = [evaluate(net, held_out, 0)]
-    for step in range(1, n_steps + 1):
-        loss, _ = node0_loss(net, make_batch(batch_size, n_nodes, generator, region))
-        optimizer.zero_grad()
-        loss.backward()
-        optimizer.step()
-        if step == n_steps or (eval_every and step % eval_every == 0):
-            history.append(evaluate(net, held_out, step))
-    return history
+    net = seeded_network(model, seed, **network_kwargs)
+    optimizer = make_optimizer(net, learning_rate, estimator_lr_scale)
+    return fit(net, optimizer, seed, n_steps, n_nodes, region, eval_every, batch_size)
+
+
+def lr_row(scale: float) -> str:
+    """The model row of PEnGUiN with the estimator's learning rate scaled by ``scale``, e.g. ``penguin_lr10``."""
+    return f"penguin_lr{scale:g}"
+
+
+def parse_scales(text: str) -> list[float]:
+    """The scales of ``--estimator-lr-scales``: comma-separated finite numbers > 0, e.g. ``1,10``.
+
+    :param text: the flag's value.
+    :raises argparse.ArgumentTypeError: for anything else.
+    """
+    try:
+        scales = [float(item) for item in text.split(",")]
+    except ValueError:
+        scales = []
+    if not scales or not all(math.isfinite(scale) and scale > 0 for scale in scales):
+        raise argparse.ArgumentTypeError(f"expected comma-separated numbers > 0, got {text!r}")
+    return scales
 
 
 def _curves(history: list[Evaluation], with_alpha: bool) -> dict[str, Any]:
@@ -223,7 +314,7 @@ def summarize(runs: dict[str, dict[str, Any]], step: int) -> dict[str, float]:
 
 
 def plot(results: dict[str, Any], path: Path) -> None:
-    """Loss curves of every model and PEnGUiN's alpha of node 0 inside and outside the region.
+    """Loss curves of every model and, per PEnGUiN row, alpha of node 0 inside and outside the region.
 
     :param results: the JSON record written by :func:`main`.
     :param path: the PNG to write.
@@ -234,28 +325,39 @@ def plot(results: dict[str, Any], path: Path) -> None:
     import matplotlib.pyplot as plt
 
     colors = {"penguin": "tab:blue", "e2gn2": "tab:orange", "gnn": "tab:green"}
+    extra_rows = [model for model in results["runs"] if model not in colors]
+    colors.update(zip(extra_rows, ("tab:cyan", "tab:brown", "tab:olive", "tab:pink", "tab:gray")))
+    penguin_rows = list(results["config"]["estimator_lr_scales"])
     checkpoint = results["config"]["checkpoint"]
-    fig, (ax_loss, ax_alpha) = plt.subplots(1, 2, figsize=(12, 4.5))
+    fig, (ax_loss, *alpha_axes) = plt.subplots(
+        1, 1 + len(penguin_rows), figsize=(6 * (1 + len(penguin_rows)), 4.5)
+    )
     for model, runs in results["runs"].items():
         for index, run in enumerate(runs.values()):
             label = model if index == 0 else None
-            ax_loss.plot(run["steps"], run["loss"], color=colors[model], alpha=0.8, label=label)
+            ax_loss.plot(run["steps"], run["loss"], color=colors.get(model), alpha=0.8, label=label)
     ax_loss.set_yscale("log")
     ax_loss.set_ylabel("held-out MSE of u[:, 0]")
     ax_loss.set_title("Loss, region task (one line per seed)")
-    curves = (
-        ("region", results["runs"]["penguin"], "-"),
-        ("control", results["control"]["penguin"], ":"),
-    )
-    for name, runs, style in curves:
-        for index, run in enumerate(runs.values()):
-            first = index == 0
-            for side, color in (("inside", "tab:red"), ("outside", "tab:purple")):
-                label = f"{side} ({name})" if first else None
-                ax_alpha.plot(run["steps"], run[f"alpha_{side}"], style, color=color, label=label)
-    ax_alpha.set_ylabel("mean alpha of node 0")
-    ax_alpha.set_title("PEnGUiN's alpha, node 0 inside vs outside x > 0, y > 0")
-    for ax in (ax_loss, ax_alpha):
+    for model, ax_alpha in zip(penguin_rows, alpha_axes):
+        curves = [("region", results["runs"][model], "-")]
+        if model == "penguin":
+            curves.append(("control", results["control"]["penguin"], ":"))
+        for name, runs, style in curves:
+            for index, run in enumerate(runs.values()):
+                first = index == 0
+                for side, color in (("inside", "tab:red"), ("outside", "tab:purple")):
+                    label = f"{side} ({name})" if first else None
+                    ax_alpha.plot(run["steps"], run[f"alpha_{side}"], style, color=color, label=label)
+        ax_alpha.set_ylabel("mean alpha of node 0")
+        ax_alpha.set_title(f"{model}'s alpha, node 0 inside vs outside x > 0, y > 0")
+    if len(alpha_axes) > 1:
+        # One alpha scale, so the rows' separations compare by eye.
+        low = min(ax.get_ylim()[0] for ax in alpha_axes)
+        high = max(ax.get_ylim()[1] for ax in alpha_axes)
+        for ax in alpha_axes:
+            ax.set_ylim(low, high)
+    for ax in (ax_loss, *alpha_axes):
         # The unit test stops here.
         ax.axvline(checkpoint, color="grey", linewidth=0.8, linestyle="--", label="unit test")
         ax.set_xlabel("Adam steps")
@@ -295,6 +397,12 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     parser.add_argument(
         "--checkpoint", type=int, default=TEST_STEPS, help="also report this step (the unit test's length)"
     )
+    parser.add_argument(
+        "--estimator-lr-scales",
+        type=parse_scales,
+        default=[1.0],
+        help="comma-separated estimator learning-rate scales; each other than 1 adds a row penguin_lr<scale>",
+    )
     parser.add_argument("--threads", type=int, default=1, help="torch intra-op threads")
     args = parser.parse_args(argv)
     if args.checkpoint % args.eval_every or not 0 < args.checkpoint <= args.steps:
@@ -303,13 +411,27 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     argv = sys.argv[1:] if argv is None else argv
     command = shlex.join(["python", "-m", "sb3_penguin.experiments.estimator_check", *argv])
 
+    # The "penguin" row is scale 1; every other scale is a row of its own.
+    lr_scales = {lr_row(scale): scale for scale in args.estimator_lr_scales if scale != 1.0}
+    rows = (*MODELS, *lr_scales)
+
     start = time.perf_counter()
-    runs: dict[str, dict[str, Any]] = {model: {} for model in MODELS}
+    runs: dict[str, dict[str, Any]] = {row: {} for row in rows}
     control: dict[str, dict[str, Any]] = {"penguin": {}}
     for seed in args.seeds:
         for model in MODELS:
             history = train(model, seed, args.steps, args.n_nodes, eval_every=args.eval_every)
             runs[model][str(seed)] = _curves(history, with_alpha=model == "penguin")
+        for row, scale in lr_scales.items():
+            history = train(
+                "penguin",
+                seed,
+                args.steps,
+                args.n_nodes,
+                eval_every=args.eval_every,
+                estimator_lr_scale=scale,
+            )
+            runs[row][str(seed)] = _curves(history, with_alpha=True)
         history = train("penguin", seed, args.steps, args.n_nodes, region=False, eval_every=args.eval_every)
         control["penguin"][str(seed)] = _curves(history, with_alpha=True)
     runtime = time.perf_counter() - start
@@ -326,12 +448,14 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
             "loss": "MSE of u[:, 0] (node 0's output coordinate) against the target",
             "alpha": "GraphOutput.symmetry_score[:, 0], the one alpha every layer uses for node 0",
             "alpha_gap": "mean alpha of node 0 outside the region minus inside",
+            "penguin_lr<scale>": "PEnGUiN, the estimator's parameters at scale x learning_rate in Adam",
         },
         "config": {
             "steps": args.steps,
             "seeds": args.seeds,
             "checkpoint": args.checkpoint,
             "learning_rate": LEARNING_RATE,
+            "estimator_lr_scales": {"penguin": 1.0, **lr_scales},
             "batch_size": BATCH_SIZE,
             "optimizer": "Adam",
             "eval_size": EVAL_SIZE,
@@ -342,7 +466,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         },
         "summary": {
             label: {
-                **{model: summarize(runs[model], step) for model in MODELS},
+                **{row: summarize(runs[row], step) for row in rows},
                 "penguin_control": summarize(control["penguin"], step),
             }
             for label, step in (("final", args.steps), ("checkpoint", args.checkpoint))
