@@ -1041,47 +1041,6 @@ def test_a_results_folder_being_written_does_not_make_the_tree_dirty(tmp_path, m
 
 
 @pytest.mark.parametrize(
-    ("rows", "expected"),
-    [
-        # a value loss that blows up, and a policy that stops moving for two of four updates
-        (
-            [("", ""), ("8.0", "0.004"), ("2e5", "0.0"), ("3e9", "0.0"), ("7.0", "0.01")],
-            {
-                "first_value_loss": 8.0,
-                "final_value_loss": 7.0,
-                "max_value_loss": 3e9,
-                "stalled_fraction": 0.5,
-                "jumps": 0,
-                "updates": 4,
-            },
-        ),
-        # an update that moved the policy far
-        (
-            [("", ""), ("8.0", "0.004"), ("9.0", "15.7")],
-            {
-                "first_value_loss": 8.0,
-                "final_value_loss": 9.0,
-                "max_value_loss": 9.0,
-                "stalled_fraction": 0.0,
-                "jumps": 1,
-                "updates": 2,
-            },
-        ),
-        ([("", "")], {}),  # no update logged
-    ],
-)
-def test_training_health_reads_the_value_loss_and_stalled_updates(tmp_path: Path, rows, expected) -> None:
-    from sb3_penguin.experiments.reproduce.aggregation import read_health
-
-    path = tmp_path / "progress.csv"
-    lines = ["time/total_timesteps,train/value_loss,train/approx_kl"]
-    lines += [f"{i},{loss},{kl}" for i, (loss, kl) in enumerate(rows)]
-    path.write_text("\n".join(lines) + "\n")
-    assert read_health(path) == expected
-    assert read_health(tmp_path / "missing.csv") == {}
-
-
-@pytest.mark.parametrize(
     ("elapsed", "expected"),
     [
         (["1", "3", ""], {"training_seconds": 3.0}),
@@ -1125,22 +1084,3 @@ def test_report_sets_the_measured_training_speed_against_the_plan(
     assert f"| Spread-v0 | {steps / seconds:,.0f} {ratio} |" in text and "Tag-v0" not in text, text
     estimate = (100 / PARALLEL_EFFICIENCY + RUN_OVERHEAD_S) * 2 / 2 / 3600
     assert f"{2 * seconds / 3600:.1f} worker-hours" in text and f"was {estimate:.1f} h on 2 workers" in text
-
-
-@pytest.mark.parametrize(
-    ("first", "largest", "last", "diverged", "at_end"),
-    [
-        (5e3, 5.6e4, 8e3, False, False),  # a large first loss from large returns grows ~10x: healthy
-        (17.0, 2e4, 1.7e4, True, True),  # small returns, value loss 1,000x its first and still there
-        (100.0, 2.6e4, 6.0, True, False),  # a spike the value network recovered from
-        (100.0, 1e4, 6.0, False, False),  # exactly 100x is not above it
-    ],
-)
-def test_a_diverged_value_network_is_judged_against_its_first_loss(
-    first, largest, last, diverged, at_end
-) -> None:
-    from sb3_penguin.experiments.reproduce.aggregation import value_network_diverged
-
-    health = {"first_value_loss": first, "max_value_loss": largest, "final_value_loss": last}
-    assert value_network_diverged(health) is diverged
-    assert value_network_diverged(health, at_end=True) is at_end

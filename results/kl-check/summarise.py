@@ -4,13 +4,18 @@
 from __future__ import annotations
 
 import csv
-import math
 import re
 from pathlib import Path
 
 import numpy as np
 
-from sb3_penguin.experiments.reproduce.aggregation import JUMP_KL, RunRecord, load_run, value_network_diverged
+from sb3_penguin.experiments.reproduce.aggregation import (
+    DIVERGED_RATIO,
+    JUMP_KL,
+    RunRecord,
+    load_run,
+    value_network_diverged,
+)
 from sb3_penguin.experiments.reproduce.claims import model_name
 
 HERE = Path(__file__).resolve().parent
@@ -20,11 +25,6 @@ BASELINE = HERE.parent / "medium" / "runs"
 def train_column(run_dir: Path, column: str) -> list[float]:
     with (run_dir / "progress.csv").open() as handle:
         return [float(r[column]) for r in csv.DictReader(handle) if r.get(column)]
-
-
-def max_kl(run_dir: Path) -> float:
-    kls = train_column(run_dir, "train/approx_kl")
-    return max(kls) if kls else math.nan
 
 
 def first_difference(baseline: Path, run_dir: Path) -> str:
@@ -58,7 +58,7 @@ def describe(run_dir: Path) -> tuple[RunRecord, str, bool, bool]:
         text = "yes, " + ("still at the end" if value_network_diverged(health, at_end=True) else "recovered")
     cells = [
         f"{record.final_return:.2f}",
-        f"{max_kl(run_dir):.2g}",
+        f"{health['max_approx_kl']:.2g}",
         f"{health['jumps']}/{health['updates']}",
         text,
     ]
@@ -91,8 +91,9 @@ def main() -> None:
         "epochs once a minibatch's `approx_kl` exceeds 1.5 x target_kl). Same seed, budget and code otherwise; "
         "training is deterministic at one thread, so the two runs are identical up to the first update the early "
         "stop cuts short (the last column: the first update whose value loss differs). Final return: the mean over the last 10% of agent-steps; jumps: updates whose "
-        f"`train/approx_kl` exceeded {JUMP_KL:g}; diverged: the value loss grew to more than 100 times its first "
-        "update's. Made by `bash results/kl-check/run.sh`.",
+        f"`train/approx_kl` exceeded {JUMP_KL:g}; diverged: an update's value loss was more than {DIVERGED_RATIO:g} "
+        "times the mean squared return of the episodes of the rollout it trained on (the training-health rule of "
+        "the reproduction reports). Made by `bash results/kl-check/run.sh`.",
         "",
         "| condition | model | seed | final return | max approx_kl | jumps | value network diverged "
         "| final return, target_kl | max approx_kl | jumps | value network diverged | early stops | of them after one step (largest approx_kl) | first update that differs |",

@@ -16,6 +16,8 @@ Definitions used everywhere (and in ``results.md``):
   on observations of the trained policy's own env;
 - **decoy alpha**: the trained policy's alpha on the decoy nodes and on the real-objective nodes
   of those observations (:func:`~sb3_penguin.experiments.reproduce.diagnostics.role_alpha`).
+- **diverged value network**: an update's PPO value loss above :data:`DIVERGED_RATIO` times the mean
+  squared return of the episodes of the rollout it trained on (:func:`value_loss_ratios`).
 
 Everything that needs a trained model (:func:`~sb3_penguin.experiments.reproduce.diagnostics.run_diagnostics`)
 is cached in ``<out>/cache/`` (recomputed when the model is newer, when
@@ -67,11 +69,18 @@ SUITES: dict[str, tuple[str, ...]] = {"MPE": MPE_IDS, "highway": HIGHWAY_IDS}
 REFERENCE_MODEL = "penguin"
 #: Points of the performance profiles' tau axis.
 PROFILE_POINTS = 81
-#: A run's value network *diverged* when its PPO value loss grew to more than this many times its
-#: first update's. A fresh value network predicts about 0, so the first loss is about the mean
-#: squared return: a scale that adapts to each env's rewards (TagSafety's first losses are ~5e3,
-#: Spread's ~1e2), where a fixed threshold would not.
-DIVERGED_GROWTH = 100.0
+#: A run's value network *diverged* when an update's PPO value loss was more than this many times
+#: the mean squared episode return of the rollout it trained on (:func:`value_loss_ratios`): the RMS
+#: error of its values more than 10 times the RMS return, values that no episode reaches. A fresh
+#: value network predicts about 0, so its ratio is about 1 or below; a runaway value network
+#: bootstraps its own targets and its ratio grows without bound. The reference is the returns of
+#: the same rollout, not the first update's loss, so sparse rewards (Tag's first rollouts return
+#: about 0) do not make ordinary growth look like a divergence. On the 289 runs of
+#: ``results/medium`` a run's largest ratio is either at most 60 or at least 112 (17 runs).
+DIVERGED_RATIO = 100.0
+#: The smallest mean squared return a ratio is taken against: a return scale of 1, so that a
+#: rollout whose episodes all returned 0 does not divide by 0.
+RETURN_SCALE_FLOOR = 1.0
 #: An update *stalled* when the policy did not move: SB3's ``train/approx_kl`` below this.
 STALLED_KL = 1e-6
 #: An update *jumped* when it moved the policy far: ``train/approx_kl`` above this (PPO's usual
@@ -130,7 +139,10 @@ class RunRecord:
 
 
 def read_monitor(path: Path) -> tuple[np.ndarray, np.ndarray]:
-    """Per-agent episode returns of a VecMonitor CSV and the agent-steps consumed when each ended."""
+    """The agent-steps consumed when each episode of a VecMonitor CSV ended and the per-agent
+    episode returns (empty arrays without the file)."""
+    if not path.is_file():
+        return np.zeros(0, dtype=int), np.zeros(0)
     with path.open() as handle:
         handle.readline()  # VecMonitor's JSON header
         rows = list(csv.DictReader(handle))
@@ -170,45 +182,149 @@ def read_alpha(path: Path) -> list[dict[str, float]]:
     return rows
 
 
-def read_health(path: Path) -> dict[str, float]:
-    """Training health from a run's ``progress.csv``: the PPO value loss of the first and the last
-    update and its largest, the fraction of updates after which the policy had not moved
-    (``approx_kl`` below :data:`STALLED_KL`), the number of updates that moved it far (above
-    :data:`JUMP_KL`), and, where logged, ``training_seconds``: SB3's last ``time/time_elapsed`` (from
-    the start of ``learn`` to the last rollout, start-up and saving excluded).
-    :func:`value_network_diverged` reads the value losses.
+#: The ``progress.csv`` columns that training health reads, by :func:`read_progress`'s keys.
+PROGRESS_COLUMNS = {
+    "timesteps": "time/total_timesteps",
+    "elapsed": "time/time_elapsed",
+    "value_losses": "train/value_loss",
+    "approx_kls": "train/approx_kl",
+}
 
-    Empty when the file has no ``train/`` columns (no update was logged)."""
-    if not path.is_file():
+
+def read_progress(path: Path) -> dict[str, np.ndarray]:
+    """The :data:`PROGRESS_COLUMNS` of a run's ``progress.csv``, one value per row (NaN where a row
+    has none; empty arrays without the file)."""
+    columns: dict[str, list[float]] = {key: [] for key in PROGRESS_COLUMNS}
+    if path.is_file():
+        with path.open() as handle:
+            for row in csv.DictReader(handle):
+                for key, column in PROGRESS_COLUMNS.items():
+                    value = row.get(column)
+                    columns[key].append(math.nan if value in (None, "") else float(value))
+    return {key: np.asarray(values, dtype=float) for key, values in columns.items()}
+
+
+def update_rollouts(timesteps: np.ndarray) -> np.ndarray:
+    """The agent-steps ``(start, end]`` of the rollout that the update logged in each ``progress.csv``
+    row trained on.
+
+    SB3's ``learn`` dumps a row once it has collected a rollout and before it trains on it, so a
+    row's ``train/`` values are those of the update on the previous row's rollout: with
+    ``time/total_timesteps`` ``t`` in the row and ``t_prev`` in the row before, the rollout
+    ``(t_prev - (t - t_prev), t_prev]``. The row that training dumps after its last update has no
+    ``t``; its rollout ends at ``t_prev`` and is as long as the one before it.
+
+    :param timesteps: ``time/total_timesteps`` of each row (NaN in a row without it).
+    :return: ``(rows, 2)`` array of ``start, end``; NaN in the first row (no update before it).
+    """
+    t = np.asarray(timesteps, dtype=float)
+    rollouts = np.full((t.size, 2), np.nan)
+    if t.size < 2:
+        return rollouts
+    ends = t[:-1]
+    before = np.concatenate(([0.0], t[:-2]))
+    lengths = np.where(np.isnan(t[1:]), ends - before, t[1:] - ends)
+    rollouts[1:, 0] = ends - lengths
+    rollouts[1:, 1] = ends
+    return rollouts
+
+
+def value_loss_ratios(
+    value_losses: np.ndarray, timesteps: np.ndarray, episode_steps: np.ndarray, episode_returns: np.ndarray
+) -> np.ndarray:
+    """Each update's PPO value loss over the mean squared return ``G^2`` of the episodes that ended
+    in the rollout it trained on (:func:`update_rollouts`), that mean at least
+    :data:`RETURN_SCALE_FLOOR`. :func:`value_network_diverged` compares it with
+    :data:`DIVERGED_RATIO`.
+
+    :param value_losses: ``train/value_loss`` of each ``progress.csv`` row (NaN in a row without it).
+    :param timesteps: ``time/total_timesteps`` of the same rows (NaN in a row without it).
+    :param episode_steps: agent-steps consumed when each episode ended, ascending (:func:`read_monitor`).
+    :param episode_returns: the return of each of those episodes.
+    :return: one ratio per update (per row with a value loss); NaN where no episode ended in the
+        rollout (no return to compare with).
+    """
+    losses = np.asarray(value_losses, dtype=float)
+    logged = ~np.isnan(losses)
+    rollouts = update_rollouts(timesteps)[logged]
+    steps = np.asarray(episode_steps, dtype=float)
+    squares = np.concatenate(([0.0], np.cumsum(np.square(np.asarray(episode_returns, dtype=float)))))
+    # Episodes ending in (start, end]: indices [first, last) of the ascending end steps.
+    first = np.searchsorted(steps, rollouts[:, 0], side="right")
+    last = np.searchsorted(steps, rollouts[:, 1], side="right")
+    count = last - first
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mean_square = (squares[last] - squares[first]) / count
+    reference = np.where(count > 0, np.maximum(mean_square, RETURN_SCALE_FLOOR), np.nan)
+    return losses[logged] / reference
+
+
+def training_health(
+    timesteps: np.ndarray,
+    value_losses: np.ndarray,
+    approx_kls: np.ndarray,
+    episode_steps: np.ndarray,
+    episode_returns: np.ndarray,
+    elapsed: np.ndarray | None = None,
+) -> dict[str, float]:
+    """Training health of a run from its logged columns and its episodes: the PPO value loss of the
+    first and the last update and its largest, the largest and the last of
+    :func:`value_loss_ratios` (which :func:`value_network_diverged` reads), the fraction of updates
+    after which the policy had not moved (``approx_kl`` below :data:`STALLED_KL`), the number of
+    updates that moved it far (above :data:`JUMP_KL`), the largest ``approx_kl``, and, where logged,
+    ``training_seconds``: SB3's last ``time/time_elapsed`` (from the start of ``learn`` to the last
+    rollout, start-up and saving excluded).
+
+    :param timesteps: ``time/total_timesteps`` of each ``progress.csv`` row (NaN in a row without it).
+    :param value_losses: ``train/value_loss`` of the same rows.
+    :param approx_kls: ``train/approx_kl`` of the same rows.
+    :param episode_steps: agent-steps consumed when each episode ended, ascending (:func:`read_monitor`).
+    :param episode_returns: the return of each of those episodes.
+    :param elapsed: ``time/time_elapsed`` of the rows, if logged.
+    :return: empty when no update was logged.
+    """
+    losses = np.asarray(value_losses, dtype=float)
+    kls = np.asarray(approx_kls, dtype=float)
+    kls = kls[~np.isnan(kls)]
+    if not np.any(~np.isnan(losses)) or not kls.size:
         return {}
-    value_losses, kls, elapsed = [], [], []
-    with path.open() as handle:
-        for row in csv.DictReader(handle):
-            if row.get("train/value_loss") not in (None, ""):
-                value_losses.append(float(row["train/value_loss"]))
-            if row.get("train/approx_kl") not in (None, ""):
-                kls.append(float(row["train/approx_kl"]))
-            if row.get("time/time_elapsed") not in (None, ""):
-                elapsed.append(float(row["time/time_elapsed"]))
-    if not value_losses or not kls:
-        return {}
-    timing = {"training_seconds": elapsed[-1]} if elapsed else {}
+    ratios = value_loss_ratios(losses, timesteps, episode_steps, episode_returns)
+    judged = ratios[~np.isnan(ratios)]
+    seconds = np.asarray(elapsed if elapsed is not None else [], dtype=float)
+    seconds = seconds[~np.isnan(seconds)]
+    logged = losses[~np.isnan(losses)]
     return {
-        **timing,
-        "first_value_loss": value_losses[0],
-        "final_value_loss": value_losses[-1],
-        "max_value_loss": float(np.max(value_losses)),
+        **({"training_seconds": float(seconds[-1])} if seconds.size else {}),
+        "first_value_loss": float(logged[0]),
+        "final_value_loss": float(logged[-1]),
+        "max_value_loss": float(logged.max()),
+        "max_value_ratio": float(judged.max()) if judged.size else math.nan,
+        "final_value_ratio": float(ratios[-1]),
         "stalled_fraction": float(np.mean(np.abs(kls) < STALLED_KL)),
-        "jumps": int(np.sum(np.asarray(kls) > JUMP_KL)),
-        "updates": len(kls),
+        "jumps": int(np.sum(kls > JUMP_KL)),
+        "max_approx_kl": float(kls.max()),
+        "updates": int(kls.size),
     }
 
 
+def read_health(path: Path, monitor: Path | None = None) -> dict[str, float]:
+    """:func:`training_health` of a run's ``progress.csv`` and the episodes of its ``monitor.csv``.
+
+    :param path: the ``progress.csv``.
+    :param monitor: the VecMonitor CSV (default: ``monitor.csv`` beside ``path``); without it no
+        ratio can be judged (NaN).
+    :return: empty when the file has no ``train/`` columns (no update was logged).
+    """
+    steps, returns = read_monitor(path.with_name("monitor.csv") if monitor is None else monitor)
+    return training_health(**read_progress(path), episode_steps=steps, episode_returns=returns)
+
+
 def value_network_diverged(health: dict[str, float], at_end: bool = False) -> bool:
-    """Whether a run's value loss ever grew (or, with ``at_end``, had grown at its last update) to
-    more than :data:`DIVERGED_GROWTH` times its first update's, from :func:`read_health`."""
-    loss = health["final_value_loss"] if at_end else health["max_value_loss"]
-    return loss > DIVERGED_GROWTH * health["first_value_loss"]
+    """Whether a run's value loss was ever (or, with ``at_end``, at its last update) more than
+    :data:`DIVERGED_RATIO` times the mean squared episode return of the rollout it trained on,
+    from :func:`read_health`."""
+    ratio = health["final_value_ratio"] if at_end else health["max_value_ratio"]
+    return bool(ratio > DIVERGED_RATIO)
 
 
 def load_run(run_dir: Path) -> RunRecord:
@@ -228,20 +344,21 @@ def load_run(run_dir: Path) -> RunRecord:
         config=config,
         cell=dict(cell or {}),
     )
-    if (run_dir / "monitor.csv").is_file():
-        steps, returns = read_monitor(run_dir / "monitor.csv")
-        if steps.size:
-            total = record.agent_steps or int(steps[-1])
-            record.curve = binned_curve(steps, returns, total)
-            tail = returns[steps > (1.0 - FINAL_FRACTION) * total]
-            head = returns[steps <= max(FINAL_FRACTION * total, steps[0])]
-            record.final_return = float(tail.mean() if tail.size else returns[-1])
-            record.first_return = float(head.mean())
-            record.mean_return = float(returns.mean())
-            record.auc = float(np.mean([value for _, value in record.curve]))
-            record.n_episodes = int(steps.size)
+    steps, returns = read_monitor(run_dir / "monitor.csv")
+    if steps.size:
+        total = record.agent_steps or int(steps[-1])
+        record.curve = binned_curve(steps, returns, total)
+        tail = returns[steps > (1.0 - FINAL_FRACTION) * total]
+        head = returns[steps <= max(FINAL_FRACTION * total, steps[0])]
+        record.final_return = float(tail.mean() if tail.size else returns[-1])
+        record.first_return = float(head.mean())
+        record.mean_return = float(returns.mean())
+        record.auc = float(np.mean([value for _, value in record.curve]))
+        record.n_episodes = int(steps.size)
     record.alpha = read_alpha(run_dir / "progress.csv")
-    record.health = read_health(run_dir / "progress.csv")
+    record.health = training_health(
+        **read_progress(run_dir / "progress.csv"), episode_steps=steps, episode_returns=returns
+    )
     return record
 
 
@@ -557,8 +674,11 @@ def write_tables(results: Results) -> None:
             "first_value_loss",
             "final_value_loss",
             "max_value_loss",
+            "max_value_ratio",
+            "final_value_ratio",
             "stalled_fraction",
             "jumps",
+            "max_approx_kl",
             "updates",
             "training_seconds",
             "git_commit",

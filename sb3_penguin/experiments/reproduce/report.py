@@ -14,9 +14,10 @@ from scipy import stats as scipy_stats
 from sb3_penguin.experiments.reproduce import claims as claims_module
 from sb3_penguin.experiments.reproduce import statistics
 from sb3_penguin.experiments.reproduce.aggregation import (
-    DIVERGED_GROWTH,
+    DIVERGED_RATIO,
     JUMP_KL,
     REFERENCE_MODEL,
+    RETURN_SCALE_FLOOR,
     SAFETY_CONDITION,
     STALLED_KL,
     Results,
@@ -144,12 +145,15 @@ def _health_section(results: Results) -> list[str]:
     lines = [
         "## Training health",
         "",
-        f"Each cell: the runs whose PPO value loss ever grew to more than {DIVERGED_GROWTH:g} times its first "
-        "update's (a diverged value network: a fresh one predicts about 0, so its first loss is about the mean "
-        "squared return) out of its runs, how many of them were still that far off at the last update, and in "
-        f"brackets the mean share of updates after which the policy had not moved (`train/approx_kl` < "
-        f"{STALLED_KL:g}: where the policy and value gradients are clipped together, a finite `max_grad_norm`, a "
-        "diverged value network's gradient takes the whole clipped norm). From each run's `progress.csv`.",
+        "Each cell: the runs whose value network diverged out of its runs, how many of them were still that far "
+        "off at the last update, and in brackets the mean share of updates after which the policy had not moved "
+        f"(`train/approx_kl` < {STALLED_KL:g}: where the policy and value gradients are clipped together, a "
+        "finite `max_grad_norm`, a diverged value network's gradient takes the whole clipped norm). A value "
+        f"network diverged when an update's PPO value loss was more than {DIVERGED_RATIO:g} times the mean "
+        "squared return of the episodes that ended in the rollout it trained on (taken as at least "
+        f"{RETURN_SCALE_FLOOR:g}): the RMS error of its values more than {math.sqrt(DIVERGED_RATIO):g} times "
+        "the RMS return, values that no episode reaches (a fresh value network predicts about 0: a ratio of "
+        "about 1 or below). From each run's `progress.csv` and `monitor.csv`.",
         "",
         "| condition | " + " | ".join(model_name(m) for m in models) + " |",
         "|---" * (len(models) + 1) + "|",
