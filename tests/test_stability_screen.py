@@ -83,6 +83,9 @@ def test_a_screen_run_is_summarised_once_and_reported(tmp_path, monkeypatch) -> 
     assert len(summary["growth"]) == len(stability.GROWTH_SCALES)
     assert all(row["action_norm"] <= 3.0 * (1 + 1e-6) for row in summary["growth"])
     assert summary["updates"]["train/value_loss"] and summary["diagnostics"]["heatmap"]
+    updates = summary["updates"]
+    assert len(updates["value_loss_ratio"]) == len(updates["train/value_loss"])
+    assert max(updates["value_loss_ratio"]) == pytest.approx(summary["health"]["max_value_ratio"], rel=1e-4)
     assert summary["cpu"]
     # Only summaries are needed from here on: the raw runs may go.
     for path in stability.raw_folder(out).rglob("*.csv"):

@@ -230,11 +230,16 @@ def _rounded(value: float) -> float:
     return float(f"{value:.{DIGITS}g}") if math.isfinite(value) else value
 
 
-def read_updates(progress: Path) -> dict[str, list[float]]:
-    """The per-update columns of :data:`UPDATE_COLUMNS` that ``progress.csv`` logged, and the
-    agent-steps of the row each was logged in, rounded to :data:`DIGITS` significant digits."""
+def read_updates(run_dir: Path) -> dict[str, list[float]]:
+    """Per update: the columns of :data:`UPDATE_COLUMNS` that the run's ``progress.csv`` logged, the
+    agent-steps of the row each was logged in, and ``value_loss_ratio``, the value loss over the mean
+    squared episode return of the rollout it trained on
+    (:func:`~sb3_penguin.experiments.reproduce.aggregation.value_loss_ratios`), rounded to
+    :data:`DIGITS` significant digits."""
+    from sb3_penguin.experiments.reproduce.aggregation import read_monitor, read_progress, value_loss_ratios
+
     series: dict[str, list[float]] = {"time/total_timesteps": []}
-    with progress.open() as handle:
+    with (run_dir / "progress.csv").open() as handle:
         for row in csv.DictReader(handle):
             if row.get("train/value_loss") in (None, ""):
                 continue
@@ -242,6 +247,10 @@ def read_updates(progress: Path) -> dict[str, list[float]]:
             for column in UPDATE_COLUMNS:
                 if row.get(column) not in (None, ""):
                     series.setdefault(column, []).append(_rounded(float(row[column])))
+    progress = read_progress(run_dir / "progress.csv")
+    steps, returns = read_monitor(run_dir / "monitor.csv")
+    ratios = value_loss_ratios(progress["value_losses"], progress["timesteps"], steps, returns)
+    series["value_loss_ratio"] = [_rounded(float(ratio)) for ratio in ratios]
     return series
 
 
@@ -290,7 +299,7 @@ def summarise_run(run: Run, run_dir: Path) -> dict[str, Any]:
         "n_episodes": record.n_episodes,
         "alpha": [{key: _rounded(value) for key, value in row.items()} for row in record.alpha],
         "health": record.health,
-        "updates": read_updates(run_dir / "progress.csv"),
+        "updates": read_updates(run_dir),
         "diagnostics": run_diagnostics(model, run.condition, run.env_id, record.env_kwargs),
         "growth": growth,
     }
