@@ -19,9 +19,16 @@ def test_every_screen_run_trains_under_every_setting_run_by_run() -> None:
     runs = stability.screen_runs()
     assert len(runs) == len(stability.SCREEN) * len(stability.SETTINGS) + 4
     assert len({(run.condition, run.model, run.seed) for run in runs}) == len(runs)
-    first = runs[: len(stability.SETTINGS)]
+    group = stability.SETTING_GROUPS[0]
+    first = runs[: len(group)]
     assert {run.env_id for run in first} == {stability.SCREEN[0].env_id}
-    assert [stability.split_label(run.model)[1] for run in first] == list(stability.SETTINGS)
+    assert [stability.split_label(run.model)[1] for run in first] == list(group)
+    # The first group on every screened run comes before the second group on any.
+    settings = [stability.split_label(run.model)[1] for run in runs]
+    assert max(i for i, name in enumerate(settings) if name in group) < min(
+        i for i, name in enumerate(settings) if name in stability.SETTING_GROUPS[1]
+    )
+    assert sorted(name for g in stability.SETTING_GROUPS for name in g) == sorted(stability.SETTINGS)
     assert all(run.steps == stability.SCREEN_STEPS for run in runs)
     rllib = [run for run in runs if stability.split_label(run.model)[1] == "rllib"]
     assert rllib and all(run.algo == "rllib_ppo" and run.spec()["algo"] == "rllib_ppo" for run in rllib)

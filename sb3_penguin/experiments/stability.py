@@ -74,6 +74,10 @@ SETTINGS: dict[str, Setting] = {
         "action_bound=3 and value_position_bound=3",
     ),
 }
+#: The order of the screen: every screened run under the first group of settings (the baseline,
+#: the paper's PPO and the proposed combination), then under the second (each bound alone), so
+#: that a screen cut short still compares the first group on every run.
+SETTING_GROUPS: tuple[tuple[str, ...], ...] = (("medium", "rllib", "combined"), ("squash", "value-bound"))
 #: Settings trained only on :data:`ESTIMATOR_RUNS`: does a faster Equivariance Estimator move alpha?
 ESTIMATOR_SETTINGS: dict[str, Setting] = {
     "estimator-lr10": Setting(
@@ -172,7 +176,7 @@ def _run(screen: ScreenRun, name: str) -> Run:
 
 
 def screen_runs(settings: Sequence[str] | None = None, runs: Sequence[ScreenRun] = SCREEN) -> list[Run]:
-    """Every screen run under every setting, run by run (each run's settings together), then
+    """Every screen run under every setting, in :data:`SETTING_GROUPS` order and run by run, then
     :data:`ESTIMATOR_RUNS` under :data:`ESTIMATOR_SETTINGS` and the medium settings (those not
     trained already).
 
@@ -184,7 +188,13 @@ def screen_runs(settings: Sequence[str] | None = None, runs: Sequence[ScreenRun]
     unknown = [name for name in settings if name not in ALL_SETTINGS]
     if unknown:
         raise ValueError(f"unknown settings {unknown}; valid settings are {list(ALL_SETTINGS)}")
-    plan = [_run(screen, name) for screen in runs for name in settings if name in SETTINGS]
+    plan = [
+        _run(screen, name)
+        for group in SETTING_GROUPS
+        for screen in runs
+        for name in group
+        if name in settings
+    ]
     estimator = [name for name in settings if name in ESTIMATOR_SETTINGS]
     if estimator:
         for screen in ESTIMATOR_RUNS:
