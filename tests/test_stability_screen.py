@@ -24,7 +24,9 @@ def test_every_screen_run_trains_under_every_setting_run_by_run() -> None:
     assert {run.env_id for run in first} == {stability.SCREEN[0].env_id}
     assert [stability.split_label(run.model)[1] for run in first] == list(group)
     # The first group on every screened run comes before the second group on any.
-    settings = [stability.split_label(run.model)[1] for run in runs]
+    settings = [
+        stability.split_label(run.model)[1] for run in runs[: len(stability.SCREEN) * len(stability.SETTINGS)]
+    ]
     assert max(i for i, name in enumerate(settings) if name in group) < min(
         i for i, name in enumerate(settings) if name in stability.SETTING_GROUPS[1]
     )
