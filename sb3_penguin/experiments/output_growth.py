@@ -34,7 +34,7 @@ from penguin_envs.graph import MASK, POSITIONS
 #: Position scales of the measurement.
 SCALES: tuple[float, ...] = (1.0, 2.0, 4.0, 8.0, 16.0)
 #: The models measured by the study.
-MODELS: tuple[str, ...] = ("penguin", "blend", "e2gn2", "egnn", "gnn")
+MODELS: tuple[str, ...] = ("penguin", "blend", "rpp", "e2gn2", "egnn", "gnn")
 #: The envs measured by the study.
 ENVS: tuple[str, ...] = ("Spread-v0", "TagSafety-v0")
 #: The bounded networks of the study: the stability options of the graph policies.
