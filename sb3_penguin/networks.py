@@ -1,7 +1,7 @@
 """Graph networks: an embedding, a stack of :class:`PartiallyEquivariantLayer` and the symmetry score.
 
-The four models of the paper and two ablations are rows of :data:`MODEL_CONFIGS`; everything else
-(policies, YAML files, the reproduction grid) reads that one table through :func:`network_config`.
+The network of every graph model of :mod:`sb3_penguin.registry` (the four models of the paper and two
+ablations) is a row of :data:`MODEL_CONFIGS`; the policies read it through :func:`network_config`.
 """
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ from typing import Any, NamedTuple
 import torch as th
 from torch import nn
 
-from sb3_penguin import network_kernel
+from sb3_penguin import network_kernel, registry
 from sb3_penguin.layers import (
     COORDINATE_UPDATES,
     DEFAULT_COORDINATE_UPDATE,
@@ -26,19 +26,12 @@ from sb3_penguin.layers import (
     constant_symmetry_score,
 )
 
-#: The paper's models and two ablations, each as its symmetry score alpha, which alone decides the
-#: branches a layer builds (1: equivariant only, 0: non-equivariant only, otherwise both);
-#: ``coordinate_update`` appears only where it differs from
+#: The graph network of each model of :mod:`sb3_penguin.registry` that has one, as its symmetry
+#: score alpha, which alone decides the branches a layer builds (1: equivariant only, 0:
+#: non-equivariant only, otherwise both); ``coordinate_update`` appears only where it differs from
 #: :data:`~sb3_penguin.layers.DEFAULT_COORDINATE_UPDATE`.
 MODEL_CONFIGS: dict[str, dict[str, Any]] = {
-    "penguin": {"symmetry_score": "learned"},
-    "e2gn2": {"symmetry_score": 1.0},
-    "egnn": {"symmetry_score": 1.0, "coordinate_update": "egnn"},
-    "gnn": {"symmetry_score": 0.0},
-    # Ablations: both branches at a fixed alpha = 0.5 and no Equivariance Estimator. RPP's prior
-    # (stronger weight decay on the non-equivariant branch) is in RPPPolicy's optimizer.
-    "blend": {"symmetry_score": 0.5},
-    "rpp": {"symmetry_score": 0.5},
+    row.name: dict(row.network) for row in registry.ROWS if row.network is not None
 }
 
 DEFAULT_HIDDEN_DIM = 32
@@ -269,8 +262,7 @@ class GraphNetwork(nn.Module):
 def network_config(model: str, **overrides: Any) -> dict[str, Any]:
     """The :class:`GraphNetwork` keyword arguments of a named model, with every default filled in.
 
-    :param model: ``"penguin"``, ``"e2gn2"``, ``"egnn"``, ``"gnn"``, ``"blend"`` or ``"rpp"`` (a row of
-        :data:`MODEL_CONFIGS`).
+    :param model: a row of :data:`MODEL_CONFIGS` (:data:`sb3_penguin.registry.NETWORK_MODELS`).
     :param overrides: keyword arguments of :class:`GraphNetwork` over the model's row; a None
         keeps the model's value.
     :return: the row with ``hidden_dim``, ``n_layers``, ``coordinate_update`` and ``edge_mlp`` filled in, and the

@@ -24,6 +24,7 @@ from stable_baselines3.common.type_aliases import Schedule
 from torch import nn
 
 from penguin_envs.graph import FEATURES, MASK, POSITIONS, VECTORS, check_graph_space
+from sb3_penguin import registry
 from sb3_penguin.bounds import check_bound, radial_squash
 from sb3_penguin.layers import (
     CoordinateUpdate,
@@ -160,8 +161,8 @@ class GraphActorCriticPolicy(ActorCriticPolicy):
     e.g. ``PPO("PenguinPolicy", env)``. The observation space must be a graph Dict
     (:mod:`penguin_envs.graph`).
 
-    :param model: ``"penguin"``, ``"e2gn2"``, ``"egnn"``, ``"gnn"``, ``"blend"`` or ``"rpp"`` (a row
-        of :data:`~sb3_penguin.networks.MODEL_CONFIGS`).
+    :param model: a graph model of :mod:`sb3_penguin.registry` (a row of
+        :data:`~sb3_penguin.networks.MODEL_CONFIGS`); default: the subclass's.
     :param n_layers: message-passing layers per network (default 2).
     :param hidden_dim: width of ``h`` and of every MLP (paper: 32).
     :param symmetry_score: override the model's alpha: ``"learned"``, a float in [0, 1], or a
@@ -569,13 +570,18 @@ class RPPPolicy(GraphActorCriticPolicy):
         return data
 
 
+def _own_policy(path: str) -> type[GraphActorCriticPolicy]:
+    """The class of this module that a registry row's ``policy`` names."""
+    module, _, name = path.rpartition(".")
+    policy = globals().get(name) if module == __name__ else None
+    if not (isinstance(policy, type) and issubclass(policy, GraphActorCriticPolicy)):
+        raise ValueError(f"{path!r} is not a GraphActorCriticPolicy of {__name__}")
+    return policy
+
+
+#: The policy of every graph model of :mod:`sb3_penguin.registry`, by model name.
 POLICIES: dict[str, type[GraphActorCriticPolicy]] = {
-    "penguin": PenguinPolicy,
-    "e2gn2": E2GN2Policy,
-    "egnn": EGNNPolicy,
-    "gnn": GNNPolicy,
-    "blend": BlendPolicy,
-    "rpp": RPPPolicy,
+    name: _own_policy(registry.MODELS[name].policy) for name in registry.NETWORK_MODELS
 }
 
 

@@ -18,12 +18,14 @@ from pathlib import Path
 
 import torch as th
 
+from sb3_penguin import registry
 from sb3_penguin.edge_kernel import native_available, use_backend
 from sb3_penguin.experiments.bench_flops import count_minibatch, gemm_rate
 from sb3_penguin.network_kernel import use_network_kernel
 from sb3_penguin.networks import build_network
 
-MODELS = ("penguin", "e2gn2", "egnn", "gnn")
+#: The models of the layer benchmarks: the paper's graph models.
+MODELS = registry.GRAPH_MODELS
 
 
 def _minibatch(
@@ -244,8 +246,9 @@ def bench_efficiency(layers: dict, n_nodes: int = 6, batch: int = 1000) -> dict:
     return results
 
 
-#: The graph policies of the rollout and PPO benchmarks, and the two ablations.
-GRAPH_POLICIES = ("PenguinPolicy", "E2GN2Policy", "EGNNPolicy", "GNNPolicy", "BlendPolicy", "RPPPolicy")
+#: The policies of the rollout and PPO benchmarks, by class name (their SB3 alias): every model with a
+#: graph network, the ablations included.
+GRAPH_POLICIES = tuple(registry.MODELS[m].policy.rpartition(".")[2] for m in registry.NETWORK_MODELS)
 
 
 def bench_rollout(n_envs: int = 8, calls: int = 300) -> dict:

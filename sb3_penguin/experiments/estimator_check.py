@@ -40,9 +40,10 @@ import torch.nn.functional as F
 
 from sb3_penguin.experiments.provenance import run_metadata
 from sb3_penguin.networks import GraphNetwork, build_network
+from sb3_penguin.registry import GRAPH_MODELS
 
-#: The models compared: learned alpha, alpha = 1 and alpha = 0.
-MODELS = ("penguin", "e2gn2", "gnn")
+#: The models compared: learned alpha, alpha = 1 and alpha = 0 (EGNN, alpha = 1 as E2GN2, is left out).
+MODELS = tuple(m for m in GRAPH_MODELS if m != "egnn")
 #: Node 0's target inside the region, a fixed direction.
 REGION_TARGET = (1.0, 0.0)
 #: One-hot node type: agent (node 0) or other.
@@ -157,7 +158,7 @@ def evaluate(net: GraphNetwork, batch: TaskBatch, step: int = 0) -> Evaluation:
 def seeded_network(model: str, seed: int, **network_kwargs: Any) -> GraphNetwork:
     """The network of ``model`` for the task, its initial weights drawn after seeding torch with ``seed``.
 
-    :param model: ``"penguin"``, ``"e2gn2"``, ``"egnn"`` or ``"gnn"``.
+    :param model: a graph model (:data:`~sb3_penguin.registry.GRAPH_MODELS`).
     :param seed: the seed of the initial weights.
     :param network_kwargs: passed to :func:`~sb3_penguin.networks.build_network`.
     """
@@ -242,7 +243,7 @@ def train(
 ) -> list[Evaluation]:
     """Train a model on the task with Adam, seeded, and evaluate it on the held-out batch.
 
-    :param model: ``"penguin"``, ``"e2gn2"``, ``"egnn"`` or ``"gnn"``.
+    :param model: a graph model (:data:`~sb3_penguin.registry.GRAPH_MODELS`).
     :param seed: seeds the initial weights and the training batches.
     :param n_steps: Adam steps.
     :param n_nodes: nodes per graph.
@@ -324,7 +325,7 @@ def plot(results: dict[str, Any], path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    colors = {"penguin": "tab:blue", "e2gn2": "tab:orange", "gnn": "tab:green"}
+    colors = dict(zip(MODELS, ("tab:blue", "tab:orange", "tab:green")))
     extra_rows = [model for model in results["runs"] if model not in colors]
     colors.update(zip(extra_rows, ("tab:cyan", "tab:brown", "tab:olive", "tab:pink", "tab:gray")))
     penguin_rows = list(results["config"]["estimator_lr_scales"])

@@ -30,11 +30,17 @@ import numpy as np
 import torch as th
 
 from penguin_envs.graph import MASK, POSITIONS
+from sb3_penguin.registry import ABLATION_MODELS, GRAPH_MODELS
 
 #: Position scales of the measurement.
 SCALES: tuple[float, ...] = (1.0, 2.0, 4.0, 8.0, 16.0)
-#: The models measured by the study.
-MODELS: tuple[str, ...] = ("penguin", "blend", "rpp", "e2gn2", "egnn", "gnn")
+#: The models measured by the study, every graph model of the registry: PEnGUiN and the ablations
+#: that build its two branches first, then the other graph models.
+MODELS: tuple[str, ...] = (
+    "penguin",
+    *ABLATION_MODELS,
+    *(m for m in GRAPH_MODELS if m != "penguin"),
+)
 #: The envs measured by the study.
 ENVS: tuple[str, ...] = ("Spread-v0", "TagSafety-v0")
 #: The bounded networks of the study: the stability options of the graph policies.

@@ -35,11 +35,12 @@ from torch import nn
 
 from sb3_penguin import edge_kernel
 from sb3_penguin.experiments.provenance import PACKAGED_CONFIGS, REPOSITORY, run_metadata
+from sb3_penguin.registry import ZOO_MODELS
 
 #: The rl-zoo YAML files: shipped inside the package by a wheel, else a checkout's ``zoo_configs/``.
 CONFIG_DIR = PACKAGED_CONFIGS if PACKAGED_CONFIGS.is_dir() else REPOSITORY / "zoo_configs"
-#: The zoo YAML files: the paper's models, the MLP and the two ablations (Blend, RPP).
-POLICY_CHOICES = ("penguin", "e2gn2", "egnn", "gnn", "mlp", "blend", "rpp")
+#: The zoo YAML files: the paper's models, the MLP and the ablations (:mod:`sb3_penguin.registry`).
+POLICY_CHOICES = ZOO_MODELS
 #: How the env copies of a run are stepped: ``"dummy"`` in the training process (SB3's
 #: ``DummyVecEnv``, or the MPE batched backend's own VecEnv), ``"subproc"`` one process per copy
 #: (SB3's ``SubprocVecEnv``; for envs whose simulator, not the policy, is the bottleneck: highway).

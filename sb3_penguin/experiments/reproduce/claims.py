@@ -29,22 +29,15 @@ from typing import Any
 
 import numpy as np
 
+from sb3_penguin import registry
 from sb3_penguin.experiments.reproduce import statistics
-from sb3_penguin.experiments.reproduce.presets import HAND_ALPHA_MODEL, HIGHWAY_IDS, MPE_IDS
+from sb3_penguin.experiments.reproduce.presets import GRAPH_MODELS, HAND_ALPHA_MODEL, HIGHWAY_IDS, MPE_IDS
 from sb3_penguin.experiments.reproduce.statistics import Difference, Interval
 
 #: Smallest change of alpha (in [0, 1]) that a comparison of alphas counts as a difference.
 ALPHA_MIN_EFFECT = 0.05
-MODEL_NAMES: dict[str, str] = {
-    "penguin": "PEnGUiN",
-    "e2gn2": "E2GN2",
-    "egnn": "EGNN",
-    "gnn": "GNN",
-    "mlp": "MLP",
-    HAND_ALPHA_MODEL: "PEnGUiN, hand alpha",
-    "blend": "Blend (alpha = 0.5)",
-    "rpp": "RPP",
-}
+#: Display name of every model label (:attr:`sb3_penguin.registry.Model.label`).
+MODEL_NAMES: dict[str, str] = {row.name: row.label for row in registry.ROWS}
 #: ``metrics[metric][(condition, model)][seed] = value``
 Metrics = Mapping[str, Mapping[tuple[str, str], Mapping[int, float]]]
 VERDICTS = ("better", "worse", "tie", "n/a")
@@ -367,7 +360,8 @@ def _best_or_tied(result: ClaimResult) -> ClaimResult:
 
 NONE_IDS = ("Spread-v0", "Tag-v0")
 MPE_CONDITIONS = MPE_IDS
-BASELINES = ("e2gn2", "egnn", "gnn")
+#: The graph models PEnGUiN is compared with.
+BASELINES = tuple(m for m in GRAPH_MODELS if m != "penguin")
 
 
 def _c1(b: _Builder) -> ClaimResult:

@@ -12,6 +12,7 @@ from typing import Any
 
 import numpy as np
 
+from sb3_penguin import registry
 from sb3_penguin.experiments.reproduce.aggregation import (
     HEATMAP_EXTENT,
     REFERENCE_MODEL,
@@ -22,7 +23,7 @@ from sb3_penguin.experiments.reproduce.aggregation import (
     sweep_points,
 )
 from sb3_penguin.experiments.reproduce.claims import model_name
-from sb3_penguin.experiments.reproduce.presets import HAND_ALPHA_MODEL
+from sb3_penguin.experiments.reproduce.presets import GRAPH_MODELS, HAND_ALPHA_MODEL
 from sb3_penguin.experiments.reproduce.statistics import Interval, bootstrap_mean_band
 
 #: The paper's figure: one row per scenario, one column per asymmetry.
@@ -31,17 +32,10 @@ LAYOUT: tuple[tuple[str, ...], ...] = (
     ("Tag-v0", "TagBias-v0", "TagSafety-v0", "TagDecoy-v0"),
     ("Racetrack-v0", "Roundabout-v0"),
 )
-MODEL_ORDER = ("penguin", "e2gn2", "egnn", "gnn", "mlp", HAND_ALPHA_MODEL, "blend", "rpp")
-COLORS = {
-    "penguin": "tab:red",
-    "e2gn2": "tab:blue",
-    "egnn": "tab:green",
-    "gnn": "tab:orange",
-    "mlp": "tab:gray",
-    HAND_ALPHA_MODEL: "tab:purple",
-    "blend": "tab:brown",
-    "rpp": "tab:olive",
-}
+#: The models in the order of the legends and tables (the registry's).
+MODEL_ORDER: tuple[str, ...] = tuple(registry.MODELS)
+#: Each model's colour (:attr:`sb3_penguin.registry.Model.color`).
+COLORS: dict[str, str] = {row.name: row.color for row in registry.ROWS}
 #: The conditions with decoys (their alpha on decoy and objective nodes is plotted).
 DECOY_CONDITIONS = ("SpreadDecoy-v0", "TagDecoy-v0")
 
@@ -255,7 +249,8 @@ def plot_hand_alpha(results: Results, path: Path) -> Path | None:
         return None
     plt = _pyplot()
     fig, (left, right) = plt.subplots(1, 2, figsize=(9.5, 3.5))
-    for model in (HAND_ALPHA_MODEL, "penguin", "e2gn2", "gnn"):
+    # EGNN is left out: E2GN2 already shows alpha = 1.
+    for model in (HAND_ALPHA_MODEL, *(m for m in GRAPH_MODELS if m != "egnn")):
         records = cells.get((SAFETY_CONDITION, model))
         if not records:
             continue
@@ -298,7 +293,7 @@ def plot_asymmetry_sweep(results: Results, path: Path) -> Path | None:
     plt = _pyplot()
     fig, (left, right) = plt.subplots(1, 2, figsize=(9.5, 3.5))
     biases = np.array(list(points))
-    for model in ("penguin", "e2gn2", "egnn", "gnn"):
+    for model in GRAPH_MODELS:
         stats = [results.stat("final_return", points[b], model) for b in biases]
         have = np.array([s.n > 0 for s in stats])
         if have.sum() < 2:

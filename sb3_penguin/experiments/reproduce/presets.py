@@ -27,32 +27,24 @@ from pathlib import Path
 from typing import Any
 
 from penguin_envs.families import HIGHWAY_IDS, MPE_IDS
+from sb3_penguin import registry
 
 #: The eight MPE conditions of the paper, in the figure's order (the registry's table), and the
 #: paper's two highway-env benchmarks.
 #: The four graph models of the paper.
-GRAPH_MODELS: tuple[str, ...] = ("penguin", "e2gn2", "egnn", "gnn")
+GRAPH_MODELS: tuple[str, ...] = registry.GRAPH_MODELS
 #: The ablations of the learned symmetry score, trained like the graph models: Blend (both branches
 #: at alpha = 0.5) and RPP (the same with Residual Pathway Priors' weight decay per branch). A grid
 #: that includes them lists ``(*GRAPH_MODELS, *ABLATION_MODELS)``.
-ABLATION_MODELS: tuple[str, ...] = ("blend", "rpp")
-#: Label of the hand-designed-alpha PEnGUiN (``symmetry_score = safety_region_score``).
-HAND_ALPHA_MODEL = "penguin_hand"
-HAND_ALPHA_SCORE = "penguin_envs.mpe.asymmetries.safety_region_score"
+ABLATION_MODELS: tuple[str, ...] = registry.ABLATION_MODELS
+#: Label of the hand-designed-alpha PEnGUiN (``symmetry_score = safety_region_score``), a variant
+#: row of the registry: its row holds the YAML it trains with and the score's dotted path.
+HAND_ALPHA_MODEL = registry.HAND_ALPHA_MODEL
 
-#: Planning estimates of agent-steps per second of one training process with one torch thread
-#: (PPO with the paper's MPE settings, the reference edge MLP, the network kernel), from
-#: ``python -m sb3_penguin.experiments.bench --threads 1 --output bench/results-1thread.json``.
-#: The MLP is assumed as fast as the GNN (it measured faster), which keeps the estimate on the
-#: safe side.
+#: Planning estimates of agent-steps per second of one training process with one torch thread, by
+#: model (:attr:`sb3_penguin.registry.Model.throughput`, from the committed one-thread bench run).
 THROUGHPUT: dict[str, float] = {
-    "penguin": 1384.9,
-    "e2gn2": 2122.6,
-    "egnn": 2259.6,
-    "gnn": 2837.9,
-    "mlp": 2837.9,
-    "blend": 1464.8,
-    "rpp": 1483.1,
+    row.name: row.throughput for row in registry.ROWS if row.throughput is not None
 }
 #: End-to-end PPO agent-steps per second of PEnGUiN on the highway envs (the zoo YAML: 8 copies x 2
 #: controlled vehicles, one torch thread), per way of stepping the copies (``Run.vec_env``), on an
@@ -93,8 +85,7 @@ class Run:
     """One cell of a grid: one training run.
 
     :param env_id: the Gymnasium ID.
-    :param policy: the model's zoo YAML (``penguin``, ``e2gn2``, ``egnn``, ``gnn``, ``mlp``,
-        ``blend``, ``rpp``).
+    :param policy: the model's zoo YAML (:data:`~sb3_penguin.registry.ZOO_MODELS`).
     :param seed: the training seed.
     :param steps: agent-steps (PPO stops at the first whole rollout at or beyond it).
     :param n_envs: env copies (default: the YAML's ``n_envs``).
@@ -310,7 +301,7 @@ class Preset:
             for model in self.models:
                 runs.append(self._run(env_id, model, seed, self.steps_for(env_id, model)))
             for edge_mlp in self.edge_mlps:
-                for model in (m for m in self.models if m != "mlp"):
+                for model in (m for m in self.models if m in registry.NETWORK_MODELS):
                     runs.append(
                         self._run(
                             env_id,
@@ -321,15 +312,16 @@ class Preset:
                             policy_kwargs={"edge_mlp": edge_mlp},
                         )
                     )
+        hand_alpha = registry.MODELS[HAND_ALPHA_MODEL]
         for env_id in self.hand_alpha_envs:
             runs.append(
                 self._run(
                     env_id,
-                    "penguin",
+                    hand_alpha.zoo,
                     seed,
                     self.steps_for(env_id),
-                    model=HAND_ALPHA_MODEL,
-                    policy_kwargs={"symmetry_score": HAND_ALPHA_SCORE},
+                    model=hand_alpha.name,
+                    policy_kwargs=dict(hand_alpha.policy_kwargs),
                 )
             )
         if self.sweep is not None:
@@ -553,7 +545,8 @@ PRESETS: dict[str, Preset] = {
         name="learning-check",
         description="Spread-v0 and SpreadBias-v0 x {PEnGUiN, E2GN2, GNN, MLP}, 1 seed x 150k agent-steps.",
         envs=("Spread-v0", "SpreadBias-v0"),
-        models=("penguin", "e2gn2", "gnn", "mlp"),
+        # The paper's models but EGNN, whose alpha = 1 E2GN2 already stands for.
+        models=tuple(m for m in (*GRAPH_MODELS, "mlp") if m != "egnn"),
         seeds=(0,),
         steps=150_000,
     ),
