@@ -385,6 +385,39 @@ def alpha_inside_outside(heatmap: list[list[float]]) -> tuple[float, float]:
     return float(grid[inside].mean()), float(grid[~inside].mean())
 
 
+def largest_kl(row: Mapping[str, Any]) -> float:
+    """The largest ``train/approx_kl`` of a summary's updates (NaN without any)."""
+    return max(row["updates"].get("train/approx_kl", [math.nan]))
+
+
+def flagged(row: Mapping[str, Any]) -> bool:
+    """Whether a summary's value network diverged
+    (:func:`~sb3_penguin.experiments.reproduce.aggregation.value_network_diverged`)."""
+    from sb3_penguin.experiments.reproduce.aggregation import value_network_diverged
+
+    return bool(row["health"]) and value_network_diverged(row["health"])
+
+
+def final_alpha(row: Mapping[str, Any]) -> tuple[float, float] | None:
+    """alpha's mean and minimum over the last ``FINAL_FRACTION`` of a summary's rollouts, as the
+    grid's reports take them; None for a model without a logged alpha."""
+    from sb3_penguin.experiments.reproduce.aggregation import FINAL_FRACTION
+
+    alpha = row["alpha"]
+    if not alpha:
+        return None
+    tail = alpha[-max(1, math.ceil(FINAL_FRACTION * len(alpha))) :]
+    return float(np.mean([a["mean"] for a in tail])), float(np.mean([a["min"] for a in tail]))
+
+
+def _region_alpha(row: Mapping[str, Any]) -> str:
+    heatmap = row["diagnostics"].get("heatmap")
+    if not heatmap:
+        return ""
+    inside, outside = alpha_inside_outside(heatmap)
+    return f"; alpha inside {inside:.2f}, outside {outside:.2f}"
+
+
 def _interval(values: Sequence[float]) -> str:
     from sb3_penguin.experiments.reproduce.statistics import bootstrap_mean_band
 
@@ -402,7 +435,6 @@ def report(out: Path, medium_runs: Path, command: str) -> str:
     """``results.md`` of the screen: per setting, the collapsed runs, the flagged value networks,
     the largest approx_kl, the normalised final return and AUC with 95% bootstrap intervals, the
     equivariance error, the output growth and alpha's signal; then every run side by side."""
-    from sb3_penguin.experiments.reproduce.aggregation import value_network_diverged
 
     summaries = load_summaries(out)
     medians = medium_reference(medium_runs)
@@ -430,7 +462,7 @@ def report(out: Path, medium_runs: Path, command: str) -> str:
         if not rows:
             lines.append(f"| {name} | 0 | - | - | - | - | - | - | - | - | - | - |")
             continue
-        finals, aucs, n_collapsed, flagged, kls, big = [], [], 0, 0, [], 0
+        finals, aucs, n_collapsed, n_flagged, kls, big = [], [], 0, 0, [], 0
         action_growth, value_growth, alpha_mean, alpha_min, errors = [], [], [], [], []
         for row in rows:
             median = medians[(row["condition"], row["policy"])]
@@ -438,24 +470,21 @@ def report(out: Path, medium_runs: Path, command: str) -> str:
             finals.append((row["final_return"] - random) / (median - random))
             aucs.append((row["auc"] - random) / (median - random))
             n_collapsed += collapsed(row["final_return"], median, random)
-            flagged += bool(row["health"]) and value_network_diverged(row["health"])
-            kl = max(row["updates"].get("train/approx_kl", [math.nan]))
+            n_flagged += flagged(row)
+            kl = largest_kl(row)
             kls.append(kl)
             big += kl > 1.0
             growth = row["growth"]
             action_growth.append(growth[-1]["action_norm"] / growth[0]["action_norm"])
             value_growth.append(growth[-1]["value"] / growth[0]["value"])
             errors.append(row["diagnostics"]["equivariance"]["error"])
-            if row["alpha"]:
-                alpha_mean.append(
-                    np.mean([a["mean"] for a in row["alpha"][-max(1, len(row["alpha"]) // 10) :]])
-                )
-                alpha_min.append(
-                    np.mean([a["min"] for a in row["alpha"][-max(1, len(row["alpha"]) // 10) :]])
-                )
+            final = final_alpha(row)
+            if final is not None:
+                alpha_mean.append(final[0])
+                alpha_min.append(final[1])
         alpha = f"{np.mean(alpha_mean):.2f} / {np.mean(alpha_min):.2f}" if alpha_mean else "-"
         lines.append(
-            f"| {name} | {len(rows)} | {n_collapsed} | {flagged} | {np.nanmax(kls):.3g} | {big} | {_interval(finals)} | "
+            f"| {name} | {len(rows)} | {n_collapsed} | {n_flagged} | {np.nanmax(kls):.3g} | {big} | {_interval(finals)} | "
             f"{_interval(aucs)} | {max(errors):.2g} | {np.median(action_growth):.3g} | {np.median(value_growth):.3g} | {alpha} |"
         )
     lines += ["", "## Settings", ""]
@@ -465,8 +494,8 @@ def report(out: Path, medium_runs: Path, command: str) -> str:
         "## Every run",
         "",
         "Final return / largest approx_kl / largest value-loss ratio (value loss over the rollout's mean squared"
-        " episode return); **C** collapsed, **F** flagged. TagSafety-v0 PEnGUiN runs also give alpha inside /"
-        " outside the penalty region.",
+        " episode return); **C** collapsed, **F** flagged. TagSafety-v0 PEnGUiN runs also give the trained agent"
+        " node's alpha inside and outside the penalty region.",
         "",
         "| run | role | medium (committed) | " + " | ".join(SETTINGS) + " |",
         "|---|---|---|" + "---|" * len(SETTINGS),
@@ -483,16 +512,13 @@ def report(out: Path, medium_runs: Path, command: str) -> str:
             median = medians[(screen.env_id, screen.policy)]
             random = randoms[screen.env_id]
             marks = ("C" if collapsed(row["final_return"], median, random) else "") + (
-                "F" if row["health"] and value_network_diverged(row["health"]) else ""
+                "F" if flagged(row) else ""
             )
-            kl = max(row["updates"].get("train/approx_kl", [math.nan]))
             ratio = row["health"].get("max_value_ratio", math.nan)
-            text = f"{row['final_return']:.1f} / {kl:.2g} / {ratio:.2g}" + (f" **{marks}**" if marks else "")
-            heatmap = row["diagnostics"].get("heatmap")
-            if heatmap:
-                inside, outside = alpha_inside_outside(heatmap)
-                text += f"; alpha {inside:.2f} / {outside:.2f}"
-            cells.append(text)
+            text = f"{row['final_return']:.1f} / {largest_kl(row):.2g} / {ratio:.2g}" + (
+                f" **{marks}**" if marks else ""
+            )
+            cells.append(text + _region_alpha(row))
         reference = committed.get((screen.env_id, screen.policy, screen.seed), math.nan)
         lines.append(
             f"| {screen.env_id} {screen.policy} {screen.seed} | {screen.role} | {reference:.1f} | "
@@ -504,17 +530,13 @@ def report(out: Path, medium_runs: Path, command: str) -> str:
 
 
 def _alpha_movement(row: dict[str, Any]) -> str:
-    alpha = row["alpha"]
-    if not alpha:
+    final = final_alpha(row)
+    if final is None:
         return "-"
-    tail = alpha[-max(1, len(alpha) // 10) :]
-    final_mean, final_min = np.mean([a["mean"] for a in tail]), np.mean([a["min"] for a in tail])
-    text = f"{alpha[0]['mean']:.2f} -> {final_mean:.2f} / {alpha[0]['min']:.2f} -> {final_min:.2f}"
-    heatmap = row["diagnostics"].get("heatmap")
-    if heatmap:
-        inside, outside = alpha_inside_outside(heatmap)
-        text += f"; inside {inside:.2f}, outside {outside:.2f}"
-    return text
+    first = row["alpha"][0]
+    return f"{first['mean']:.2f} -> {final[0]:.2f} / {first['min']:.2f} -> {final[1]:.2f}" + _region_alpha(
+        row
+    )
 
 
 def _estimator_section(index: Mapping[tuple[str, str, str, int], dict[str, Any]]) -> list[str]:
@@ -543,7 +565,6 @@ def confirmation_report(out: Path, setting: str, medium_runs: Path, command: str
     """``results.md`` of the confirmation stage: per cell, the setting's collapsed runs, flagged
     value networks, largest approx_kl and final return against the medium grid's non-collapsed seeds
     of the same cell (mean and 95% bootstrap interval each)."""
-    from sb3_penguin.experiments.reproduce.aggregation import value_network_diverged
 
     summaries = [row for row in load_summaries(out) if row["setting"] == setting]
     medians = medium_reference(medium_runs)
@@ -574,11 +595,11 @@ def confirmation_report(out: Path, setting: str, medium_runs: Path, command: str
             lines.append(f"| {env_id} {policy} | 0 | - | - | - | - | - | {_interval(healthy)} | - |")
             continue
         finals = [row["final_return"] for row in rows]
-        kls = [max(row["updates"].get("train/approx_kl", [math.nan])) for row in rows]
+        kls = [largest_kl(row) for row in rows]
         counts = [
             len(rows),
             sum(collapsed(final, median, random) for final in finals),
-            sum(bool(row["health"]) and value_network_diverged(row["health"]) for row in rows),
+            sum(flagged(row) for row in rows),
             sum(kl > 1.0 for kl in kls),
         ]
         totals = [a + b for a, b in zip(totals, counts)]
