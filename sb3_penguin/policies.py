@@ -215,8 +215,9 @@ class GraphActorCriticPolicy(ActorCriticPolicy):
         **kwargs: Any,
     ) -> None:
         self.n_nodes, self.n_features, self.n_vectors = check_graph_space(observation_space)
-        self.action_bound = check_bound("action_bound", action_bound)
-        self.value_position_bound = check_bound("value_position_bound", value_position_bound)
+        # GraphActorCriticNetworks checks the bounds: it is what applies them.
+        self.action_bound = action_bound
+        self.value_position_bound = value_position_bound
         if check_bound("estimator_lr_scale", estimator_lr_scale) is None:
             raise ValueError(f"estimator_lr_scale must be a finite number > 0, got {estimator_lr_scale!r}")
         self.estimator_lr_scale = float(estimator_lr_scale)
