@@ -6,7 +6,8 @@ two forms, and their sums
 
 .. math::
 
-    a_{ij} &= \\mathrm{SiLU}(r_i + s_j + \\|d_{ij}\\|^2 w_e) \\\\
+    a_{ij} &= \\mathrm{SiLU}(r_i + s_j + e_{ij} w_e), \\quad
+        e_{ij} = \\|d_{ij}\\|^2 \\ \\text{or, with a distance bound } c, \\ c^2 \\tanh(\\|d_{ij}\\|^2 / c^2) \\\\
     c_{ij} &= a_{ij} \\quad \\text{(affine form)} \\qquad
         c_{ij} = \\mathrm{SiLU}(W_m a_{ij} + b_m) \\quad \\text{(reference form)} \\\\
     y_i &= \\sum_j w_{ij} c_{ij} \\\\
@@ -175,15 +176,15 @@ def _load() -> ctypes.CDLL | None:
             getattr(library, f"edge_forward_{suffix}"),
             getattr(library, f"edge_backward_{suffix}"),
         )
-        forward.argtypes = [pointer] * 12 + [i64] * 5 + [ctypes.c_int]
-        backward.argtypes = [pointer] * 23 + [i64] * 5 + [ctypes.c_int]
+        forward.argtypes = [pointer] * 12 + [i64] * 5 + [ctypes.c_double, ctypes.c_int]
+        backward.argtypes = [pointer] * 23 + [i64] * 5 + [ctypes.c_double, ctypes.c_int]
         network_forward = getattr(library, f"network_forward_{suffix}")
         network_forward.argtypes = (
-            [pointer] * 8 + [ctypes.c_double] + [pointer] * 5 + [i64] * 6 + [ctypes.c_int]
+            [pointer] * 8 + [ctypes.c_double] + [pointer] * 5 + [i64] * 6 + [ctypes.c_double, ctypes.c_int]
         )
         network_backward = getattr(library, f"network_backward_{suffix}")
         network_backward.argtypes = (
-            [pointer] * 8 + [ctypes.c_double] + [pointer] * 9 + [i64] * 6 + [ctypes.c_int]
+            [pointer] * 8 + [ctypes.c_double] + [pointer] * 9 + [i64] * 6 + [ctypes.c_double, ctypes.c_int]
         )
         tape_size = getattr(library, f"network_tape_size_{suffix}")
         tape_size.argtypes, tape_size.restype = [pointer] + [i64] * 5, i64
@@ -231,6 +232,7 @@ def _native_forward(
     gate_out: th.Tensor | None,
     message_weight: th.Tensor | None,
     message_bias: th.Tensor | None,
+    distance_bound: float,
 ) -> tuple[th.Tensor, th.Tensor | None, th.Tensor | None, th.Tensor | None]:
     """Run the forward kernel: ``(summed, pair, gate_weight transposed, message_weight transposed)``."""
     batch, n_receivers, hidden = receivers.shape
@@ -245,13 +247,15 @@ def _native_forward(
         _ptr(message_bias),
         _ptr(summed),
         _ptr(pair),
-        *_sizes(receivers, senders, gate_weight),
+        *_sizes(receivers, senders, gate_weight, distance_bound),
     )
     return summed, pair, gate_weight_t, message_weight_t
 
 
-def _sizes(receivers: th.Tensor, senders: th.Tensor, gate_weight: th.Tensor | None) -> tuple[int, ...]:
-    """The kernels' trailing arguments: ``B, R, N, H, G`` and the thread count."""
+def _sizes(
+    receivers: th.Tensor, senders: th.Tensor, gate_weight: th.Tensor | None, distance_bound: float
+) -> tuple[int | float, ...]:
+    """The kernels' trailing arguments: ``B, R, N, H, G``, the distance bound (0: none) and the thread count."""
     batch, n_receivers, hidden = receivers.shape
     n_senders = senders.shape[1]
     gate_width = 0 if gate_weight is None else gate_weight.shape[0]
@@ -261,6 +265,7 @@ def _sizes(receivers: th.Tensor, senders: th.Tensor, gate_weight: th.Tensor | No
         n_senders,
         hidden,
         gate_width,
+        distance_bound,
         _n_threads(batch * n_receivers * n_senders * hidden),
     )
 
@@ -279,6 +284,7 @@ class _NativeEdgeMessages(th.autograd.Function):
         gate_out: th.Tensor | None,
         message_weight: th.Tensor | None,
         message_bias: th.Tensor | None,
+        distance_bound: float,
     ) -> th.Tensor | tuple[th.Tensor, th.Tensor]:
         summed, pair, gate_weight_t, message_weight_t = _native_forward(
             receivers,
@@ -291,7 +297,9 @@ class _NativeEdgeMessages(th.autograd.Function):
             gate_out,
             message_weight,
             message_bias,
+            distance_bound,
         )
+        ctx.distance_bound = distance_bound
         ctx.save_for_backward(
             receivers,
             senders,
@@ -340,7 +348,7 @@ class _NativeEdgeMessages(th.autograd.Function):
             _ptr(grad_summed),
             _ptr(grad_pair),
             *map(_ptr, grads.values()),
-            *_sizes(receivers, senders, gate_weight),
+            *_sizes(receivers, senders, gate_weight, ctx.distance_bound),
         )
         return (
             grads["receivers"],
@@ -353,7 +361,24 @@ class _NativeEdgeMessages(th.autograd.Function):
             grads["gate_out"],
             grads["message_weight"],
             grads["message_bias"],
+            None,
         )
+
+
+def distance_feature(squared: th.Tensor, bound: float | None) -> th.Tensor:
+    """The edge MLPs' distance input: ``|d|^2``, or ``c^2 tanh(|d|^2 / c^2)`` with a bound ``c``.
+
+    The bounded feature equals ``|d|^2`` to first order near 0 and stays below ``c^2``, so that
+    the invariant messages cannot grow with the observed distances; it is a function of the
+    distance alone, so every rotation and reflection leaves it unchanged.
+
+    :param squared: squared distances ``|d|^2``.
+    :param bound: ``c > 0``, or None for no bound.
+    """
+    if bound is None:
+        return squared
+    bound2 = float(bound) ** 2
+    return bound2 * th.tanh(squared / bound2)
 
 
 def _not_self(n_receivers: int, n_senders: int, like: th.Tensor) -> th.Tensor:
@@ -374,6 +399,7 @@ def edge_messages_reference(
     *,
     message_weight: th.Tensor | None = None,
     message_bias: th.Tensor | None = None,
+    distance_bound: float | None = None,
 ) -> tuple[th.Tensor, th.Tensor | None]:
     """The PyTorch implementation of :func:`edge_messages` (same arguments and results)."""
     _check_second_layer(message_weight, message_bias)
@@ -381,7 +407,9 @@ def edge_messages_reference(
     pre = receivers.unsqueeze(2) + senders.unsqueeze(1)
     if positions is not None:
         diff = positions[:, :n_receivers].unsqueeze(2) - positions.unsqueeze(1)
-        pre = th.addcmul(pre, (diff * diff).sum(-1, keepdim=True), distance_weight)
+        pre = th.addcmul(
+            pre, distance_feature((diff * diff).sum(-1, keepdim=True), distance_bound), distance_weight
+        )
     hidden = th.nn.functional.silu(pre)
     if message_weight is not None:  # the reference form: c_ij = SiLU(W_m a_ij + b_m)
         hidden = _second_layer(hidden, message_weight, message_bias)
@@ -414,6 +442,7 @@ def edge_messages(
     *,
     message_weight: th.Tensor | None = None,
     message_bias: th.Tensor | None = None,
+    distance_bound: float | None = None,
 ) -> tuple[th.Tensor, th.Tensor | None]:
     """Summed edge messages ``y`` and (optionally) the gated pair sum ``p``; see the module docstring.
 
@@ -432,6 +461,8 @@ def edge_messages(
         ``c_ij = SiLU(W_m a_ij + b_m)`` (``nn.Linear`` layout), or None for the affine form
         ``c_ij = a_ij``.
     :param message_bias: ``(H,)`` its bias ``b_m``; given exactly when ``message_weight`` is.
+    :param distance_bound: the bound ``c`` of the edge feature, ``e_ij = c^2 tanh(|d_ij|^2 / c^2)``
+        (:func:`distance_feature`); None: ``e_ij = |d_ij|^2``.
     :return: ``y`` ``(B, R, H)`` and ``p`` ``(B, R, 2)`` (None without a gate).
     """
     backend = _State.backend if backend is None else backend
@@ -460,6 +491,7 @@ def edge_messages(
             gate,
             message_weight=message_weight,
             message_bias=message_bias,
+            distance_bound=distance_bound,
         )
     if not fits:
         raise ValueError(
@@ -470,12 +502,13 @@ def edge_messages(
     if not native_available():
         raise RuntimeError(f"the native edge kernel is unavailable: {_State.error}")
     args = [None if t is None else t.contiguous() for t in tensors]
+    bound = 0.0 if distance_bound is None else float(distance_bound)
     if not (th.is_grad_enabled() and any(t is not None and t.requires_grad for t in args)):
-        summed, pair, _, _ = _native_forward(*args)  # inference: no autograd node to build
+        summed, pair, _, _ = _native_forward(*args, bound)  # inference: no autograd node to build
         return summed, pair
     if gate is None:
-        return _NativeEdgeMessages.apply(*args), None
-    summed, pair = _NativeEdgeMessages.apply(*args)
+        return _NativeEdgeMessages.apply(*args, bound), None
+    summed, pair = _NativeEdgeMessages.apply(*args, bound)
     return summed, pair
 
 

@@ -182,15 +182,25 @@ class EdgeMLP(nn.Module):
     :param hidden_dim: width of the hidden layer.
     :param out_dim: output (message) size.
     :param edge_mlp: ``"reference"`` or ``"affine"``.
+    :param distance_bound: the bound ``c`` of the edge input, which becomes
+        ``c^2 tanh(|u_i - u_j|^2 / c^2)`` (:func:`~sb3_penguin.edge_kernel.distance_feature`);
+        None: ``|u_i - u_j|^2``.
     """
 
     def __init__(
-        self, node_dim: int, edge_dim: int, hidden_dim: int, out_dim: int, edge_mlp: EdgeMLPForm = "reference"
+        self,
+        node_dim: int,
+        edge_dim: int,
+        hidden_dim: int,
+        out_dim: int,
+        edge_mlp: EdgeMLPForm = "reference",
+        distance_bound: float | None = None,
     ) -> None:
         super().__init__()
         if edge_mlp not in EDGE_MLPS:
             raise ValueError(f"edge_mlp must be one of {EDGE_MLPS}, got {edge_mlp!r}")
         self.edge_mlp = edge_mlp
+        self.distance_bound = distance_bound
         self.first = PairwiseLinear(node_dim, edge_dim, hidden_dim)
         if edge_mlp == "reference":
             self.out = nn.Linear(hidden_dim, out_dim)
@@ -222,6 +232,7 @@ class EdgeMLP(nn.Module):
             "positions": positions,
             "distance_weight": self.first.distance_weight,
             "edge_mask": edge_mask,
+            "distance_bound": self.distance_bound,
         }
         if self.edge_mlp == "reference":
             weights = None if gate is None else GateWeights(gate[0].weight, gate[0].bias, gate[1].weight[0])
@@ -305,6 +316,9 @@ class PartiallyEquivariantLayer(nn.Module):
         only needs ``h``).
     :param edge_mlp: the form of ``phi_m`` and ``phi_n``: ``"reference"`` (EGNN's, ending in a
         SiLU) or ``"affine"`` (see :class:`EdgeMLP`).
+    :param distance_bound: ``phi_m`` reads ``c^2 tanh(|u_i - u_j|^2 / c^2)`` instead of
+        ``|u_i - u_j|^2`` for this ``c``, so that the invariant stream stays bounded however far
+        apart the nodes are (exactly invariant); None: the paper's ``|u_i - u_j|^2``.
     """
 
     def __init__(
@@ -316,6 +330,7 @@ class PartiallyEquivariantLayer(nn.Module):
         message_dim: int | None = None,
         compute_coordinates: bool = True,
         edge_mlp: EdgeMLPForm = DEFAULT_EDGE_MLP,
+        distance_bound: float | None = None,
     ) -> None:
         super().__init__()
         if coordinate_update not in COORDINATE_UPDATES:
@@ -332,7 +347,7 @@ class PartiallyEquivariantLayer(nn.Module):
         self.compute_coordinates = compute_coordinates
         if self.has_equivariant_branch:
             # phi_m over [h_i, h_j, |u_i - u_j|^2], as in EGNN's edge MLP.
-            self.phi_m = EdgeMLP(hidden_dim, 1, hidden_dim, message_dim, edge_mlp)
+            self.phi_m = EdgeMLP(hidden_dim, 1, hidden_dim, message_dim, edge_mlp, distance_bound)
             if compute_coordinates:
                 # phi_u's first Linear and its SiLU act per edge; the last maps to one scalar.
                 self.phi_u_in = nn.Linear(message_dim, hidden_dim)

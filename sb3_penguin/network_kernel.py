@@ -237,6 +237,7 @@ class _Call(NamedTuple):
     sizes: tuple[int, ...]  # B, N, F, V, H, L
     receivers: int
     coordinates: bool
+    distance_bound: float  # 0: none
     threads: int
 
     def common(self, params: tuple[th.Tensor | None, ...], alpha: th.Tensor | None) -> list[Any]:
@@ -264,7 +265,13 @@ class _Call(NamedTuple):
         u_out = positions.new_empty(batch, self.receivers, 2) if self.coordinates else None
         ptr = edge_kernel._ptr
         edge_kernel._State.networks[positions.dtype][0](
-            *self.common(params, alpha), ptr(tape), ptr(h_out), ptr(u_out), *self.sizes, self.threads
+            *self.common(params, alpha),
+            ptr(tape),
+            ptr(h_out),
+            ptr(u_out),
+            *self.sizes,
+            self.distance_bound,
+            self.threads,
         )
         return h_out, u_out
 
@@ -329,6 +336,7 @@ class _NativeNetwork(th.autograd.Function):
             grad_pointers[-1],
             ptr(grad_alpha),
             *call.sizes,
+            call.distance_bound,
             call.threads,
         )
         return (None, grad_alpha, *grads)
@@ -383,6 +391,7 @@ def network_forward(
         ),
         receivers=n_receivers[-1],
         coordinates=network.layers[-1].compute_coordinates,
+        distance_bound=network.distance_bound or 0.0,
         threads=edge_kernel._n_threads(batch * n_nodes * n_nodes * network.hidden_dim),
     )
     params = tuple(plan.params)

@@ -12,6 +12,7 @@ import torch as th
 from torch import nn
 
 from sb3_penguin import network_kernel, registry
+from sb3_penguin.bounds import check_bound
 from sb3_penguin.layers import (
     COORDINATE_UPDATES,
     DEFAULT_COORDINATE_UPDATE,
@@ -108,6 +109,10 @@ class GraphNetwork(nn.Module):
     :param edge_mlp: ``"reference"`` (EGNN's edge MLP, ending in a SiLU; the default) or
         ``"affine"`` (faster, no final SiLU) for ``phi_m`` and ``phi_n`` (see
         :class:`~sb3_penguin.layers.EdgeMLP`).
+    :param distance_bound: the edge MLPs ``phi_m`` read ``c^2 tanh(|u_i - u_j|^2 / c^2)`` for this
+        ``c`` instead of the squared distance, which bounds the invariant stream (alpha aside) and
+        so makes the coordinate outputs grow at most linearly with the observed geometry; None:
+        the paper's squared distance.
     :param compute_final_coordinates: False when only ``h^L`` is needed (value networks).
     :param check_inputs: validate shapes and finiteness of every input.
     """
@@ -121,6 +126,7 @@ class GraphNetwork(nn.Module):
         symmetry_score: SymmetryScore = "learned",
         coordinate_update: CoordinateUpdate = DEFAULT_COORDINATE_UPDATE,
         edge_mlp: EdgeMLPForm = DEFAULT_EDGE_MLP,
+        distance_bound: float | None = None,
         compute_final_coordinates: bool = True,
         check_inputs: bool = True,
     ) -> None:
@@ -134,6 +140,7 @@ class GraphNetwork(nn.Module):
         self.n_features = n_features
         self.n_vectors = n_vectors
         self.hidden_dim = hidden_dim
+        self.distance_bound = check_bound("distance_bound", distance_bound)
         self.check_inputs = check_inputs
         if isinstance(symmetry_score, th.Tensor):
             # A tensor alpha belongs to one batch; the network computes alpha per call.
@@ -157,6 +164,7 @@ class GraphNetwork(nn.Module):
                 coordinate_update=coordinate_update,
                 compute_coordinates=compute_final_coordinates or index < n_layers - 1,
                 edge_mlp=edge_mlp,
+                distance_bound=self.distance_bound,
             )
             for index in range(n_layers)
         )

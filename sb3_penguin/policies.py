@@ -182,6 +182,11 @@ class GraphActorCriticPolicy(ActorCriticPolicy):
         norm below this bound (the same squash, about the world origin), so that its output stays
         bounded when the observed geometry grows; exactly O(2)-invariant. None: the positions as
         observed.
+    :param distance_bound: both networks' message MLPs ``phi_m`` read the bounded distance feature
+        ``c^2 tanh(|u_i - u_j|^2 / c^2)`` for this ``c`` instead of ``|u_i - u_j|^2``
+        (:func:`~sb3_penguin.edge_kernel.distance_feature`), so that the invariant embeddings
+        stay bounded and the coordinate outputs grow at most linearly with the observed
+        geometry; exactly O(2)-invariant. None (the paper's networks): the squared distance.
     :param estimator_lr_scale: the Equivariance Estimators' learning rate, as a multiple of the
         algorithm's (their own optimizer parameter group, scaled at every optimizer step, so
         SB3's learning-rate schedule still applies); 1: one learning rate for every parameter.
@@ -210,6 +215,7 @@ class GraphActorCriticPolicy(ActorCriticPolicy):
         action_head: ActionHead = "auto",
         action_bound: float | None = None,
         value_position_bound: float | None = None,
+        distance_bound: float | None = None,
         estimator_lr_scale: float = 1.0,
         ortho_init: bool = False,
         **kwargs: Any,
@@ -255,6 +261,7 @@ class GraphActorCriticPolicy(ActorCriticPolicy):
             symmetry_score=symmetry_score,
             coordinate_update=coordinate_update,
             edge_mlp=edge_mlp,
+            distance_bound=distance_bound,
         )
         if self.estimator_lr_scale != 1.0 and self.network_kwargs["symmetry_score"] != "learned":
             raise ValueError(
@@ -337,6 +344,7 @@ class GraphActorCriticPolicy(ActorCriticPolicy):
             action_head=self.action_head,
             action_bound=self.action_bound,
             value_position_bound=self.value_position_bound,
+            distance_bound=self.network_kwargs.get("distance_bound"),
             estimator_lr_scale=self.estimator_lr_scale,
         )
         return data

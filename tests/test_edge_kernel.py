@@ -11,7 +11,13 @@ import pytest
 import torch as th
 
 from sb3_penguin import edge_kernel
-from sb3_penguin.edge_kernel import GateWeights, edge_messages, edge_messages_reference, use_backend
+from sb3_penguin.edge_kernel import (
+    GateWeights,
+    distance_feature,
+    edge_messages,
+    edge_messages_reference,
+    use_backend,
+)
 from sb3_penguin.networks import MODEL_CONFIGS, build_network
 
 HAS_COMPILER = shutil.which(os.environ.get("CXX", "c++")) is not None
@@ -161,6 +167,59 @@ def test_native_gradients_pass_gradcheck(form, width, gate_width) -> None:
         return summed, pair
 
     tensors = [inputs[n] for n in names] + list(inputs["gate"]) + [inputs[n] for n in second]
+    assert th.autograd.gradcheck(function, tensors)
+
+
+def test_distance_feature_is_the_squared_distance_near_zero_and_bounded_far_away() -> None:
+    squared = th.tensor([0.0, 1e-4, 1.0, 4.0, 1e2, 1e8], dtype=th.float64)
+    bounded = distance_feature(squared, 2.0)
+    assert distance_feature(squared, None) is squared
+    assert (bounded <= 4.0).all() and (bounded <= squared).all()
+    th.testing.assert_close(bounded[:2], squared[:2], rtol=1e-8, atol=0.0)
+    assert bounded[-1] == pytest.approx(4.0) and bounded[2] < 1.0
+
+
+@needs_native
+@pytest.mark.parametrize("form", FORMS)
+@pytest.mark.parametrize("dtype", [th.float64, th.float32])
+@pytest.mark.parametrize("masked", [False, True])
+@pytest.mark.parametrize(("width", "gate_width"), [(32, 32), (8, 16)])
+def test_native_matches_reference_with_a_distance_bound(form, dtype, masked, width, gate_width) -> None:
+    """The bounded edge feature ``c^2 tanh(|d|^2 / c^2)``, values and gradients (the positions'
+    included), on the vector and the generic path."""
+    inputs = make_inputs(dtype, width=width, gate_width=gate_width, masked=masked, form=form, scale=1.5)
+    bounded = {**inputs, "distance_bound": 1.0}
+    reference = outputs_and_grads(bounded, "torch")
+    native = outputs_and_grads(bounded, "native")
+    tolerance = {"rtol": 1e-10, "atol": 1e-10} if dtype == th.float64 else {"rtol": 1e-4, "atol": 1e-4}
+    for got, expected in zip([*native[:2], *native[2]], [*reference[:2], *reference[2]], strict=True):
+        th.testing.assert_close(got, expected, **tolerance)
+    # Negative control: the bound acts at these distances, so ignoring it would be seen.
+    unbounded = outputs_and_grads(inputs, "native")
+    assert (unbounded[0] - native[0]).abs().max() > 1e-2
+    assert (unbounded[2][2] - native[2][2]).abs().max() > 1e-2  # the positions' gradient
+
+
+@needs_native
+def test_native_gradients_pass_gradcheck_with_a_distance_bound() -> None:
+    inputs = make_inputs(th.float64, batch=2, n_receivers=3, n_senders=4, width=8, gate_width=16, masked=True)
+
+    def function(receivers, senders, positions, distance_weight, weight, bias, out):
+        gate = GateWeights(weight, bias, out)
+        return edge_messages(
+            receivers,
+            senders,
+            positions,
+            distance_weight,
+            inputs["edge_mask"],
+            gate,
+            "native",
+            distance_bound=0.8,
+        )
+
+    tensors = [inputs[n] for n in ("receivers", "senders", "positions", "distance_weight")] + list(
+        inputs["gate"]
+    )
     assert th.autograd.gradcheck(function, tensors)
 
 

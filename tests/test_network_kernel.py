@@ -160,6 +160,32 @@ def test_native_matches_pytorch_in_float64(model, edge_mlp, agent_only, padded, 
         assert (native_grads[name] - grad).abs().max() <= 1e-10 * (1.0 + grad.abs().max()), name
 
 
+@needs_native
+@pytest.mark.parametrize("model", sorted(MODEL_CONFIGS))
+@pytest.mark.parametrize("padded", [False, True])
+def test_native_matches_pytorch_with_a_distance_bound(model, padded) -> None:
+    """``distance_bound``: the bounded edge feature in the network kernel, forward and every
+    parameter's gradient, against the PyTorch layers."""
+    th.manual_seed(0)
+    network = build_network(model, 4, 1, distance_bound=1.0).double()
+    positions, *rest = graphs()
+    inputs = (2.0 * positions, *rest, padding(4, 5) if padded else None)
+    native, pytorch = both_paths(network, *inputs)
+    assert_same(native, pytorch, 1e-12)
+    native, native_grads = gradients(network, "auto", *inputs)
+    assert type(native.h.grad_fn).__name__ == "_NativeNetworkBackward"
+    pytorch, pytorch_grads = gradients(network, "torch", *inputs)
+    assert set(native_grads) == set(pytorch_grads)
+    for name, grad in pytorch_grads.items():
+        assert (native_grads[name] - grad).abs().max() <= 1e-10 * (1.0 + grad.abs().max()), name
+    if network.constant_score != 0.0:  # negative control: the bound changes what phi_m reads
+        plain = build_network(model, 4, 1).double()
+        plain.load_state_dict(network.state_dict())
+        with th.no_grad():
+            unbounded = plain(*inputs)
+        assert (unbounded.h - native.h).abs().max() > 1e-3
+
+
 def unused(network, agent_only: bool, final_coordinates: bool) -> set[str]:
     """Parameters no output depends on: the last layer's coordinate MLPs without final coordinates."""
     if final_coordinates:

@@ -1,6 +1,7 @@
 """The stability options of the graph policies: the radial squash of the action mean
-(``action_bound``), bounded value-network positions (``value_position_bound``) and the
-Equivariance Estimator's own learning rate (``estimator_lr_scale``)."""
+(``action_bound``), bounded value-network positions (``value_position_bound``), the bounded
+distance feature of the message MLPs (``distance_bound``) and the Equivariance Estimator's own
+learning rate (``estimator_lr_scale``)."""
 
 from __future__ import annotations
 
@@ -21,8 +22,12 @@ from sb3_penguin.policies import GraphActorCriticPolicy
 BOUNDS = [
     {"action_bound": 3.0},
     {"value_position_bound": 3.0},
+    {"distance_bound": 3.0},
     {"action_bound": 3.0, "value_position_bound": 3.0},
+    {"action_bound": 3.0, "value_position_bound": 3.0, "distance_bound": 3.0},
 ]
+#: The bounds that together bound every graph policy's action mean and value.
+ALL_BOUNDS = BOUNDS[-1]
 #: Position scales of the growth tests.
 SCALES = (1.0, 4.0, 16.0, 64.0)
 
@@ -137,9 +142,16 @@ def test_networks_that_break_the_symmetry_still_break_it_with_each_bound(policy,
 # --- bounded growth when the observed geometry is scaled --------------------------------------
 
 
+def at_most_linear(outputs: list[float]) -> bool:
+    """Whether no step of :data:`SCALES` grows an output by more than the scale itself (10% slack)."""
+    steps = zip(outputs, outputs[1:], SCALES, SCALES[1:])
+    return all(after <= 1.1 * (high / low) * before + 1e-12 for before, after, low, high in steps)
+
+
+@pytest.mark.parametrize("options", BOUNDS[-2:], ids=lambda o: "+".join(o))
 @pytest.mark.parametrize("policy", ["PenguinPolicy", "E2GN2Policy", "BlendPolicy", "EGNNPolicy"])
-def test_bounded_outputs_do_not_grow_with_the_observed_geometry(policy) -> None:
-    model, obs = trained_policy(policy, action_bound=3.0, value_position_bound=3.0)
+def test_bounded_outputs_do_not_grow_with_the_observed_geometry(policy, options) -> None:
+    model, obs = trained_policy(policy, **options)
     means, values = growth(model, obs)
     assert max(means) <= 3.0 * (1.0 + 1e-12)
     # At most linear growth; in fact the value network never reads a position beyond norm 3, so
@@ -159,13 +171,31 @@ def test_unbounded_e2gn2_style_outputs_grow_faster_than_linearly(policy) -> None
     assert values[-1] > largest * values[0]
 
 
+@pytest.mark.parametrize("policy", ["E2GN2Policy", "EGNNPolicy"])
+def test_a_distance_bound_alone_makes_equivariant_networks_grow_at_most_linearly(policy) -> None:
+    # The bounded edge feature bounds the invariant stream, so the value stays bounded and the
+    # coordinate update is linear in the coordinates: with alpha = 1 nothing else is needed.
+    model, obs = trained_policy(policy, distance_bound=3.0)
+    means, values = growth(model, obs)
+    assert at_most_linear(means) and at_most_linear(values)
+    assert max(values) <= 2.0 * values[0] + 1e-3
+
+
+@pytest.mark.parametrize("policy", ["E2GN2Policy", "EGNNPolicy"])
+def test_without_a_distance_bound_the_same_networks_grow_faster_than_linearly(policy) -> None:
+    # Negative control for the test above: the same criterion on the paper's networks.
+    model, obs = trained_policy(policy)
+    means, values = growth(model, obs)
+    assert not (at_most_linear(means) and at_most_linear(values))
+
+
 # --- the native kernel and PyTorch agree with the options --------------------------------------
 
 
 @pytest.mark.skipif(not native_available(), reason="no native library")
 @pytest.mark.parametrize("policy", ["PenguinPolicy", "E2GN2Policy", "GNNPolicy"])
 def test_native_kernel_and_pytorch_agree_with_the_options(policy) -> None:
-    model, obs = trained_policy(policy, action_bound=3.0, value_position_bound=3.0)
+    model, obs = trained_policy(policy, **ALL_BOUNDS)
     obs = {**obs, "positions": obs["positions"] * 8.0}
     func = mean_and_value(model)
     with th.no_grad():
@@ -245,13 +275,15 @@ def test_estimator_lr_scale_needs_a_learned_score(policy) -> None:
 
 def test_options_survive_save_and_load(tmp_path) -> None:
     env, obs = slot_observations()
-    options = {"action_bound": 3.0, "value_position_bound": 2.0}
+    options = {"action_bound": 3.0, "value_position_bound": 2.0, "distance_bound": 1.5}
     model = PPO("PenguinPolicy", env, seed=0, policy_kwargs=options, **FAST_PPO)
     model.learn(96)
     model.save(tmp_path / "model.zip")
     loaded = PPO.load(tmp_path / "model.zip", env=env)
     assert loaded.policy.mlp_extractor.action_bound == 3.0
     assert loaded.policy.mlp_extractor.value_position_bound == 2.0
+    networks = (loaded.policy.mlp_extractor.policy_net, loaded.policy.mlp_extractor.value_net)
+    assert [network.distance_bound for network in networks] == [1.5, 1.5]
     np.testing.assert_array_equal(
         loaded.predict(obs, deterministic=True)[0], model.predict(obs, deterministic=True)[0]
     )

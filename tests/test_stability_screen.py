@@ -100,7 +100,7 @@ def test_a_screen_run_is_summarised_once_and_reported(tmp_path, monkeypatch) -> 
     for path in stability.raw_folder(out).rglob("*.csv"):
         path.unlink()
     text = stability.report(out, MEDIUM_RUNS, "test")
-    assert "2 of 114 runs finished" in text
+    assert "2 of 158 runs finished" in text
     assert "| medium | 1 |" in text and "| combined | 1 |" in text and "| rllib | 0 |" in text
     assert f"| {screened.env_id} {screened.policy} {screened.seed} | value runaway |" in text
 

@@ -1,7 +1,8 @@
 // Fused edge block of PartiallyEquivariantLayer, forward and backward, for float and double.
 //
 // For every edge (b, i, j) with edge mask w_ij != 0, with d_ij = u_bi - u_bj:
-//   pre_ij  = r_bi + s_bj + |d_ij|^2 * w_e                (H channels)
+//   e_ij    = |d_ij|^2, or c^2 tanh(|d_ij|^2 / c^2) with a distance bound c > 0
+//   pre_ij  = r_bi + s_bj + e_ij * w_e                    (H channels)
 //   a_ij    = silu(pre_ij)
 //   c_ij    = silu(W_m a_ij + b_m)                        (optional second layer, H x H; else a_ij)
 //   y_bi   += w_ij * c_ij                                 (the summed message hidden state)
@@ -52,12 +53,13 @@ struct Args {
   // (the backward's) are row-major, wgt and wmt their transposes.
   const T *r, *s, *u, *we, *mask, *wg, *wgt, *bg, *wo, *wm, *wmt, *bm;
   int64_t B, R, N, H, G;
+  T bound2;  // c^2 of the distance bound, 0 for none
   T edge_mask(int64_t b, int64_t i, int64_t j) const {
     if (mask == nullptr) return i == j ? T(0) : T(1);  // complete graph without self-edges
     return mask[(b * R + i) * N + j];
   }
   bool second_layer() const { return wmt != nullptr; }
-  // d = u_i - u_j; returns |d|^2 (0 without positions).
+  // d = u_i - u_j; returns the edge feature e_ij (0 without positions).
   T geometry(int64_t b, int64_t i, int64_t j, T& d0, T& d1) const {
     if (u == nullptr) {
       d0 = d1 = T(0);
@@ -67,7 +69,14 @@ struct Args {
     const T* uj = u + (b * N + j) * 2;
     d0 = ui[0] - uj[0];
     d1 = ui[1] - uj[1];
-    return d0 * d0 + d1 * d1;
+    const T squared = d0 * d0 + d1 * d1;
+    return bound2 > T(0) ? bound2 * std::tanh(squared / bound2) : squared;
+  }
+  // de_ij / d|d_ij|^2 from e_ij: 1 - tanh^2 with a bound.
+  T slope(T e) const {
+    if (bound2 == T(0)) return T(1);
+    const T t = e / bound2;
+    return T(1) - t * t;
   }
 };
 
@@ -289,7 +298,8 @@ void backward_range(const Args<T>& A, const T* __restrict__ gy, const T* __restr
           out.gwe[h] += gp * eij;
           ge += gp * A.we[h];
         }
-        add_position_grad(A, out, b, i, j, dd0 + T(2) * ge * d0, dd1 + T(2) * ge * d1);
+        const T ge2 = T(2) * ge * A.slope(eij);
+        add_position_grad(A, out, b, i, j, dd0 + ge2 * d0, dd1 + ge2 * d1);
       }
     }
   }
@@ -567,7 +577,7 @@ struct FastEdges {
               gwe[k] += gp * edges[x];
               ge += gp * S::load(A.we + k * S::kLanes);
             }
-            const T ge_sum = T(2) * S::sum(ge);
+            const T ge_sum = T(2) * S::sum(ge) * A.slope(edges[x]);
             add_position_grad(A, out, b, i, cols[x], dd0[x] + ge_sum * d0[x], dd1[x] + ge_sum * d1[x]);
           }
         }
@@ -672,19 +682,20 @@ const T* zeros() {
   extern "C" void edge_forward_##SUFFIX(const T* r, const T* s, const T* u, const T* we, const T* mask, \
                                         const T* wgt, const T* bg, const T* wo, const T* wmt,           \
                                         const T* bm, T* y, T* pair, int64_t B, int64_t R, int64_t N,    \
-                                        int64_t H, int64_t G, int n_threads) {                          \
+                                        int64_t H, int64_t G, double bound, int n_threads) {            \
     FlushDenormals flush; /* the calling thread's part */                                   \
     const Args<T> A{r, s, u, we ? we : zeros<T>(), mask, nullptr, wgt, bg, wo, nullptr, wmt, bm,        \
-                    B, R, N, H, G};                                                                     \
+                    B, R, N, H, G, T(bound * bound)};                                                   \
     forward<T>(A, y, wgt ? pair : nullptr, n_threads);                                                  \
   }                                                                                                     \
   extern "C" void edge_backward_##SUFFIX(                                                               \
       const T* r, const T* s, const T* u, const T* we, const T* mask, const T* wg, const T* wgt,        \
       const T* bg, const T* wo, const T* wm, const T* wmt, const T* bm, const T* gy, const T* gpair,    \
       T* gr, T* gs, T* gu, T* gwe, T* gwg, T* gbg, T* gwo, T* gwm, T* gbm, int64_t B, int64_t R,        \
-      int64_t N, int64_t H, int64_t G, int n_threads) {                                                 \
+      int64_t N, int64_t H, int64_t G, double bound, int n_threads) {                                   \
     FlushDenormals flush; /* the calling thread's part */                                   \
-    const Args<T> A{r, s, u, we ? we : zeros<T>(), mask, wg, wgt, bg, wo, wm, wmt, bm, B, R, N, H, G};  \
+    const Args<T> A{r, s, u, we ? we : zeros<T>(), mask, wg, wgt, bg, wo, wm, wmt, bm, B, R, N, H, G,   \
+                    T(bound * bound)};                                                                  \
     backward<T>(A, gy, gpair, gr, gs, gu, gwe, gwg, gbg, gwo, gwm, gbm, n_threads);                     \
   }
 

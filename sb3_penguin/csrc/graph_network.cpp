@@ -401,6 +401,7 @@ struct Network {
   const T *positions, *vectors, *features, *alpha, *mask, *neighbours;
   T alpha_constant;
   int64_t B, N, F, V, H, L;
+  T distance_bound2;  // c^2 of the edge MLPs' distance bound, 0 for none
 
   int64_t Z() const { return H + 2 + 2 * V; }
   T receiver_alpha(int64_t b, int64_t i) const { return alpha ? alpha[b * N + i] : alpha_constant; }
@@ -475,7 +476,8 @@ struct Network {
     if (gated) gate(w, affine, wg, wgt, bg);
     const Args<T> A{r, s, u, we ? we : zeros<T>(), mask_r, nullptr, gated ? wgt.data() : nullptr,
                     gated ? bg.data() : nullptr, gated ? w[kGateOut] : nullptr, nullptr,
-                    affine ? nullptr : second_t.data(), affine ? nullptr : second_bias, B, R, N, H, gated ? H : 0};
+                    affine ? nullptr : second_t.data(), affine ? nullptr : second_bias, B, R, N, H, gated ? H : 0,
+                    distance_bound2};
     forward<T>(A, y, pair, 1);
     if (!affine) {
       std::copy(y, y + B * R * H, m);
@@ -634,7 +636,7 @@ struct Network {
     const Args<T> A{r, s, u, we ? we : zeros<T>(), mask_r, gated ? wg.data() : nullptr,
                     gated ? wgt.data() : nullptr, gated ? bg.data() : nullptr, gated ? w[kGateOut] : nullptr,
                     affine ? nullptr : second, affine ? nullptr : second_t.data(), affine ? nullptr : second_bias,
-                    B, R, N, H, gated ? H : 0};
+                    B, R, N, H, gated ? H : 0, distance_bound2};
     Buffer<T> gu(u ? B * N * 2 : 0), gwe(H), gwg(gated ? H * H : 0), gbg(gated ? H : 0), gwo(gated ? H : 0);
     Buffer<T> gwm(affine ? 0 : H * H), gbm(affine ? 0 : H);
     backward<T>(A, dy.data(), dpair, dr, ds, u ? gu.data() : nullptr, we ? gwe.data() : nullptr,
@@ -888,10 +890,10 @@ void network_forward(const Network<T>& net, T* tape, T* h_out, T* u_out, int n_t
                                            const T* features, const T* alpha, double alpha_constant,            \
                                            const T* mask, const T* neighbours, T* tape, T* h_out, T* u_out,     \
                                            int64_t B, int64_t N, int64_t F, int64_t V, int64_t H, int64_t L,    \
-                                           int n_threads) {                                                     \
+                                           double distance_bound, int n_threads) {                              \
     FlushDenormals flush; /* the calling thread's part */                                           \
     const Network<T> net{weights, flags, embedding, embedding_bias, positions, vectors, features, alpha, mask,  \
-                         neighbours, T(alpha_constant), B, N, F, V, H, L};                                      \
+                         neighbours, T(alpha_constant), B, N, F, V, H, L, T(distance_bound * distance_bound)};  \
     network_forward(net, tape, h_out, u_out, n_threads);                                                        \
   }                                                                                                             \
   extern "C" void network_backward_##SUFFIX(                                                                    \
@@ -899,10 +901,10 @@ void network_forward(const Network<T>& net, T* tape, T* h_out, T* u_out, int n_t
       const T* positions, const T* vectors, const T* features, const T* alpha, double alpha_constant,           \
       const T* mask, const T* neighbours, const T* tape, const T* dh_out, const T* du_out, T* const* grads,     \
       T* grad_embedding, T* grad_embedding_bias, T* dalpha, int64_t B, int64_t N, int64_t F, int64_t V,         \
-      int64_t H, int64_t L, int n_threads) {                                                                    \
+      int64_t H, int64_t L, double distance_bound, int n_threads) {                                             \
     FlushDenormals flush; /* the calling thread's part */                                           \
     const Network<T> net{weights, flags, embedding, embedding_bias, positions, vectors, features, alpha, mask,  \
-                         neighbours, T(alpha_constant), B, N, F, V, H, L};                                      \
+                         neighbours, T(alpha_constant), B, N, F, V, H, L, T(distance_bound * distance_bound)};  \
     network_backward(net, tape, dh_out, du_out, grads, grad_embedding, grad_embedding_bias, dalpha, n_threads); \
   }
 

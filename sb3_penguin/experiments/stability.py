@@ -73,11 +73,24 @@ SETTINGS: dict[str, Setting] = {
         {"action_bound": 3.0, "value_position_bound": 3.0},
         "action_bound=3 and value_position_bound=3",
     ),
+    "distance-bound": Setting(
+        "",
+        {"distance_bound": 3.0},
+        "distance_bound=3: the message MLPs read 9 tanh(|u_i - u_j|^2 / 9) instead of |u_i - u_j|^2",
+    ),
+    "all-bounds": Setting(
+        "",
+        {"action_bound": 3.0, "value_position_bound": 3.0, "distance_bound": 3.0},
+        "action_bound=3, value_position_bound=3 and distance_bound=3",
+    ),
 }
 #: The order of the screen: every screened run under the first group of settings (the baseline,
-#: the paper's PPO and the proposed combination), then under the second (each bound alone), so
+#: the paper's PPO and the two combinations of bounds), then under the second (each bound alone), so
 #: that a screen cut short still compares the first group on every run.
-SETTING_GROUPS: tuple[tuple[str, ...], ...] = (("medium", "rllib", "combined"), ("squash", "value-bound"))
+SETTING_GROUPS: tuple[tuple[str, ...], ...] = (
+    ("medium", "rllib", "all-bounds", "combined"),
+    ("squash", "value-bound", "distance-bound"),
+)
 #: Settings trained only on :data:`ESTIMATOR_RUNS`: does a faster Equivariance Estimator move alpha?
 ESTIMATOR_SETTINGS: dict[str, Setting] = {
     "estimator-lr10": Setting(
