@@ -146,3 +146,9 @@ def test_the_confirmation_report_counts_failures_and_compares_with_the_healthy_m
     assert (
         "In all: 5 runs; collapsed: 2; flagged value networks: 1; with an update of approx_kl > 1: 1." in text
     )
+    # The CLI writes it beside the screen's report, not over it.
+    (tmp_path / "results.md").write_text("the screen's report")
+    args = ["report", "--out", str(tmp_path), "--stage", "confirmation", "--settings", "combined"]
+    assert stability.main([*args, "--medium-runs", str(MEDIUM_RUNS)]) == 0
+    assert (tmp_path / "results.md").read_text() == "the screen's report"
+    assert "In all: 5 runs" in (tmp_path / "confirmation-combined.md").read_text()

@@ -575,7 +575,7 @@ def _estimator_section(index: Mapping[tuple[str, str, str, int], dict[str, Any]]
 
 
 def confirmation_report(out: Path, setting: str, medium_runs: Path, command: str) -> str:
-    """``results.md`` of the confirmation stage: per cell, the setting's collapsed runs, flagged
+    """``confirmation-<setting>.md`` of the confirmation stage: per cell, the setting's collapsed runs, flagged
     value networks, largest approx_kl and final return against the medium grid's non-collapsed seeds
     of the same cell (mean and 95% bootstrap interval each)."""
 
@@ -701,10 +701,12 @@ def main(argv: list[str] | None = None) -> int:
         )
         if args.stage == "confirmation" and settings:
             text = confirmation_report(args.out, settings[0], args.medium_runs, command)
+            path = Path(args.out) / f"confirmation-{settings[0]}.md"
         else:
             text = report(args.out, args.medium_runs, command)
-        (Path(args.out) / "results.md").write_text(text)
-        print(f"wrote {Path(args.out) / 'results.md'}")
+            path = Path(args.out) / "results.md"
+        path.write_text(text)
+        print(f"wrote {path}")
     return 0
 
 
