@@ -108,6 +108,7 @@ test-oldest test-latest: venv
 lint: venv
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/ruff format --check .
+	$(VENV)/bin/mypy
 
 format: venv
 	$(VENV)/bin/ruff check --fix .
@@ -133,4 +134,4 @@ docs: venv
 	$(VENV)/bin/sphinx-build -W --keep-going -b html docs docs/_build/html
 
 clean:
-	rm -rf $(VENV) .venv-oldest .venv-latest .pytest_cache .ruff_cache *.egg-info
+	rm -rf $(VENV) .venv-oldest .venv-latest .pytest_cache .ruff_cache .mypy_cache *.egg-info

@@ -20,6 +20,7 @@ the world acts on them as ``x -> g x``. ``features`` and ``mask`` are invariant.
 from __future__ import annotations
 
 from collections.abc import Mapping
+from typing import overload
 
 import numpy as np
 from gymnasium import spaces
@@ -72,7 +73,8 @@ def check_graph_space(space: spaces.Space) -> tuple[int, int, int]:
         raise ValueError(
             f"graph observation space is missing keys {missing} (has {list(space.spaces)}); expected {expected}"
         )
-    shapes = {key: space.spaces[key].shape for key in GRAPH_KEYS}
+    # a sub-space without a shape (a Dict, say) reads as shape () and fails the checks below
+    shapes = {key: space.spaces[key].shape or () for key in GRAPH_KEYS}
     n_nodes = shapes[POSITIONS][0] if len(shapes[POSITIONS]) == 2 else -1
     ok = (
         shapes[POSITIONS] == (n_nodes, 2)
@@ -113,6 +115,10 @@ def transform(obs: Mapping[str, np.ndarray], matrix: np.ndarray) -> dict[str, np
     return out
 
 
+@overload
+def stack_space(space: spaces.Dict, n: int) -> spaces.Dict: ...
+@overload
+def stack_space(space: spaces.Space, n: int) -> spaces.Space: ...
 def stack_space(space: spaces.Space, n: int) -> spaces.Space:
     """The space of ``n`` stacked samples of ``space`` (a Box, or a Dict of Boxes)."""
     if isinstance(space, spaces.Dict):

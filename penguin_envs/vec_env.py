@@ -21,12 +21,12 @@ import inspect
 import time
 from collections.abc import Sequence
 from functools import partial
-from typing import Any
+from typing import Any, TypeGuard, cast
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
-from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecEnvWrapper
+from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv, VecEnvWrapper
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices, VecEnvObs, VecEnvStepReturn
 
 from penguin_envs.families import family_of, load
@@ -43,7 +43,7 @@ def _slice_space(space: spaces.Space) -> spaces.Space:
     raise TypeError(f"AgentSlotsVecEnv needs Box or Dict-of-Box team spaces, got {space!r}")
 
 
-def _is_team_multi_discrete(space: spaces.Space) -> bool:
+def _is_team_multi_discrete(space: spaces.Space) -> TypeGuard[spaces.MultiDiscrete]:
     """``MultiDiscrete([n] * A)``: the team space of ``A`` agents with ``Discrete(n)`` each."""
     return (
         isinstance(space, spaces.MultiDiscrete)
@@ -81,8 +81,11 @@ class AgentSlotsVecEnv(VecEnvWrapper):
 
     def __init__(self, venv: VecEnv, flatten: bool = False) -> None:
         act_space = venv.action_space
-        team_box = isinstance(act_space, spaces.Box) and len(act_space.shape) >= 2
-        if not (team_box or _is_team_multi_discrete(act_space)):
+        # one test, so that the type checker knows act_space is a Box or a MultiDiscrete below
+        if not (
+            (isinstance(act_space, spaces.Box) and len(act_space.shape) >= 2)
+            or _is_team_multi_discrete(act_space)
+        ):
             raise ValueError(
                 f"AgentSlotsVecEnv needs a team action space Box(n_agents, ...) or MultiDiscrete([n] * n_agents) "
                 f"(a penguin_envs team env); "
@@ -96,10 +99,9 @@ class AgentSlotsVecEnv(VecEnvWrapper):
         agent_obs_space = _slice_space(venv.observation_space)
         if isinstance(agent_obs_space, spaces.Dict):
             self._keys: list[str] | None = list(agent_obs_space.spaces)
-            self._sizes = [int(np.prod(agent_obs_space.spaces[key].shape)) for key in self._keys]
         else:
             self._keys = None
-            self._sizes = [int(np.prod(agent_obs_space.shape))]
+        self._sizes = [int(np.prod(s.shape)) for s in self._subspaces(agent_obs_space)]
         if self.flatten:
             low = np.concatenate([np.ravel(s.low) for s in self._subspaces(agent_obs_space)]).astype(
                 np.float32
@@ -115,7 +117,10 @@ class AgentSlotsVecEnv(VecEnvWrapper):
         self._t_start = time.time()
 
     def _subspaces(self, space: spaces.Space) -> list[spaces.Box]:
-        return [space.spaces[key] for key in self._keys] if self._keys is not None else [space]
+        # graph observation spaces are a Dict of Box (self._keys) or one Box
+        if self._keys is not None:
+            return [cast(spaces.Box, cast(spaces.Dict, space).spaces[key]) for key in self._keys]
+        return [cast(spaces.Box, space)]
 
     # -- observations -------------------------------------------------------------------------
     def _to_slots(self, obs: VecEnvObs) -> VecEnvObs:
@@ -124,7 +129,7 @@ class AgentSlotsVecEnv(VecEnvWrapper):
         if self._keys is None:
             arrays = [np.asarray(obs)]
         else:
-            arrays = [np.asarray(obs[key]) for key in self._keys]
+            arrays = [np.asarray(cast(dict[str, np.ndarray], obs)[key]) for key in self._keys]  # Dict space
         if self.flatten:
             return np.concatenate([a.reshape(n, -1) for a in arrays], axis=1).astype(np.float32, copy=False)
         if self._keys is None:
@@ -159,6 +164,7 @@ class AgentSlotsVecEnv(VecEnvWrapper):
             and agent).
         """
         actions = np.asarray(actions)
+        assert self.action_space.shape is not None  # a Box or a Discrete (shape ())
         expected = (self.num_envs, *self.action_space.shape)
         if actions.shape != expected:
             raise ValueError(
@@ -256,7 +262,7 @@ def make_vec_env(
     *,
     backend: str | None = None,
     flatten_obs: bool = False,
-    vec_env_cls: type[VecEnv] | None = None,
+    vec_env_cls: type[DummyVecEnv | SubprocVecEnv] | None = None,
     vec_env_kwargs: dict[str, Any] | None = None,
     **kwargs: Any,
 ) -> VecEnv:

@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+from typing import cast
+
 import numpy as np
 import torch as th
 from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
 
 from penguin_envs.graph import FEATURES, MASK, POSITIONS
 from sb3_penguin.policies import GraphActorCriticPolicy
@@ -40,6 +43,8 @@ class SymmetryScoreCallback(BaseCallback):
     values reach every configured SB3 logger output (stdout, tensorboard, CSV).
     """
 
+    model: OnPolicyAlgorithm  # its rollout buffer is read
+
     def _on_step(self) -> bool:
         return True
 
@@ -47,6 +52,8 @@ class SymmetryScoreCallback(BaseCallback):
         policy = self.model.policy
         if not isinstance(policy, GraphActorCriticPolicy):
             raise TypeError(f"SymmetryScoreCallback needs a graph policy, got {type(policy).__name__}")
-        stats = rollout_symmetry_stats(policy, self.model.rollout_buffer.observations)
+        # graph (Dict) observations: the buffer is a DictRolloutBuffer, its observations a dict
+        observations = cast(dict[str, np.ndarray], self.model.rollout_buffer.observations)
+        stats = rollout_symmetry_stats(policy, observations)
         for name, value in stats.items():
             self.logger.record(f"symmetry_score/{name}", value)

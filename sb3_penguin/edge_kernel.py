@@ -50,7 +50,7 @@ import tempfile
 import warnings
 from collections.abc import Iterator
 from pathlib import Path
-from typing import Any, Literal, NamedTuple
+from typing import Any, Literal, NamedTuple, cast
 
 import torch as th
 
@@ -219,6 +219,23 @@ def _n_threads(work: int) -> int:
     if not value.isdigit() or int(value) < 1:
         raise ValueError(f"SB3_PENGUIN_KERNEL_THREADS must be a positive integer, got {value!r}")
     return int(value)
+
+
+_MaybeTensor = th.Tensor | None
+#: _native_forward's tensor arguments: receivers, senders, then positions, distance_weight, edge_mask,
+#: the gate's three and the second layer's two, each None when absent.
+_NativeTensors = tuple[
+    th.Tensor,
+    th.Tensor,
+    _MaybeTensor,
+    _MaybeTensor,
+    _MaybeTensor,
+    _MaybeTensor,
+    _MaybeTensor,
+    _MaybeTensor,
+    _MaybeTensor,
+    _MaybeTensor,
+]
 
 
 def _native_forward(
@@ -406,6 +423,7 @@ def edge_messages_reference(
     n_receivers = receivers.shape[1]
     pre = receivers.unsqueeze(2) + senders.unsqueeze(1)
     if positions is not None:
+        assert distance_weight is not None  # they come together (_check_shapes)
         diff = positions[:, :n_receivers].unsqueeze(2) - positions.unsqueeze(1)
         pre = th.addcmul(
             pre, distance_feature((diff * diff).sum(-1, keepdim=True), distance_bound), distance_weight
@@ -501,7 +519,8 @@ def edge_messages(
         )
     if not native_available():
         raise RuntimeError(f"the native edge kernel is unavailable: {_State.error}")
-    args = [None if t is None else t.contiguous() for t in tensors]
+    # ten items in _native_forward's order, receivers and senders first (never None)
+    args = cast(_NativeTensors, tuple(None if t is None else t.contiguous() for t in tensors))
     bound = 0.0 if distance_bound is None else float(distance_bound)
     if not (th.is_grad_enabled() and any(t is not None and t.requires_grad for t in args)):
         summed, pair, _, _ = _native_forward(*args, bound)  # inference: no autograd node to build

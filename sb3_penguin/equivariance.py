@@ -9,7 +9,7 @@ same functions test layers, policies and trained models.
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
-from typing import Literal
+from typing import Literal, cast, overload
 
 import numpy as np
 import torch as th
@@ -52,7 +52,7 @@ def o2_samples(n: int, seed: int = 0, dtype: th.dtype = th.float64) -> list[th.T
     return [random_o2(generator, reflection=bool(k % 2), dtype=dtype) for k in range(n)]
 
 
-def act_on_graph(obs: GraphObservation, matrix: th.Tensor) -> dict[str, np.ndarray | th.Tensor]:
+def act_on_graph(obs: GraphObservation, matrix: th.Tensor) -> GraphObservation:
     """Apply ``g`` to a graph observation: its equivariant keys transform as vectors.
 
     A dict of numpy arrays goes through :func:`penguin_envs.graph.transform`; a dict of tensors
@@ -62,12 +62,18 @@ def act_on_graph(obs: GraphObservation, matrix: th.Tensor) -> dict[str, np.ndarr
     :param matrix: the ``(2, 2)`` group element ``g``.
     """
     if all(isinstance(value, np.ndarray) for value in obs.values()):
-        return transform(obs, matrix.detach().cpu().numpy())
+        return transform(cast(Mapping[str, np.ndarray], obs), matrix.detach().cpu().numpy())
+    # act raises for an equivariant value that is not a tensor
     return {
-        key: act(value, "vector", matrix) if key in EQUIVARIANT_KEYS else value for key, value in obs.items()
+        key: act(cast(th.Tensor, value), "vector", matrix) if key in EQUIVARIANT_KEYS else value
+        for key, value in obs.items()
     }
 
 
+@overload
+def act(tensor: th.Tensor, representation: Representation, matrix: th.Tensor) -> th.Tensor: ...
+@overload
+def act(tensor: Value, representation: Representation, matrix: th.Tensor) -> Value: ...
 def act(tensor: Value, representation: Representation, matrix: th.Tensor) -> Value:
     """Apply ``g`` to ``tensor`` according to its representation.
 

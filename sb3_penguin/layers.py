@@ -30,7 +30,7 @@ since on CPU it is memory-bound in PyTorch.
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping
-from typing import Literal
+from typing import Any, Literal
 
 import torch as th
 from torch import nn
@@ -228,7 +228,7 @@ class EdgeMLP(nn.Module):
         :return: ``(messages (B, R, out_dim), pair (B, R, 2) or None)``.
         """
         r, s = self.first.node_terms(receivers, senders)
-        common = {
+        common: dict[str, Any] = {  # keyword arguments of both calls below
             "positions": positions,
             "distance_weight": self.first.distance_weight,
             "edge_mask": edge_mask,
@@ -447,12 +447,14 @@ class PartiallyEquivariantLayer(nn.Module):
             return h_new, None
 
         if use_eq:
+            assert pair is not None  # summed_messages had the gate: compute_coordinates
             if self.coordinate_update == "egnn":
                 scale = (
                     max(n_neighbours, 1.0) if isinstance(n_neighbours, float) else n_neighbours.clamp(min=1.0)
                 )
                 u_eq = u + pair / scale
             else:
+                assert self.phi_e is not None  # built for the e2gn2 update
                 u_eq = u * self.phi_e(message) + pair
             if self.phi_v is not None:
                 u_eq = u_eq + (self.phi_v(h).unsqueeze(-1) * vectors).sum(2)

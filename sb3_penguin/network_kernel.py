@@ -26,8 +26,8 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
-from collections.abc import Iterator
-from typing import TYPE_CHECKING, Any, NamedTuple
+from collections.abc import Iterator, Sequence
+from typing import TYPE_CHECKING, Any, NamedTuple, cast
 
 import torch as th
 
@@ -37,6 +37,12 @@ from sb3_penguin.edge_kernel import MAX_WIDTH
 if TYPE_CHECKING:
     from sb3_penguin.layers import PartiallyEquivariantLayer
     from sb3_penguin.networks import GraphNetwork
+
+
+def _layers(network: GraphNetwork) -> Sequence[PartiallyEquivariantLayer]:
+    """``network.layers``, typed: a ModuleList's items read as plain Modules to the type checker."""
+    return cast("Sequence[PartiallyEquivariantLayer]", network.layers)
+
 
 #: Parameter slots of one layer, in the order of ``enum Slot`` in ``csrc/graph_network.cpp``:
 #: (attribute path from the layer, parameter name).
@@ -110,7 +116,7 @@ class _Plan:
         self._links: list[tuple[dict[str, Any], str, Any]] = []
         self.usable = True
         flags: list[int] = []
-        for layer, (use_eq, use_neq), receivers in zip(network.layers, branches, n_receivers, strict=True):
+        for layer, (use_eq, use_neq), receivers in zip(_layers(network), branches, n_receivers, strict=True):
             self.params += self._layer_parameters(layer, use_eq, use_neq)
             flags += [
                 use_eq,
@@ -364,7 +370,7 @@ def network_forward(
     last = len(network.layers) - 1
     n_receivers = [1 if agent_only and index == last else n_nodes for index in range(last + 1)]
     constant = isinstance(score, float)
-    branches = [layer.branches(score) for layer in network.layers]
+    branches = [layer.branches(score) for layer in _layers(network)]
     plans = network.__dict__.setdefault("_native_plans", {})
     key = (tuple(branches), tuple(n_receivers))
     plan = plans.get(key)
@@ -372,7 +378,7 @@ def network_forward(
         plan = plans[key] = _Plan(network, branches, n_receivers)
     if not plan.usable:
         return None
-    alpha = None if constant else score.reshape(batch, n_nodes).to(dtype).contiguous()
+    alpha = None if isinstance(score, float) else score.reshape(batch, n_nodes).to(dtype).contiguous()
     call = _Call(
         plan=plan,
         inputs=tuple(t.detach().to(dtype).contiguous() for t in (positions, vectors, features)),
@@ -390,7 +396,7 @@ def network_forward(
             len(network.layers),
         ),
         receivers=n_receivers[-1],
-        coordinates=network.layers[-1].compute_coordinates,
+        coordinates=_layers(network)[-1].compute_coordinates,
         distance_bound=network.distance_bound or 0.0,
         threads=edge_kernel._n_threads(batch * n_nodes * n_nodes * network.hidden_dim),
     )

@@ -201,6 +201,7 @@ class GraphNetwork(nn.Module):
                     f"(min {alpha.min().item()}, max {alpha.max().item()}); alpha must lie in [0, 1]"
                 )
             return alpha
+        assert self.constant_score is not None  # neither learned nor a callable: a constant alpha
         return positions.new_full(positions.shape[:2], self.constant_score)
 
     def forward(

@@ -200,6 +200,9 @@ class GraphActorCriticPolicy(ActorCriticPolicy):
     """
 
     default_model = "penguin"
+    # SB3 types mlp_extractor as its MlpExtractor, while its custom-policy guide has
+    # _build_mlp_extractor set any module with latent_dim_pi/vf and forward_actor/critic
+    mlp_extractor: GraphActorCriticNetworks  # type: ignore[assignment]
 
     def __init__(
         self,
@@ -297,8 +300,11 @@ class GraphActorCriticPolicy(ActorCriticPolicy):
             # would break the O(2) equivariance of the action distribution.
             self.action_net = nn.Identity()
             self.log_std = nn.Parameter(th.full((1,), float(self.log_std_init)))
+        # SB3 types optimizer_class as type[Optimizer], whose __init__ has no lr (SB3 ignores it alike)
         self.optimizer = self.optimizer_class(
-            self.parameter_groups(), lr=lr_schedule(1), **self.optimizer_kwargs
+            self.parameter_groups(),
+            lr=lr_schedule(1),  # type: ignore[call-arg]
+            **self.optimizer_kwargs,
         )
         if any(group.get("lr_scale", 1.0) != 1.0 for group in self.optimizer.param_groups):
             self.optimizer.register_step_pre_hook(_scale_learning_rates)
@@ -372,10 +378,11 @@ class GraphActorCriticPolicy(ActorCriticPolicy):
         :param obs: a graph observation, single or batched.
         """
         tensors, vectorized = self.obs_to_tensor(obs)
+        assert isinstance(tensors, dict)  # obs is a dict
         with th.no_grad():
             alpha = self.mlp_extractor.policy_net.symmetry_scores(tensors[POSITIONS], tensors[FEATURES])
-        alpha = alpha.cpu().numpy()
-        return alpha if vectorized else alpha[0]
+        values = alpha.cpu().numpy()
+        return values if vectorized else values[0]
 
 
 def _scale_learning_rates(optimizer: th.optim.Optimizer, *_: Any) -> None:

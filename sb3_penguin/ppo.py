@@ -42,7 +42,8 @@ samples whose squared value error is above ``vf_clip_param``) and ``train/value_
 from __future__ import annotations
 
 import math
-from typing import Any, NamedTuple
+from collections.abc import Iterator
+from typing import Any, NamedTuple, cast
 
 import numpy as np
 import torch as th
@@ -51,7 +52,13 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.buffers import DictRolloutBuffer, RolloutBuffer
 from stable_baselines3.common.distributions import Distribution
 from stable_baselines3.common.policies import ActorCriticPolicy
-from stable_baselines3.common.type_aliases import GymEnv, Schedule, TensorDict
+from stable_baselines3.common.type_aliases import (
+    DictRolloutBufferSamples,
+    GymEnv,
+    RolloutBufferSamples,
+    Schedule,
+    TensorDict,
+)
 from stable_baselines3.common.utils import explained_variance
 from stable_baselines3.common.vec_env import VecNormalize
 from torch.distributions import Bernoulli, Categorical, Normal
@@ -75,16 +82,28 @@ class IndexedSamplesMixin:
     def _get_samples(
         self, batch_inds: np.ndarray, env: VecNormalize | None = None
     ) -> IndexedRolloutBufferSamples:
+        samples: RolloutBufferSamples | DictRolloutBufferSamples
         samples = super()._get_samples(batch_inds, env)  # type: ignore[misc]
         indices = th.as_tensor(batch_inds, device=self.device)  # type: ignore[attr-defined]
-        return IndexedRolloutBufferSamples(*samples, indices=indices)
+        # field by field: the type checker cannot count the items of a union of named tuples
+        return IndexedRolloutBufferSamples(
+            samples.observations,
+            samples.actions,
+            samples.old_values,
+            samples.old_log_prob,
+            samples.advantages,
+            samples.returns,
+            indices,
+        )
 
 
-class IndexedRolloutBuffer(IndexedSamplesMixin, RolloutBuffer):
+# The mixin's _get_samples returns a named tuple with one more field (indices) than the buffer's
+# own, an override SB3's types cannot express (SB3 ignores its own Dict buffers' override alike).
+class IndexedRolloutBuffer(IndexedSamplesMixin, RolloutBuffer):  # type: ignore[misc]
     """SB3's ``RolloutBuffer`` whose minibatches carry their sample positions."""
 
 
-class IndexedDictRolloutBuffer(IndexedSamplesMixin, DictRolloutBuffer):
+class IndexedDictRolloutBuffer(IndexedSamplesMixin, DictRolloutBuffer):  # type: ignore[misc]
     """SB3's ``DictRolloutBuffer`` whose minibatches carry their sample positions."""
 
 
@@ -277,6 +296,11 @@ class RLlibPPO(PPO):
         advantages = self.rollout_buffer.advantages
         self.rollout_buffer.advantages = (advantages - advantages.mean()) / max(1e-4, advantages.std())
 
+    def _minibatches(self) -> Iterator[IndexedRolloutBufferSamples]:
+        """``rollout_buffer.get(batch_size)``: the rollout's minibatches with their sample positions."""
+        # the buffer's class is an IndexedSamplesMixin subclass (checked in __init__)
+        return cast(Iterator[IndexedRolloutBufferSamples], self.rollout_buffer.get(self.batch_size))
+
     def old_distribution_parameters(self) -> list[th.Tensor]:
         """The current policy's action distribution at every rollout sample, before any update.
 
@@ -288,7 +312,7 @@ class RLlibPPO(PPO):
         n_samples = self.rollout_buffer.buffer_size * self.rollout_buffer.n_envs
         columns: list[th.Tensor] = []
         with th.no_grad():
-            for rollout_data in self.rollout_buffer.get(self.batch_size):
+            for rollout_data in self._minibatches():
                 parameters = distribution_parameters(self.policy.get_distribution(rollout_data.observations))
                 if not columns:
                     columns = [
@@ -358,7 +382,7 @@ class RLlibPPO(PPO):
         continue_training = True
         for epoch in range(self.n_epochs):
             approx_kl_divs = []
-            for rollout_data in self.rollout_buffer.get(self.batch_size):
+            for rollout_data in self._minibatches():
                 loss = self.loss(rollout_data, [p[rollout_data.indices] for p in old_parameters], clip_range)
                 parts.append(RLlibLoss(*(value.detach() for value in loss)))
                 approx_kl_divs.append(loss.approx_kl.item())

@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any, cast
 
 from penguin_envs.families import family_of
 
+if TYPE_CHECKING:
+    from penguin_envs.highway.envs import MultiAgentHighwayMixin
 
-def env_class(env_id: str) -> type:
+
+def env_class(env_id: str) -> type[MultiAgentHighwayMixin]:
     """The team-env class of a highway ID (imports highway-env).
 
     :raises ValueError: for an ID that is not a highway ID.
@@ -17,7 +20,8 @@ def env_class(env_id: str) -> type:
         raise ValueError(
             f"{env_id!r} is not a highway ID; the highway IDs are {', '.join(family_of('Racetrack-v0').ids)}"
         )
-    return family.team_env_class(env_id)
+    # the highway family's team envs all subclass the mixin
+    return cast("type[MultiAgentHighwayMixin]", family.team_env_class(env_id))
 
 
 def default_config(env_id: str) -> dict[str, Any]:

@@ -42,7 +42,7 @@ import math
 from collections.abc import Iterator, Mapping
 from contextlib import contextmanager
 from itertools import repeat
-from typing import Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 from gymnasium import spaces
@@ -77,8 +77,15 @@ _COMMON_DEFAULTS: dict[str, Any] = {
     "origin": None,
 }
 
+if TYPE_CHECKING:
+    # to the type checker the mixin is the AbstractEnv it always comes before in the bases, so
+    # that upstream's attributes and super() calls resolve; at runtime it stays a plain mixin
+    from highway_env.envs.common.abstract import AbstractEnv as _MixinBase
+else:
+    _MixinBase = object
 
-class MultiAgentHighwayMixin:
+
+class MultiAgentHighwayMixin(_MixinBase):
     """Multi-agent control of a highway-env ``AbstractEnv`` subclass (put it first in the bases).
 
     Keyword arguments are the env's config keys (see :meth:`default_config`); ``config`` (a dict,
@@ -103,6 +110,7 @@ class MultiAgentHighwayMixin:
     observation_type: VehicleGraphObservation
     action_space: spaces.Space
     observation_space: spaces.Dict
+    viewer: EnvViewer | None
 
     def __init__(
         self, config: Mapping[str, Any] | None = None, render_mode: str | None = None, **kwargs: Any

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, cast
 
 import gymnasium as gym
 import numpy as np
@@ -127,8 +127,10 @@ class BatchedMPEVecEnv(VecEnv):
         self._agent_obs_space = agent_space
         self._keys = list(agent_space.spaces)
         if self.flatten:
-            low = np.concatenate([np.ravel(agent_space.spaces[key].low) for key in self._keys])
-            high = np.concatenate([np.ravel(agent_space.spaces[key].high) for key in self._keys])
+            # graph_space's sub-spaces are Boxes
+            boxes = [cast(spaces.Box, agent_space.spaces[key]) for key in self._keys]
+            low = np.concatenate([np.ravel(box.low) for box in boxes])
+            high = np.concatenate([np.ravel(box.high) for box in boxes])
             self._slot_space: spaces.Space = spaces.Box(low, high, low.shape, np.float32)
         else:
             self._slot_space = agent_space
@@ -284,7 +286,7 @@ class BatchedMPEVecEnv(VecEnv):
 
     def env_is_wrapped(self, wrapper_class: type[gym.Wrapper], indices: VecEnvIndices = None) -> list[bool]:
         """No copy is a wrapped gymnasium env."""
-        return [False] * len(self._get_indices(indices))
+        return [False] * len(list(self._get_indices(indices)))  # SB3 types it as an Iterable
 
     # -- state access (tests, diagnostics) ----------------------------------------------------
     def get_state(self, index: int | None = None) -> dict[str, np.ndarray]:

@@ -119,7 +119,7 @@ class BatchedMPEWorld:
         self._rngs = [seeding.np_random(None)[0] for _ in range(b)]
         # decoy noise of the current episode, drawn at reset; generator state before that draw
         self._noise = np.zeros((b, self._max_cycles, self.n_decoys, 2))
-        self._noise_state: list[dict[str, Any] | None] = [None] * b
+        self._noise_state: list[Mapping[str, Any] | None] = [None] * b
         for k in range(b):  # a valid state before the first reset, as SimpleEnv.__init__ gives
             self.place(k)
 
@@ -211,7 +211,7 @@ class BatchedMPEWorld:
         self.spawn_outside_region = bool(scenario.spawn_outside_region)
 
         if self.base == "spread":
-            self.local_ratio = float(self.config["local_ratio"])
+            self.local_ratio: float | None = float(self.config["local_ratio"])
             self._objectives = np.array([index[id(landmark)] for landmark in scenario.objectives])
             # simple_spread.reset_world: agents and every landmark (decoys included) in U(-1, 1)^2
             self._landmark_range = 1.0
@@ -221,6 +221,7 @@ class BatchedMPEWorld:
         else:
             self.local_ratio = None  # simple_tag mixes no global reward
             evader = scenario.evader
+            assert evader is not None  # TagScenario.make_world sets it
             self._evader = index[id(evader)]
             self._objectives = np.array([self._evader])
             # simple_tag.reset_world: agents in U(-1, 1)^2, non-boundary landmarks in U(-0.9, 0.9)^2
@@ -269,10 +270,10 @@ class BatchedMPEWorld:
         """
         if seed is not None:
             self._rngs[k] = seeding.np_random(seed)[0]
-        elif self._noise_state[k] is not None and self._steps[k] < self._max_cycles:
+        elif (noise_state := self._noise_state[k]) is not None and self._steps[k] < self._max_cycles:
             # the episode ended early: un-draw the decoy noise it did not use (mpe2 draws per step)
             rng = self._rngs[k]
-            rng.bit_generator.state = self._noise_state[k]
+            rng.bit_generator.state = noise_state
             rng.standard_normal((int(self._steps[k]), self.n_decoys, 2))
         rng = self._rngs[k]
         pos = self._pos[k]
@@ -331,6 +332,7 @@ class BatchedMPEWorld:
         u = forces * self._accel
         p_force[:, self._learner_rows] = u[:, self._learner_movable]
         if self._evader_policy is not None:  # scripted: its callback's force, not scaled by accel
+            assert self._evader is not None  # set together with _evader_policy
             p_force[:, self._row[self._evader]] = self._evader_forces(pos)
         if self.n_pairs:
             delta = np.take(pos, self._pair_a, axis=1) - np.take(pos, self._pair_b, axis=1)  # p_a - p_b

@@ -118,7 +118,7 @@ class MPERenderer:
     def draw_disc(
         self,
         image: np.ndarray,
-        centre: Sequence[float],
+        centre: Sequence[float] | np.ndarray,
         radius: float,
         fill: tuple[int, int, int] | None,
         outline: tuple[int, int, int],

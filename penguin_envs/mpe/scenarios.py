@@ -220,7 +220,7 @@ class TagScenario(AsymmetricScenarioMixin, simple_tag.Scenario):
         )
 
 
-def build_scenario(base: str, config: Mapping[str, Any]) -> tuple[AsymmetricScenarioMixin, World]:
+def build_scenario(base: str, config: Mapping[str, Any]) -> tuple[SpreadScenario | TagScenario, World]:
     """Build the scenario and world of a validated configuration (see :mod:`penguin_envs.mpe.config`)."""
     common: dict[str, Any] = dict(
         bias=ObservationBias(tuple(config["obs_bias"])),
@@ -232,7 +232,7 @@ def build_scenario(base: str, config: Mapping[str, Any]) -> tuple[AsymmetricScen
         ),
     )
     if base == "spread":
-        scenario: AsymmetricScenarioMixin = SpreadScenario(**common)
+        scenario: SpreadScenario | TagScenario = SpreadScenario(**common)
         world = scenario.make_world(config["n_agents"])
     elif base == "tag":
         evader = EvaderPolicy(

@@ -15,6 +15,7 @@ import platform
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import torch as th
 
@@ -261,6 +262,7 @@ def bench_rollout(n_envs: int = 8, calls: int = 300) -> dict:
 
     env = penguin_envs.make_vec_env("SpreadBias-v0", n_envs=n_envs, seed=0, backend="batched")
     obs = env.reset()
+    assert isinstance(obs, dict)  # graph observations
     runs = [(policy, policy) for policy in GRAPH_POLICIES] + [("PenguinPolicy@layers", "PenguinPolicy")]
     results: dict = {"graphs": env.num_envs}
     print(f"Rollout inference: one step of {env.num_envs} graphs (actions + values), ms")
@@ -358,7 +360,7 @@ def bench_ppo(updates: int = 2, n_envs: int = 8, rounds: int = 3, **kwargs) -> d
         num_cpus=0,
         base_class="stable_baselines3",
     )
-    mlp = {"policy_kwargs": {"net_arch": [32, 32]}}
+    mlp: dict[str, Any] = {"policy_kwargs": {"net_arch": [32, 32]}}
     # SuperSuit's ConcatVecEnv has no seed(), so PPO(..., seed=0) fails on it (reference.md 5).
     models = {BASELINE_KEY: ppo_model("MlpPolicy", baseline_env, seed=None, **mlp, **kwargs)}
     runs = [(policy, "batched") for policy in GRAPH_POLICIES]
@@ -367,7 +369,7 @@ def bench_ppo(updates: int = 2, n_envs: int = 8, rounds: int = 3, **kwargs) -> d
     for name, backend in runs:
         env = penguin_envs.make_vec_env("SpreadBias-v0", n_envs=n_envs, seed=0, backend=backend)
         policy = name.split("+")[0].split("@")[0]
-        extra = mlp if policy == "MultiInputPolicy" else {}
+        extra: dict[str, Any] = mlp if policy == "MultiInputPolicy" else {}
         if "+affine" in name:
             extra = {"policy_kwargs": {"edge_mlp": "affine"}}
         with path(name):
@@ -571,7 +573,7 @@ def main(argv: list[str] | None = None) -> None:
     th.set_num_threads(args.threads)
     if args.smoke:
         args.nodes, args.batch, args.ppo_updates, args.env_seconds = [6], 20, 1, 0.1
-    results = {
+    results: dict[str, Any] = {
         "command": "python -m sb3_penguin.experiments.bench "
         + " ".join(argv if argv is not None else sys.argv[1:]),
         "machine": {"platform": platform.platform(), "torch": str(th.__version__), "threads": args.threads},

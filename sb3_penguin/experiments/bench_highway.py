@@ -24,7 +24,7 @@ import tempfile
 import time
 import warnings
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import gymnasium as gym
 import numpy as np
@@ -68,7 +68,7 @@ def vec_env_steps_per_second(
 
     if vec_env not in VEC_ENVS:
         raise ValueError(f"vec_env must be one of {VEC_ENVS}, got {vec_env!r}")
-    options = {"vec_env_cls": SubprocVecEnv} if vec_env == "subproc" else {}
+    options: dict[str, Any] = {"vec_env_cls": SubprocVecEnv} if vec_env == "subproc" else {}
     venv = penguin_envs.make_vec_env(
         env_id, n_envs, seed=seed, controlled_vehicles=controlled_vehicles, **options
     )
@@ -79,7 +79,7 @@ def vec_env_steps_per_second(
         actions = [
             rng.uniform(space.low, space.high, size=(venv.num_envs, *space.shape)).astype(space.dtype)
             if isinstance(space, gym.spaces.Box)
-            else rng.integers(0, space.n, size=venv.num_envs)
+            else rng.integers(0, cast(gym.spaces.Discrete, space).n, size=venv.num_envs)  # meta-actions
             for _ in range(64)
         ]
         venv.step(actions[0])  # the first step after a reset starts every copy's episode
@@ -215,7 +215,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--output", type=Path, default=None, help="write JSON here (and .md beside it)")
     parser.add_argument("--smoke", action="store_true", help="tiny sizes, to check that the benchmark runs")
     args = parser.parse_args(argv)
-    smoke = (
+    smoke: dict[str, Any] = (
         {"ppo_updates": dict.fromkeys(HIGHWAY_UPSTREAM, 1), "n_envs": 2, "n_steps": 4} if args.smoke else {}
     )
     results = measure(args.seconds, args.controlled_vehicles, **smoke)

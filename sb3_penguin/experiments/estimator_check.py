@@ -189,9 +189,11 @@ def make_optimizer(
     estimator = [] if net.estimator is None else list(net.estimator.parameters())
     in_estimator = {id(p) for p in estimator}
     rest = [p for p in net.parameters() if id(p) not in in_estimator]
-    return th.optim.Adam(
-        [{"params": estimator, "lr": learning_rate * estimator_lr_scale}, {"params": rest}], lr=learning_rate
-    )
+    groups: list[dict[str, Any]] = [
+        {"params": estimator, "lr": learning_rate * estimator_lr_scale},
+        {"params": rest},
+    ]
+    return th.optim.Adam(groups, lr=learning_rate)
 
 
 def fit(

@@ -518,20 +518,20 @@ def report(out: Path, medium_runs: Path, command: str) -> str:
     for screen in SCREEN:
         cells = []
         for name in SETTINGS:
-            row = index.get((name, screen.env_id, screen.policy, screen.seed))
-            if row is None:
+            result = index.get((name, screen.env_id, screen.policy, screen.seed))
+            if result is None:
                 cells.append("-")
                 continue
             median = medians[(screen.env_id, screen.policy)]
             random = randoms[screen.env_id]
-            marks = ("C" if collapsed(row["final_return"], median, random) else "") + (
-                "F" if flagged(row) else ""
+            marks = ("C" if collapsed(result["final_return"], median, random) else "") + (
+                "F" if flagged(result) else ""
             )
-            ratio = row["health"].get("max_value_ratio", math.nan)
-            text = f"{row['final_return']:.1f} / {largest_kl(row):.2g} / {ratio:.2g}" + (
+            ratio = result["health"].get("max_value_ratio", math.nan)
+            text = f"{result['final_return']:.1f} / {largest_kl(result):.2g} / {ratio:.2g}" + (
                 f" **{marks}**" if marks else ""
             )
-            cells.append(text + _region_alpha(row))
+            cells.append(text + _region_alpha(result))
         reference = committed.get((screen.env_id, screen.policy, screen.seed), math.nan)
         lines.append(
             f"| {screen.env_id} {screen.policy} {screen.seed} | {screen.role} | {reference:.1f} | "

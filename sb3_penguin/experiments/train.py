@@ -27,7 +27,7 @@ import os
 import shutil
 import time
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import torch as th
 import yaml
@@ -36,6 +36,9 @@ from torch import nn
 from sb3_penguin import edge_kernel
 from sb3_penguin.experiments.provenance import PACKAGED_CONFIGS, REPOSITORY, run_metadata
 from sb3_penguin.registry import ZOO_MODELS
+
+if TYPE_CHECKING:
+    from stable_baselines3.common.base_class import BaseAlgorithm
 
 #: The rl-zoo YAML files: shipped inside the package by a wheel, else a checkout's ``zoo_configs/``.
 CONFIG_DIR = PACKAGED_CONFIGS if PACKAGED_CONFIGS.is_dir() else REPOSITORY / "zoo_configs"
@@ -127,7 +130,7 @@ def unknown_key_error(what: str, key: str, valid: list[str], source: str) -> Val
     return ValueError(f"{source}: unknown {what} {key!r}{hint} Valid keys: {', '.join(sorted(valid))}")
 
 
-def algorithm_class(algo: str) -> type:
+def algorithm_class(algo: str) -> type[BaseAlgorithm]:
     """The algorithm class named ``algo`` in :data:`ALGORITHMS`.
 
     :raises ValueError: for a name not in :data:`ALGORITHMS`, listing the valid ones.
@@ -161,11 +164,13 @@ def policy_parameters(policy_class: type) -> list[str]:
     SB3's ``ActorCriticPolicy`` (not the spaces and learning-rate schedule PPO passes itself)."""
     from stable_baselines3.common.policies import ActorCriticPolicy
 
-    classes = [cls for cls in policy_class.__mro__ if "__init__" in vars(cls)]
+    # type[Any], not type: the checker reads cls.__init__ on a bare type as an instance's
+    classes: list[type[Any]] = [cls for cls in policy_class.__mro__ if "__init__" in vars(cls)]
     if issubclass(policy_class, ActorCriticPolicy):
         classes = [cls for cls in classes if issubclass(cls, ActorCriticPolicy)]
+    classes.append(ActorCriticPolicy)
     names: list[str] = []
-    for cls in [*classes, ActorCriticPolicy]:
+    for cls in classes:
         for name, parameter in inspect.signature(cls.__init__).parameters.items():
             skip = name in ("self", "observation_space", "action_space", "lr_schedule")
             variadic = parameter.kind in (parameter.VAR_POSITIONAL, parameter.VAR_KEYWORD)
@@ -346,7 +351,7 @@ def train(
     :raises ValueError: for an unknown env ID (checked first), algo, policy, hyperparameter or
         policy keyword, malformed YAML, or a budget below one rollout of an explicit ``n_steps``.
     """
-    from stable_baselines3.common.callbacks import CallbackList
+    from stable_baselines3.common.callbacks import BaseCallback, CallbackList
     from stable_baselines3.common.logger import configure
     from stable_baselines3.common.monitor import ResultsWriter
     from stable_baselines3.common.vec_env import VecMonitor
@@ -446,7 +451,9 @@ def train(
         model.set_logger(
             configure(str(run_dir), ["stdout", "csv", "tensorboard"] if verbose else ["csv", "tensorboard"])
         )
-        callbacks = [SymmetryScoreCallback()] if isinstance(model.policy, GraphActorCriticPolicy) else []
+        callbacks: list[BaseCallback] = (
+            [SymmetryScoreCallback()] if isinstance(model.policy, GraphActorCriticPolicy) else []
+        )
     except BaseException:
         env.close()
         discard_run_dir(run_dir, log_root)

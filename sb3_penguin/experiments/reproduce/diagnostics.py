@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import torch as th
@@ -66,7 +66,8 @@ def collect_observations(
             batches.append(obs)
     finally:
         env.close()
-    return {key: np.concatenate([batch[key] for batch in batches]) for key in batches[0]}
+    graphs = cast(list[dict[str, np.ndarray]], batches)  # a graph env's observations are dicts
+    return {key: np.concatenate([batch[key] for batch in graphs]) for key in graphs[0]}
 
 
 def _distribution_output(distribution: Any) -> th.Tensor:

@@ -67,7 +67,7 @@ def _bold_best(texts: dict[str, str], stats: dict[str, Stat]) -> dict[str, str]:
     valid = {m: s.mean for m, s in stats.items() if s.n > 0}
     if not valid:
         return texts
-    best = max(valid, key=valid.get)
+    best = max(valid, key=valid.__getitem__)
     return {m: (f"**{t}**" if m == best else t) for m, t in texts.items()}
 
 

@@ -184,7 +184,11 @@ def remove_model(
 
 
 def execute_run(
-    run: Run, out: Path, threads: int = 1, config_dir: Path | None = None, keep_models: str = "all"
+    run: Run,
+    out: Path | str,
+    threads: int = 1,
+    config_dir: Path | str | None = None,
+    keep_models: str = "all",
 ) -> RunResult:
     """Train ``run`` unless it is finished; what a worker process or a Ray task executes.
 
@@ -262,7 +266,7 @@ def _listen_for_interrupts() -> None:
 
 
 def _safe_execute(
-    run: Run, out: Path, threads: int, config_dir: Path | None = None, keep_models: str = "all"
+    run: Run, out: Path | str, threads: int, config_dir: Path | str | None = None, keep_models: str = "all"
 ) -> RunResult:
     # Failures come back as results so that one bad cell does not stop the others.
     try:
@@ -508,8 +512,12 @@ def _run_ray(
     # Each run is one Ray task; a retried task (lost node) moves its partial run aside itself.
     task = ray.remote(num_cpus=threads, max_retries=1)(_safe_execute)
     config = str(config_dir) if config_dir else None
+    # Ray's stubs type a remote function by the first overload its arity fits, here three
+    # arguments (the last two of _safe_execute's five have defaults), so they refuse five
     pending = {
-        task.options(num_cpus=threads * run.cpus).remote(run, str(out), threads, config, keep_models): run
+        task.options(num_cpus=threads * run.cpus).remote(  # type: ignore[call-arg]
+            run, str(out), threads, config, keep_models
+        ): run
         for run in runs
     }
     results: list[RunResult] = []

@@ -30,9 +30,9 @@ from __future__ import annotations
 
 import math
 import warnings
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Hashable, Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 from scipy import optimize
@@ -50,6 +50,9 @@ SIGNIFICANCE = 0.05
 POWER = 0.8
 #: Seeds per cell below which ``results.md`` says that the intervals are wide.
 FEW_SEEDS = 5
+
+#: The key of a score matrix (a suite, or a ``(condition, model)`` cell), kept in the results.
+Key = TypeVar("Key", bound=Hashable)
 
 
 def require_rliable() -> tuple[Any, Any]:
@@ -91,9 +94,9 @@ class Interval:
         return {"estimate": self.estimate, "low": self.low, "high": self.high, "n": self.n}
 
 
-def _bootstrap(score_dict: Mapping[str, Any], func: Callable[..., np.ndarray]) -> dict[str, tuple[Any, Any]]:
+def _bootstrap(score_dict: Mapping[Key, Any], func: Callable[..., np.ndarray]) -> dict[Key, tuple[Any, Any]]:
     library, _ = require_rliable()
-    out: dict[str, tuple[Any, Any]] = {}
+    out: dict[Key, tuple[Any, Any]] = {}
     for key, scores in score_dict.items():
         # rliable's StratifiedIndependentBootstrap (two score arrays) draws from NumPy's global
         # generator whatever its random_state: seed that too, and give it back as it was.
@@ -116,7 +119,7 @@ def _bootstrap(score_dict: Mapping[str, Any], func: Callable[..., np.ndarray]) -
     return out
 
 
-def iqm_intervals(score_dict: Mapping[str, np.ndarray]) -> dict[str, Interval]:
+def iqm_intervals(score_dict: Mapping[Key, np.ndarray]) -> dict[Key, Interval]:
     """IQM and its stratified-bootstrap interval of each ``(runs x tasks)`` score matrix."""
     _, metrics = require_rliable()
     kept = {key: np.asarray(scores, dtype=float) for key, scores in score_dict.items() if np.size(scores)}
@@ -283,12 +286,14 @@ def _from_t(estimate: float, se: float, df: float, n: int, method: str) -> Diffe
     )
 
 
-def _clean(values: Sequence[float]) -> np.ndarray:
+def _clean(values: Sequence[float] | np.ndarray) -> np.ndarray:
     array = np.asarray([v for v in values if v is not None and np.isfinite(v)], dtype=float)
     return array
 
 
-def contrast(groups: Sequence[tuple[Sequence[float], float]], method: str = "contrast") -> Difference:
+def contrast(
+    groups: Sequence[tuple[Sequence[float] | np.ndarray, float]], method: str = "contrast"
+) -> Difference:
     """Welch's test of a linear contrast ``sum_k c_k mean_k`` of independent groups.
 
     Standard error ``sqrt(sum c_k^2 s_k^2 / n_k)`` and Welch-Satterthwaite degrees of freedom;
@@ -312,20 +317,20 @@ def contrast(groups: Sequence[tuple[Sequence[float], float]], method: str = "con
 def welch(a: Sequence[float], b: Sequence[float]) -> Difference:
     """Welch's two-sample t-test of ``mean(a) - mean(b)`` (``scipy.stats.ttest_ind(equal_var=False)``)
     with its confidence interval and minimum detectable difference."""
-    a, b = _clean(a), _clean(b)
-    result = contrast([(a, 1.0), (b, -1.0)], method="welch")
+    x, y = _clean(a), _clean(b)
+    result = contrast([(x, 1.0), (y, -1.0)], method="welch")
     if result.available and result.se > 0:
         # The p-value as SciPy computes it (the interval and the power use the same t and df).
-        test = scipy_stats.ttest_ind(a, b, equal_var=False)
+        test = scipy_stats.ttest_ind(x, y, equal_var=False)
         result = Difference(**{**result.__dict__, "p": float(test.pvalue)})
     return result
 
 
 def paired(a: Sequence[float], b: Sequence[float]) -> Difference:
     """Paired t-test of ``mean(a - b)`` over the pairs (the same runs measured twice)."""
-    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
-    keep = np.isfinite(a) & np.isfinite(b)
-    differences = a[keep] - b[keep]
+    x, y = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    keep = np.isfinite(x) & np.isfinite(y)
+    differences = x[keep] - y[keep]
     n = int(differences.size)
     estimate = float(differences.mean()) if n else math.nan
     if n < 2:
