@@ -48,10 +48,10 @@ REPRODUCE_MAKE_VARS = $(if $(DRY_RUN),DRY_RUN=$(DRY_RUN)) $(if $(RESUME),RESUME=
 	$(if $(filter-out local,$(BACKEND)),BACKEND=$(BACKEND)) $(if $(RAY_ADDRESS),RAY_ADDRESS=$(RAY_ADDRESS)) \
 	$(if $(REPRODUCE_ROOT),REPRODUCE_ROOT=$(REPRODUCE_ROOT)) $(if $(REPRODUCE_ARGS),REPRODUCE_ARGS='$(REPRODUCE_ARGS)')
 
-.PHONY: help venv lock test test-fast test-oldest test-latest lint format train enjoy bench reproduce docs clean
+.PHONY: help venv lock test test-fast test-oldest test-latest lint format zoo-configs train enjoy bench reproduce docs clean
 
 help:
-	@echo "make test | test-fast | test-oldest | test-latest | lock | lint | format | docs"
+	@echo "make test | test-fast | test-oldest | test-latest | lock | lint | format | zoo-configs | docs"
 	@echo "make train ENV=SpreadBias-v0 POLICY=penguin [ALGO=ppo] [STEPS=] [SEED=] [N_ENVS=] | enjoy | bench | reproduce PRESET=quick|medium|paper [WORKERS=2] [BACKEND=local|ray]"
 	@echo "Variables:"
 	@echo "  ENV=SpreadBias-v0      Gymnasium ID to train/enjoy (penguin_envs.ENV_IDS)"
@@ -113,6 +113,10 @@ lint: venv
 format: venv
 	$(VENV)/bin/ruff check --fix .
 	$(VENV)/bin/ruff format .
+
+# Write zoo_configs/*.yml from their one source, sb3_penguin/experiments/zoo_yaml.py.
+zoo-configs: venv
+	$(PY) -m sb3_penguin.experiments.zoo_yaml
 
 train: venv
 	$(PY) -m sb3_penguin.experiments.train --env $(ENV) --policy $(POLICY) --algo $(ALGO) --seed $(SEED) --threads $(THREADS) --log-dir $(LOG_DIR) \

@@ -58,9 +58,6 @@ pygments_style = "sphinx"
 pygments_dark_style = "monokai"
 
 
-# Module docstrings that docutils cannot parse, left out (with a note) until they are fixed: the
-# simple table in penguin_envs.highway.observation has a first column one character narrower than
-# ``vectors (N, 2, 2)`` ("Malformed table"). Empty this set once that table's borders are widened.
 def _check_results_page(app):
     """Warn (an error under -W) when a committed results report is missing from results.md."""
     page = (DOCS / "results.md").read_text()

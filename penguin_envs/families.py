@@ -13,7 +13,10 @@ import difflib
 import importlib
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from penguin_envs.vec_env import TeamEnv
 
 #: The IDs of the paper's MPE suite, in the paper's order.
 MPE_IDS: tuple[str, ...] = (
@@ -68,7 +71,7 @@ class EnvFamily:
     backends: Mapping[str, str | None] = field(default_factory=dict)
     train_backend: str = ""
 
-    def team_env_class(self, env_id: str) -> type:
+    def team_env_class(self, env_id: str) -> type[TeamEnv]:
         """The team-env class of ``env_id`` (imports the simulator)."""
         return load(self.team_envs[env_id])
 

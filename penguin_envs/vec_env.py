@@ -19,9 +19,9 @@ from __future__ import annotations
 
 import inspect
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from functools import partial
-from typing import Any, TypeGuard, cast
+from typing import Any, Protocol, TypeGuard, cast, runtime_checkable
 
 import gymnasium as gym
 import numpy as np
@@ -30,6 +30,53 @@ from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv,
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices, VecEnvObs, VecEnvStepReturn
 
 from penguin_envs.families import family_of, load
+
+
+@runtime_checkable
+class TeamEnv(Protocol):
+    """The whole team of one env copy as one ``gymnasium.Env``: what ``gymnasium.make(ID)`` returns.
+
+    :class:`AgentSlotsVecEnv` wraps a VecEnv of these. Each ID's team env
+    (:class:`~penguin_envs.mpe.team.MPETeamEnv`,
+    :class:`~penguin_envs.highway.envs.MultiAgentRacetrackEnv`,
+    :class:`~penguin_envs.highway.envs.MultiAgentRoundaboutEnv`) offers:
+
+    - ``observation_space``: the agents' spaces stacked, every array with a leading agent axis
+      (a Dict of Box for the graph observations);
+    - ``action_space``: the team's, ``Box(n_agents, ...)`` or ``MultiDiscrete([n] * n_agents)``,
+      one row per agent;
+    - ``reset(seed=..., options=...)``: ``(obs, info)``;
+    - ``step(action)``: ``(obs, team_reward, terminated, truncated, info)``, the team reward the
+      mean of the agents' rewards, ``info["agents_rewards"]`` each agent's own reward in agent
+      order and ``info["agents_terminated"]`` each agent's terminal condition; all agents act
+      every step and their episode ends together;
+    - ``render()`` and ``close()``.
+
+    The unwrapped envs also have ``n_agents`` (the length of the agent axis); ``gymnasium.make``'s
+    wrappers do not pass it on, so it is not part of this protocol. ``isinstance(env, TeamEnv)``
+    checks that these members exist, not their signatures nor the info keys.
+    """
+
+    observation_space: spaces.Space
+    action_space: spaces.Space
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[Any, dict[str, Any]]:
+        """Start an episode (seeding first if ``seed`` is given)."""
+        ...
+
+    def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
+        """Step every agent with its row of ``action``."""
+        ...
+
+    def render(self) -> Any:
+        """A frame (``render_mode="rgb_array"``), or None."""
+        ...
+
+    def close(self) -> None:
+        """Release the simulator's resources."""
+        ...
 
 
 def _slice_space(space: spaces.Space) -> spaces.Space:
@@ -74,7 +121,7 @@ class AgentSlotsVecEnv(VecEnvWrapper):
         SpreadBias-v0:
           vec_env_wrapper: penguin_envs.vec_env.AgentSlotsVecEnv   # or {...: {flatten: true}}
 
-    :param venv: VecEnv of team envs (e.g. ``DummyVecEnv`` of ``gymnasium.make(ID)``).
+    :param venv: VecEnv of :class:`TeamEnv` (e.g. ``DummyVecEnv`` of ``gymnasium.make(ID)``).
     :param flatten: concatenate each agent's graph into one flat float32 vector (keys in the
         observation space's order, each C-flattened), for SB3's ``MlpPolicy``.
     """
@@ -303,7 +350,9 @@ def make_vec_env(
         venv: VecEnv = load(own_vec_env)(env_id, n_envs=int(n_envs), flatten=flatten_obs, **kwargs)
     else:
         family.make_config(env_id, **kwargs)  # fail here, not in a subprocess, on a bad kwarg
-        team_env = partial(family.team_env_class(env_id), **family.team_env_kwargs(env_id), **kwargs)
+        team_env: Callable[[], TeamEnv] = partial(
+            family.team_env_class(env_id), **family.team_env_kwargs(env_id), **kwargs
+        )
         venv = AgentSlotsVecEnv(
             (vec_env_cls or DummyVecEnv)([team_env] * int(n_envs), **(vec_env_kwargs or {})),
             flatten=flatten_obs,

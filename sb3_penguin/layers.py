@@ -255,7 +255,8 @@ class EdgeMLP(nn.Module):
 def edge_mlp_of_state_dict(state_dict: Mapping[str, th.Tensor]) -> EdgeMLPForm | None:
     """The edge MLP form a state dict of these layers was saved with, or None if it has none.
 
-    Models saved before the reference form became the default have the affine one.
+    The per-edge second Linear of the message and node MLPs is ``out`` in the reference form and
+    ``second`` in the affine one.
     """
     names = {key.rsplit(".", 2)[-2] for key in state_dict if ".phi_m." in key or ".phi_n." in key}
     if "out" in names:

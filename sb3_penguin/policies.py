@@ -360,9 +360,10 @@ class GraphActorCriticPolicy(ActorCriticPolicy):
     ) -> Any:
         """Load parameters; a state dict of the other edge MLP form rebuilds the networks in it.
 
-        Models saved before the reference edge MLP became the default have the affine form and
-        no ``edge_mlp`` in their saved ``policy_kwargs``; their parameter names say so
-        (:func:`~sb3_penguin.layers.edge_mlp_of_state_dict`), and they load and predict as before.
+        A saved model of the affine form may have no ``edge_mlp`` in its saved ``policy_kwargs``
+        (whose default is the reference form); its parameter names say which form it has
+        (:func:`~sb3_penguin.layers.edge_mlp_of_state_dict`), and it loads and predicts with that
+        form.
         """
         saved = edge_mlp_of_state_dict(state_dict)
         if saved is not None and saved != self.network_kwargs["edge_mlp"]:

@@ -4,8 +4,8 @@ A row gives the model's name, its label and colour in reports and figures, its p
 graph network (a row of :data:`~sb3_penguin.networks.MODEL_CONFIGS`), its role in the paper's
 comparisons and its planning throughput. The networks, the policies, the training script, the
 reproduction grid, its claims and its figures read the names from here, so adding a model is
-adding a row (with its zoo YAML ``zoo_configs/<name>.yml`` and, for a graph model, its policy
-class in :mod:`sb3_penguin.policies`).
+adding a row (with its zoo YAML ``zoo_configs/<name>.yml``, which ``make zoo-configs`` writes,
+and, for a graph model, its policy class in :mod:`sb3_penguin.policies`).
 
 This module holds plain data only and imports neither torch nor the experiments:
 :mod:`sb3_penguin.networks` and :mod:`sb3_penguin.policies` import it.
@@ -48,6 +48,8 @@ class Model:
     :param base: a variant's row, whose zoo YAML it trains with; ``""`` for every other role.
     :param policy_kwargs: a variant's policy keyword arguments over its base's YAML; a
         ``symmetry_score`` that is a dotted path is imported where the run trains.
+    :param zoo_title: how the header of its zoo YAML names the model and the algorithm (see
+        :mod:`sb3_penguin.experiments.zoo_yaml`); ``""`` for ``"<label> (PPO)"``.
     """
 
     name: str
@@ -59,6 +61,7 @@ class Model:
     throughput: float | None = None
     base: str = ""
     policy_kwargs: Mapping[str, Any] = field(default_factory=dict)
+    zoo_title: str = ""
 
     @property
     def zoo(self) -> str:
@@ -112,6 +115,7 @@ ROWS: tuple[Model, ...] = (
         role="baseline",
         policy="MultiInputPolicy",
         throughput=2837.9,
+        zoo_title="SB3 MultiInputPolicy (MLP on the graph Dict, an extra baseline) (PPO)",
     ),
     Model(
         name=HAND_ALPHA_MODEL,
@@ -132,6 +136,7 @@ ROWS: tuple[Model, ...] = (
         policy="sb3_penguin.policies.BlendPolicy",
         network={"symmetry_score": 0.5},
         throughput=1464.8,
+        zoo_title="Blend (alpha = 0.5 ablation; PPO)",
     ),
     Model(
         name="rpp",
@@ -141,6 +146,7 @@ ROWS: tuple[Model, ...] = (
         policy="sb3_penguin.policies.RPPPolicy",
         network={"symmetry_score": 0.5},
         throughput=1483.1,
+        zoo_title="RPP (Residual Pathway Priors ablation; PPO)",
     ),
 )
 #: The rows by name.

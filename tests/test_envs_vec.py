@@ -14,7 +14,7 @@ from stable_baselines3.common.vec_env import SubprocVecEnv
 
 import penguin_envs
 from penguin_envs.mpe.team import MPETeamEnv
-from penguin_envs.vec_env import AgentSlotsVecEnv
+from penguin_envs.vec_env import AgentSlotsVecEnv, TeamEnv
 
 
 @pytest.mark.parametrize("env_id", ["Spread-v0", "SpreadDecoy-v0", "TagSafety-v0"])
@@ -245,3 +245,35 @@ def test_nan_action_error_names_the_copy_and_agent(backend):
     actions[4, 1] = np.nan
     with pytest.raises(ValueError, match=r"finite .*slot 4 \(copy 1, agent 1\): \[0\.0, nan\]"):
         venv.step(actions)
+
+
+@pytest.mark.parametrize("env_id", penguin_envs.ENV_IDS)
+def test_what_gymnasium_makes_is_a_team_env(env_id: str) -> None:
+    made = gym.make(env_id)
+    try:
+        assert isinstance(made, TeamEnv) and isinstance(made.unwrapped, TeamEnv)
+    finally:
+        made.close()
+
+
+def test_an_object_without_step_is_not_a_team_env() -> None:
+    """Negative control of the test above: the protocol check sees a missing method."""
+
+    class NoStep:
+        observation_space = action_space = gym.spaces.Box(-1, 1, (3, 2))
+
+        def reset(self, *, seed=None, options=None):
+            return np.zeros((3, 2)), {}
+
+        def render(self):
+            return None
+
+        def close(self):
+            return None
+
+    class WithStep(NoStep):
+        def step(self, action):
+            return np.zeros((3, 2)), 0.0, False, False, {"agents_rewards": (0.0,) * 3}
+
+    assert not isinstance(NoStep(), TeamEnv)
+    assert isinstance(WithStep(), TeamEnv)

@@ -393,8 +393,8 @@ def test_a_layer_missing_a_part_runs_on_pytorch(monkeypatch) -> None:
     ],
 )
 def test_committed_models_act_as_before_on_the_network_kernel(run: str) -> None:
-    """Models saved before the network kernel (affine-era and reference-form ones) give the same
-    deterministic actions and values as on the PyTorch layers, to float32 round-off."""
+    """Committed models (of the affine and the reference edge MLP form) give the same deterministic
+    actions and values on the network kernel as on the PyTorch layers, to float32 round-off."""
     import numpy as np
     from conftest import ROOT
     from stable_baselines3 import PPO

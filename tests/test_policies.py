@@ -267,7 +267,7 @@ def test_same_seed_reproduces_the_same_learning_run() -> None:
 
 
 #: Means and values of committed models, computed by the code they were saved with (the affine
-#: edge MLP, before the reference form became the default), on fixed observations.
+#: edge MLP), on fixed observations.
 PREDICTIONS = ROOT / "tests" / "data" / "committed_model_predictions.npz"
 
 

@@ -149,7 +149,7 @@ def test_paper_preset_refuses_to_start_without_highway_hyperparameters(tmp_path:
     ("recorded", "problem"),
     [
         ({"max_grad_norm": math.inf}, None),  # trained as the YAML says
-        ({}, "max_grad_norm: 'not set' there, inf now"),  # trained before the YAML set it
+        ({}, "max_grad_norm: 'not set' there, inf now"),  # trained without the YAML's setting
         ({"max_grad_norm": 0.5}, "max_grad_norm: 0.5 there, inf now"),
         ({"max_grad_norm": math.inf, "learning_rate": 1e-3}, "learning_rate: 0.001 there, 0.0003 now"),
         (
@@ -1038,6 +1038,32 @@ def test_a_results_folder_being_written_does_not_make_the_tree_dirty(tmp_path, m
     assert provenance.git_dirty(exclude=tmp_path / "grid") is False
     (tmp_path / "code.py").write_text("x = 2\n")
     assert provenance.git_dirty(exclude=tmp_path / "grid") is True
+
+
+def test_provenance_runs_git_only_when_asked_and_reads_the_commit_once(monkeypatch) -> None:
+    """Importing the module runs no git; imported_at_commit() runs it once and keeps the answer;
+    git_commit() (the negative control of the counter) runs it at every call."""
+    import importlib.util
+
+    from sb3_penguin.experiments import provenance
+
+    calls: list[list[str]] = []
+    real_run = subprocess.run
+
+    def counting_run(command, *args, **kwargs):
+        calls.append(list(command))
+        return real_run(command, *args, **kwargs)
+
+    monkeypatch.setattr(subprocess, "run", counting_run)
+    spec = importlib.util.spec_from_file_location("fresh_provenance", provenance.__file__)
+    fresh = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(fresh)
+    assert calls == []
+    commit = fresh.imported_at_commit()
+    assert fresh.imported_at_commit() == commit and len(calls) == 1 and calls[0][0] == "git"
+    assert commit == fresh.git_commit() and len(calls) == 2
+    assert fresh.run_metadata()["git_commit"] == commit
+    assert sum(c[0] == "git" for c in calls) == 2  # run_metadata reads the kept commit
 
 
 @pytest.mark.parametrize(

@@ -1,4 +1,5 @@
-"""The zoo YAML files encode the paper's hyperparameter tables (appendix "Additional Training Details")."""
+"""The zoo YAML files encode the paper's hyperparameter tables (appendix "Additional Training Details")
+and are their one source, sb3_penguin.experiments.zoo_yaml, rendered."""
 
 from __future__ import annotations
 
@@ -10,13 +11,13 @@ import pytest
 import yaml
 
 from penguin_envs import MPE_IDS
+from sb3_penguin.experiments import zoo_yaml
 from sb3_penguin.experiments.train import POLICY_CHOICES, parse_policy_kwargs, resolve_class
 
 CONFIG_DIR = Path(__file__).resolve().parent.parent / "zoo_configs"
 #: The ablations: PEnGUiN's YAML with another policy.
 ABLATIONS = ("blend", "rpp")
 MODELS = ("penguin", "e2gn2", "egnn", "gnn", "mlp", *ABLATIONS)
-#: The paper's eight MPE conditions (tests/test_envs_registry.py pins this list).
 #: The paper's Table "hyperparameters for MPE".
 PAPER_MPE = {
     "train_batch": 2000,
@@ -135,3 +136,26 @@ def test_ablation_entries_are_penguins_but_for_the_policy(model: str) -> None:
     assert set(table) == set(penguin)
     for env_id, entry in penguin.items():
         assert table[env_id] == {**entry, "policy": f"sb3_penguin.policies.{POLICY_CLASSES[model]}"}, env_id
+
+
+@pytest.mark.parametrize("model", MODELS)
+def test_every_file_is_the_shared_source_rendered(model: str) -> None:
+    """Each committed file is what ``python -m sb3_penguin.experiments.zoo_yaml`` writes."""
+    assert (CONFIG_DIR / f"{model}.yml").read_text() == zoo_yaml.render(model)
+    assert yaml.safe_load(zoo_yaml.render(model)) == load(model)
+
+
+def test_the_shared_source_check_sees_a_changed_or_missing_file(tmp_path: Path) -> None:
+    """Negative control of the test above: a copy with one hyperparameter changed (or a file
+    gone) is reported, and writing the files makes the copy agree again."""
+    for model in MODELS:
+        (tmp_path / f"{model}.yml").write_text((CONFIG_DIR / f"{model}.yml").read_text())
+    assert zoo_yaml.stale(tmp_path) == [] == zoo_yaml.stale(CONFIG_DIR)
+    text = (tmp_path / "gnn.yml").read_text()
+    assert text.count("  n_steps: 83\n") == 1
+    (tmp_path / "gnn.yml").write_text(text.replace("  n_steps: 83\n", "  n_steps: 84\n"))
+    (tmp_path / "rpp.yml").unlink()
+    assert zoo_yaml.stale(tmp_path) == ["gnn.yml", "rpp.yml"]
+    assert zoo_yaml.main(["--check", "--out", str(tmp_path)]) == 1
+    assert zoo_yaml.write(tmp_path) == [tmp_path / "gnn.yml", tmp_path / "rpp.yml"]
+    assert zoo_yaml.stale(tmp_path) == [] and zoo_yaml.main(["--check", "--out", str(tmp_path)]) == 0

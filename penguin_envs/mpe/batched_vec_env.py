@@ -30,10 +30,10 @@ from penguin_envs.mpe.scenarios import NODE_TYPES
 class BatchedCopy:
     """One copy of a :class:`BatchedMPEVecEnv`, as ``get_attr`` and ``env_method`` see it.
 
-    It answers like a :class:`~penguin_envs.vec_env.TeamEnv`: ``reset(seed=...)`` returns the copy's
-    stacked team observation and ``{}``; ``get_state``/``set_state`` use the ``(E, 2)`` arrays of
-    :meth:`MPECore.get_state <penguin_envs.mpe.core.MPECore.get_state>`. Any other attribute is the
-    batched env's own.
+    Its ``reset(seed=...)`` answers as a :class:`~penguin_envs.vec_env.TeamEnv`'s does, with the
+    copy's stacked team observation and ``{}``; ``get_state``/``set_state`` use the ``(E, 2)``
+    arrays of :meth:`MPECore.get_state <penguin_envs.mpe.core.MPECore.get_state>`. Any other
+    attribute (``step`` included: it steps every copy) is the batched env's own.
 
     :param venv: the batched env.
     :param index: the copy.

@@ -14,7 +14,6 @@ from typing import Any
 
 import numpy as np
 from gymnasium import spaces
-from gymnasium.utils import seeding
 
 from penguin_envs.graph import FEATURES, MASK, POSITIONS, VECTORS, graph_space
 from penguin_envs.mpe.compat import TERMINAL_BEFORE_TIME_LIMIT, SimpleEnv
@@ -139,10 +138,6 @@ class MPECore:
     def np_random(self) -> np.random.Generator:
         """The one random generator of this env (placement, decoys), seeded by :meth:`reset`."""
         return self._mpe.np_random
-
-    def seed_rng(self, seed: int | None) -> None:
-        """Seed the generator without resetting the world."""
-        self._mpe.np_random, _ = seeding.np_random(seed)
 
     # -- simulation ---------------------------------------------------------------------------
     def reset(self, seed: int | None = None) -> dict[str, np.ndarray]:

@@ -4,7 +4,9 @@
 - :mod:`~sb3_penguin.experiments.enjoy`: replay a run and record a GIF (``make enjoy``);
 - :mod:`~sb3_penguin.experiments.bench`: layer, env and PPO throughput (``make bench``);
 - :mod:`~sb3_penguin.experiments.reproduce`: the resumable reproduction grid (``make reproduce``);
-- :mod:`~sb3_penguin.experiments.provenance`: the commit, versions and lock hash of every run.
+- :mod:`~sb3_penguin.experiments.provenance`: the commit, versions and lock hash of every run;
+- :mod:`~sb3_penguin.experiments.zoo_yaml`: writes ``zoo_configs/*.yml`` from one template
+  (``make zoo-configs``).
 
 Nothing in :mod:`sb3_penguin`'s library modules imports this package.
 """

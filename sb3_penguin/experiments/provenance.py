@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import importlib.metadata
 import platform
@@ -48,9 +49,15 @@ def git_dirty(exclude: Path | None = None) -> bool | None:
     return bool(out.stdout.strip()) if out is not None and out.returncode == 0 else None
 
 
-#: The commit when this module was imported: a long-lived worker runs the code it imported, even
-#: if HEAD moves on later, so this, not HEAD at each run's start, is the code a run used.
-IMPORTED_AT_COMMIT = git_commit()
+@functools.cache
+def imported_at_commit() -> str:
+    """The commit of the code this process runs: :func:`git_commit` at this function's first call.
+
+    A long-lived process runs the code it imported, even if HEAD moves on later, so each entry
+    point calls this at its start (the reproduce CLI, each grid worker) and every later call,
+    :func:`run_metadata`'s included, returns that commit, not HEAD at each run's start.
+    """
+    return git_commit()
 
 
 #: Distributions whose versions every run records (``config.yml`` -> ``versions``).
@@ -118,6 +125,6 @@ def run_metadata() -> dict[str, Any]:
         **{normalize_name(name).replace("-", "_"): package_version(name) for name in RECORDED_PACKAGES},
         "python": sys.version.split()[0],
         "platform": platform.platform(),
-        "git_commit": IMPORTED_AT_COMMIT,
+        "git_commit": imported_at_commit(),
         **lock_record(),
     }

@@ -577,7 +577,7 @@ def _write_csv(path: Path, header: list[str], rows: list[dict[str, Any]]) -> Non
 def provenance(results: Results) -> dict[str, Any]:
     """Where the runs of a results folder came from: git commits, dirty trees, versions, lock hashes,
     hosts (from each run's ``config.yml`` and ``cell.yml``), and what aggregated them."""
-    from sb3_penguin.experiments.provenance import IMPORTED_AT_COMMIT, git_dirty, lock_record, package_version
+    from sb3_penguin.experiments.provenance import git_dirty, imported_at_commit, lock_record, package_version
 
     def tally(values: list[Any]) -> dict[str, int]:
         counts: dict[str, int] = defaultdict(int)
@@ -605,7 +605,7 @@ def provenance(results: Results) -> dict[str, Any]:
         "hosts": tally([r.cell.get("host", "unknown") for r in results.records]),
         "models_kept": sum(r.model_kept for r in results.records),
         "aggregated_by": {
-            "git_commit": IMPORTED_AT_COMMIT,
+            "git_commit": imported_at_commit(),
             "git_dirty": git_dirty(exclude=results.out),
             **{
                 name: package_version(name)

@@ -33,6 +33,7 @@ from pathlib import Path
 import yaml
 
 from penguin_envs.families import MPE_IDS
+from sb3_penguin.experiments.provenance import imported_at_commit
 from sb3_penguin.experiments.reproduce.presets import (
     PRESETS,
     ROLLOUT_AGENT_STEPS,
@@ -236,8 +237,8 @@ def _contains(larger: dict[tuple, dict], smaller: dict[tuple, dict]) -> bool:
 def plan_problem(preset: Preset, out: Path) -> str | None:
     """Why ``out``'s ``plan.yml`` is not (a subset or superset of) ``preset``'s plan; None if it is.
 
-    A folder without ``plan.yml`` (written before it existed) is not checked here; its finished
-    runs are still compared cell by cell before anything trains.
+    A folder without ``plan.yml`` is not checked here; its finished runs are still compared cell
+    by cell before anything trains.
     """
     path = Path(out) / "plan.yml"
     if not path.is_file():
@@ -315,6 +316,7 @@ def _terminate(signum: int, frame: object) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     """Run (or resume) a preset's grid and aggregate it; returns the exit status."""
+    imported_at_commit()  # the commit of the code this invocation runs, read once at its start
     args = build_parser().parse_args(argv)
     args.target = None
     if threading.current_thread() is not threading.main_thread():

@@ -29,8 +29,6 @@ from typing import Any
 from penguin_envs.families import HIGHWAY_IDS, MPE_IDS
 from sb3_penguin import registry
 
-#: The eight MPE conditions of the paper, in the figure's order (the registry's table), and the
-#: paper's two highway-env benchmarks.
 #: The four graph models of the paper.
 GRAPH_MODELS: tuple[str, ...] = registry.GRAPH_MODELS
 #: The ablations of the learned symmetry score, trained like the graph models: Blend (both branches
@@ -133,8 +131,8 @@ class Run:
     def spec(self) -> dict[str, Any]:
         """The run as plain data (written to ``cell.yml`` in the run folder).
 
-        ``vec_env`` and ``algo`` appear only when set, so that the cells of folders made before
-        they existed still compare equal.
+        ``vec_env`` and ``algo`` appear only when set, so that a run with the default ones
+        compares equal to a ``cell.yml`` that does not name them.
         """
         spec = {
             "condition": self.condition,

@@ -44,7 +44,7 @@ from typing import Any
 
 import yaml
 
-from sb3_penguin.experiments.provenance import git_dirty
+from sb3_penguin.experiments.provenance import git_dirty, imported_at_commit
 from sb3_penguin.experiments.reproduce.presets import Run, _plain
 from sb3_penguin.experiments.train import remove_empty_parents
 
@@ -94,8 +94,8 @@ def is_finished(run_dir: Path) -> bool:
 def finished_spec_mismatch(run: Run, run_dir: Path) -> str | None:
     """Why the finished run in ``run_dir`` is not ``run`` (None when it is).
 
-    Runs written before ``cell.yml`` existed (the learning-check layout) are compared on
-    ``config.yml``'s env, policy, seed and budget.
+    A run without ``cell.yml`` (the learning-check layout) is compared on ``config.yml``'s env,
+    policy, seed and budget.
     """
     cell_path = run_dir / CELL_FILE
     if cell_path.is_file():
@@ -257,11 +257,13 @@ def execute_run(
     return RunResult(run, "done", time.time() - start, f"{final}{note}")
 
 
-def _listen_for_interrupts() -> None:
-    """Make SIGINT raise KeyboardInterrupt in a pool worker, so that its train() saves the run.
+def _start_worker() -> None:
+    """Start a pool worker: read the commit of the code it runs, and make SIGINT raise
+    KeyboardInterrupt, so that its train() saves the run.
 
     A grid started in the background (``nohup make reproduce ... &``) inherits SIGINT ignored, and
     Python then installs no handler: the SIGINT that a terminated grid forwards would be lost."""
+    imported_at_commit()
     signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
@@ -330,7 +332,7 @@ def hyperparameter_mismatch(hyperparams: dict[str, Any], run: Run, run_dir: Path
     from sb3_penguin.experiments.train import NON_ALGO_KEYS, parse_policy_kwargs
 
     recorded = (yaml.safe_load((run_dir / "config.yml").read_text()) or {}).get("hyperparams")
-    if recorded is None:  # written before config.yml recorded them
+    if recorded is None:  # a config.yml without them: nothing to compare
         return None
     changes = [
         f"{key}: {recorded.get(key, 'not set')!r} there, {value!r} now"
@@ -442,7 +444,7 @@ def _run_local(
     # spawn: workers start clean (no forked torch/OpenMP state) and inherit the thread
     # variables of thread_environment() before they import torch.
     context = multiprocessing.get_context("spawn")
-    pool = ProcessPoolExecutor(workers, mp_context=context, initializer=_listen_for_interrupts)
+    pool = ProcessPoolExecutor(workers, mp_context=context, initializer=_start_worker)
     queue = list(runs)
     running: dict[Future, Run] = {}
     free = workers
@@ -569,6 +571,7 @@ def run_grid(
     :param keep_models: :data:`KEEP_MODELS`: which finished runs keep ``model.zip``.
     :raises PlanError: before anything trains, if the plan cannot run.
     """
+    imported_at_commit()  # the code this process and its runs use, before HEAD can move on
     if backend not in BACKENDS:
         raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
     keeps_model(0, keep_models)  # an unknown policy fails before anything trains
