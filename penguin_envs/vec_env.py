@@ -350,8 +350,10 @@ def make_vec_env(
         venv: VecEnv = load(own_vec_env)(env_id, n_envs=int(n_envs), flatten=flatten_obs, **kwargs)
     else:
         family.make_config(env_id, **kwargs)  # fail here, not in a subprocess, on a bad kwarg
-        team_env: Callable[[], TeamEnv] = partial(
-            family.team_env_class(env_id), **family.team_env_kwargs(env_id), **kwargs
+        # Every team env class is a gymnasium.Env, as SB3's VecEnvs require.
+        team_env = cast(
+            "Callable[[], gym.Env]",
+            partial(family.team_env_class(env_id), **family.team_env_kwargs(env_id), **kwargs),
         )
         venv = AgentSlotsVecEnv(
             (vec_env_cls or DummyVecEnv)([team_env] * int(n_envs), **(vec_env_kwargs or {})),
