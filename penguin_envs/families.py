@@ -60,6 +60,7 @@ class EnvFamily:
         ``Class(env_id, n_envs=..., flatten=..., **kwargs)``, with one slot per agent per copy.
     :param train_backend: the backend training uses by default (the fastest one that is checked
         against the reference).
+    :param agents_key: the configuration key that holds the number of learning agents.
     """
 
     name: str
@@ -70,6 +71,7 @@ class EnvFamily:
     parallel_env: str
     backends: Mapping[str, str | None] = field(default_factory=dict)
     train_backend: str = ""
+    agents_key: str = "n_agents"
 
     def team_env_class(self, env_id: str) -> type[TeamEnv]:
         """The team-env class of ``env_id`` (imports the simulator)."""
@@ -87,10 +89,37 @@ class EnvFamily:
         """The configuration of ``env_id`` with ``kwargs`` applied, validated."""
         return importlib.import_module(self.config).make_config(env_id, **kwargs)
 
+    def n_agents(self, env_id: str, **kwargs: Any) -> int:
+        """The number of learning agents of ``env_id`` with the env keyword arguments ``kwargs``
+        (validated, as :meth:`make_config` does): the VecEnv slots of one env copy."""
+        return int(self.make_config(env_id, **kwargs)[self.agents_key])
+
     @property
     def default_backend(self) -> str:
         """The backend :func:`penguin_envs.make_vec_env` uses unless told otherwise."""
         return next(iter(self.backends))
+
+    def backend_vec_env(self, env_id: str, backend: str, *, vec_env_cls: bool = False) -> str | None:
+        """The VecEnv entry point of ``backend`` (see ``backends``), checked.
+
+        :param vec_env_cls: whether the caller picks the VecEnv class that steps the copies (SB3's
+            ``SubprocVecEnv``, say).
+        :return: ``"module:Class"`` of the backend's own VecEnv, or None for the team envs stepped by
+            an SB3 VecEnv.
+        :raises ValueError: for a backend the family lacks, or ``vec_env_cls`` with a backend that
+            steps every copy in one process.
+        """
+        if backend not in self.backends:
+            raise ValueError(
+                f"unknown backend {backend!r} for {env_id}; its backends: {', '.join(self.backends)}"
+            )
+        own_vec_env = self.backends[backend]
+        if own_vec_env is not None and vec_env_cls:
+            raise ValueError(
+                f"backend {backend!r} of {env_id} steps every copy in one process: another VecEnv class "
+                "(vec_env_cls, vec_env='subproc') does not apply; use the default one (vec_env='dummy')"
+            )
+        return own_vec_env
 
 
 #: The families of this package.
@@ -117,6 +146,7 @@ FAMILIES: tuple[EnvFamily, ...] = (
         parallel_env="penguin_envs.highway.parallel:HighwayGraphParallelEnv",
         backends={"highway-env": None},
         train_backend="highway-env",
+        agents_key="controlled_vehicles",
     ),
 )
 

@@ -335,18 +335,12 @@ def make_vec_env(
     """
     family = family_of(env_id)
     backend = family.default_backend if backend is None else backend
-    if backend not in family.backends:
-        raise ValueError(
-            f"unknown backend {backend!r} for {env_id}; its backends: {', '.join(family.backends)}"
-        )
+    own_vec_env = family.backend_vec_env(
+        env_id, backend, vec_env_cls=vec_env_cls is not None or bool(vec_env_kwargs)
+    )
     if isinstance(n_envs, bool) or not isinstance(n_envs, (int, np.integer)) or n_envs < 1:
         raise ValueError(f"n_envs must be a positive integer, got {n_envs!r}")
-    own_vec_env = family.backends[backend]
     if own_vec_env is not None:
-        if vec_env_cls is not None or vec_env_kwargs:
-            raise ValueError(
-                f"backend={backend!r} steps all copies in one process: vec_env_cls does not apply"
-            )
         venv: VecEnv = load(own_vec_env)(env_id, n_envs=int(n_envs), flatten=flatten_obs, **kwargs)
     else:
         family.make_config(env_id, **kwargs)  # fail here, not in a subprocess, on a bad kwarg

@@ -10,6 +10,9 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import pytest
+import yaml
+from stable_baselines3.common.callbacks import BaseCallback
 
 import penguin_envs
 
@@ -77,3 +80,42 @@ def pytest_configure(config) -> None:
     config.addinivalue_line(
         "markers", "expensive: starts a subprocess tool or trains for many updates (make test-fast skips it)"
     )
+
+
+class CountingCallback(BaseCallback):
+    """A callback that a zoo YAML can name (``conftest.CountingCallback``): it counts its steps
+    under ``tag`` in :attr:`steps`, so that a test sees that training built and called it."""
+
+    steps: dict[str, int] = {}
+
+    def __init__(self, tag: str = "default", verbose: int = 0) -> None:
+        super().__init__(verbose)
+        self.tag = tag
+
+    def _on_step(self) -> bool:
+        CountingCallback.steps[self.tag] = CountingCallback.steps.get(self.tag, 0) + 1
+        return True
+
+
+@pytest.fixture
+def zoo_dir(tmp_path: Path):
+    """Write ``<tmp>/zoo/<model>.yml``: the committed entry of ``env_id`` with ``changes`` over it
+    (a value of :data:`DELETE` removes the key); returns the folder."""
+
+    def write(model: str = "gnn", env_id: str = "Spread-v0", **changes: object) -> Path:
+        folder = tmp_path / "zoo"
+        folder.mkdir(exist_ok=True)
+        entry = yaml.safe_load((ROOT / "zoo_configs" / f"{model}.yml").read_text())[env_id]
+        for key, value in changes.items():
+            if value is DELETE:
+                entry.pop(key, None)
+            else:
+                entry[key] = value
+        (folder / f"{model}.yml").write_text(yaml.safe_dump({env_id: entry}))
+        return folder
+
+    return write
+
+
+#: ``zoo_dir(key=DELETE)`` removes ``key`` from the entry.
+DELETE = object()

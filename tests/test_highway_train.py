@@ -142,18 +142,13 @@ def test_rl_zoo_style_monitor_vec_env_of_gym_make():
 @pytest.mark.filterwarnings("ignore:You have specified a mini-batch size")  # 1 copy, the YAML's 44
 def test_train_and_enjoy_drivers_on_roundabout(tmp_path):
     from sb3_penguin.experiments.enjoy import record
+    from sb3_penguin.experiments.run_config import RunConfig
     from sb3_penguin.experiments.train import train
 
-    run = train(
-        "Roundabout-v0",
-        "penguin",
-        steps=22,
-        n_envs=1,
-        log_root=tmp_path,
-        env_kwargs={"duration": 2},
-        progress_bar=False,
-        verbose=0,
+    config = RunConfig.resolve(
+        env_id="Roundabout-v0", policy="penguin", steps=22, copies=1, env_kwargs={"duration": 2}
     )
+    run = train(config=config, log_root=tmp_path, progress_bar=False, verbose=0)
     assert (run / "model.zip").exists() and (run / "monitor.csv").exists()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")

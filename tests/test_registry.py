@@ -13,7 +13,7 @@ from stable_baselines3 import PPO
 
 from sb3_penguin import registry
 from sb3_penguin.experiments.reproduce.runner import import_symmetry_score
-from sb3_penguin.experiments.train import POLICY_CHOICES, resolve_class
+from sb3_penguin.experiments.run_config import POLICY_CHOICES, resolve_class
 from sb3_penguin.networks import MODEL_CONFIGS, GraphNetwork, network_config
 from sb3_penguin.policies import POLICIES, GraphActorCriticPolicy
 

@@ -752,7 +752,7 @@ def test_largest_budget_fits_and_one_more_update_does_not() -> None:
 @pytest.mark.parametrize("env_id", ["Spread-v0", "TagDecoy-v0", "Racetrack-v0", "Roundabout-v0"])
 def test_rollout_sizes_are_the_yaml_rollouts(env_id: str) -> None:
     import penguin_envs
-    from sb3_penguin.experiments.train import load_hyperparams
+    from sb3_penguin.experiments.run_config import load_hyperparams
 
     hyperparams = load_hyperparams("penguin", env_id)
     venv = penguin_envs.make_vec_env(env_id, n_envs=1, **hyperparams.get("env_kwargs", {}))
@@ -888,14 +888,13 @@ def test_cached_diagnostics_of_another_version_are_recomputed(
     assert len(calls) == 2
 
 
-def test_train_refuses_subprocess_envs_for_the_batched_backend(tmp_path: Path) -> None:
-    from sb3_penguin.experiments.train import train
+def test_train_refuses_subprocess_envs_for_the_batched_backend() -> None:
+    from sb3_penguin.experiments.run_config import RunConfig
 
     with pytest.raises(ValueError, match="subproc"):
-        train("Spread-v0", "gnn", steps=100, n_envs=1, log_root=tmp_path, vec_env="subproc", verbose=0)
+        RunConfig.resolve(env_id="Spread-v0", policy="gnn", steps=100, copies=1, vec_env="subproc")
     with pytest.raises(ValueError, match="vec_env must be one of"):
-        train("Spread-v0", "gnn", steps=100, log_root=tmp_path, vec_env="threads", verbose=0)
-    assert not list(tmp_path.iterdir())
+        RunConfig.resolve(env_id="Spread-v0", policy="gnn", steps=100, vec_env="threads")
 
 
 @pytest.mark.expensive

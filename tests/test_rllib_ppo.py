@@ -23,7 +23,8 @@ from stable_baselines3.common.env_util import make_vec_env
 
 import penguin_envs
 from sb3_penguin import ppo as ppo_module
-from sb3_penguin.experiments.train import algo_keys, check_algo_keys, main, train
+from sb3_penguin.experiments.run_config import RunConfig, algo_keys, check_algo_keys
+from sb3_penguin.experiments.train import main
 from sb3_penguin.ppo import RLlibPPO, next_kl_coeff
 
 #: float32 against the float64 reference
@@ -421,14 +422,13 @@ def test_make_train_trains_rllib_ppo(tmp_path) -> None:
 
 def test_unknown_algo_and_algo_specific_yaml_keys(tmp_path) -> None:
     with pytest.raises(ValueError, match=r"unknown algo 'ppo2'; valid algos are \['ppo', 'rllib_ppo'\]"):
-        train("Spread-v0", "gnn", steps=60, log_root=tmp_path, algo="ppo2")
+        RunConfig.resolve(env_id="Spread-v0", policy="gnn", steps=60, algo="ppo2")
     assert "kl_coeff" in algo_keys("rllib_ppo") and "kl_coeff" not in algo_keys("ppo")
     check_algo_keys({"kl_coeff": 0.3, "vf_clip_param": 10.0}, "test", "rllib_ppo")
     entry = yaml.safe_load((ROOT / "zoo_configs" / "gnn.yml").read_text())["Spread-v0"]
     (tmp_path / "gnn.yml").write_text(yaml.safe_dump({"Spread-v0": {**entry, "kl_coeff": 0.3}}))
     with pytest.raises(ValueError, match="unknown hyperparameter 'kl_coeff'"):
-        train("Spread-v0", "gnn", steps=60, log_root=tmp_path / "logs", config_dir=tmp_path, algo="ppo")
-    assert not (tmp_path / "logs").exists()
+        RunConfig.resolve(env_id="Spread-v0", policy="gnn", steps=60, config_dir=tmp_path, algo="ppo")
 
 
 @pytest.mark.expensive

@@ -21,14 +21,14 @@ from stable_baselines3 import PPO
 from sb3_penguin import edge_kernel
 from sb3_penguin.experiments.enjoy import latest_run, record
 from sb3_penguin.experiments.provenance import LOCK_FILE, lock_record
-from sb3_penguin.experiments.train import (
-    fresh_run_dir,
+from sb3_penguin.experiments.run_config import (
+    AGENT_SLOTS,
+    RunConfig,
     load_hyperparams,
-    main,
     parse_hyperparams,
     plan_budget,
-    train,
 )
+from sb3_penguin.experiments.train import fresh_run_dir, main, train
 
 ENV = {**os.environ, "OMP_NUM_THREADS": "1"}
 
@@ -83,7 +83,8 @@ def test_runs_are_never_overwritten(tmp_path) -> None:
 
 @pytest.mark.parametrize("policy", ["gnn", "mlp"])
 def test_train_on_tag_and_enjoy_renders_a_gif(policy: str, tmp_path) -> None:
-    run = train("Tag-v0", policy, steps=60, n_envs=1, log_root=tmp_path, progress_bar=False, verbose=0)
+    config = RunConfig.resolve(env_id="Tag-v0", policy=policy, steps=60, copies=1)
+    run = train(config=config, log_root=tmp_path, progress_bar=False, verbose=0)
     assert latest_run(tmp_path, "Tag-v0", policy) == run
     gif, returns = record(run)
     assert gif.stat().st_size > 1000 and len(returns) == 1
@@ -164,25 +165,25 @@ def test_rl_zoo3_trains_and_enjoys(tmp_path) -> None:
 
 
 def test_budget_is_rounded_to_whole_rollouts() -> None:
-    assert plan_budget(10_000, 83, 24, 3, fixed_n_steps=False) == (
+    assert plan_budget(steps=10_000, n_steps=83, copies=8, agents=3, fixed_n_steps=False) == (
         83,
         11_952,
         "10,000 agent-steps requested = 5.02 rollouts of 1,992; training 6 rollouts = 11,952 agent-steps",
     )
-    assert plan_budget(1_992, 83, 24, 3, fixed_n_steps=False)[1:] == (
+    assert plan_budget(steps=1_992, n_steps=83, copies=8, agents=3, fixed_n_steps=False)[1:] == (
         1_992,
         "1,992 agent-steps requested = 1.00 rollouts of 1,992; training 1 rollout = 1,992 agent-steps",
     )
     # Racetrack-v0: 8 copies x 2 vehicles x 1500 steps = 24,000 agent-steps per rollout
-    n_steps, total, message = plan_budget(2_000, 1_500, 16, 2, fixed_n_steps=False)
+    n_steps, total, message = plan_budget(steps=2_000, n_steps=1_500, copies=8, agents=2, fixed_n_steps=False)
     assert (n_steps, total) == (125, 2_000)
     assert message.startswith("2,000 agent-steps requested < one rollout of 24,000 (n_steps 1,500 x 8 copies")
     with pytest.raises(
         ValueError, match=r"one rollout of 24,000 agent-steps .*x 2 agents.*--n-steps or --n-envs"
     ):
-        plan_budget(2_000, 1_500, 16, 2, fixed_n_steps=True)
+        plan_budget(steps=2_000, n_steps=1_500, copies=8, agents=2, fixed_n_steps=True)
     with pytest.raises(ValueError, match="positive"):
-        plan_budget(0, 83, 3, 3, fixed_n_steps=False)
+        plan_budget(steps=0, n_steps=83, copies=1, agents=3, fixed_n_steps=False)
 
 
 def test_training_runs_the_rounded_budget_and_names_the_env_in_monitor_csv(tmp_path, capsys) -> None:
@@ -222,9 +223,7 @@ def test_hyperparameter_typo_names_the_file_key_and_closest_key(tmp_path) -> Non
         ValueError,
         match=r"gnn\.yml \(Spread-v0\): unknown hyperparameter 'n_epoch'; did you mean 'n_epochs'\?",
     ) as error:
-        train(
-            "Spread-v0", "gnn", steps=100, log_root=logs, config_dir=tmp_path, progress_bar=False, verbose=0
-        )
+        main(["--env", "Spread-v0", "--policy", "gnn", "--conf-dir", str(tmp_path), "--log-dir", str(logs)])
     assert "Valid keys:" in str(error.value) and "batch_size" in str(error.value)
     assert not logs.exists()
 
@@ -234,15 +233,15 @@ def test_unknown_policy_kwarg_names_the_closest_and_the_valid_ones(tmp_path) -> 
     with pytest.raises(
         ValueError, match=r"the policy_kwargs argument: .*'n_layer'; did you mean 'n_layers'\?"
     ) as error:
-        train("Spread-v0", "gnn", steps=100, log_root=logs, policy_kwargs={"n_layer": 2}, verbose=0)
+        RunConfig.resolve(env_id="Spread-v0", policy="gnn", steps=100, policy_kwargs={"n_layer": 2})
     assert "hidden_dim" in str(error.value) and "ortho_init" in str(error.value)
     (tmp_path / "gnn.yml").write_text(
-        'Spread-v0:\n  policy: GNNPolicy\n  policy_kwargs: "dict(hiden_dim=8)"\n'
+        f'Spread-v0:\n  policy: GNNPolicy\n  vec_env_wrapper: {AGENT_SLOTS}\n  policy_kwargs: "dict(hiden_dim=8)"\n'
     )
     with pytest.raises(
         ValueError, match=r"gnn\.yml \(Spread-v0\): .*'hiden_dim'; did you mean 'hidden_dim'\?"
     ):
-        train("Spread-v0", "gnn", steps=100, log_root=logs, config_dir=tmp_path, verbose=0)
+        main(["--env", "Spread-v0", "--policy", "gnn", "--conf-dir", str(tmp_path), "--log-dir", str(logs)])
     assert not logs.exists()
 
 
@@ -259,11 +258,15 @@ def test_a_run_that_fails_before_its_first_update_leaves_no_folder(tmp_path, mon
         raise RuntimeError("the first rollout failed")
 
     monkeypatch.setattr(PPO, "collect_rollouts", fail)
+    config = RunConfig.resolve(env_id="Spread-v0", policy="mlp", steps=30, copies=1)
     with pytest.raises(RuntimeError, match="the first rollout failed"):
-        train("Spread-v0", "mlp", steps=30, n_envs=1, log_root=tmp_path, progress_bar=False, verbose=0)
+        train(config=config, log_root=tmp_path, progress_bar=False, verbose=0)
     assert list(tmp_path.iterdir()) == []
     with pytest.raises(ValueError, match="smaller than one rollout"):  # an explicit n_steps too large
-        train("Spread-v0", "mlp", steps=30, n_envs=1, n_steps=83, log_root=tmp_path, verbose=0)
+        main(
+            ["--env", "Spread-v0", "--policy", "mlp", "--steps", "30", "--n-envs", "1", "--n-steps", "83"]
+            + ["--log-dir", str(tmp_path)]
+        )
     assert list(tmp_path.iterdir()) == []
 
 
@@ -272,16 +275,10 @@ def test_hyperparams_replace_yaml_entries_as_rl_zoo_does(tmp_path) -> None:
         ["policy_kwargs:dict(action_bound=3.0, value_position_bound=2.0)", "gamma:0.9"]
     )
     assert overrides == {"policy_kwargs": "dict(action_bound=3.0, value_position_bound=2.0)", "gamma": 0.9}
-    run = train(
-        "Spread-v0",
-        "penguin",
-        steps=60,
-        n_envs=1,
-        log_root=tmp_path,
-        progress_bar=False,
-        verbose=0,
-        hyperparams=overrides,
+    config = RunConfig.resolve(
+        env_id="Spread-v0", policy="penguin", steps=60, copies=1, hyperparams=overrides
     )
+    run = train(config=config, log_root=tmp_path, progress_bar=False, verbose=0)
     config = yaml.safe_load((run / "config.yml").read_text())
     assert config["hyperparams"]["gamma"] == 0.9
     assert "'action_bound': 3.0" in config["hyperparams"]["policy_kwargs"]
@@ -302,4 +299,4 @@ def test_an_unknown_hyperparam_is_named_with_its_source(tmp_path) -> None:
     with pytest.raises(
         ValueError, match=r"--hyperparams.*unknown hyperparameter 'gama'; did you mean 'gamma'"
     ):
-        train("Spread-v0", "gnn", steps=100, log_root=tmp_path, verbose=0, hyperparams={"gama": 0.9})
+        RunConfig.resolve(env_id="Spread-v0", policy="gnn", steps=100, hyperparams={"gama": 0.9})

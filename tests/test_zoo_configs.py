@@ -12,7 +12,7 @@ import yaml
 
 from penguin_envs import MPE_IDS
 from sb3_penguin.experiments import zoo_yaml
-from sb3_penguin.experiments.train import POLICY_CHOICES, parse_policy_kwargs, resolve_class
+from sb3_penguin.experiments.run_config import POLICY_CHOICES, parse_policy_kwargs, resolve_class
 
 CONFIG_DIR = Path(__file__).resolve().parent.parent / "zoo_configs"
 #: The ablations: PEnGUiN's YAML with another policy.

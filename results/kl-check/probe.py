@@ -24,6 +24,7 @@ import torch as th
 from stable_baselines3 import PPO
 
 from sb3_penguin.experiments import train as train_module
+from sb3_penguin.experiments.run_config import RunConfig
 
 builtins_print = print
 
@@ -117,16 +118,10 @@ def main() -> None:
     PPO.train = probed_train
     with tempfile.TemporaryDirectory() as log_root, contextlib.redirect_stdout(io.StringIO()):
         try:
-            train_module.train(
-                env_id=args.env,
-                policy=args.policy,
-                seed=args.seed,
-                steps=10**7,
-                log_root=Path(log_root),
-                progress_bar=False,
-                verbose=0,
-                threads=1,
+            config = RunConfig.resolve(
+                env_id=args.env, policy=args.policy, seed=args.seed, steps=10**7, threads=1
             )
+            train_module.train(config=config, log_root=Path(log_root), progress_bar=False, verbose=0)
         except Probed:
             pass
     if not report:

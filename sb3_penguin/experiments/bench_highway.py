@@ -9,9 +9,10 @@ Run ``python -m sb3_penguin.experiments.bench_highway [--seconds S] [--output be
 - **Copies**: ``make_vec_env(ID, 8)`` with SB3's ``DummyVecEnv`` (``"dummy"``: every copy in this
   process) and ``SubprocVecEnv`` (``"subproc"``: one process per copy), random actions; one
   VecEnv step is one env step of every copy.
-- **PPO**: ``train(ID, "penguin", vec_env=...)`` with the zoo YAML and one torch thread for a few
-  updates; the rate is SB3's ``time/fps`` at the last update (model construction excluded, the
-  first rollout included). These are the planning speeds of the highway runs,
+- **PPO**: :func:`~sb3_penguin.experiments.train.train` of
+  ``RunConfig.resolve(env_id=ID, policy="penguin", vec_env=...)`` (the zoo YAML) with one torch
+  thread for a few updates; the rate is SB3's ``time/fps`` at the last update (model
+  construction excluded, the first rollout included). These are the planning speeds of the highway runs,
   :data:`sb3_penguin.experiments.reproduce.presets.HIGHWAY_THROUGHPUT`.
 """
 
@@ -31,7 +32,7 @@ import numpy as np
 
 #: The highway team envs and upstream's single-vehicle env of each.
 HIGHWAY_UPSTREAM: dict[str, str] = {"Racetrack-v0": "racetrack-v0", "Roundabout-v0": "roundabout-v0"}
-#: Ways of stepping the env copies (``train(vec_env=...)``).
+#: Ways of stepping the env copies (``RunConfig.resolve(vec_env=...)``).
 VEC_ENVS: tuple[str, ...] = ("dummy", "subproc")
 #: PPO updates timed per env and way of stepping (one Racetrack-v0 rollout is 24,000 agent-steps).
 PPO_UPDATES: dict[str, int] = {"Racetrack-v0": 2, "Roundabout-v0": 10}
@@ -99,28 +100,20 @@ def ppo_agent_steps_per_second(
     thread (``n_steps`` overrides the YAML's, for a quick check). torch's thread count is restored."""
     import torch as th
 
-    from sb3_penguin.experiments.train import CONFIG_DIR, load_hyperparams, train
+    from sb3_penguin.experiments.run_config import RunConfig
+    from sb3_penguin.experiments.train import train
 
     threads = th.get_num_threads()
     try:
         with tempfile.TemporaryDirectory() as root:
-            kwargs: dict[str, Any] = {"n_steps": n_steps} if n_steps is not None else {}
-            # One rollout's agent-steps, so that the budget is ``updates`` whole rollouts.
-            yaml = load_hyperparams("penguin", env_id, CONFIG_DIR)
-            slots = int(yaml["n_envs"]) * int(yaml.get("env_kwargs", {}).get("controlled_vehicles", 1))
-            rollout = slots * int(n_steps if n_steps is not None else yaml["n_steps"])
-            run_dir = train(
-                env_id,
-                "penguin",
-                steps=updates * rollout,
-                seed=seed,
-                log_root=Path(root),
-                progress_bar=False,
-                verbose=0,
-                threads=1,
-                vec_env=vec_env,
-                **kwargs,
+            options: dict[str, Any] = dict(
+                env_id=env_id, policy="penguin", seed=seed, n_steps=n_steps, vec_env=vec_env, threads=1
             )
+            # One rollout's agent-steps, so that the budget is ``updates`` whole rollouts.
+            one_rollout = RunConfig.resolve(**options)
+            rollout = one_rollout.slots * int(one_rollout.hyperparams["n_steps"])
+            config = RunConfig.resolve(**options, steps=updates * rollout)
+            run_dir = train(config=config, log_root=Path(root), progress_bar=False, verbose=0)
             with open(run_dir / "progress.csv") as handle:
                 rows = [row for row in csv.DictReader(handle) if row.get("time/fps")]
             return float(rows[-1]["time/fps"])

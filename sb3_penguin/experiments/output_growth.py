@@ -98,7 +98,7 @@ def output_growth(
 def _fresh_policy(model: str, venv: Any, policy_kwargs: Mapping[str, Any]) -> Any:
     from stable_baselines3 import PPO
 
-    from sb3_penguin.experiments.train import load_hyperparams, parse_policy_kwargs, resolve_class
+    from sb3_penguin.experiments.run_config import load_hyperparams, parse_policy_kwargs, resolve_class
 
     hyperparams = load_hyperparams(model, "Spread-v0")
     kwargs = {**parse_policy_kwargs(hyperparams.get("policy_kwargs")), **policy_kwargs}

@@ -1,7 +1,8 @@
 """Named experiment grids (presets), the runs they expand to, and their compute budgets.
 
-A *run* is one call of :func:`sb3_penguin.experiments.train.train`: an env configuration (the *condition*),
-a model, a seed and a budget in agent-steps. A :class:`Preset` is a cross product of envs,
+A *run* is one training run (:meth:`Run.run_config`, trained by
+:func:`sb3_penguin.experiments.train.train`): an env configuration (the *condition*), a model, a
+seed and a budget in agent-steps. A :class:`Preset` is a cross product of envs,
 models and seeds plus two optional extras of the paper: the hand-designed alpha and an
 asymmetry sweep. Budgets are documented on each preset and in README.md (Reproducing the paper).
 
@@ -24,10 +25,13 @@ import json
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from penguin_envs.families import HIGHWAY_IDS, MPE_IDS
 from sb3_penguin import registry
+
+if TYPE_CHECKING:
+    from sb3_penguin.experiments.run_config import RunConfig
 
 #: The four graph models of the paper.
 GRAPH_MODELS: tuple[str, ...] = registry.GRAPH_MODELS
@@ -65,7 +69,7 @@ RUN_OVERHEAD_S = 5.0
 #: Start-up of a run with subprocess envs (each of its 8 env processes imports the simulator).
 SUBPROC_OVERHEAD_S = 15.0
 #: Agent-steps of one PPO rollout with each zoo YAML (``n_envs x agents x n_steps``); budgets of
-#: whole rollouts train exactly what they say (:func:`~sb3_penguin.experiments.train.plan_budget`).
+#: whole rollouts train exactly what they say (:func:`~sb3_penguin.experiments.run_config.plan_budget`).
 ROLLOUT_AGENT_STEPS: dict[str, int] = {
     **dict.fromkeys(MPE_IDS, 8 * 3 * 83),  # 1,992
     "Racetrack-v0": 8 * 2 * 1500,  # 24,000
@@ -91,11 +95,11 @@ class Run:
     :param model: results label of the model (default ``policy``).
     :param env_kwargs: env keyword arguments over the ID's defaults.
     :param policy_kwargs: policy keyword arguments over the YAML's; a ``symmetry_score`` that is
-        a dotted path (``"pkg.module.fn"``) is imported in the worker, so specs stay plain data.
+        a dotted path (``"pkg.module.fn"``) is imported when the model is built, so specs stay plain data.
     :param vec_env: how the env copies are stepped: ``""`` in the training process (the default),
         ``"subproc"`` one process per copy (:attr:`cpus` workers; see
-        :func:`~sb3_penguin.experiments.train.train`).
-    :param algo: the algorithm (:data:`~sb3_penguin.experiments.train.ALGORITHMS`): ``""`` for SB3's
+        :data:`~sb3_penguin.experiments.run_config.VEC_ENV_CHOICES`).
+    :param algo: the algorithm (:data:`~sb3_penguin.experiments.run_config.ALGORITHMS`): ``""`` for SB3's
         PPO (the default), ``"rllib_ppo"`` for RLlib's PPO loss.
     """
 
@@ -150,6 +154,29 @@ class Run:
         if self.algo:
             spec["algo"] = self.algo
         return _plain(spec)
+
+    def run_config(self, *, threads: int = 1, config_dir: Path | None = None) -> RunConfig:
+        """The configuration this run trains: its model's zoo YAML entry with the run's budget, env
+        copies, env and policy keywords over it (:meth:`~sb3_penguin.experiments.run_config.RunConfig.resolve`).
+
+        :param threads: torch threads of the run.
+        :param config_dir: the zoo YAML folder (default ``zoo_configs/``).
+        """
+        from sb3_penguin.experiments.run_config import CONFIG_DIR, RunConfig
+
+        return RunConfig.resolve(
+            env_id=self.env_id,
+            policy=self.policy,
+            steps=self.steps,
+            seed=self.seed,
+            copies=self.n_envs,
+            vec_env=self.vec_env or "dummy",
+            algo=self.algo or "ppo",
+            env_kwargs=dict(self.env_kwargs),
+            policy_kwargs=dict(self.policy_kwargs),
+            threads=threads,
+            config_dir=config_dir or CONFIG_DIR,
+        )
 
     @property
     def cpus(self) -> int:
@@ -340,7 +367,7 @@ class Preset:
 
 @functools.cache
 def _yaml_steps(policy: str, env_id: str) -> int:
-    from sb3_penguin.experiments.train import load_hyperparams
+    from sb3_penguin.experiments.run_config import load_hyperparams
 
     try:
         return int(load_hyperparams(policy, env_id)["n_timesteps"])

@@ -45,7 +45,8 @@ from typing import Any
 import yaml
 
 from sb3_penguin.experiments.provenance import git_dirty, imported_at_commit
-from sb3_penguin.experiments.reproduce.presets import Run, _plain
+from sb3_penguin.experiments.reproduce.presets import Run
+from sb3_penguin.experiments.run_config import import_symmetry_score
 from sb3_penguin.experiments.train import remove_empty_parents
 
 CELL_FILE = "cell.yml"
@@ -133,17 +134,6 @@ def move_aside(path: Path, out: Path) -> Path:
     return target
 
 
-def import_symmetry_score(policy_kwargs: dict[str, Any]) -> dict[str, Any]:
-    """Import a ``symmetry_score`` given as a dotted path (``"penguin_envs.mpe.asymmetries.safety_region_score"``)."""
-    from sb3_penguin.experiments.train import resolve_class
-
-    resolved = dict(policy_kwargs)
-    score = resolved.get("symmetry_score")
-    if isinstance(score, str) and "." in score:
-        resolved["symmetry_score"] = resolve_class(score)
-    return resolved
-
-
 def keeps_model(seed: int, keep_models: str) -> bool:
     """Whether a run of ``seed`` keeps its ``model.zip`` under the policy ``keep_models`` (:data:`KEEP_MODELS`)."""
     if keep_models not in KEEP_MODELS:
@@ -200,12 +190,13 @@ def execute_run(
         by :data:`MODEL_RECORD` before it moves into ``runs/`` (if its diagnostics fail, the
         model stays and the message says so).
     """
-    from sb3_penguin.experiments.train import CONFIG_DIR, train
+    from sb3_penguin.experiments.train import train
 
     out = Path(out)
     final = run.directory(out)
     if is_finished(final):
         return RunResult(run, "skipped", message=f"finished: {final}")
+    config = run.run_config(threads=threads, config_dir=Path(config_dir) if config_dir else None)
     start = time.time()
     moved = []
     if final.exists():  # a half-finished run written in place (the layout before staging)
@@ -222,27 +213,11 @@ def execute_run(
         "host": os.uname().nodename,
     }
     (staging / CELL_FILE).write_text(yaml.safe_dump(cell, sort_keys=False))
-    made = train(
-        run.env_id,
-        run.policy,
-        steps=run.steps,
-        seed=run.seed,
-        n_envs=run.n_envs,
-        log_root=staging,
-        config_dir=Path(config_dir) if config_dir else CONFIG_DIR,
-        env_kwargs=dict(run.env_kwargs),
-        policy_kwargs=import_symmetry_score(dict(run.policy_kwargs)),
-        progress_bar=False,
-        verbose=0,
-        threads=threads,
-        vec_env=run.vec_env or "dummy",
-        algo=run.algo or "ppo",
-    )
+    made = train(config=config, log_root=staging, progress_bar=False, verbose=0)
     notes = []
     if not keeps_model(run.seed, keep_models):
-        config = yaml.safe_load((made / "config.yml").read_text()) or {}
         try:
-            remove_model(made, run.condition, run.env_id, config.get("env_kwargs") or {})
+            remove_model(made, run.condition, run.env_id, config.env_kwargs)
             notes.append(f"model removed (keep_models={keep_models}), diagnostics kept in {MODEL_RECORD}")
         except Exception as error:  # noqa: BLE001 - the run is fine; its model stays
             notes.append(f"model kept: its diagnostics failed ({type(error).__name__}: {error})")
@@ -286,7 +261,7 @@ def check_plan(runs: Sequence[Run], out: Path, config_dir: Path | None = None) -
     import gymnasium
 
     import penguin_envs  # noqa: F401 - registers the IDs
-    from sb3_penguin.experiments.train import CONFIG_DIR, load_hyperparams
+    from sb3_penguin.experiments.run_config import CONFIG_DIR, load_hyperparams
 
     config_dir = config_dir or CONFIG_DIR
     problems: list[str] = []
@@ -329,7 +304,7 @@ def hyperparameter_mismatch(hyperparams: dict[str, Any], run: Run, run_dir: Path
     ``run_dir`` did not train with (None when it did). ``n_steps`` is left out (a small budget
     shortens it; the cell check compares the budget), and of ``policy_kwargs`` the YAML's own keys
     that the cell does not set: ``config.yml`` records them as a repr."""
-    from sb3_penguin.experiments.train import NON_ALGO_KEYS, parse_policy_kwargs
+    from sb3_penguin.experiments.run_config import NON_ALGO_KEYS, parse_policy_kwargs
 
     recorded = (yaml.safe_load((run_dir / "config.yml").read_text()) or {}).get("hyperparams")
     if recorded is None:  # a config.yml without them: nothing to compare
@@ -581,7 +556,7 @@ def run_grid(
         hint = "\n(nothing was trained; fix these, or run a subset with --envs/--models/--seeds)"
         raise PlanError("the grid cannot start:\n  - " + "\n  - ".join(problems) + hint)
     with grid_lock(out), thread_environment(threads):
-        (out / "plan.yml").write_text(yaml.safe_dump(_plain([run.spec() for run in runs]), sort_keys=False))
+        (out / "plan.yml").write_text(yaml.safe_dump([run.spec() for run in runs], sort_keys=False))
         skipped = [
             RunResult(run, "skipped", message="finished") for run in runs if is_finished(run.directory(out))
         ]
