@@ -7,7 +7,9 @@ interpreter with a compiler) or train for many updates; ``make test-fast`` skips
 
 from __future__ import annotations
 
+import importlib.util
 from pathlib import Path
+from types import ModuleType
 
 import numpy as np
 import pytest
@@ -18,6 +20,25 @@ import penguin_envs
 
 #: The repository root.
 ROOT = Path(__file__).resolve().parent.parent
+#: Copies of the trained models that the tests load (``tests/data/committed_models.py`` wrote them).
+COMMITTED_MODELS = ROOT / "tests" / "data" / "models"
+
+
+def data_script(name: str) -> ModuleType:
+    """``tests/data/<name>.py``, a script that writes fixtures of ``tests/data/``, imported."""
+    spec = importlib.util.spec_from_file_location(name, ROOT / "tests" / "data" / f"{name}.py")
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def committed_model(run: str) -> Path:
+    """The copy of ``results/<folder>/runs/<condition>/<model>/<seed>/model.zip`` for ``run`` =
+    ``"<folder>/<condition>/<model>/<seed>"`` (listed in ``tests/data/committed_models.py``)."""
+    return COMMITTED_MODELS / f"{run}.zip"
+
+
 #: Agreement required in float64: states, float64 observations, rewards, equivariance.
 TOL = 1e-9
 #: Agreement of float32 observations: at most one float32 rounding step apart.

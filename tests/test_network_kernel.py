@@ -387,21 +387,21 @@ def test_a_layer_missing_a_part_runs_on_pytorch(monkeypatch) -> None:
 @pytest.mark.parametrize(
     "run",
     [
-        "quick/runs/TagSafety-v0/penguin/0",
-        "quick/runs/SpreadBias-v0/egnn/0",
-        "edge-mlp-check/runs/TagSafety-v0/penguin/0",
+        "quick/TagSafety-v0/penguin/0",
+        "quick/SpreadBias-v0/egnn/0",
+        "edge-mlp-check/TagSafety-v0/penguin/0",
     ],
 )
 def test_committed_models_act_as_before_on_the_network_kernel(run: str) -> None:
     """Committed models (of the affine and the reference edge MLP form) give the same deterministic
     actions and values on the network kernel as on the PyTorch layers, to float32 round-off."""
     import numpy as np
-    from conftest import ROOT
+    from conftest import committed_model
     from stable_baselines3 import PPO
 
-    path = ROOT / "results" / run / "model.zip"
+    path = committed_model(run)
     if not path.exists():
-        pytest.fail(f"committed model {path} is missing")
+        pytest.fail(f"committed model {path} is missing (python tests/data/committed_models.py writes it)")
     model = PPO.load(path, device="cpu")
     model.observation_space.seed(0)
     samples = [model.observation_space.sample() for _ in range(16)]

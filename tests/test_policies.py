@@ -9,7 +9,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch as th
-from conftest import FAST_PPO, ROOT, learn_save_load, slot_observations
+from conftest import FAST_PPO, ROOT, committed_model, learn_save_load, slot_observations
 from stable_baselines3 import A2C, PPO
 from stable_baselines3.common.logger import configure
 
@@ -53,12 +53,12 @@ def test_load_in_a_fresh_process(tmp_path) -> None:
     np.testing.assert_array_equal(np.load(tmp_path / "actions.npy"), expected)
 
 
-RESULTS = ROOT / "results" / "quick" / "runs"
+# The committed models below are runs of results/quick (copies: tests/data/committed_models.py).
 
 
 @pytest.mark.parametrize("run", ["TagSafety-v0/penguin/0", "TagSafety-v0/gnn/0", "SpreadBias-v0/egnn/0"])
 def test_committed_models_load_strictly_and_predict_deterministically(run: str) -> None:
-    path = RESULTS / run / "model.zip"
+    path = committed_model(f"quick/{run}")
     model = PPO.load(path, device="cpu")
     # PPO.load is already strict; loading the state dict again names any missing or extra key.
     result = model.policy.load_state_dict(model.policy.state_dict(), strict=True)
@@ -284,7 +284,7 @@ PREDICTIONS = ROOT / "tests" / "data" / "committed_model_predictions.npz"
 def test_models_saved_with_the_affine_edge_mlp_predict_as_before(run: str) -> None:
     expected = np.load(PREDICTIONS)
     key = run.replace("/", "__")
-    model = PPO.load(RESULTS / run / "model.zip", device="cpu")
+    model = PPO.load(committed_model(f"quick/{run}"), device="cpu")
     networks = model.policy.mlp_extractor
     assert {layer.phi_m.edge_mlp for layer in networks.policy_net.layers if hasattr(layer, "phi_m")} <= {
         "affine"

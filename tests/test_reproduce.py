@@ -49,6 +49,7 @@ from sb3_penguin.experiments.reproduce.presets import (
     filtered,
     largest_budget,
 )
+from sb3_penguin.experiments.reproduce.records import read_records
 from sb3_penguin.experiments.reproduce.runner import MODEL_RECORD, is_finished, keeps_model, startable
 from sb3_penguin.experiments.reproduce.statistics import Difference, Interval
 from sb3_penguin.experiments.train import CONFIG_DIR
@@ -446,6 +447,39 @@ def test_rliable_statistics_are_reproducible_and_match_rliable() -> None:
     taus = np.linspace(x.min() - 1, x.max() + 1, 9)
     profile, low, high = statistics.performance_profiles({"a": x}, taus)["a"]
     assert profile[0] == 1.0 and profile[-1] == 0.0 and np.all(low <= profile) and np.all(profile <= high)
+
+
+def test_fast_iqm_and_score_distribution_are_rliables_to_the_last_bit() -> None:
+    """statistics.iqm and statistics.score_distribution replace rliable's aggregate_iqm and
+    score_distributions inside the bootstrap (for speed): they must give the very same numbers."""
+    from rliable import library, metrics
+
+    rng = np.random.default_rng(0)
+    for trial in range(2000):
+        scores = rng.normal(0.0, rng.uniform(0.1, 50.0), (rng.integers(1, 12), rng.integers(1, 9)))
+        if trial % 3 == 0:
+            scores = np.round(scores)  # ties
+        fast, slow = statistics.iqm(scores), metrics.aggregate_iqm(scores)
+        assert fast == slow and type(fast) is type(slow), (scores, fast, slow)
+        taus = np.linspace(scores.min() - 1, scores.max() + 1, int(rng.integers(1, 82)))
+        fast, slow = statistics.score_distribution(scores, taus), library.score_distributions(scores, taus)
+        assert fast.dtype == slow.dtype and np.array_equal(fast, slow)
+    assert np.isnan(statistics.iqm(np.array([[1.0, np.nan], [2.0, 3.0]])))
+    assert np.isnan(metrics.aggregate_iqm(np.array([[1.0, np.nan], [2.0, 3.0]])))
+    # The intervals through the faster functions are those through rliable's own.
+    x = rng.normal(0.0, 1.0, (5, 3))
+    reps = statistics._bootstrap({"x": x}, lambda s: np.array([metrics.aggregate_iqm(s)]))["x"]
+    assert statistics.iqm_intervals({"x": x})["x"] == statistics.Interval(
+        float(reps[0][0]), float(reps[1][0][0]), float(reps[1][1][0]), 5
+    )
+    taus = np.linspace(-2.0, 2.0, 9)
+    reps = statistics._bootstrap({"x": x}, lambda s: library.score_distributions(s, taus))["x"]
+    profile, low, high = statistics.performance_profiles({"x": x}, taus)["x"]
+    assert (
+        np.array_equal(profile, reps[0])
+        and np.array_equal(low, reps[1][0])
+        and np.array_equal(high, reps[1][1])
+    )
 
 
 @pytest.mark.parametrize(
@@ -937,7 +971,12 @@ def test_committed_medium_report_is_the_statistics_of_its_runs() -> None:
     plan = yaml.safe_load((folder / "plan.yml").read_text())
     with open(folder / "runs.csv") as f:
         rows = list(csv.DictReader(f))
-    assert len(rows) == len(plan) == len(list((folder / "runs").glob("*/*/*/cell.yml")))
+    # Its runs: the run folders there are, and those read from its records.
+    finished = {
+        path.parent.relative_to(folder).as_posix() for path in (folder / "runs").glob("*/*/*/cell.yml")
+    }
+    finished |= {row["run_dir"] for row in read_records(folder)}
+    assert len(rows) == len(plan) == len(finished)
     assert "289 of 289 planned runs are finished" in (folder / "results.md").read_text()
     returns: dict[tuple[str, str], list[float]] = {}
     for row in rows:

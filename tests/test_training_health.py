@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import data_script
 
 from sb3_penguin.experiments.reproduce.aggregation import (
     DIVERGED_RATIO,
@@ -18,8 +19,11 @@ from sb3_penguin.experiments.reproduce.aggregation import (
     value_loss_ratios,
     value_network_diverged,
 )
+from sb3_penguin.experiments.reproduce.records import read_records
 
-MEDIUM_RUNS = Path(__file__).resolve().parents[1] / "results" / "medium" / "runs"
+ROOT = Path(__file__).resolve().parents[1]
+MEDIUM = ROOT / "results" / "medium"
+medium_runs = data_script("medium_runs")
 
 
 def first_loss_rule(health: dict[str, float]) -> bool:
@@ -154,8 +158,29 @@ def test_a_rollout_of_zero_returns_is_judged_against_a_return_scale_of_one(
         ("Spread-v0/e2gn2/3", True, True),
     ],
 )
-def test_committed_runs_are_judged_against_their_returns(run: str, diverged: bool, at_end: bool) -> None:
-    health = read_health(MEDIUM_RUNS / run / "progress.csv")
+def test_committed_runs_are_judged_against_their_returns(
+    run: str, diverged: bool, at_end: bool, tmp_path: Path
+) -> None:
+    """The logs of medium-grid runs (copies: ``tests/data/medium_runs.py``)."""
+    health = read_health(medium_runs.unpack(run, tmp_path) / "progress.csv")
     assert first_loss_rule(health)
     assert value_network_diverged(health) is diverged
     assert value_network_diverged(health, at_end=True) is at_end
+
+
+def test_the_copied_medium_logs_give_the_health_of_the_medium_runs(tmp_path: Path) -> None:
+    """The copies give what ``results/medium`` states for the same runs: its records, or its run
+    folders where they are there."""
+    recorded = {
+        f"{row['condition']}/{row['model']}/{row['seed']}": row["health"] for row in read_records(MEDIUM)
+    }
+    for run in medium_runs.RUNS:
+        health = read_health(medium_runs.unpack(run, tmp_path) / "progress.csv")
+        if run in recorded:
+            expected = recorded[run]
+        else:
+            expected = read_health(MEDIUM / "runs" / run / "progress.csv")
+        assert health.keys() == expected.keys() and all(
+            health[key] == expected[key] or (math.isnan(health[key]) and math.isnan(expected[key]))
+            for key in health
+        ), run

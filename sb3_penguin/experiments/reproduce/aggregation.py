@@ -23,9 +23,11 @@ Everything that needs a trained model (:func:`~sb3_penguin.experiments.reproduce
 is cached in ``<out>/cache/`` (recomputed when the model is newer, when
 :data:`~sb3_penguin.experiments.reproduce.diagnostics.DIAGNOSTICS_VERSION` changed, or with
 ``refresh``); a run whose model was removed keeps its diagnostics in its
-:data:`~sb3_penguin.experiments.reproduce.runner.MODEL_RECORD`. The statistics
-(:mod:`~sb3_penguin.experiments.reproduce.statistics`) are computed from the run folders every
-time, never cached.
+:data:`~sb3_penguin.experiments.reproduce.runner.MODEL_RECORD`. What aggregation reads from each
+run is written to ``<out>/records.jsonl.gz`` (:mod:`~sb3_penguin.experiments.reproduce.records`);
+a recorded run whose folder is gone (its raw logs left the tree) is read from its record. The
+statistics (:mod:`~sb3_penguin.experiments.reproduce.statistics`) are computed from the runs
+every time, never cached.
 """
 
 from __future__ import annotations
@@ -43,6 +45,7 @@ import yaml
 
 from penguin_envs.families import HIGHWAY_IDS, MPE_IDS
 from penguin_envs.mpe.config import default_config, get_variant, make_config
+from sb3_penguin.experiments.reproduce import records as run_records
 from sb3_penguin.experiments.reproduce import statistics
 from sb3_penguin.experiments.reproduce.claims import ClaimResult, Stat, check_claims, improvement_matrices
 from sb3_penguin.experiments.reproduce.diagnostics import (
@@ -110,6 +113,9 @@ class RunRecord:
     alpha: list[dict[str, float]] = field(default_factory=list)
     health: dict[str, float] = field(default_factory=dict)
     diagnostics: dict[str, Any] = field(default_factory=dict)
+    #: ``file``, ``sha256`` and ``bytes`` of the trained model, as its record states (empty for a
+    #: run read from its folder).
+    recorded_model: dict[str, Any] = field(default_factory=dict)
 
     @property
     def equivariance(self) -> dict[str, float]:
@@ -118,8 +124,37 @@ class RunRecord:
 
     @property
     def model_kept(self) -> bool:
-        """Whether the run folder still holds ``model.zip`` (else its :data:`MODEL_RECORD`)."""
+        """Whether the run folder still holds ``model.zip`` (else its :data:`MODEL_RECORD`, or no
+        folder at all: a run read from its record)."""
         return (self.path / "model.zip").is_file()
+
+    @property
+    def model_file(self) -> str:
+        """What the run folder holds of the trained model: ``model.zip`` or :data:`MODEL_RECORD`
+        (for a run read from its record: what its folder held when the record was written)."""
+        if self.path.is_dir():
+            return "model.zip" if self.model_kept else MODEL_RECORD
+        return str(self.recorded_model.get("file") or MODEL_RECORD)
+
+    def model_identity(self) -> dict[str, Any]:
+        """``file``, ``sha256`` and ``bytes`` of the trained model: hashed from ``model.zip``, read
+        from the :data:`MODEL_RECORD` that replaced it, else as recorded."""
+        model_path = self.path / "model.zip"
+        if model_path.is_file():
+            return {
+                "file": "model.zip",
+                "sha256": run_records.sha256_of(model_path),
+                "bytes": model_path.stat().st_size,
+            }
+        record_path = self.path / MODEL_RECORD
+        if record_path.is_file():
+            kept = json.loads(record_path.read_text())
+            return {
+                "file": MODEL_RECORD,
+                "sha256": kept.get("model_sha256"),
+                "bytes": kept.get("model_bytes"),
+            }
+        return dict(self.recorded_model)
 
     @property
     def agent_steps(self) -> int:
@@ -362,13 +397,23 @@ def load_run(run_dir: Path) -> RunRecord:
     return record
 
 
-def discover_runs(out: Path) -> list[RunRecord]:
-    """Every finished run under ``<out>/runs`` (interrupted and staged runs are not read)."""
+def discover_runs(out: Path, recorded: bool = True) -> list[RunRecord]:
+    """Every finished run under ``<out>/runs`` (interrupted and staged runs are not read) and,
+    with ``recorded``, every run of ``<out>/records.jsonl.gz`` whose folder is not there, in the
+    order of their run folders.
+
+    A finished run folder that is there is read from its files, never from its record.
+    """
     records = []
     for run_dir in sorted((Path(out) / "runs").glob("*/*/*")):
         if run_dir.is_dir() and is_finished(run_dir):
             records.append(load_run(run_dir))
-    return records
+    if recorded:
+        present = {(r.condition, r.model, r.seed) for r in records}
+        for key, row in run_records.recorded(out).items():
+            if key not in present:
+                records.append(run_records.from_record(row, Path(out)))
+    return sorted(records, key=lambda r: r.path)
 
 
 def _cache_path(out: Path, record: RunRecord) -> Path:
@@ -384,6 +429,15 @@ def diagnostics_of(out: Path, record: RunRecord, refresh: bool = False) -> dict[
     A failure is printed and the run has no diagnostics.
     """
     model_path = record.path / "model.zip"
+    if not record.path.is_dir():  # a run read from its record: what the record holds
+        kept = record.diagnostics
+        if kept and kept.get("version") != DIAGNOSTICS_VERSION:
+            print(
+                f"{record.path}: recorded diagnostics of version {kept.get('version')}, not "
+                f"{DIAGNOSTICS_VERSION}: none for this run"
+            )
+            return {}
+        return kept
     if not model_path.is_file():
         record_path = record.path / MODEL_RECORD
         kept = json.loads(record_path.read_text()).get("diagnostics", {}) if record_path.is_file() else {}
@@ -431,14 +485,27 @@ def sweep_points(records: list[RunRecord], env_id: str = "SpreadBias-v0") -> dic
     return dict(sorted(points.items()))
 
 
-def random_returns(out: Path, records: list[RunRecord], refresh: bool = False) -> dict[str, float]:
+def random_key(env_id: str, env_kwargs: dict[str, Any]) -> str:
+    """The key of an env's random-action return (in the cache, and to match the records)."""
+    return json.dumps([env_id, env_kwargs], sort_keys=True)
+
+
+def random_returns(
+    out: Path, records: list[RunRecord], refresh: bool = False, known: dict[str, float] | None = None
+) -> dict[str, float]:
     """Random-action return of every condition (cached in ``<out>/cache/random_actions.json``,
-    keyed by env ID and keyword arguments; recomputed with ``refresh``)."""
+    keyed by env ID and keyword arguments; recomputed with ``refresh``).
+
+    :param known: returns already known, by :func:`random_key` (those that ``records.jsonl.gz``
+        holds): taken before the cache and before computing, unless ``refresh``.
+    """
 
     path = Path(out) / "cache" / "random_actions.json"
     cache = json.loads(path.read_text()) if path.is_file() and not refresh else {}
+    if not refresh:
+        cache.update(known or {})
     for record in records:
-        key = json.dumps([record.env_id, record.env_kwargs], sort_keys=True)
+        key = random_key(record.env_id, record.env_kwargs)
         if key not in cache:
             try:
                 cache[key] = random_action_return(record.env_id, record.env_kwargs)
@@ -448,9 +515,9 @@ def random_returns(out: Path, records: list[RunRecord], refresh: bool = False) -
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(cache, indent=1))
     return {
-        r.condition: cache[json.dumps([r.env_id, r.env_kwargs], sort_keys=True)]
+        r.condition: cache[random_key(r.env_id, r.env_kwargs)]
         for r in records
-        if cache.get(json.dumps([r.env_id, r.env_kwargs], sort_keys=True)) is not None
+        if cache.get(random_key(r.env_id, r.env_kwargs)) is not None
     }
 
 
@@ -528,6 +595,9 @@ class Results:
     random: dict[str, float]
     claims: list[ClaimResult]
     summary: Summary = field(default_factory=Summary)
+    #: How the report is made: ``preset``, ``command``, ``written`` (date and time) and
+    #: ``aggregated_by`` (:func:`aggregated_by`); what is missing is taken as now, by this code.
+    made: dict[str, Any] = field(default_factory=dict)
 
     def cells(self) -> dict[tuple[str, str], list[RunRecord]]:
         """Records grouped by (condition, model)."""
@@ -577,7 +647,6 @@ def _write_csv(path: Path, header: list[str], rows: list[dict[str, Any]]) -> Non
 def provenance(results: Results) -> dict[str, Any]:
     """Where the runs of a results folder came from: git commits, dirty trees, versions, lock hashes,
     hosts (from each run's ``config.yml`` and ``cell.yml``), and what aggregated them."""
-    from sb3_penguin.experiments.provenance import git_dirty, imported_at_commit, lock_record, package_version
 
     def tally(values: list[Any]) -> dict[str, int]:
         counts: dict[str, int] = defaultdict(int)
@@ -604,15 +673,22 @@ def provenance(results: Results) -> dict[str, Any]:
         "versions": {name: tally([v.get(name) for v in versions]) for name in packages},
         "hosts": tally([r.cell.get("host", "unknown") for r in results.records]),
         "models_kept": sum(r.model_kept for r in results.records),
-        "aggregated_by": {
-            "git_commit": imported_at_commit(),
-            "git_dirty": git_dirty(exclude=results.out),
-            **{
-                name: package_version(name)
-                for name in ("sb3-penguin", "rliable", "numpy", "scipy", "matplotlib")
-            },
-            "lock_sha256": lock_record().get("lock_sha256"),
+        "aggregated_by": results.made.get("aggregated_by") or aggregated_by(results.out),
+        "report": {key: results.made.get(key) for key in ("preset", "command", "written")},
+    }
+
+
+def aggregated_by(out: Path) -> dict[str, Any]:
+    """The commit, tree state and versions of the code that aggregates ``out`` now."""
+    from sb3_penguin.experiments.provenance import git_dirty, imported_at_commit, lock_record, package_version
+
+    return {
+        "git_commit": imported_at_commit(),
+        "git_dirty": git_dirty(exclude=out),
+        **{
+            name: package_version(name) for name in ("sb3-penguin", "rliable", "numpy", "scipy", "matplotlib")
         },
+        "lock_sha256": lock_record().get("lock_sha256"),
     }
 
 
@@ -654,7 +730,7 @@ def write_tables(results: Results) -> None:
                 "alpha_on_decoys": (r.diagnostics.get("decoy_alpha") or {}).get("decoy"),
                 **r.health,
                 "git_commit": r.config.get("versions", {}).get("git_commit"),
-                "model_file": "model.zip" if r.model_kept else MODEL_RECORD,
+                "model_file": r.model_file,
                 "run_dir": str(r.path.relative_to(out)),
             }
         )
@@ -828,17 +904,39 @@ def collect(out: Path, diagnostics: bool = True, refresh: bool = False) -> Resul
     """
     out = Path(out)
     records = discover_runs(out)
+    stored = run_records.read_records(out)
     heatmaps: dict[int, np.ndarray] = {}
-    if diagnostics:
-        for record in records:
+    for record in records:
+        # A run read from its record has its recorded diagnostics, whatever ``diagnostics`` says.
+        if diagnostics or not record.path.is_dir():
             record.diagnostics = diagnostics_of(out, record, refresh)
-            if (
-                record.condition == SAFETY_CONDITION
-                and record.model == "penguin"
-                and "heatmap" in record.diagnostics
-            ):
-                heatmaps[record.seed] = np.asarray(record.diagnostics["heatmap"])
+        if (
+            record.condition == SAFETY_CONDITION
+            and record.model == "penguin"
+            and "heatmap" in record.diagnostics
+        ):
+            heatmaps[record.seed] = np.asarray(record.diagnostics["heatmap"])
     metrics = _metrics(records, heatmaps)
-    randoms = random_returns(out, records, refresh) if diagnostics else {}
+    known = {
+        random_key(row["env_id"], row.get("env_kwargs") or {}): float(row["random_action_return"])
+        for row in stored
+        if row.get("random_action_return") is not None
+    }
+    randoms = random_returns(out, records, refresh, known) if diagnostics else {}
     summary = summarise(metrics, randoms)
     return Results(out, records, metrics, heatmaps, randoms, check_claims(metrics), summary)
+
+
+def write_run_records(results: Results) -> Path:
+    """``records.jsonl.gz``: the record of every run of ``results``
+    (:mod:`~sb3_penguin.experiments.reproduce.records`), in the order of their run folders."""
+    rows = [
+        run_records.to_record(
+            record,
+            results.out,
+            record.model_identity(),
+            results.random.get(record.condition),
+        )
+        for record in results.records
+    ]
+    return run_records.write_records(results.out, rows)

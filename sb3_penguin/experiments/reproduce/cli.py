@@ -9,10 +9,13 @@ Examples::
     python -m sb3_penguin.experiments.reproduce --preset medium --dry-run            # plan, hours, CPU-hours, cap
     python -m sb3_penguin.experiments.reproduce --preset quick --resume logs/reproduce/quick-20250101-120000
     python -m sb3_penguin.experiments.reproduce --preset quick --out results/quick --aggregate-only
+    python -m sb3_penguin.experiments.reproduce --preset medium --out results/medium --aggregate-only --compact
 
 Each invocation without --out or --resume trains into a NEW folder
 <root>/<preset>-<YYYYmmdd-HHMMSS> (root: --root, else $REPRODUCE_ROOT, else logs/reproduce),
-so the committed results/<preset> (published results) are never reused silently.
+so the committed results/<preset> (published results) are never reused silently. --compact moves
+a folder's run folders (raw logs and models) to the git-ignored logs/raw/ once its records.jsonl.gz
+gives the same tables: a committed folder keeps only its records, tables, figures and results.md.
 
 Interrupt at any time (Ctrl-C): finished runs stay, running ones are saved as interrupted and
 restart from scratch (moved aside, never deleted) when the folder is resumed with --resume DIR.
@@ -34,6 +37,7 @@ import yaml
 
 from penguin_envs.families import MPE_IDS
 from sb3_penguin.experiments.provenance import imported_at_commit
+from sb3_penguin.experiments.reproduce import records as run_records
 from sb3_penguin.experiments.reproduce.presets import (
     PRESETS,
     ROLLOUT_AGENT_STEPS,
@@ -45,15 +49,15 @@ from sb3_penguin.experiments.reproduce.presets import (
     filtered,
     largest_budget,
 )
-from sb3_penguin.experiments.reproduce.publish import aggregate
+from sb3_penguin.experiments.reproduce.publish import CompactError, aggregate, compact, raw_folder
 from sb3_penguin.experiments.reproduce.runner import (
     BACKENDS,
     KEEP_MODELS,
     RAY_ADDRESS_VARIABLE,
     PlanError,
     Terminated,
-    is_finished,
     run_grid,
+    run_is_finished,
 )
 from sb3_penguin.experiments.train import ALGORITHMS
 
@@ -143,6 +147,14 @@ def build_parser() -> argparse.ArgumentParser:
         "--aggregate-only",
         action="store_true",
         help="only rebuild tables, figures and results.md of the folder given by --out or --resume",
+    )
+    parser.add_argument(
+        "--compact",
+        action="store_true",
+        help="after aggregating, move the run folders (raw logs and models) to logs/raw/<folder>/ (results/X: "
+        "logs/raw/X), once a "
+        "rebuild from records.jsonl.gz alone gives the same tables; the folder keeps its records, tables, "
+        "figures and results.md",
     )
     parser.add_argument("--no-aggregate", action="store_true", help="train only")
     parser.add_argument(
@@ -282,9 +294,13 @@ def resolve_folder(args: argparse.Namespace, preset: Preset) -> tuple[Path, bool
                 f"--resume {out}: no such folder; pass a results folder made earlier (ls "
                 f"{default_root(args.root)}/{preset.name}-*), or leave out --resume to start a new one"
             )
-        if not (out / "plan.yml").is_file() and not (out / "runs").is_dir():
+        if (
+            not (out / "plan.yml").is_file()
+            and not (out / "runs").is_dir()
+            and not (out / run_records.RECORDS_FILE).is_file()
+        ):
             raise FolderError(
-                f"--resume {out}: not a results folder (no plan.yml, no runs/); pass a folder a grid "
+                f"--resume {out}: not a results folder (no plan.yml, no runs/, no {run_records.RECORDS_FILE}); pass a folder a grid "
                 f"wrote, or --out {out} to start a grid there"
             )
     elif args.out is not None:
@@ -354,9 +370,15 @@ def _run(args: argparse.Namespace, argv: list[str] | None) -> int:
     except FolderError as error:
         print(f"error: {error}", file=sys.stderr)
         return 2
+    if args.compact and (args.no_aggregate or args.no_diagnostics):
+        print(
+            "error: --compact needs the aggregation with diagnostics (it writes the records)", file=sys.stderr
+        )
+        return 2
     runs = preset.runs()
-    finished = [run for run in runs if not new and is_finished(run.directory(out))]
-    pending: list[Run] = [run for run in runs if new or not is_finished(run.directory(out))]
+    recorded = {} if new else run_records.recorded(out)
+    finished = [run for run in runs if not new and run_is_finished(run, out, recorded)]
+    pending: list[Run] = [run for run in runs if new or not run_is_finished(run, out, recorded)]
     print(describe(preset, args.workers, estimate=args.dry_run), flush=True)
     if new:
         note = " (not created: dry run)" if args.dry_run else ""
@@ -419,6 +441,14 @@ def _run(args: argparse.Namespace, argv: list[str] | None) -> int:
         print(f"{len(results_.records)} finished runs aggregated under {out}: see {out / 'results.md'}")
         for claim in results_.claims:
             print(f"  {claim.key} {claim.verdict}: {claim.claim}")
+        if args.compact:
+            try:
+                moved = compact(out)
+            except CompactError as error:
+                print(f"error: {error}", file=sys.stderr)
+                return 2
+            where = f" to {raw_folder(out)}" if moved else ""
+            print(f"compacted {out}: {len(moved)} run folders moved{where}")
     print(f"results folder {out}; {_resume_hint(args.preset, out)}", flush=True)
     if failed:
         print(

@@ -344,16 +344,28 @@ def _provenance(results: Results) -> list[str]:
         f"- Aggregated at commit `{str(data['aggregated_by']['git_commit'])[:10]}`"
         + (" (with uncommitted changes)" if data["aggregated_by"].get("git_dirty") else "")
         + f" with rliable {data['aggregated_by'].get('rliable')}.",
-        "- Every run folder (`runs/<condition>/<model>/<seed>/`) holds its `config.yml` (resolved hyperparameters, "
-        "seed, versions, git commit, lock hash) and `cell.yml` (the grid cell); `provenance.json` sums them up.",
+        "- `records.jsonl.gz` holds one record per run: its `config.yml` (resolved hyperparameters, seed, "
+        "versions, git commit, lock hash) and `cell.yml` (the grid cell), and what the tables read from its "
+        "`monitor.csv`, `progress.csv` and model (curve, returns, alpha, training health, diagnostics, the "
+        "model's SHA-256); `provenance.json` sums them up.",
     ]
-    removed = len(results.records) - data["models_kept"]
-    if removed:
+    here = [r for r in results.records if r.path.is_dir()]
+    if len(here) < len(results.records):
         lines.append(
-            f"- Model files: {data['models_kept']} runs keep `model.zip` (seed 0 of each cell); the other {removed} "
-            f"runs' models were removed after their diagnostics were computed, which their `{MODEL_RECORD}` keeps "
-            "with the model's SHA-256."
+            f"- Run folders: {len(here)} of {len(results.records)} runs have theirs "
+            "(`runs/<condition>/<model>/<seed>/`: raw logs and model) in this folder; the others are read from "
+            "`records.jsonl.gz` alone (`--compact` keeps their folders under `logs/raw/` on the machine that ran it)."
         )
+    if here:
+        kept = sum(r.model_kept for r in here)
+        removed = sum(r.model_file == MODEL_RECORD for r in here)
+        text = f"- Model files: {kept} of the {len(here)} run folders here keep `model.zip`"
+        if removed:
+            text += (
+                f"; {removed} runs' models were removed after their diagnostics were computed, which their "
+                f"`{MODEL_RECORD}` keeps with the model's SHA-256"
+            )
+        lines.append(text + ".")
     return lines
 
 
@@ -651,7 +663,8 @@ def write_report(
     lines = [
         title,
         "",
-        f"Report written by `{command or f'make reproduce PRESET={preset_name or out.name}'}` on {time.strftime('%Y-%m-%d %H:%M')}"
+        f"Report written by `{command or f'make reproduce PRESET={preset_name or out.name}'}` on "
+        f"{results.made.get('written') or time.strftime('%Y-%m-%d %H:%M')}"
         + (f"; {len(results.records)} of {planned} planned runs are finished." if planned else "."),
         "",
         *_provenance(results),
@@ -697,6 +710,7 @@ def write_report(
         "",
         "## Files",
         "",
+        "`records.jsonl.gz` (one JSON record per run, gzip'd: what every table here is computed from), "
         "`curves.csv` (condition, env, model, policy, seed, step, return: the binned curves), `alpha.csv` "
         "(alpha mean/min/max per rollout), `runs.csv` (one row per run), `summary.csv` (mean, s.e. and IQM with its "
         "interval per cell), `alpha_heatmap.csv` (seed, x, y, alpha), `claims.json` (every comparison with its "

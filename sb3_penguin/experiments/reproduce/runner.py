@@ -16,7 +16,10 @@ Layout of a results folder ``<out>``:
 - ``grid.log``: one line per run started, finished, skipped or failed.
 
 A finished run is skipped. A finished run whose cell differs from the requested one (another
-budget, say) is never touched: the grid refuses to start and names it.
+budget, say) is never touched: the grid refuses to start and names it. A run recorded in
+``<out>/records.jsonl.gz`` (:mod:`~sb3_penguin.experiments.reproduce.records`) is finished too,
+whether or not its folder is still there (its raw logs may have left the tree): it is never
+retrained, and its cell and hyperparameters are checked from its record.
 
 Scheduling: a run occupies :attr:`~sb3_penguin.experiments.reproduce.presets.Run.cpus` workers
 (two for a run with subprocess envs). The local pool starts runs in plan order as workers free
@@ -45,6 +48,7 @@ from typing import Any
 import yaml
 
 from sb3_penguin.experiments.provenance import git_dirty, imported_at_commit
+from sb3_penguin.experiments.reproduce import records as run_records
 from sb3_penguin.experiments.reproduce.presets import Run
 from sb3_penguin.experiments.run_config import import_symmetry_score
 from sb3_penguin.experiments.train import remove_empty_parents
@@ -92,6 +96,32 @@ def is_finished(run_dir: Path) -> bool:
     return bool(config.get("finished")) and not config.get("interrupted")
 
 
+def run_is_finished(run: Run, out: Path, recorded: Mapping[run_records.Key, Any] | None = None) -> bool:
+    """Whether ``run`` is finished in the results folder ``out``: its run folder holds a finished run
+    (:func:`is_finished`), or ``<out>/records.jsonl.gz`` records it.
+
+    :param recorded: :func:`~sb3_penguin.experiments.reproduce.records.recorded` of ``out``
+        (read here when not given).
+    """
+    if is_finished(run.directory(out)):
+        return True
+    if recorded is None:
+        recorded = run_records.recorded(out)
+    return (run.condition, run.model, run.seed) in recorded
+
+
+def stored_run(run: Run, out: Path, recorded: Mapping[run_records.Key, Any]) -> tuple[dict, dict]:
+    """``(cell, config)`` of the finished run of ``run``'s cell: from its run folder (``cell.yml``,
+    empty for runs written before it existed, and ``config.yml``), else from its record."""
+    run_dir = run.directory(out)
+    if is_finished(run_dir):
+        cell_path = run_dir / CELL_FILE
+        cell = (yaml.safe_load(cell_path.read_text()) or {}) if cell_path.is_file() else {}
+        return cell, yaml.safe_load((run_dir / "config.yml").read_text()) or {}
+    row = recorded[(run.condition, run.model, run.seed)]
+    return dict(row.get("cell") or {}), dict(row.get("config") or {})
+
+
 def finished_spec_mismatch(run: Run, run_dir: Path) -> str | None:
     """Why the finished run in ``run_dir`` is not ``run`` (None when it is).
 
@@ -99,12 +129,18 @@ def finished_spec_mismatch(run: Run, run_dir: Path) -> str | None:
     policy, seed and budget.
     """
     cell_path = run_dir / CELL_FILE
-    if cell_path.is_file():
-        stored = yaml.safe_load(cell_path.read_text()) or {}
-        stored = {key: stored.get(key) for key in run.spec()}
+    cell = (yaml.safe_load(cell_path.read_text()) or {}) if cell_path.is_file() else {}
+    return spec_mismatch(run, cell, yaml.safe_load((run_dir / "config.yml").read_text()) or {})
+
+
+def spec_mismatch(run: Run, cell: Mapping[str, Any], config: Mapping[str, Any]) -> str | None:
+    """Why the finished run whose ``cell.yml`` and ``config.yml`` hold ``cell`` and ``config`` is not
+    ``run`` (None when it is); without a cell (the learning-check layout), compared on the config's
+    env, policy, seed and budget."""
+    if cell:
+        stored = {key: cell.get(key) for key in run.spec()}
         wanted = run.spec()
     else:
-        config = yaml.safe_load((run_dir / "config.yml").read_text()) or {}
         stored = {k: config.get(k) for k in ("env_id", "policy", "seed", "n_timesteps")}
         wanted = {"env_id": run.env_id, "policy": run.policy, "seed": run.seed, "n_timesteps": run.steps}
     differences = [
@@ -196,6 +232,8 @@ def execute_run(
     final = run.directory(out)
     if is_finished(final):
         return RunResult(run, "skipped", message=f"finished: {final}")
+    if run_is_finished(run, out):
+        return RunResult(run, "skipped", message=f"recorded in {out / run_records.RECORDS_FILE}")
     config = run.run_config(threads=threads, config_dir=Path(config_dir) if config_dir else None)
     start = time.time()
     moved = []
@@ -264,6 +302,7 @@ def check_plan(runs: Sequence[Run], out: Path, config_dir: Path | None = None) -
     from sb3_penguin.experiments.run_config import CONFIG_DIR, load_hyperparams
 
     config_dir = config_dir or CONFIG_DIR
+    recorded = run_records.recorded(out)
     problems: list[str] = []
     hyperparams: dict[tuple[str, str], dict[str, Any]] = {}
     for env_id in sorted({run.env_id for run in runs}):
@@ -282,31 +321,42 @@ def check_plan(runs: Sequence[Run], out: Path, config_dir: Path | None = None) -
         except (ImportError, AttributeError) as error:
             problems.append(f"{run.condition}/{run.model}: policy_kwargs do not import: {error}")
         final = run.directory(out)
-        if is_finished(final):
-            mismatch = finished_spec_mismatch(run, final)
+        if run_is_finished(run, out, recorded):
+            cell, config = stored_run(run, out, recorded)
+            where = final if is_finished(final) else f"{out / run_records.RECORDS_FILE} ({final})"
+            mismatch = spec_mismatch(run, cell, config)
             if mismatch:
                 problems.append(
-                    f"{final} holds a finished run of another cell ({mismatch}); it is never overwritten: "
+                    f"{where} holds a finished run of another cell ({mismatch}); it is never overwritten: "
                     "use another --out, or move it away yourself"
                 )
             elif (run.policy, run.env_id) in hyperparams:
-                changed = hyperparameter_mismatch(hyperparams[run.policy, run.env_id], run, final)
+                changed = hyperparameter_mismatch(hyperparams[run.policy, run.env_id], run, config)
                 if changed:
                     problems.append(
-                        f"{final} was trained with other hyperparameters than {config_dir} now gives ({changed}); "
+                        f"{where} was trained with other hyperparameters than {config_dir} now gives ({changed}); "
                         "a grid never mixes them: use another --out"
                     )
     return problems
 
 
-def hyperparameter_mismatch(hyperparams: dict[str, Any], run: Run, run_dir: Path) -> str | None:
-    """Which PPO hyperparameters of the YAML entry ``hyperparams`` the finished run ``run`` in
-    ``run_dir`` did not train with (None when it did). ``n_steps`` is left out (a small budget
-    shortens it; the cell check compares the budget), and of ``policy_kwargs`` the YAML's own keys
-    that the cell does not set: ``config.yml`` records them as a repr."""
+def hyperparameter_mismatch(
+    hyperparams: dict[str, Any], run: Run, run_dir_or_config: Path | Mapping[str, Any]
+) -> str | None:
+    """Which PPO hyperparameters of the YAML entry ``hyperparams`` the finished run ``run`` did not
+    train with (None when it did). ``n_steps`` is left out (a small budget shortens it; the cell
+    check compares the budget), and of ``policy_kwargs`` the YAML's own keys that the cell does not
+    set: ``config.yml`` records them as a repr.
+
+    :param run_dir_or_config: the run folder, or its ``config.yml`` as read (e.g. from its record).
+    """
     from sb3_penguin.experiments.run_config import NON_ALGO_KEYS, parse_policy_kwargs
 
-    recorded = (yaml.safe_load((run_dir / "config.yml").read_text()) or {}).get("hyperparams")
+    if isinstance(run_dir_or_config, Mapping):
+        config = run_dir_or_config
+    else:
+        config = yaml.safe_load((Path(run_dir_or_config) / "config.yml").read_text()) or {}
+    recorded = config.get("hyperparams")
     if recorded is None:  # a config.yml without them: nothing to compare
         return None
     changes = [
@@ -557,10 +607,13 @@ def run_grid(
         raise PlanError("the grid cannot start:\n  - " + "\n  - ".join(problems) + hint)
     with grid_lock(out), thread_environment(threads):
         (out / "plan.yml").write_text(yaml.safe_dump([run.spec() for run in runs], sort_keys=False))
+        recorded = run_records.recorded(out)
         skipped = [
-            RunResult(run, "skipped", message="finished") for run in runs if is_finished(run.directory(out))
+            RunResult(run, "skipped", message="finished")
+            for run in runs
+            if run_is_finished(run, out, recorded)
         ]
-        pending = [run for run in runs if not is_finished(run.directory(out))]
+        pending = [run for run in runs if not run_is_finished(run, out, recorded)]
         log = _Log(out, len(runs))
         for result in skipped:
             log(result)

@@ -119,11 +119,25 @@ def _bootstrap(score_dict: Mapping[Key, Any], func: Callable[..., np.ndarray]) -
     return out
 
 
+def iqm(scores: np.ndarray) -> np.floating:
+    """The interquartile mean of every score: :func:`rliable.metrics.aggregate_iqm` (SciPy's
+    ``trim_mean(scores, 0.25, axis=None)``), computed as ``trim_mean`` computes it (the same
+    partition and the same mean, so the same number to the last bit) without SciPy's per-call
+    argument handling, which took most of a report's bootstrap time (a test checks that the two
+    agree). NaN for no scores or a NaN among them (SciPy's ``nan_policy="propagate"``)."""
+    values = np.asarray(scores, dtype=float).reshape(-1)
+    if values.size == 0 or np.isnan(values).any():
+        return np.float64(np.nan)
+    low = int(0.25 * values.size)
+    high = values.size - low
+    return np.mean(np.partition(values, (low, high - 1))[low:high], axis=0)
+
+
 def iqm_intervals(score_dict: Mapping[Key, np.ndarray]) -> dict[Key, Interval]:
-    """IQM and its stratified-bootstrap interval of each ``(runs x tasks)`` score matrix."""
-    _, metrics = require_rliable()
+    """IQM (:func:`iqm`) and its stratified-bootstrap interval of each ``(runs x tasks)`` score matrix."""
+    require_rliable()
     kept = {key: np.asarray(scores, dtype=float) for key, scores in score_dict.items() if np.size(scores)}
-    estimates = _bootstrap(kept, lambda scores: np.array([metrics.aggregate_iqm(scores)]))
+    estimates = _bootstrap(kept, lambda scores: np.array([iqm(scores)]))
     return {
         key: Interval(float(point[0]), float(ci[0][0]), float(ci[1][0]), int(kept[key].shape[0]))
         for key, (point, ci) in estimates.items()
@@ -158,6 +172,16 @@ def probability_of_improvement(x: np.ndarray, y: np.ndarray) -> Interval:
     return Interval(point, float(ci[0][0]), float(ci[1][0]), int(min(x.shape[0], y.shape[0])))
 
 
+def score_distribution(scores: np.ndarray, taus: np.ndarray) -> np.ndarray:
+    """The fraction of ``scores`` above each tau: :func:`rliable.library.score_distributions`
+    (``np.vectorize`` of ``np.mean(scores > tau)`` over the taus) in one comparison. A mean of
+    zeros and ones is their count over their number, exact in any order of summation, so the
+    two agree to the last bit (a test checks it); this is many times faster inside a bootstrap."""
+    values = np.asarray(scores, dtype=float).reshape(-1)
+    above = values[None, :] > np.asarray(taus, dtype=float).reshape(-1)[:, None]
+    return above.sum(axis=1) / float(values.size)
+
+
 def performance_profiles(
     score_dict: Mapping[str, np.ndarray], taus: np.ndarray
 ) -> dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]:
@@ -165,11 +189,11 @@ def performance_profiles(
 
     :return: ``{model: (profile, low, high)}``, each of ``len(taus)``.
     """
-    library, _ = require_rliable()
+    require_rliable()
     taus = np.asarray(taus, dtype=float)
     estimates = _bootstrap(
         {k: np.asarray(v, dtype=float) for k, v in score_dict.items() if np.size(v)},
-        lambda scores: library.score_distributions(scores, taus),
+        lambda scores: score_distribution(scores, taus),
     )
     return {
         key: (np.asarray(point, dtype=float), np.asarray(ci[0], dtype=float), np.asarray(ci[1], dtype=float))
