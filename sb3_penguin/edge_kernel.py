@@ -25,23 +25,32 @@ edge in registers and recomputes it in the backward pass, so no edge-sized tenso
 the paper's width (``H = G = 32``, either form) it uses explicit SIMD vectors, an inline
 polynomial ``exp`` and register-blocked products over a few edges at a time.
 
-The kernel is compiled on first use with the system C++ compiler (``$CXX``, default ``c++``,
-``-O3 -march=native -fopenmp``) into ``~/.cache/sb3_penguin`` (or ``$SB3_PENGUIN_CACHE``), keyed
-by its source, the compiler and the CPU. It splits the batch over torch's intra-op threads
-(``torch.set_num_threads``; ``$SB3_PENGUIN_KERNEL_THREADS`` overrides) in torch's own OpenMP
-runtime. Inside the kernels, on every thread, subnormal floats are flushed to zero and read as
-zero (x86 FTZ/DAZ, restored on return): weights that weight decay pulls towards zero (the RPP
-ablation) otherwise make slow subnormal arithmetic, and the results differ only below the
-smallest normal float. Where it cannot be built, for tensors that are not CPU float32/float64, or with
+The native library (``csrc/ops.cpp``) registers the kernels as PyTorch operators with
+``torch.library``: ``torch.ops.sb3_penguin.edge_forward`` and ``edge_backward`` (this block) and
+``network_forward`` and ``network_backward`` (the whole network, :mod:`sb3_penguin.network_kernel`).
+Each module registers its operators' fake implementations (their output shapes, for
+``torch.compile`` and other tracing) and the forward's autograd formula; a second derivative
+raises, as the backward operators have none. So a compiled network holds the kernels inside its
+graph, without a graph break. The library is built on first use by
+:mod:`torch.utils.cpp_extension` (with the ``ninja`` package) and the system C++ compiler
+(``$CXX``, default ``c++``, ``-O3 -march=native -fopenmp``) in a fresh directory, and moved whole
+into ``~/.cache/sb3_penguin/kernels`` (or ``$SB3_PENGUIN_CACHE``), keyed by the sources, the
+compiler, the CPU and the torch version, so that parallel workers never load a half-built
+library. The kernels split the batch over torch's intra-op threads (``torch.set_num_threads``;
+``$SB3_PENGUIN_KERNEL_THREADS`` overrides; a compiled graph keeps the count it was traced with)
+in torch's own OpenMP runtime. Inside the kernels, on every thread, subnormal floats are flushed
+to zero and read as zero (x86 FTZ/DAZ, restored on return): weights that weight decay pulls
+towards zero (the RPP ablation) otherwise make slow subnormal arithmetic, and the results differ
+only below the smallest normal float. Where it cannot be built, for tensors that are not CPU float32/float64, or with
 ``SB3_PENGUIN_NATIVE=0``, :func:`edge_messages` runs the PyTorch reference
 :func:`edge_messages_reference` instead; the two are tested against each other in float64,
-values and gradients (``tests/test_edge_kernel.py``).
+values and gradients, and the operators with :func:`torch.library.opcheck`
+(``tests/test_edge_kernel.py``).
 """
 
 from __future__ import annotations
 
 import contextlib
-import ctypes
 import hashlib
 import os
 import platform
@@ -50,29 +59,27 @@ import tempfile
 import warnings
 from collections.abc import Iterator
 from pathlib import Path
-from typing import Any, Literal, NamedTuple, cast
+from typing import Any, Literal, NamedTuple
 
 import torch as th
 
-Backend = Literal["auto", "native", "torch"]
-BACKENDS = ("auto", "native", "torch")
+Kernel = Literal["auto", "native", "torch"]
+KERNELS = ("auto", "native", "torch")
 
-SOURCE = Path(__file__).with_name("csrc") / "graph_network.cpp"
-#: Every source file of the library: ``graph_network.cpp`` (the whole network,
-#: :mod:`sb3_penguin.network_kernel`) includes ``edge_messages.cpp`` (the edge block) and is the one
-#: compiled; both key the cache.
-SOURCES = (SOURCE.with_name("edge_messages.cpp"), SOURCE)
+#: The file compiled: ``ops.cpp`` (the operators) includes ``graph_network.cpp`` (the whole
+#: network, :mod:`sb3_penguin.network_kernel`), which includes ``edge_messages.cpp`` (the edge block).
+SOURCE = Path(__file__).with_name("csrc") / "ops.cpp"
+#: Every source file of the library; all of them key the cache.
+SOURCES = (SOURCE.with_name("edge_messages.cpp"), SOURCE.with_name("graph_network.cpp"), SOURCE)
 #: (compile flags, link flags), tried in order: the first builds for this machine's vector width
 #: with OpenMP, which joins torch's OpenMP runtime (both load libgomp.so.1) and its thread count.
 BUILDS: tuple[tuple[tuple[str, ...], tuple[str, ...]], ...] = (
-    (("-O3", "-march=native", "-fopenmp", "-fPIC"), ("-fopenmp",)),
-    (("-O3", "-march=native", "-fPIC"), ("-lpthread",)),
-    (("-O3", "-fPIC"), ("-lpthread",)),
+    (("-O3", "-march=native", "-fopenmp"), ("-fopenmp",)),
+    (("-O3", "-march=native"), ("-lpthread",)),
+    (("-O3",), ("-lpthread",)),
 )
 #: Widest ``H`` and ``G`` the kernel's stack buffers hold (``kMaxWidth`` in the source).
 MAX_WIDTH = 512
-#: Seconds one compiler call may take before the build counts as failed.
-COMPILE_TIMEOUT_S = 300
 #: Below this many edge channels a call runs on one thread (waking threads costs more).
 PARALLEL_THRESHOLD = 32_768
 
@@ -86,30 +93,26 @@ class GateWeights(NamedTuple):
 
 
 class _State:
-    library: ctypes.CDLL | None = None
-    #: dtype -> (forward, backward) kernel entry points
-    kernels: dict[th.dtype, tuple[Any, Any]] = {}
-    #: dtype -> the whole-network forward, backward and tape size (:mod:`sb3_penguin.network_kernel`)
-    networks: dict[th.dtype, tuple[Any, Any, Any]] = {}
+    loaded = False
     error: str | None = None
     warned = False
-    backend: Backend = "auto"
+    kernel: Kernel = "auto"
 
 
 @contextlib.contextmanager
-def use_backend(backend: Backend) -> Iterator[None]:
-    """Run every :func:`edge_messages` call that does not name a backend on ``backend``.
+def use_kernel(kernel: Kernel) -> Iterator[None]:
+    """Run every :func:`edge_messages` call that does not name a kernel on ``kernel``.
 
-    ``with use_backend("torch"): ...`` runs graph networks on the PyTorch reference, e.g. to
+    ``with use_kernel("torch"): ...`` runs graph networks on the PyTorch reference, e.g. to
     compare it with the native kernel.
     """
-    if backend not in BACKENDS:
-        raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
-    previous, _State.backend = _State.backend, backend
+    if kernel not in KERNELS:
+        raise ValueError(f"kernel must be one of {KERNELS}, got {kernel!r}")
+    previous, _State.kernel = _State.kernel, kernel
     try:
         yield
     finally:
-        _State.backend = previous
+        _State.kernel = previous
 
 
 def _cache_dir() -> Path:
@@ -128,85 +131,102 @@ def _cpu_signature() -> str:
     return platform.processor() or platform.machine()
 
 
-def _compile(compiler: str, output: Path) -> None:
+@contextlib.contextmanager
+def _ninja_on_path() -> Iterator[None]:
+    """cpp_extension runs ``ninja`` from ``$PATH``, which lacks a virtual environment's ``bin``
+    unless it is activated: put the ``ninja`` package's there for the build."""
+    try:
+        import ninja
+    except ImportError:  # cpp_extension says that ninja is missing
+        yield
+        return
+    previous = os.environ.get("PATH", "")
+    os.environ["PATH"] = os.pathsep.join([ninja.BIN_DIR, previous])
+    try:
+        yield
+    finally:
+        os.environ["PATH"] = previous
+
+
+def _build(output: Path) -> None:
+    """Build and load the library, trying :data:`BUILDS` in order, and move it to ``output``.
+
+    Each try builds in a directory of its own, and the library is moved into place whole, so
+    parallel workers never read a half-built one (a cpp_extension build directory is locked by a
+    file that a killed build leaves behind, which makes every later build wait forever).
+    """
+    from torch.utils import cpp_extension
+
     errors = []
-    with tempfile.TemporaryDirectory(dir=output.parent) as tmp:
-        obj = Path(tmp) / "graph_network.o"
-        library = Path(tmp) / output.name
-        for flags, link_flags in BUILDS:
-            steps = (
-                [compiler, *flags, "-c", str(SOURCE), "-o", str(obj)],
-                [compiler, "-shared", str(obj), "-o", str(library), *link_flags],
-            )
-            for step in steps:
-                result = subprocess.run(step, capture_output=True, text=True, timeout=COMPILE_TIMEOUT_S)
-                if result.returncode:
-                    errors.append(f"$ {' '.join(step)}\n{result.stderr.strip()[-2000:]}")
-                    break
-            else:
-                os.replace(library, output)  # atomic: parallel workers may build at once
-                return
+    output.parent.mkdir(parents=True, exist_ok=True)
+    # cpp_extension's warnings (about the compiler, say) belong with the build's error, if any.
+    with (
+        _ninja_on_path(),
+        tempfile.TemporaryDirectory(dir=output.parent) as tmp,
+        warnings.catch_warnings(record=True) as caught,
+    ):
+        warnings.simplefilter("always")
+        for index, (flags, link_flags) in enumerate(BUILDS):
+            directory = Path(tmp) / str(index)
+            directory.mkdir()
+            try:
+                library = cpp_extension.load(
+                    name="sb3_penguin_ops",
+                    sources=[str(SOURCE)],
+                    extra_cflags=list(flags),
+                    extra_ldflags=list(link_flags),
+                    build_directory=str(directory),
+                    is_python_module=False,
+                )
+            except (OSError, RuntimeError, subprocess.SubprocessError) as error:
+                errors.append(f"with {' '.join(flags)}: {str(error).strip()[-2000:]}")
+                continue
+            os.replace(library, output)  # atomic: parallel workers may build at once
+            return
+    errors += [f"{warning.category.__name__}: {warning.message}" for warning in caught]
     raise RuntimeError("\n".join(errors))
 
 
-def _load() -> ctypes.CDLL | None:
-    if _State.library is not None or _State.error is not None:
-        return _State.library
+def _load() -> bool:
+    if _State.loaded or _State.error is not None:
+        return _State.loaded
     if os.environ.get("SB3_PENGUIN_NATIVE", "1") == "0":
         _State.error = "disabled by SB3_PENGUIN_NATIVE=0"
-        return None
+        return False
     compiler = os.environ.get("CXX", "c++")
     try:
         version = subprocess.run([compiler, "--version"], capture_output=True, text=True, timeout=60).stdout
         key = hashlib.sha256(
             b"".join(source.read_bytes() for source in SOURCES)
-            + repr((BUILDS, version, _cpu_signature())).encode()
+            + repr((BUILDS, version, _cpu_signature(), th.__version__, th.version.git_version)).encode()
         ).hexdigest()[:16]
         path = _cache_dir() / f"sb3_penguin-{key}.so"
-        if not path.exists():
-            path.parent.mkdir(parents=True, exist_ok=True)
-            _compile(compiler, path)
-        library = ctypes.CDLL(str(path))
+        if path.exists():
+            th.ops.load_library(str(path))
+        else:
+            _build(path)
     except (OSError, RuntimeError, subprocess.SubprocessError) as error:
         _State.error = f"{type(error).__name__}: {error}"
-        return None
-    pointer, i64 = ctypes.c_void_p, ctypes.c_int64
-    for dtype, suffix in ((th.float32, "f32"), (th.float64, "f64")):
-        forward, backward = (
-            getattr(library, f"edge_forward_{suffix}"),
-            getattr(library, f"edge_backward_{suffix}"),
-        )
-        forward.argtypes = [pointer] * 12 + [i64] * 5 + [ctypes.c_double, ctypes.c_int]
-        backward.argtypes = [pointer] * 23 + [i64] * 5 + [ctypes.c_double, ctypes.c_int]
-        network_forward = getattr(library, f"network_forward_{suffix}")
-        network_forward.argtypes = (
-            [pointer] * 8 + [ctypes.c_double] + [pointer] * 5 + [i64] * 6 + [ctypes.c_double, ctypes.c_int]
-        )
-        network_backward = getattr(library, f"network_backward_{suffix}")
-        network_backward.argtypes = (
-            [pointer] * 8 + [ctypes.c_double] + [pointer] * 9 + [i64] * 6 + [ctypes.c_double, ctypes.c_int]
-        )
-        tape_size = getattr(library, f"network_tape_size_{suffix}")
-        tape_size.argtypes, tape_size.restype = [pointer] + [i64] * 5, i64
-        _State.kernels[dtype] = (forward, backward)
-        _State.networks[dtype] = (network_forward, network_backward, tape_size)
-    _State.library = library
-    return library
+        return False
+    from sb3_penguin import network_kernel  # it imports this module
+
+    _register()
+    network_kernel._register()
+    _State.loaded = True
+    return True
 
 
+# Tracing (torch.compile) takes the answer as a constant instead of tracing the build.
+@th.compiler.assume_constant_result
 def native_available() -> bool:
     """Whether the native kernel is built and loaded (building it on the first call)."""
-    return _load() is not None
+    return _load()
 
 
 def native_error() -> str | None:
     """Why the native kernel is unavailable (None if it loaded)."""
     _load()
     return _State.error
-
-
-def _ptr(tensor: th.Tensor | None) -> int | None:
-    return None if tensor is None else tensor.data_ptr()
 
 
 def _n_threads(work: int) -> int:
@@ -221,165 +241,82 @@ def _n_threads(work: int) -> int:
     return int(value)
 
 
-_MaybeTensor = th.Tensor | None
-#: _native_forward's tensor arguments: receivers, senders, then positions, distance_weight, edge_mask,
-#: the gate's three and the second layer's two, each None when absent.
-_NativeTensors = tuple[
-    th.Tensor,
-    th.Tensor,
-    _MaybeTensor,
-    _MaybeTensor,
-    _MaybeTensor,
-    _MaybeTensor,
-    _MaybeTensor,
-    _MaybeTensor,
-    _MaybeTensor,
-    _MaybeTensor,
-]
+# --- the operators' fake implementations and autograd formula --------------------------------
+# The operators' arguments: receivers, senders, then positions, distance_weight, edge_mask, the
+# gate's three and the second layer's two (each None when absent), distance_bound and threads.
 
 
-def _native_forward(
-    receivers: th.Tensor,
-    senders: th.Tensor,
-    positions: th.Tensor | None,
-    distance_weight: th.Tensor | None,
-    edge_mask: th.Tensor | None,
-    gate_weight: th.Tensor | None,
-    gate_bias: th.Tensor | None,
-    gate_out: th.Tensor | None,
-    message_weight: th.Tensor | None,
-    message_bias: th.Tensor | None,
-    distance_bound: float,
-) -> tuple[th.Tensor, th.Tensor | None, th.Tensor | None, th.Tensor | None]:
-    """Run the forward kernel: ``(summed, pair, gate_weight transposed, message_weight transposed)``."""
+def _edge_forward_fake(receivers: th.Tensor, senders: th.Tensor, *args: Any) -> tuple[th.Tensor, th.Tensor]:
+    """``edge_forward``'s outputs: ``summed`` ``(B, R, H)`` and ``pair`` ``(B, R, 2)``, ``(B, R, 0)`` without a gate."""
     batch, n_receivers, hidden = receivers.shape
-    gate_weight_t = None if gate_weight is None else gate_weight.t().contiguous()
-    message_weight_t = None if message_weight is None else message_weight.t().contiguous()
-    summed = receivers.new_empty(batch, n_receivers, hidden)
-    pair = None if gate_weight is None else receivers.new_empty(batch, n_receivers, 2)
-    inputs = (receivers, senders, positions, distance_weight, edge_mask, gate_weight_t, gate_bias, gate_out)
-    _State.kernels[receivers.dtype][0](
-        *map(_ptr, inputs),
-        _ptr(message_weight_t),
-        _ptr(message_bias),
-        _ptr(summed),
-        _ptr(pair),
-        *_sizes(receivers, senders, gate_weight, distance_bound),
-    )
-    return summed, pair, gate_weight_t, message_weight_t
+    gated = args[3] is not None
+    return receivers.new_empty(batch, n_receivers, hidden), receivers.new_empty(batch, n_receivers, 2 * gated)
 
 
-def _sizes(
-    receivers: th.Tensor, senders: th.Tensor, gate_weight: th.Tensor | None, distance_bound: float
-) -> tuple[int | float, ...]:
-    """The kernels' trailing arguments: ``B, R, N, H, G``, the distance bound (0: none) and the thread count."""
-    batch, n_receivers, hidden = receivers.shape
-    n_senders = senders.shape[1]
-    gate_width = 0 if gate_weight is None else gate_weight.shape[0]
-    return (
-        batch,
-        n_receivers,
-        n_senders,
-        hidden,
-        gate_width,
-        distance_bound,
-        _n_threads(batch * n_receivers * n_senders * hidden),
+def _edge_gradients_present(tensors: tuple[th.Tensor | None, ...], positions_grad: bool) -> list[bool]:
+    """Which of ``edge_backward``'s nine gradients are real (the others are empty tensors)."""
+    _, _, positions, distance_weight, _, *parameters = tensors
+    return [True, True, positions is not None and positions_grad, distance_weight is not None] + [
+        p is not None for p in parameters
+    ]
+
+
+def _edge_backward_fake(
+    grad_summed: th.Tensor, grad_pair: th.Tensor | None, *args: Any
+) -> tuple[th.Tensor, ...]:
+    """``edge_backward``'s outputs: each gradient shaped as its input, an empty tensor where absent."""
+    tensors, positions_grad = args[:10], args[11]
+    receivers, senders, positions, distance_weight, _, *parameters = tensors
+    present = _edge_gradients_present(tensors, positions_grad)
+    inputs = [receivers, senders, positions, distance_weight, *parameters]
+    return tuple(
+        t.new_empty(t.shape) if is_present else receivers.new_empty(0)
+        for t, is_present in zip(inputs, present, strict=True)
     )
 
 
-class _NativeEdgeMessages(th.autograd.Function):
-    @staticmethod
-    def forward(
-        ctx: Any,
-        receivers: th.Tensor,
-        senders: th.Tensor,
-        positions: th.Tensor | None,
-        distance_weight: th.Tensor | None,
-        edge_mask: th.Tensor | None,
-        gate_weight: th.Tensor | None,
-        gate_bias: th.Tensor | None,
-        gate_out: th.Tensor | None,
-        message_weight: th.Tensor | None,
-        message_bias: th.Tensor | None,
-        distance_bound: float,
-    ) -> th.Tensor | tuple[th.Tensor, th.Tensor]:
-        summed, pair, gate_weight_t, message_weight_t = _native_forward(
-            receivers,
-            senders,
-            positions,
-            distance_weight,
-            edge_mask,
-            gate_weight,
-            gate_bias,
-            gate_out,
-            message_weight,
-            message_bias,
-            distance_bound,
-        )
-        ctx.distance_bound = distance_bound
-        ctx.save_for_backward(
-            receivers,
-            senders,
-            positions,
-            distance_weight,
-            edge_mask,
-            gate_weight,
-            gate_weight_t,
-            gate_bias,
-            gate_out,
-            message_weight,
-            message_weight_t,
-            message_bias,
-        )
-        if pair is None:
-            return summed
-        return summed, pair
+def _edge_setup_context(ctx: Any, inputs: tuple[Any, ...], output: Any) -> None:
+    *tensors, distance_bound, threads = inputs
+    ctx.save_for_backward(*tensors)
+    ctx.distance_bound, ctx.threads = distance_bound, threads
 
-    @staticmethod
-    @th.autograd.function.once_differentiable
-    def backward(
-        ctx: Any, grad_summed: th.Tensor, grad_pair: th.Tensor | None = None
-    ) -> tuple[th.Tensor | None, ...]:
-        saved = ctx.saved_tensors
-        receivers, senders, positions, distance_weight, _, gate_weight, _, gate_bias, gate_out = saved[:9]
-        message_weight, _, message_bias = saved[9:]
-        gated, second = gate_weight is not None, message_weight is not None
-        # Named, so that the contiguous copies outlive the kernel call that reads them.
-        grad_summed = grad_summed.contiguous()
-        grad_pair = None if grad_pair is None else grad_pair.contiguous()
-        grads = {
-            "receivers": th.empty_like(receivers),
-            "senders": th.empty_like(senders),
-            "positions": th.empty_like(positions)
-            if positions is not None and ctx.needs_input_grad[2]
-            else None,
-            "distance_weight": th.empty_like(distance_weight) if distance_weight is not None else None,
-            "gate_weight": th.empty_like(gate_weight) if gated else None,
-            "gate_bias": th.empty_like(gate_bias) if gated else None,
-            "gate_out": th.empty_like(gate_out) if gated else None,
-            "message_weight": th.empty_like(message_weight) if second else None,
-            "message_bias": th.empty_like(message_bias) if second else None,
-        }
-        _State.kernels[receivers.dtype][1](
-            *map(_ptr, saved),
-            _ptr(grad_summed),
-            _ptr(grad_pair),
-            *map(_ptr, grads.values()),
-            *_sizes(receivers, senders, gate_weight, ctx.distance_bound),
-        )
-        return (
-            grads["receivers"],
-            grads["senders"],
-            grads["positions"],
-            grads["distance_weight"],
-            None,
-            grads["gate_weight"],
-            grads["gate_bias"],
-            grads["gate_out"],
-            grads["message_weight"],
-            grads["message_bias"],
-            None,
-        )
+
+def _edge_backward(
+    ctx: Any, grad_summed: th.Tensor, grad_pair: th.Tensor | None
+) -> tuple[th.Tensor | None, ...]:
+    tensors = ctx.saved_tensors
+    gated = tensors[5] is not None
+    positions_grad = bool(ctx.needs_input_grad[2])
+    grads = th.ops.sb3_penguin.edge_backward(
+        grad_summed,
+        grad_pair if gated else None,
+        *tensors,
+        ctx.distance_bound,
+        positions_grad,
+        ctx.threads,
+    )
+    present = _edge_gradients_present(tensors, positions_grad)
+    receivers, senders, positions, distance_weight, *parameters = (
+        grad if is_present else None for grad, is_present in zip(grads, present, strict=True)
+    )
+    # edge_mask, distance_bound and threads have no gradient
+    return receivers, senders, positions, distance_weight, None, *parameters, None, None
+
+
+def _differentiable_once(ctx: Any, *grads: Any) -> Any:
+    """The backward operators' autograd formula: a second derivative raises. Without one, autograd
+    would silently take the backward operators' outputs as constants."""
+    raise RuntimeError("the native kernels are differentiable once: their backward has no derivative")
+
+
+def _register() -> None:
+    """The fake implementations and the autograd formulas of the edge operators (once, after loading)."""
+    th.library.register_fake("sb3_penguin::edge_forward", _edge_forward_fake)
+    th.library.register_fake("sb3_penguin::edge_backward", _edge_backward_fake)
+    th.library.register_autograd(
+        "sb3_penguin::edge_forward", _edge_backward, setup_context=_edge_setup_context
+    )
+    th.library.register_autograd("sb3_penguin::edge_backward", _differentiable_once)
 
 
 def distance_feature(squared: th.Tensor, bound: float | None) -> th.Tensor:
@@ -456,7 +393,7 @@ def edge_messages(
     distance_weight: th.Tensor | None = None,
     edge_mask: th.Tensor | None = None,
     gate: GateWeights | None = None,
-    backend: Backend | None = None,
+    kernel: Kernel | None = None,
     *,
     message_weight: th.Tensor | None = None,
     message_bias: th.Tensor | None = None,
@@ -473,8 +410,8 @@ def edge_messages(
     :param gate: the gate MLP's weights, or None for no pair sum (a gate needs ``positions``). Its
         ``weight`` acts on the message ``c_ij``: ``a_ij`` in the affine form, the second layer's
         output in the reference form.
-    :param backend: ``"native"``, ``"torch"``, or ``"auto"`` (native where it applies); None
-        uses the one set by :func:`use_backend` (``"auto"`` by default).
+    :param kernel: ``"native"``, ``"torch"``, or ``"auto"`` (native where it applies); None
+        uses the one set by :func:`use_kernel` (``"auto"`` by default).
     :param message_weight: ``(H, H)`` weight ``W_m`` of the per-edge second layer
         ``c_ij = SiLU(W_m a_ij + b_m)`` (``nn.Linear`` layout), or None for the affine form
         ``c_ij = a_ij``.
@@ -483,9 +420,9 @@ def edge_messages(
         (:func:`distance_feature`); None: ``e_ij = |d_ij|^2``.
     :return: ``y`` ``(B, R, H)`` and ``p`` ``(B, R, 2)`` (None without a gate).
     """
-    backend = _State.backend if backend is None else backend
-    if backend not in BACKENDS:
-        raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
+    kernel = _State.kernel if kernel is None else kernel
+    if kernel not in KERNELS:
+        raise ValueError(f"kernel must be one of {KERNELS}, got {kernel!r}")
     _check_shapes(
         receivers, senders, positions, distance_weight, edge_mask, gate, message_weight, message_bias
     )
@@ -496,9 +433,9 @@ def edge_messages(
     fits = fits and all(
         t is None or (t.dtype == receivers.dtype and t.device == receivers.device) for t in tensors
     )
-    use_native = backend == "native" or (backend == "auto" and fits and native_available())
+    use_native = kernel == "native" or (kernel == "auto" and fits and native_available())
     if not use_native:
-        if backend == "auto" and fits:
+        if kernel == "auto" and fits:
             _warn_unavailable()
         return edge_messages_reference(
             receivers,
@@ -515,20 +452,15 @@ def edge_messages(
         raise ValueError(
             f"the native edge kernel needs CPU float32/float64 tensors of one dtype and widths "
             f"up to {MAX_WIDTH}, got {receivers.dtype} on {receivers.device} with width "
-            f"{receivers.shape[-1]}; use backend='torch'"
+            f"{receivers.shape[-1]}; use kernel='torch'"
         )
     if not native_available():
         raise RuntimeError(f"the native edge kernel is unavailable: {_State.error}")
-    # ten items in _native_forward's order, receivers and senders first (never None)
-    args = cast(_NativeTensors, tuple(None if t is None else t.contiguous() for t in tensors))
+    batch, n_receivers, hidden = receivers.shape
+    threads = _n_threads(batch * n_receivers * senders.shape[1] * hidden)
     bound = 0.0 if distance_bound is None else float(distance_bound)
-    if not (th.is_grad_enabled() and any(t is not None and t.requires_grad for t in args)):
-        summed, pair, _, _ = _native_forward(*args, bound)  # inference: no autograd node to build
-        return summed, pair
-    if gate is None:
-        return _NativeEdgeMessages.apply(*args, bound), None
-    summed, pair = _NativeEdgeMessages.apply(*args, bound)
-    return summed, pair
+    summed, pair = th.ops.sb3_penguin.edge_forward(*tensors, bound, threads)
+    return summed, None if gate is None else pair
 
 
 def _warn_unavailable() -> None:
@@ -552,7 +484,7 @@ def _check_shapes(
     message_weight: th.Tensor | None = None,
     message_bias: th.Tensor | None = None,
 ) -> None:
-    """Raise a ValueError naming the tensor whose shape does not fit (the kernel reads raw memory)."""
+    """Raise a ValueError naming the tensor whose shape does not fit."""
     _check_second_layer(message_weight, message_bias)
     if receivers.dim() != 3 or senders.dim() != 3:
         raise ValueError(

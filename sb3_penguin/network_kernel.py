@@ -1,33 +1,40 @@
 """A whole :class:`~sb3_penguin.networks.GraphNetwork` in one native call: forward and backward.
 
-A network on CPU float32/float64 runs its embedding and every layer in one call of the native
-library (``csrc/graph_network.cpp``, built with the edge kernel of :mod:`sb3_penguin.edge_kernel`),
-and with gradients on its backward in one more. A PPO minibatch in PyTorch is a few thousand
-node-sized ops, and a rollout step of 24 small graphs a few hundred ops of a few microseconds
-each; natively each is one call, which splits the batch over torch's intra-op threads. The
-symmetry score alpha is still computed by the network in PyTorch (the estimator, a callable or a
-constant) and passed in, and its gradient is passed back, so the estimator trains through autograd.
+A network on CPU float32/float64 runs its embedding and every layer in one call of the operator
+``torch.ops.sb3_penguin.network_forward`` (``csrc/graph_network.cpp``, in the library of
+:mod:`sb3_penguin.edge_kernel`, with its edge kernel), and with gradients on its backward in one
+call of ``network_backward``, through the autograd formula this module registers. A PPO
+minibatch in PyTorch is a few thousand node-sized ops, and a rollout step of 24 small graphs a
+few hundred ops of a few microseconds each; natively each is one call, which splits the batch
+over torch's intra-op threads. The symmetry score alpha is computed by the network in PyTorch
+(the estimator, a callable or a constant) and passed in, and its gradient is passed back, so the
+estimator trains through autograd. The fake implementations registered here give the operators'
+output shapes, so ``torch.compile`` traces a network with the operators inside its graph.
 
 The forward keeps what the backward needs (each layer's inputs, node terms, messages and
-pre-activations: a few hundred values per node) in one tensor, the *tape*; no edge-sized tensor
-is stored, as in the edge kernel. Gradients reach the parameters and alpha, not the inputs: where
-positions, vectors or features require a gradient (an equivariance test that differentiates
-through the network, say), the network runs its PyTorch layers instead. So it does without the
-native library, under ``use_backend("torch")``, and for other devices and dtypes.
+pre-activations: a few hundred values per node) in one tensor, the *tape*, which the operator
+returns and the autograd node saves; no edge-sized tensor is stored, as in the edge kernel.
+Tapes are reused from call to call (the native library keeps a few freed ones of each size), and
+the parts that a layer does not write (those of a branch it does not run, say) are zeroed, so
+that the operator's outputs depend on its inputs alone.
+Gradients reach the parameters and alpha, not the inputs: where positions, vectors or features
+require a gradient (an equivariance test that differentiates through the network, say), the
+network runs its PyTorch layers instead. So it does without the native library, under
+``use_kernel("torch")``, and for other devices and dtypes.
 
 The native code reads the parameters in place, so it always sees their current values. Which
-parameters a call passes is worked out once per network and branch set; ``load_state_dict``
-and ``Module.to`` clear that (:func:`clear_cache`), as must anything else that replaces a
-layer's modules or parameter objects. ``tests/test_network_kernel.py`` holds the two paths equal
-in float64, values and every gradient.
+parameters a call passes is worked out once per network and branch set, by the parameter slots
+and layer flags that the native library names (:func:`slots`); ``load_state_dict`` and
+``Module.to`` clear that (:func:`clear_cache`), as must anything else that replaces a layer's
+modules or parameter objects. ``tests/test_network_kernel.py`` holds the two paths equal in
+float64, values and every gradient, and checks the operators with :func:`torch.library.opcheck`.
 """
 
 from __future__ import annotations
 
 import contextlib
-import ctypes
 from collections.abc import Iterator, Sequence
-from typing import TYPE_CHECKING, Any, NamedTuple, cast
+from typing import TYPE_CHECKING, Any, cast
 
 import torch as th
 
@@ -44,35 +51,25 @@ def _layers(network: GraphNetwork) -> Sequence[PartiallyEquivariantLayer]:
     return cast("Sequence[PartiallyEquivariantLayer]", network.layers)
 
 
-#: Parameter slots of one layer, in the order of ``enum Slot`` in ``csrc/graph_network.cpp``:
-#: (attribute path from the layer, parameter name).
-SLOTS: tuple[tuple[str, str], ...] = (
-    ("phi_m.first.linear", "weight"),
-    ("phi_m.first.linear", "bias"),
-    ("phi_m.<second>", "weight"),
-    ("phi_m.<second>", "bias"),
-    ("phi_u_in", "weight"),
-    ("phi_u_in", "bias"),
-    ("phi_u_out", "weight"),
-    ("phi_n.first.linear", "weight"),
-    ("phi_n.first.linear", "bias"),
-    ("phi_n.<second>", "weight"),
-    ("phi_n.<second>", "bias"),
-    ("phi_h_in.0", "weight"),
-    ("phi_h_in.0", "bias"),
-    ("phi_h_node", "weight"),
-    ("phi_h_node", "bias"),
-    ("phi_e.0", "weight"),
-    ("phi_e.0", "bias"),
-    ("phi_e.2", "weight"),
-    ("phi_e.2", "bias"),
-    ("phi_v.0", "weight"),
-    ("phi_v.0", "bias"),
-    ("phi_v.2", "weight"),
-    ("phi_v.2", "bias"),
-    ("phi_h_coord", "weight"),
-    ("phi_h_coord", "bias"),
-)
+class _Layout:
+    """The native library's parameter slots and layer flags, read from it when it loads."""
+
+    slots: tuple[tuple[str, str], ...] = ()
+    flags: tuple[str, ...] = ()
+
+
+def slots() -> tuple[tuple[str, str], ...]:
+    """The parameter slots of one layer, in the order of ``enum Slot`` in ``csrc/graph_network.cpp``,
+    as the native library names them: (attribute path from the layer, parameter name). Empty
+    where the library is unavailable."""
+    edge_kernel.native_available()
+    return _Layout.slots
+
+
+def flags() -> tuple[str, ...]:
+    """The names of a layer's flags, in the order of ``enum Flag`` (empty without the library)."""
+    edge_kernel.native_available()
+    return _Layout.flags
 
 
 #: The parts of a layer, by the first name of a slot's path.
@@ -103,7 +100,7 @@ def _container(module: Any, name: str) -> dict[str, Any]:
 
 
 class _Plan:
-    """Which parameters a call passes, and the layers' flags; the pointers are read per call.
+    """Which parameters a call passes, by slot, and the layers' flags.
 
     It also records every attribute it walked to reach them (which object each name held), so
     that :meth:`current` can tell when a module or parameter has been replaced since.
@@ -112,27 +109,39 @@ class _Plan:
     def __init__(
         self, network: GraphNetwork, branches: list[tuple[bool, bool]], n_receivers: list[int]
     ) -> None:
-        self.params: list[th.nn.Parameter | None] = []
+        #: The parameters the call passes and their slots (``layer * len(slots()) + slot``).
+        self.weights: list[th.Tensor] = []
+        self.slots: list[int] = []
+        self.flags: list[int] = []
         self._links: list[tuple[dict[str, Any], str, Any]] = []
         self.usable = True
-        flags: list[int] = []
-        for layer, (use_eq, use_neq), receivers in zip(_layers(network), branches, n_receivers, strict=True):
-            self.params += self._layer_parameters(layer, use_eq, use_neq)
-            flags += [
-                use_eq,
-                use_neq,
-                layer.compute_coordinates,
-                layer.coordinate_update == "egnn",
-                layer.edge_mlp == "affine",
-                receivers,
-            ]
-        self.params += [self._walk(network, "embedding", "weight"), self._walk(network, "embedding", "bias")]
-        self.flags = (ctypes.c_int64 * len(flags))(*flags)
-        self.pointer_table = ctypes.c_void_p * (len(self.params) - 2)
-        present = [p for p in self.params if p is not None]
+        layers = zip(_layers(network), branches, n_receivers, strict=True)
+        for index, (layer, (use_eq, use_neq), receivers) in enumerate(layers):
+            for slot, param in enumerate(self._layer_parameters(layer, use_eq, use_neq)):
+                if param is not None:
+                    self.weights.append(param)
+                    self.slots.append(index * len(_Layout.slots) + slot)
+            values = {
+                "use_eq": use_eq,
+                "use_neq": use_neq,
+                "coordinates": layer.compute_coordinates,
+                "egnn": layer.coordinate_update == "egnn",
+                "affine": layer.edge_mlp == "affine",
+                "receivers": receivers,
+            }
+            self.flags += [int(values[name]) for name in _Layout.flags]
+        self.embedding = (
+            self._walk(network, "embedding", "weight"),
+            self._walk(network, "embedding", "bias"),
+        )
+        present = [*self.weights, *self.embedding]
         # Every parameter is read in place: each must be a contiguous CPU tensor of one dtype.
         self.usable = self.usable and all(
-            p.is_contiguous() and p.dtype == present[0].dtype and p.device.type == "cpu" for p in present
+            isinstance(p, th.Tensor)
+            and p.is_contiguous()
+            and p.dtype == present[0].dtype
+            and p.device.type == "cpu"
+            for p in present
         )
 
     def _walk(self, module: Any, path: str, name: str) -> Any:
@@ -151,7 +160,7 @@ class _Plan:
     def _layer_parameters(
         self, layer: PartiallyEquivariantLayer, use_eq: bool, use_neq: bool
     ) -> list[th.nn.Parameter | None]:
-        """The layer's parameters by slot (:data:`SLOTS`), None for the parts the call does not run;
+        """The layer's parameters by slot (:func:`slots`), None for the parts the call does not run;
         clears :attr:`usable` where a part the call needs is missing or misshapen."""
         for name in ("compute_coordinates", "coordinate_update", "hidden_dim", "n_vectors", "edge_mlp"):
             self._links.append((layer.__dict__, name, layer.__dict__.get(name)))
@@ -165,7 +174,7 @@ class _Plan:
         optional = _VECTOR if use_eq and coords and layer.n_vectors else set()
         width = layer.hidden_dim + 2 + 2 * layer.n_vectors
         params: list[th.nn.Parameter | None] = []
-        for path, name in SLOTS:
+        for path, name in _Layout.slots:
             part = path.split(".")[0]
             param = self._walk(layer, path, name) if part in needed | optional else None
             if param is None and part in needed:
@@ -174,7 +183,9 @@ class _Plan:
                 shape = _slot_shape(f"{path}.{name}", layer.hidden_dim, width, layer.n_vectors)
                 self.usable = self.usable and isinstance(param, th.Tensor) and tuple(param.shape) == shape
             params.append(param)
-        if optional and any(p is None for p, (path, _) in zip(params, SLOTS) if path.startswith("phi_v")):
+        if optional and any(
+            p is None for p, (path, _) in zip(params, _Layout.slots) if path.startswith("phi_v")
+        ):
             self.usable = False  # phi_v whole or not at all
         return params
 
@@ -201,7 +212,7 @@ def use_network_kernel(enabled: bool) -> Iterator[None]:
     """Run graph networks with (True, the default) or without the network kernel inside the block.
 
     Without it they run their PyTorch layers, with the edge kernel for the edge block as set by
-    :func:`~sb3_penguin.edge_kernel.use_backend`: ``with use_network_kernel(False): ...`` times or
+    :func:`~sb3_penguin.edge_kernel.use_kernel`: ``with use_network_kernel(False): ...`` times or
     debugs the layer-by-layer path.
     """
     previous, _Switch.enabled = _Switch.enabled, bool(enabled)
@@ -214,12 +225,11 @@ def use_network_kernel(enabled: bool) -> Iterator[None]:
 def applies(network: GraphNetwork, positions: th.Tensor, vectors: th.Tensor, features: th.Tensor) -> bool:
     """Whether :func:`network_forward` can run ``network`` on these inputs now.
 
-    It needs the native library, :func:`use_network_kernel` on and ``use_backend`` not set to
-    ``"torch"``, CPU float32 or float64
-    parameters and inputs of one dtype, and, with gradients on, inputs that do not require a
-    gradient.
+    It needs the native library, :func:`use_network_kernel` on and ``use_kernel`` not set to
+    ``"torch"``, CPU float32 or float64 parameters and inputs of one dtype, and, with gradients
+    on, inputs that do not require a gradient.
     """
-    if not _Switch.enabled or edge_kernel._State.backend == "torch":
+    if not _Switch.enabled or edge_kernel._State.kernel == "torch":
         return False
     if positions.device.type != "cpu" or positions.dtype not in (th.float32, th.float64):
         return False
@@ -232,120 +242,141 @@ def applies(network: GraphNetwork, positions: th.Tensor, vectors: th.Tensor, fea
     return edge_kernel.native_available()
 
 
-class _Call(NamedTuple):
-    """Everything but the parameters and alpha that one forward and its backward pass."""
-
-    plan: _Plan
-    inputs: tuple[th.Tensor, ...]  # positions, vectors, features
-    constant: float
-    mask: th.Tensor | None
-    neighbours: th.Tensor | None
-    sizes: tuple[int, ...]  # B, N, F, V, H, L
-    receivers: int
-    coordinates: bool
-    distance_bound: float  # 0: none
-    threads: int
-
-    def common(self, params: tuple[th.Tensor | None, ...], alpha: th.Tensor | None) -> list[Any]:
-        """The leading arguments of the native forward and backward."""
-        ptr = edge_kernel._ptr
-        pointers = [ptr(p) for p in params]
-        return [
-            self.plan.pointer_table(*pointers[:-2]),
-            self.plan.flags,
-            pointers[-2],
-            pointers[-1],
-            *map(ptr, self.inputs),
-            ptr(alpha),
-            self.constant,
-            ptr(self.mask),
-            ptr(self.neighbours),
-        ]
-
-    def forward(
-        self, params: tuple[th.Tensor | None, ...], alpha: th.Tensor | None, tape: th.Tensor | None
-    ) -> tuple[th.Tensor, th.Tensor | None]:
-        positions = self.inputs[0]
-        batch, hidden = self.sizes[0], self.sizes[4]
-        h_out = positions.new_empty(batch, self.receivers, hidden)
-        u_out = positions.new_empty(batch, self.receivers, 2) if self.coordinates else None
-        ptr = edge_kernel._ptr
-        edge_kernel._State.networks[positions.dtype][0](
-            *self.common(params, alpha),
-            ptr(tape),
-            ptr(h_out),
-            ptr(u_out),
-            *self.sizes,
-            self.distance_bound,
-            self.threads,
-        )
-        return h_out, u_out
+def _tape_size(flags: Sequence[int], batch: int, n_nodes: int, n_vectors: int, hidden: int) -> int:
+    """The tape's length: ``B * Network::tape_per_graph()`` of ``csrc/graph_network.cpp``, whose
+    ``LayerTape::per_graph`` gives each layer's share (the fake ``network_forward`` needs it;
+    ``opcheck`` compares it with the native tape)."""
+    receivers = _Layout.flags.index("receivers")
+    per_layer = len(_Layout.flags)
+    total = 0
+    for start in range(0, len(flags), per_layer):
+        n_receivers = flags[start + receivers]
+        total += 3 * n_nodes * hidden + 2 * n_nodes + 11 * n_receivers * hidden
+        total += n_receivers * (2 + 1 + n_vectors + 4)
+    return batch * total
 
 
-#: Tapes whose graph is gone, by (size, dtype), for the next forward: a fresh tensor of a few MB
-#: would be fresh pages from the kernel every time (page faults and zeroing).
-_FREE_TAPES: dict[tuple[int, th.dtype], list[th.Tensor]] = {}
-#: Free tapes kept per size and dtype.
-MAX_FREE_TAPES = 4
+def _last_layer(flags: Sequence[int]) -> tuple[int, bool]:
+    """The last layer's receivers and whether it computes coordinates."""
+    last = dict(zip(_Layout.flags, flags[-len(_Layout.flags) :], strict=True))
+    return last["receivers"], bool(last["coordinates"])
 
 
-class _Tape:
-    """A tape owned by one autograd node; back to the free list when the node is freed."""
-
-    def __init__(self, size: int, dtype: th.dtype) -> None:
-        free = _FREE_TAPES.get((size, dtype))
-        self.tensor = free.pop() if free else th.empty(size, dtype=dtype)
-
-    def __del__(self) -> None:
-        free = _FREE_TAPES.setdefault((self.tensor.numel(), self.tensor.dtype), [])
-        if len(free) < MAX_FREE_TAPES:
-            free.append(self.tensor)
+# --- the operators' fake implementations and autograd formula --------------------------------
+# network_forward's arguments: weights, slots, flags, embedding, embedding_bias, positions,
+# vectors, features, alpha, alpha_constant, mask, neighbours, distance_bound, with_tape, threads.
 
 
-class _NativeNetwork(th.autograd.Function):
-    @staticmethod
-    def forward(ctx: Any, call: _Call, alpha: th.Tensor | None, *params: th.Tensor | None) -> Any:
-        positions = call.inputs[0]
-        batch, n_nodes, _, n_vectors, hidden, n_layers = call.sizes
-        size = edge_kernel._State.networks[positions.dtype][2](
-            call.plan.flags, batch, n_nodes, n_vectors, hidden, n_layers
-        )
-        # Held by the node itself (not saved for backward): the tape goes back to the free list
-        # when autograd frees the node, after the backward or with the discarded graph.
-        ctx.tape = _Tape(size, positions.dtype)
-        h_out, u_out = call.forward(params, alpha, ctx.tape.tensor)
-        ctx.call = call
-        ctx.save_for_backward(alpha, *params)
-        return (h_out, u_out) if u_out is not None else h_out
+def _network_forward_fake(
+    weights: list[th.Tensor],
+    slots: list[int],
+    flags: list[int],
+    embedding: th.Tensor,
+    embedding_bias: th.Tensor,
+    positions: th.Tensor,
+    vectors: th.Tensor,
+    *args: Any,
+) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
+    """``network_forward``'s outputs: ``h`` ``(B, R, H)``, ``u`` ``(B, R, 2)`` (``(B, R, 0)``
+    without final coordinates) and the tape (empty without ``with_tape``)."""
+    batch, n_nodes = positions.shape[:2]
+    hidden, with_tape = embedding.shape[0], args[-2]
+    receivers, coordinates = _last_layer(flags)
+    tape = _tape_size(flags, batch, n_nodes, vectors.shape[2], hidden) if with_tape else 0
+    return (
+        positions.new_empty(batch, receivers, hidden),
+        positions.new_empty(batch, receivers, 2 if coordinates else 0),
+        positions.new_empty(tape),
+    )
 
-    @staticmethod
-    @th.autograd.function.once_differentiable
-    def backward(
-        ctx: Any, grad_h: th.Tensor, grad_u: th.Tensor | None = None
-    ) -> tuple[th.Tensor | None, ...]:
-        call: _Call = ctx.call
-        tape = ctx.tape.tensor
-        alpha, *params = ctx.saved_tensors
-        grad_h = grad_h.contiguous()
-        grad_u = None if grad_u is None else grad_u.contiguous()
-        grads = [None if p is None else th.empty_like(p) for p in params]
-        grad_alpha = None if alpha is None else th.empty_like(alpha)
-        ptr = edge_kernel._ptr
-        grad_pointers = [ptr(g) for g in grads]
-        edge_kernel._State.networks[tape.dtype][1](
-            *call.common(tuple(params), alpha),
-            ptr(tape),
-            ptr(grad_h),
-            ptr(grad_u),
-            call.plan.pointer_table(*grad_pointers[:-2]),
-            grad_pointers[-2],
-            grad_pointers[-1],
-            ptr(grad_alpha),
-            *call.sizes,
-            call.distance_bound,
-            call.threads,
-        )
-        return (None, grad_alpha, *grads)
+
+def _network_backward_fake(
+    grad_h: th.Tensor,
+    grad_u: th.Tensor | None,
+    tape: th.Tensor,
+    weights: list[th.Tensor],
+    slots: list[int],
+    flags: list[int],
+    embedding: th.Tensor,
+    embedding_bias: th.Tensor,
+    positions: th.Tensor,
+    vectors: th.Tensor,
+    features: th.Tensor,
+    alpha: th.Tensor | None,
+    *args: Any,
+) -> tuple[list[th.Tensor], th.Tensor, th.Tensor, th.Tensor]:
+    """``network_backward``'s outputs: the weights', the embedding's and alpha's gradients
+    (alpha's empty without alpha)."""
+    return (
+        [w.new_empty(w.shape) for w in weights],
+        embedding.new_empty(embedding.shape),
+        embedding_bias.new_empty(embedding_bias.shape),
+        positions.new_empty(0) if alpha is None else alpha.new_empty(alpha.shape),
+    )
+
+
+def _network_setup_context(ctx: Any, inputs: tuple[Any, ...], output: tuple[th.Tensor, ...]) -> None:
+    weights, slots, flags, embedding, embedding_bias, positions, vectors, features, alpha = inputs[:9]
+    alpha_constant, mask, neighbours, distance_bound, _, threads = inputs[9:]
+    ctx.save_for_backward(
+        output[2], embedding, embedding_bias, positions, vectors, features, alpha, mask, neighbours, *weights
+    )
+    ctx.slots, ctx.flags, ctx.alpha_constant = slots, flags, alpha_constant
+    ctx.distance_bound, ctx.threads = distance_bound, threads
+
+
+def _network_backward(
+    ctx: Any, grad_h: th.Tensor, grad_u: th.Tensor | None, grad_tape: th.Tensor | None
+) -> tuple[Any, ...]:
+    tape, embedding, embedding_bias, positions, vectors, features, alpha, mask, neighbours, *weights = (
+        ctx.saved_tensors
+    )
+    grads, grad_embedding, grad_embedding_bias, grad_alpha = th.ops.sb3_penguin.network_backward(
+        grad_h,
+        grad_u,
+        tape,
+        weights,
+        ctx.slots,
+        ctx.flags,
+        embedding,
+        embedding_bias,
+        positions,
+        vectors,
+        features,
+        alpha,
+        ctx.alpha_constant,
+        mask,
+        neighbours,
+        ctx.distance_bound,
+        ctx.threads,
+    )
+    # one gradient per input; only the parameters and alpha have one
+    return (
+        list(grads),
+        None,
+        None,
+        grad_embedding,
+        grad_embedding_bias,
+        None,
+        None,
+        None,
+        None if alpha is None else grad_alpha,
+        *(None,) * 6,
+    )
+
+
+def _register() -> None:
+    """Read the slots and flags, and register the network operators' fake implementations and
+    autograd formulas (once, when :mod:`sb3_penguin.edge_kernel` loads the library)."""
+    names = th.ops.sb3_penguin.slot_names()
+    _Layout.slots = tuple((path, name) for path, _, name in (slot.rpartition(".") for slot in names))
+    _Layout.flags = tuple(th.ops.sb3_penguin.flag_names())
+    th.library.register_fake("sb3_penguin::network_forward", _network_forward_fake)
+    th.library.register_fake("sb3_penguin::network_backward", _network_backward_fake)
+    th.library.register_autograd(
+        "sb3_penguin::network_forward", _network_backward, setup_context=_network_setup_context
+    )
+    th.library.register_autograd("sb3_penguin::network_backward", edge_kernel._differentiable_once)
 
 
 def network_forward(
@@ -369,7 +400,6 @@ def network_forward(
     dtype = positions.dtype
     last = len(network.layers) - 1
     n_receivers = [1 if agent_only and index == last else n_nodes for index in range(last + 1)]
-    constant = isinstance(score, float)
     branches = [layer.branches(score) for layer in _layers(network)]
     plans = network.__dict__.setdefault("_native_plans", {})
     key = (tuple(branches), tuple(n_receivers))
@@ -378,33 +408,26 @@ def network_forward(
         plan = plans[key] = _Plan(network, branches, n_receivers)
     if not plan.usable:
         return None
-    alpha = None if isinstance(score, float) else score.reshape(batch, n_nodes).to(dtype).contiguous()
-    call = _Call(
-        plan=plan,
-        inputs=tuple(t.detach().to(dtype).contiguous() for t in (positions, vectors, features)),
-        constant=float(score) if constant else 0.0,
-        mask=None if edge_mask is None else edge_mask.detach().to(dtype).contiguous(),
-        neighbours=None
-        if isinstance(n_neighbours, float)
-        else n_neighbours.detach().reshape(batch, n_nodes).to(dtype).contiguous(),
-        sizes=(
-            batch,
-            n_nodes,
-            network.n_features,
-            network.n_vectors,
-            network.hidden_dim,
-            len(network.layers),
-        ),
-        receivers=n_receivers[-1],
-        coordinates=_layers(network)[-1].compute_coordinates,
-        distance_bound=network.distance_bound or 0.0,
-        threads=edge_kernel._n_threads(batch * n_nodes * n_nodes * network.hidden_dim),
+    alpha = None if isinstance(score, float) else score.reshape(batch, n_nodes).to(dtype)
+    neighbours = (
+        None if isinstance(n_neighbours, float) else n_neighbours.detach().reshape(batch, n_nodes).to(dtype)
     )
-    params = tuple(plan.params)
     differentiable = th.is_grad_enabled() and (
-        any(p is not None and p.requires_grad for p in params) or (alpha is not None and alpha.requires_grad)
+        any(p.requires_grad for p in (*plan.weights, *plan.embedding))
+        or (alpha is not None and alpha.requires_grad)
     )
-    if not differentiable:
-        return call.forward(params, alpha, None)
-    out = _NativeNetwork.apply(call, alpha, *params)
-    return (out[0], out[1]) if call.coordinates else (out, None)
+    h_out, u_out, _ = th.ops.sb3_penguin.network_forward(
+        plan.weights,
+        plan.slots,
+        plan.flags,
+        *plan.embedding,
+        *(t.detach().to(dtype) for t in (positions, vectors, features)),
+        alpha,
+        float(score) if isinstance(score, float) else 0.0,
+        None if edge_mask is None else edge_mask.detach().to(dtype),
+        neighbours,
+        network.distance_bound or 0.0,
+        differentiable,
+        edge_kernel._n_threads(batch * n_nodes * n_nodes * network.hidden_dim),
+    )
+    return h_out, u_out if _layers(network)[-1].compute_coordinates else None

@@ -16,7 +16,7 @@ from sb3_penguin.edge_kernel import (
     distance_feature,
     edge_messages,
     edge_messages_reference,
-    use_backend,
+    use_kernel,
 )
 from sb3_penguin.networks import MODEL_CONFIGS, build_network
 
@@ -93,8 +93,8 @@ def leaves(inputs: dict) -> list[th.Tensor]:
     return [t for t in tensors if t is not None]
 
 
-def outputs_and_grads(inputs: dict, backend: str):
-    summed, pair = edge_messages(**inputs, backend=backend)
+def outputs_and_grads(inputs: dict, kernel: str):
+    summed, pair = edge_messages(**inputs, kernel=kernel)
     # Uneven output weights, so that every output element's gradient path is checked.
     loss = (summed * th.linspace(-1.0, 2.0, summed.numel(), dtype=summed.dtype).view_as(summed)).sum()
     if pair is not None:
@@ -168,6 +168,123 @@ def test_native_gradients_pass_gradcheck(form, width, gate_width) -> None:
 
     tensors = [inputs[n] for n in names] + list(inputs["gate"]) + [inputs[n] for n in second]
     assert th.autograd.gradcheck(function, tensors)
+
+
+def recording_backend(operators: list[str]):
+    """A ``torch.compile`` backend (AOT autograd, graphs run eagerly) that records the sb3_penguin
+    operators of the forward and backward graphs it is given."""
+    from functorch.compile import make_boxed_func
+    from torch._dynamo.backends.common import aot_autograd
+
+    def record(graph, example_inputs):
+        operators.extend(str(n.target) for n in graph.graph.nodes if "sb3_penguin" in str(n.target))
+        return make_boxed_func(graph.forward)
+
+    return aot_autograd(fw_compiler=record, bw_compiler=record)
+
+
+def operator_arguments(inputs: dict, distance_bound: float = 0.0, threads: int = 1) -> tuple:
+    """``torch.ops.sb3_penguin.edge_forward``'s arguments for :func:`make_inputs`' inputs (and the
+    operators loaded)."""
+    assert edge_kernel.native_available(), edge_kernel.native_error()
+    tensors = [inputs[k] for k in ("receivers", "senders", "positions", "distance_weight", "edge_mask")]
+    tensors += list(inputs["gate"] or (None,) * 3) + [inputs["message_weight"], inputs["message_bias"]]
+    return (*tensors, distance_bound, threads)
+
+
+@needs_native
+@pytest.mark.parametrize("form", FORMS)
+@pytest.mark.parametrize(("positions", "gate"), [(True, True), (True, False), (False, False)])
+# vector fast path without a bound, generic path with one
+@pytest.mark.parametrize(("width", "gate_width", "bound"), [(32, 32, 0.0), (8, 16, 0.8)])
+def test_edge_operators_pass_opcheck(form, positions, gate, width, gate_width, bound) -> None:
+    """``torch.library.opcheck`` of both operators: the schema (no input mutated, no output aliasing
+    an input), the autograd registration, the fake implementation against the real outputs'
+    shapes, dtypes and strides, and AOT autograd with dynamic shapes (which runs the forward's
+    autograd formula, hence ``edge_backward``, against eager)."""
+    inputs = make_inputs(
+        th.float64,
+        batch=2,
+        n_receivers=3,
+        n_senders=4,
+        width=width,
+        gate_width=gate_width,
+        positions=positions,
+        masked=True,
+        gate=gate,
+        form=form,
+    )
+    args = operator_arguments(inputs, bound)
+    th.library.opcheck(th.ops.sb3_penguin.edge_forward.default, args)
+    summed, pair = th.ops.sb3_penguin.edge_forward(*args)
+    assert pair.shape == (2, 3, 2 if gate else 0)
+    generator = th.Generator().manual_seed(1)
+    grads = [th.randn(t.shape, generator=generator, dtype=t.dtype) for t in (summed, pair)]
+    detached = [t.detach() if isinstance(t, th.Tensor) else t for t in args[:-2]]
+    backward_args = (grads[0], grads[1] if gate else None, *detached, bound, positions, 1)
+    th.library.opcheck(th.ops.sb3_penguin.edge_backward.default, backward_args)
+
+
+@needs_native
+def test_opcheck_catches_a_wrong_fake_implementation() -> None:
+    """Negative control: a fake ``edge_forward`` one channel short fails opcheck."""
+    args = operator_arguments(make_inputs(th.float64, batch=2, width=8, gate_width=16))
+
+    def one_short(*fake_args):
+        summed, pair = edge_kernel._edge_forward_fake(*fake_args)
+        return summed[..., :-1], pair
+
+    th.library.register_fake("sb3_penguin::edge_forward", one_short)
+    try:
+        with pytest.raises(Exception, match="mismatched tensor metadata"):
+            th.library.opcheck(th.ops.sb3_penguin.edge_forward.default, args, test_utils="test_faketensor")
+    finally:
+        th.library.register_fake("sb3_penguin::edge_forward", edge_kernel._edge_forward_fake)
+    th.library.opcheck(th.ops.sb3_penguin.edge_forward.default, args, test_utils="test_faketensor")
+
+
+@needs_native
+@pytest.mark.parametrize("operator", ["edge", "network"])
+def test_a_second_derivative_raises(operator) -> None:
+    """The kernels are differentiable once; differentiating their backward raises instead of
+    treating it as a constant."""
+    if operator == "edge":
+        inputs = make_inputs(th.float64, width=8, gate_width=16, form="reference")
+        summed, pair = edge_messages(**inputs, kernel="native")
+        loss, leaf = summed.square().sum() + pair.square().sum(), inputs["receivers"]
+    else:
+        network = build_network("penguin", 4, 1, hidden_dim=8).double()
+        out = network(
+            th.randn(2, 4, 2, dtype=th.float64),
+            th.zeros(2, 4, 1, 2, dtype=th.float64),
+            th.randn(2, 4, 4, dtype=th.float64),
+        )
+        loss, leaf = out.h.square().sum(), network.embedding.weight
+    (grad,) = th.autograd.grad(loss, leaf, create_graph=True)
+    with pytest.raises(RuntimeError, match="differentiable once"):
+        th.autograd.grad(grad.sum(), leaf)
+
+
+@needs_native
+@pytest.mark.parametrize("form", FORMS)
+def test_compiled_edge_block_matches_eager_in_one_graph(form) -> None:
+    """``torch.compile(fullgraph=True)`` traces the operators (no graph break) and its values and
+    gradients equal eager's; the graph holds both operators, forward and backward."""
+    inputs = make_inputs(th.float64, width=8, gate_width=16, masked=True, form=form)
+    tensors = leaves(inputs)
+
+    def loss(*_):
+        summed, pair = edge_messages(**inputs, kernel="native", distance_bound=1.5)
+        return summed.square().sum() + (pair * th.tensor([0.7, -1.3], dtype=pair.dtype)).sum()
+
+    operators: list[str] = []
+    compiled = th.compile(loss, fullgraph=True, backend=recording_backend(operators))
+    got = compiled()
+    expected = loss()
+    th.testing.assert_close(got, expected, rtol=1e-12, atol=1e-12)
+    for a, b in zip(th.autograd.grad(got, tensors), th.autograd.grad(expected, tensors), strict=True):
+        th.testing.assert_close(a, b, rtol=1e-12, atol=1e-12)
+    assert operators == ["sb3_penguin.edge_forward.default", "sb3_penguin.edge_backward.default"]
 
 
 def test_distance_feature_is_the_squared_distance_near_zero_and_bounded_far_away() -> None:
@@ -255,8 +372,8 @@ def test_native_flushes_subnormals_and_restores_the_callers_mode(monkeypatch, th
     if form == "reference":  # b_m = 0, so that c_ij = silu(W_m a_ij) is subnormal too
         inputs["message_bias"] = th.zeros_like(inputs["message_bias"])
     with th.no_grad():
-        native, _ = edge_messages(**inputs, backend="native")
-        reference, _ = edge_messages(**inputs, backend="torch")
+        native, _ = edge_messages(**inputs, kernel="native")
+        reference, _ = edge_messages(**inputs, kernel="torch")
     assert reference.abs().max() > 0.0
     assert th.equal(native, th.zeros_like(native))
     assert (th.tensor([1e-40], dtype=th.float32) * 1.0).item() != 0.0
@@ -287,11 +404,11 @@ def test_native_flushes_subnormals_and_restores_the_callers_mode(monkeypatch, th
         ({"message_bias": th.zeros(32)}, "message_weight and message_bias must be given together"),
     ],
 )
-@pytest.mark.parametrize("backend", ["auto", "torch"])
-def test_bad_shapes_name_the_tensor(change, message, backend) -> None:
+@pytest.mark.parametrize("kernel", ["auto", "torch"])
+def test_bad_shapes_name_the_tensor(change, message, kernel) -> None:
     inputs = {**make_inputs(th.float32), **change}
     with pytest.raises(ValueError, match=message):
-        edge_messages(**inputs, backend=backend)
+        edge_messages(**inputs, kernel=kernel)
 
 
 @pytest.mark.parametrize("missing", ["message_weight", "message_bias"])
@@ -352,18 +469,18 @@ def test_reference_matches_the_edge_by_edge_definition(form, positions, gate, ma
         assert pair is None and expected_pair is None
 
 
-def test_unknown_backend_is_rejected() -> None:
-    with pytest.raises(ValueError, match="backend must be one of"):
-        edge_messages(**make_inputs(th.float32), backend="cuda")
-    with pytest.raises(ValueError, match="backend must be one of"), use_backend("fast"):
+def test_unknown_kernel_is_rejected() -> None:
+    with pytest.raises(ValueError, match="kernel must be one of"):
+        edge_messages(**make_inputs(th.float32), kernel="cuda")
+    with pytest.raises(ValueError, match="kernel must be one of"), use_kernel("fast"):
         pass
 
 
 def test_native_refuses_what_it_cannot_run() -> None:
     inputs = make_inputs(th.float32, gate=False)
     inputs = {k: v.detach().half() if isinstance(v, th.Tensor) else v for k, v in inputs.items()}
-    with pytest.raises(ValueError, match="use backend='torch'"):
-        edge_messages(**inputs, backend="native")
+    with pytest.raises(ValueError, match="use kernel='torch'"):
+        edge_messages(**inputs, kernel="native")
 
 
 def run_python(code: str, **env: str) -> subprocess.CompletedProcess:
@@ -412,7 +529,7 @@ def test_a_broken_compiler_warns_once_and_falls_back(tmp_path) -> None:
 @needs_native
 @pytest.mark.parametrize("model", sorted(MODEL_CONFIGS))
 @pytest.mark.parametrize("padded", [False, True])
-def test_whole_networks_match_on_both_backends(model, padded) -> None:
+def test_whole_networks_match_on_both_kernels(model, padded) -> None:
     """A graph network's outputs and every parameter gradient agree between the two edge blocks."""
     th.manual_seed(0)
     batch, nodes = 6, 5
@@ -427,8 +544,8 @@ def test_whole_networks_match_on_both_backends(model, padded) -> None:
         node_mask[::2, -2:] = 0.0
     network = build_network(model, 4, 1).double()
     results = []
-    for backend in ("torch", "native"):
-        with use_backend(backend):
+    for kernel in ("torch", "native"):
+        with use_kernel(kernel):
             out = network(positions, vectors, features, node_mask, agent_only=True)
         network.zero_grad()
         (out.u.square().sum() + out.h.sum()).backward()
@@ -480,9 +597,9 @@ def test_native_backward_reads_non_contiguous_output_grads(form) -> None:
     grad_pair = th.randn(7, 5, 4, generator=generator, dtype=th.float64)[..., 1::2]
     assert not grad_summed.is_contiguous() and not grad_pair.is_contiguous()
     grads = {}
-    for backend in ("torch", "native"):
-        outputs = edge_messages(**inputs, backend=backend)
-        grads[backend] = th.autograd.grad(outputs, leaves(inputs), (grad_summed, grad_pair))
+    for kernel in ("torch", "native"):
+        outputs = edge_messages(**inputs, kernel=kernel)
+        grads[kernel] = th.autograd.grad(outputs, leaves(inputs), (grad_summed, grad_pair))
     for got, expected in zip(grads["native"], grads["torch"]):
         th.testing.assert_close(got, expected, rtol=1e-10, atol=1e-10)
 
@@ -497,8 +614,8 @@ def test_inference_path_matches_reference(form, positions, gate, width, gate_wid
         th.float64, gate=gate, positions=positions, masked=True, width=width, gate_width=gate_width, form=form
     )
     with th.no_grad():
-        native = edge_messages(**inputs, backend="native")
-        reference = edge_messages(**inputs, backend="torch")
+        native = edge_messages(**inputs, kernel="native")
+        reference = edge_messages(**inputs, kernel="torch")
     assert native[0].grad_fn is None
     th.testing.assert_close(native[0], reference[0], rtol=1e-10, atol=1e-10)
     if gate:
@@ -511,4 +628,4 @@ def test_inference_path_matches_reference(form, positions, gate, width, gate_wid
 def test_bad_thread_count_is_named(monkeypatch) -> None:
     monkeypatch.setenv("SB3_PENGUIN_KERNEL_THREADS", "two")
     with pytest.raises(ValueError, match="SB3_PENGUIN_KERNEL_THREADS must be a positive integer"):
-        edge_messages(**make_inputs(th.float32, batch=61, n_receivers=6, n_senders=6), backend="native")
+        edge_messages(**make_inputs(th.float32, batch=61, n_receivers=6, n_senders=6), kernel="native")

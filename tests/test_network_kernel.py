@@ -4,12 +4,40 @@ from __future__ import annotations
 
 import pytest
 import torch as th
+from test_edge_kernel import recording_backend
+from torch.utils._python_dispatch import TorchDispatchMode
 
 from sb3_penguin import edge_kernel, network_kernel
-from sb3_penguin.edge_kernel import use_backend
+from sb3_penguin.edge_kernel import use_kernel
 from sb3_penguin.networks import MODEL_CONFIGS, build_network
 
 needs_native = pytest.mark.skipif(not edge_kernel.native_available(), reason="no native library")
+
+
+def on_network_kernel(tensor: th.Tensor) -> bool:
+    """Whether ``tensor`` comes from the autograd node of the network operator."""
+    return "sb3_penguin_network_forward" in type(tensor.grad_fn).__name__
+
+
+class OperatorCalls(TorchDispatchMode):
+    """Records every sb3_penguin operator called inside it, with its arguments; ``replace``
+    maps an operator to a function of its output, to tamper with it (negative controls)."""
+
+    def __init__(self, replace: dict | None = None) -> None:
+        super().__init__()
+        self.calls: list[tuple] = []
+        self.replace = replace or {}
+
+    def __torch_dispatch__(self, func, types, args=(), kwargs=None):
+        kwargs = kwargs or {}
+        out = func(*args, **kwargs)
+        if func.namespace == "sb3_penguin":
+            self.calls.append((func, args, kwargs))
+            out = self.replace.get(func, lambda x: x)(out)
+        return out
+
+    def names(self) -> list[str]:
+        return [func.name() for func, _, _ in self.calls]
 
 
 def graphs(
@@ -32,10 +60,10 @@ def padding(batch: int, nodes: int, dtype=th.float64) -> th.Tensor:
 
 def both_paths(network, *inputs, **kwargs):
     """``(native, pytorch)`` outputs with gradients off: the network kernel, and the PyTorch layers
-    with the PyTorch edge block (``use_backend("torch")``), which share no native code with it."""
+    with the PyTorch edge block (``use_kernel("torch")``), which share no native code with it."""
     with th.no_grad():
         native = network(*inputs, **kwargs)
-        with use_backend("torch"):
+        with use_kernel("torch"):
             pytorch = network(*inputs, **kwargs)
     return native, pytorch
 
@@ -47,10 +75,10 @@ def loss_of(out) -> th.Tensor:
     return loss if out.u is None else loss + (out.u * th.tensor([0.7, -1.3], dtype=out.u.dtype)).sum()
 
 
-def gradients(network, backend: str, *inputs, **kwargs) -> tuple:
-    """The outputs and every parameter's gradient of :func:`loss_of` on one backend."""
+def gradients(network, kernel: str, *inputs, **kwargs) -> tuple:
+    """The outputs and every parameter's gradient of :func:`loss_of` on one kernel."""
     network.zero_grad(set_to_none=True)
-    with use_backend(backend):
+    with use_kernel(kernel):
         out = network(*inputs, **kwargs)
     loss_of(out).backward()
     grads = {name: p.grad.clone() for name, p in network.named_parameters() if p.grad is not None}
@@ -148,7 +176,7 @@ def test_native_matches_pytorch_in_float64(model, edge_mlp, agent_only, padded, 
     inputs = (*graphs(), padding(4, 5) if padded else None)
     assert_same(*both_paths(network, *inputs, agent_only=agent_only), 1e-12)
     native, native_grads = gradients(network, "auto", *inputs, agent_only=agent_only)
-    assert type(native.h.grad_fn).__name__ == "_NativeNetworkBackward"
+    assert on_network_kernel(native.h)
     pytorch, pytorch_grads = gradients(network, "torch", *inputs, agent_only=agent_only)
     assert_same(native, pytorch, 1e-12)
     assert (
@@ -173,7 +201,7 @@ def test_native_matches_pytorch_with_a_distance_bound(model, padded) -> None:
     native, pytorch = both_paths(network, *inputs)
     assert_same(native, pytorch, 1e-12)
     native, native_grads = gradients(network, "auto", *inputs)
-    assert type(native.h.grad_fn).__name__ == "_NativeNetworkBackward"
+    assert on_network_kernel(native.h)
     pytorch, pytorch_grads = gradients(network, "torch", *inputs)
     assert set(native_grads) == set(pytorch_grads)
     for name, grad in pytorch_grads.items():
@@ -215,7 +243,7 @@ def test_native_gradients_pass_gradcheck(edge_mlp) -> None:
     weights = [dict(network.named_parameters())[n].detach().clone().requires_grad_() for n in names]
     assert th.autograd.gradcheck(outputs, (alpha, *weights), eps=1e-6, atol=1e-7)
     out = outputs(alpha, *weights)
-    assert type(out[0].grad_fn).__name__ == "_NativeNetworkBackward"
+    assert on_network_kernel(out[0])
 
 
 @needs_native
@@ -264,11 +292,11 @@ def test_which_calls_take_the_network_kernel(monkeypatch) -> None:
     with th.inference_mode():
         network(positions, vectors, features)
     assert calls == [1, 1, 1]
-    with use_backend("torch"):
+    with use_kernel("torch"):
         network(positions, vectors, features)
     with network_kernel.use_network_kernel(False):
         out = network(positions, vectors, features)
-    assert type(out.h.grad_fn).__name__ != "_NativeNetworkBackward"
+    assert not on_network_kernel(out.h)
     # A gradient in the inputs (an equivariance test differentiating through the network) needs
     # the PyTorch layers: the kernel returns none.
     leaf = positions.clone().requires_grad_()
@@ -287,7 +315,7 @@ def test_the_comparison_catches_a_miswired_parameter(monkeypatch) -> None:
 
     def swapped(plan, layer, use_eq, use_neq):
         params = original(plan, layer, use_eq, use_neq)
-        names = [f"{path}.{name}" for path, name in network_kernel.SLOTS]
+        names = [f"{path}.{name}" for path, name in network_kernel.slots()]
         params[names.index("phi_e.0.weight")] = params[names.index("phi_h_node.weight")]
         return params
 
@@ -348,19 +376,18 @@ def test_policy_predictions_are_the_same_on_both_paths(policy, monkeypatch) -> N
 
 
 @needs_native
-def test_the_gradient_comparison_catches_a_lost_alpha_gradient(monkeypatch) -> None:
+def test_the_gradient_comparison_catches_a_lost_alpha_gradient() -> None:
     """Negative control: a backward that drops alpha's gradient leaves the estimator's wrong."""
     network = build_network("penguin", 4, 1).double()
     inputs = graphs()
-    original = network_kernel._NativeNetwork.backward
+    backward = th.ops.sb3_penguin.network_backward.default
 
-    def without_alpha(ctx, *grads):
-        result = list(original(ctx, *grads))
-        result[1] = th.zeros_like(result[1])
-        return tuple(result)
+    def without_alpha(grads):
+        return (*grads[:3], th.zeros_like(grads[3]))
 
-    monkeypatch.setattr(network_kernel._NativeNetwork, "backward", staticmethod(without_alpha))
-    _, native_grads = gradients(network, "auto", *inputs)
+    with OperatorCalls({backward: without_alpha}) as calls:
+        _, native_grads = gradients(network, "auto", *inputs)
+    assert backward in [func for func, _, _ in calls.calls]
     _, pytorch_grads = gradients(network, "torch", *inputs)
     estimator = [n for n in pytorch_grads if n.startswith("estimator.")]
     assert estimator and all((native_grads[n] - pytorch_grads[n]).abs().max() > 1e-6 for n in estimator)
@@ -369,18 +396,16 @@ def test_the_gradient_comparison_catches_a_lost_alpha_gradient(monkeypatch) -> N
 
 
 @needs_native
-def test_a_layer_missing_a_part_runs_on_pytorch(monkeypatch) -> None:
+def test_a_layer_missing_a_part_runs_on_pytorch() -> None:
     """A layer whose phi_e is no longer a module cannot run natively; it falls back, not crashes."""
     network = build_network("e2gn2", 4, 1).double()
     inputs = graphs()
     network(*inputs)
     del network.layers[0].phi_e
     network.layers[0].phi_e = lambda message: th.ones_like(message[..., :1])
-    calls = []
-    original = network_kernel._Call.forward
-    monkeypatch.setattr(network_kernel._Call, "forward", lambda *a: calls.append(1) or original(*a))
-    out = network(*inputs)
-    assert calls == [] and type(out.h.grad_fn).__name__ != "_NativeNetworkBackward"
+    with OperatorCalls() as calls:
+        out = network(*inputs)
+    assert "sb3_penguin::network_forward" not in calls.names() and not on_network_kernel(out.h)
 
 
 @needs_native
@@ -416,3 +441,148 @@ def test_committed_models_act_as_before_on_the_network_kernel(run: str) -> None:
         outputs[name] = (actions, values.numpy())
     np.testing.assert_allclose(outputs["kernel"][0], outputs["layers"][0], rtol=1e-5, atol=1e-5)
     np.testing.assert_allclose(outputs["kernel"][1], outputs["layers"][1], rtol=1e-5, atol=1e-5)
+
+
+@needs_native
+@pytest.mark.parametrize("edge_mlp", ["reference", "affine"])
+def test_the_slots_name_every_parameter_of_a_layer(edge_mlp) -> None:
+    """The native library's slots (``enum Slot``) are a layer's parameters, each once."""
+    layer = build_network("penguin", 4, 1, edge_mlp=edge_mlp).layers[0]
+    second = "out" if edge_mlp == "reference" else "second"
+    named = [f"{path.replace('<second>', second)}.{name}" for path, name in network_kernel.slots()]
+    assert len(named) == len(set(named)) and set(named) == {n for n, _ in layer.named_parameters()}
+    assert network_kernel.flags() == ("use_eq", "use_neq", "coordinates", "egnn", "affine", "receivers")
+
+
+def operator_calls(network, *inputs, **kwargs) -> list[tuple]:
+    """The sb3_penguin operator calls of a forward and backward of ``network``: (operator,
+    arguments), the backward's arguments detached (the backward has no derivative to check)."""
+    with OperatorCalls() as calls:
+        loss_of(network(*inputs, **kwargs)).backward()
+    detach = th.utils._pytree.tree_map_only(th.Tensor, th.Tensor.detach, [args for _, args, _ in calls.calls])
+    return [(calls.calls[0][0], calls.calls[0][1]), (calls.calls[1][0], tuple(detach[1]))]
+
+
+@needs_native
+@pytest.mark.parametrize(
+    ("model", "edge_mlp", "agent_only", "padded", "bound", "final_coordinates"),
+    [
+        ("penguin", "reference", True, True, None, True),
+        ("egnn", "affine", False, False, 1.0, True),
+        ("e2gn2", "reference", False, True, None, False),
+        ("gnn", "affine", True, False, None, True),
+    ],
+)
+def test_network_operators_pass_opcheck(
+    model, edge_mlp, agent_only, padded, bound, final_coordinates
+) -> None:
+    """``torch.library.opcheck`` of ``network_forward`` and ``network_backward`` on the arguments a
+    network passes them: schema, autograd registration, the fake implementations (the tape's
+    length included) against the real outputs, and AOT autograd with dynamic shapes."""
+    th.manual_seed(0)
+    network = build_network(
+        model,
+        3,
+        1,
+        hidden_dim=8,
+        edge_mlp=edge_mlp,
+        distance_bound=bound,
+        compute_final_coordinates=final_coordinates,
+    ).double()
+    inputs = (*graphs(batch=2, nodes=4, n_features=3), padding(2, 4) if padded else None)
+    (forward, args), (backward, backward_args) = operator_calls(network, *inputs, agent_only=agent_only)
+    assert (
+        forward.name() == "sb3_penguin::network_forward"
+        and backward.name() == "sb3_penguin::network_backward"
+    )
+    assert any(w.requires_grad for w in args[0])  # so that the autograd checks differentiate
+    th.library.opcheck(forward, args)
+    th.library.opcheck(backward, backward_args)
+
+
+@needs_native
+def test_opcheck_catches_a_wrong_tape_length(monkeypatch) -> None:
+    """Negative control: the fake tape one value longer than the native one fails opcheck."""
+    network = build_network("penguin", 3, 1, hidden_dim=8).double()
+    (forward, args), _ = operator_calls(network, *graphs(batch=2, nodes=4, n_features=3))
+    th.library.opcheck(forward, args, test_utils="test_faketensor")
+    original = network_kernel._tape_size
+    monkeypatch.setattr(network_kernel, "_tape_size", lambda *a: original(*a) + 1)
+    with pytest.raises(Exception, match="mismatched tensor metadata"):
+        th.library.opcheck(forward, args, test_utils="test_faketensor")
+
+
+def compiled_and_eager(network, inputs, backend, **kwargs):
+    """The loss and every parameter's gradient, compiled with ``fullgraph=True`` and eagerly."""
+    parameters = list(network.parameters())
+
+    def loss(*graph_inputs):
+        return loss_of(network(*graph_inputs, **kwargs))
+
+    results = []
+    for function in (th.compile(loss, fullgraph=True, backend=backend), loss):
+        value = function(*inputs)
+        results.append((value, th.autograd.grad(value, parameters, allow_unused=True)))
+    return results
+
+
+@needs_native
+@pytest.mark.parametrize("network_kernel_on", [True, False])
+def test_compiled_network_matches_eager_in_one_graph(network_kernel_on) -> None:
+    """A GraphNetwork compiles with ``fullgraph=True`` (no graph break) on the network operator, or
+    on the edge operator in its PyTorch layers; loss and gradients equal eager's."""
+    th.manual_seed(0)
+    network = build_network("penguin", 4, 1, check_inputs=False).double()
+    operators: list[str] = []
+    with network_kernel.use_network_kernel(network_kernel_on):
+        (got, got_grads), (expected, grads) = compiled_and_eager(
+            network, graphs(), recording_backend(operators), agent_only=True
+        )
+    th.testing.assert_close(got, expected, rtol=1e-12, atol=1e-12)
+    for a, b in zip(got_grads, grads, strict=True):
+        assert (a is None) == (b is None)
+        if a is not None:
+            th.testing.assert_close(a, b, rtol=1e-12, atol=1e-12)
+    name = "network" if network_kernel_on else "edge"
+    assert set(operators) == {f"sb3_penguin.{name}_forward.default", f"sb3_penguin.{name}_backward.default"}
+
+
+@needs_native
+@pytest.mark.expensive
+def test_inductor_compiled_network_matches_eager() -> None:
+    """The same with inductor, which calls the operators from its generated code (about a minute
+    and a half of compiling on two cores)."""
+    th.manual_seed(0)
+    network = build_network("penguin", 4, 1, check_inputs=False).double()
+    (got, got_grads), (expected, grads) = compiled_and_eager(network, graphs(), "inductor", agent_only=True)
+    th.testing.assert_close(got, expected, rtol=1e-12, atol=1e-12)
+    for a, b in zip(got_grads, grads, strict=True):
+        if a is not None:
+            th.testing.assert_close(a, b, rtol=1e-10, atol=1e-12)
+
+
+@needs_native
+def test_a_compiled_policy_breaks_no_graph_at_the_operators() -> None:
+    """``torch.compile`` of a PenguinPolicy's PPO loss terms: the network operator is in the graphs,
+    and no graph break is in the kernel modules (the policy's input checks may break graphs)."""
+    from stable_baselines3 import PPO
+
+    import penguin_envs
+
+    env = penguin_envs.make_vec_env("TagSafety-v0", n_envs=2, seed=0)
+    model = PPO("PenguinPolicy", env, seed=0, n_steps=8, batch_size=16, verbose=0)
+    obs, _ = model.policy.obs_to_tensor(env.reset())
+    actions = th.zeros(env.num_envs, *env.action_space.shape)
+
+    def terms(observations):
+        values, log_prob, entropy = model.policy.evaluate_actions(observations, actions)
+        return values.sum() + log_prob.sum()
+
+    explanation = th._dynamo.explain(terms)(obs)
+    operators = [
+        str(n.target) for g in explanation.graphs for n in g.graph.nodes if "sb3_penguin" in str(n.target)
+    ]
+    assert operators.count("sb3_penguin.network_forward") == 2  # policy and value networks
+    kernel_files = (edge_kernel.__file__, network_kernel.__file__)
+    for reason in explanation.break_reasons:
+        assert not any(frame.filename in kernel_files for frame in reason.user_stack), reason

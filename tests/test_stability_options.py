@@ -14,7 +14,7 @@ from stable_baselines3.common.logger import Logger
 
 import sb3_penguin  # noqa: F401 - registers the aliases
 from sb3_penguin.bounds import check_bound, radial_squash
-from sb3_penguin.edge_kernel import native_available, use_backend
+from sb3_penguin.edge_kernel import native_available, use_kernel
 from sb3_penguin.equivariance import assert_equivariant, equivariance_error, o2_samples
 from sb3_penguin.policies import GraphActorCriticPolicy
 
@@ -200,7 +200,7 @@ def test_native_kernel_and_pytorch_agree_with_the_options(policy) -> None:
     func = mean_and_value(model)
     with th.no_grad():
         native = func(obs)
-        with use_backend("torch"):
+        with use_kernel("torch"):
             pytorch = func(obs)
     for got, expected in zip(native, pytorch):
         th.testing.assert_close(got, expected, rtol=1e-10, atol=1e-10)

@@ -11,7 +11,7 @@
 // Receivers are the first R of the N nodes. No edge-sized tensor is written: the backward
 // recomputes each edge from the node inputs. Work is split over the batch, so per-node gradients
 // need no atomics. H = G = 32 (the paper's width) has a SIMD fast path, with or without the second
-// layer; other sizes use the generic loops.
+// layer; other sizes use the generic loops. ops.cpp makes forward and backward PyTorch operators.
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
@@ -677,27 +677,3 @@ const T* zeros() {
 }
 
 }  // namespace
-
-#define EXPORT_TYPE(T, SUFFIX)                                                                          \
-  extern "C" void edge_forward_##SUFFIX(const T* r, const T* s, const T* u, const T* we, const T* mask, \
-                                        const T* wgt, const T* bg, const T* wo, const T* wmt,           \
-                                        const T* bm, T* y, T* pair, int64_t B, int64_t R, int64_t N,    \
-                                        int64_t H, int64_t G, double bound, int n_threads) {            \
-    FlushDenormals flush; /* the calling thread's part */                                   \
-    const Args<T> A{r, s, u, we ? we : zeros<T>(), mask, nullptr, wgt, bg, wo, nullptr, wmt, bm,        \
-                    B, R, N, H, G, T(bound * bound)};                                                   \
-    forward<T>(A, y, wgt ? pair : nullptr, n_threads);                                                  \
-  }                                                                                                     \
-  extern "C" void edge_backward_##SUFFIX(                                                               \
-      const T* r, const T* s, const T* u, const T* we, const T* mask, const T* wg, const T* wgt,        \
-      const T* bg, const T* wo, const T* wm, const T* wmt, const T* bm, const T* gy, const T* gpair,    \
-      T* gr, T* gs, T* gu, T* gwe, T* gwg, T* gbg, T* gwo, T* gwm, T* gbm, int64_t B, int64_t R,        \
-      int64_t N, int64_t H, int64_t G, double bound, int n_threads) {                                   \
-    FlushDenormals flush; /* the calling thread's part */                                   \
-    const Args<T> A{r, s, u, we ? we : zeros<T>(), mask, wg, wgt, bg, wo, wm, wmt, bm, B, R, N, H, G,   \
-                    T(bound * bound)};                                                                  \
-    backward<T>(A, gy, gpair, gr, gs, gu, gwe, gwg, gbg, gwo, gwm, gbm, n_threads);                     \
-  }
-
-EXPORT_TYPE(float, f32)
-EXPORT_TYPE(double, f64)

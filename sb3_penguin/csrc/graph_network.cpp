@@ -1,8 +1,9 @@
-// Inference forward of a whole GraphNetwork (sb3_penguin/networks.py) in one call, for float and
+// A whole GraphNetwork (sb3_penguin/networks.py) in one call, forward and backward, for float and
 // double: the embedding and every PartiallyEquivariantLayer, with the edge block of
-// edge_messages.cpp. There is no backward: it runs while gradients are off (rollouts, evaluation,
-// predict), where PyTorch would spend most of the time dispatching small ops. The tests hold it
-// equal to the PyTorch layers in float64 (tests/test_inference.py).
+// edge_messages.cpp. The forward keeps what the backward needs in a tape; with gradients off it
+// runs without one (rollouts, evaluation, predict), where PyTorch would spend most of the time
+// dispatching small ops. ops.cpp makes both PyTorch operators; the tests hold them equal to the
+// PyTorch layers in float64 (tests/test_network_kernel.py).
 #include "edge_messages.cpp"
 
 #include <unordered_map>
@@ -50,38 +51,50 @@ using Buffer = std::vector<T, PoolAllocator<T>>;
 // The parameters of one layer, by slot, as PyTorch holds them: nn.Linear weights (out, in),
 // row-major. A slot is null where the layer lacks that part. The native code takes the blocks it
 // needs (transposed, and the affine form's gate folded through W_2) on every call, so it always
-// reads the parameters' current values.
-enum Slot : int64_t {
-  kMsgFirst,        // phi_m first Linear (H, 2H + 1) on [h_i, h_j, |u_i - u_j|^2]
-  kMsgFirstBias,    // (H)
-  kMsgSecond,       // phi_m second Linear (H, H): per edge (reference form) or per node (affine)
-  kMsgSecondBias,   // (H)
-  kGateIn,          // phi_u first Linear (G, H)
-  kGateInBias,      // (G)
-  kGateOut,         // phi_u second Linear (1, G)
-  kNeqFirst,        // phi_n first Linear (H, 2Z) on [h_i, u_i, v_i, h_j, u_j, v_j]
-  kNeqFirstBias,    // (H)
-  kNeqSecond,       // phi_n second Linear (H, H)
-  kNeqSecondBias,   // (H)
-  kHiddenIn,        // phi_h first Linear (H, 2H) on [h_i, m_i]
-  kHiddenInBias,    // (H)
-  kNodeOut,         // phi_h's h output (H, H)
-  kNodeOutBias,     // (H)
-  kScaleIn,         // phi_e first Linear (H, H)
-  kScaleInBias,     // (H)
-  kScaleOut,        // phi_e second Linear (1, H)
-  kScaleOutBias,    // (1)
-  kVectorIn,        // phi_v first Linear (H, H)
-  kVectorInBias,    // (H)
-  kVectorOut,       // phi_v second Linear (V, H)
-  kVectorOutBias,   // (V)
-  kCoordOut,        // phi_h's u^p output (2, H)
-  kCoordOutBias,    // (2)
-  kSlots
-};
+// reads the parameters' current values. Each slot is named by its parameter's path from the layer
+// (sb3_penguin/layers.py; <second>: the edge MLP's second Linear, `out` in the reference form and
+// `second` in the affine one): the Python side reads the slots from this list (ops.cpp).
+#define SB3P_SLOTS(X)                                                                                  \
+  X(kMsgFirst, "phi_m.first.linear.weight")     /* (H, 2H + 1) on [h_i, h_j, |u_i - u_j|^2] */         \
+  X(kMsgFirstBias, "phi_m.first.linear.bias")   /* (H) */                                              \
+  X(kMsgSecond, "phi_m.<second>.weight")        /* (H, H): per edge (reference form) or per node */    \
+  X(kMsgSecondBias, "phi_m.<second>.bias")      /* (H) */                                              \
+  X(kGateIn, "phi_u_in.weight")                 /* phi_u first Linear (G, H) */                        \
+  X(kGateInBias, "phi_u_in.bias")               /* (G) */                                              \
+  X(kGateOut, "phi_u_out.weight")               /* phi_u second Linear (1, G) */                       \
+  X(kNeqFirst, "phi_n.first.linear.weight")     /* (H, 2Z) on [h_i, u_i, v_i, h_j, u_j, v_j] */        \
+  X(kNeqFirstBias, "phi_n.first.linear.bias")   /* (H) */                                              \
+  X(kNeqSecond, "phi_n.<second>.weight")        /* (H, H) */                                           \
+  X(kNeqSecondBias, "phi_n.<second>.bias")      /* (H) */                                              \
+  X(kHiddenIn, "phi_h_in.0.weight")             /* phi_h first Linear (H, 2H) on [h_i, m_i] */         \
+  X(kHiddenInBias, "phi_h_in.0.bias")           /* (H) */                                              \
+  X(kNodeOut, "phi_h_node.weight")              /* phi_h's h output (H, H) */                          \
+  X(kNodeOutBias, "phi_h_node.bias")            /* (H) */                                              \
+  X(kScaleIn, "phi_e.0.weight")                 /* phi_e first Linear (H, H) */                        \
+  X(kScaleInBias, "phi_e.0.bias")               /* (H) */                                              \
+  X(kScaleOut, "phi_e.2.weight")                /* phi_e second Linear (1, H) */                       \
+  X(kScaleOutBias, "phi_e.2.bias")              /* (1) */                                              \
+  X(kVectorIn, "phi_v.0.weight")                /* phi_v first Linear (H, H) */                        \
+  X(kVectorInBias, "phi_v.0.bias")              /* (H) */                                              \
+  X(kVectorOut, "phi_v.2.weight")               /* phi_v second Linear (V, H) */                       \
+  X(kVectorOutBias, "phi_v.2.bias")             /* (V) */                                              \
+  X(kCoordOut, "phi_h_coord.weight")            /* phi_h's u^p output (2, H) */                        \
+  X(kCoordOutBias, "phi_h_coord.bias")          /* (2) */
 
-// Per-layer integers: which branches run, the coordinate update, the edge MLP form, receivers.
-enum Flag : int64_t { kUseEq, kUseNeq, kCoords, kEgnn, kAffine, kReceivers, kFlags };
+// Per-layer integers, named for the Python side as the slots are: which branches run, the
+// coordinate update, the edge MLP form, and the number of receivers.
+#define SB3P_FLAGS(X)                                                        \
+  X(kUseEq, "use_eq")        /* the equivariant branch runs */               \
+  X(kUseNeq, "use_neq")      /* the non-equivariant branch runs */           \
+  X(kCoords, "coordinates")  /* the layer updates the coordinates */         \
+  X(kEgnn, "egnn")           /* EGNN's coordinate update (else E2GN2's) */   \
+  X(kAffine, "affine")       /* the affine edge MLP form */                  \
+  X(kReceivers, "receivers") /* receivers: the first R of the N nodes */
+
+#define SB3P_ENUMERATOR(name, path) name,
+enum Slot : int64_t { SB3P_SLOTS(SB3P_ENUMERATOR) kSlots };
+enum Flag : int64_t { SB3P_FLAGS(SB3P_ENUMERATOR) kFlags };
+#undef SB3P_ENUMERATOR
 
 // The first n < kLanes values at p into a vector (the rest zero), and back: masked loads and
 // stores with AVX-512, which neither read nor write past the n values.
@@ -415,6 +428,43 @@ struct Network {
   LayerTape<T> tape_of(T* tape, int64_t l) const {
     for (int64_t k = 0; k < l; ++k) tape += B * LayerTape<T>::per_graph(N, receivers(k), H, V);
     return LayerTape<T>(tape, B, N, receivers(l), H, V);
+  }
+  // Zeroes the parts of the tape that the layers do not write (those of a branch or an MLP a layer
+  // does not run), so that a tape handed out (an operator's output) depends on the inputs alone.
+  void clear_unwritten(T* tape) const {
+    for (int64_t l = 0; l < L; ++l) {
+      const int64_t* f = flags + l * kFlags;
+      const bool eq = f[kUseEq], neq = f[kUseNeq], coords = f[kCoords], egnn = f[kEgnn];
+      const bool gains = coords && eq && weights[l * kSlots + kVectorIn] != nullptr && V > 0;
+      const int64_t R = f[kReceivers];
+      const LayerTape<T> t = tape_of(tape, l);
+      auto clear = [&](T* part, int64_t per_graph) { std::fill(part, part + B * per_graph, T(0)); };
+      if (!eq) {
+        clear(t.r_m, R * H);
+        clear(t.s_m, N * H);
+        clear(t.y_eq, R * H);
+        clear(t.m_eq, R * H);
+      }
+      if (!neq) {
+        clear(t.r_n, R * H);
+        clear(t.s_n, N * H);
+        clear(t.y_neq, R * H);
+        clear(t.m_neq, R * H);
+      }
+      if (!(coords && eq)) {
+        clear(t.pair, R * 2);
+        clear(t.u_eq, R * 2);
+      }
+      if (!(coords && neq)) clear(t.u_p, R * 2);
+      if (!(coords && eq && !egnn)) {
+        clear(t.pre_e, R * H);
+        clear(t.e, R);
+      }
+      if (!gains) {
+        clear(t.pre_v, R * H);
+        clear(t.g, R * V);
+      }
+    }
   }
   // The graphs [b0, b1) of this batch as a batch of their own.
   Network slice(int64_t b0, int64_t b1) const {
@@ -877,36 +927,3 @@ void network_forward(const Network<T>& net, T* tape, T* h_out, T* u_out, int n_t
 }
 
 }  // namespace
-
-#define EXPORT_NETWORK(T, SUFFIX)                                                                               \
-  extern "C" int64_t network_tape_size_##SUFFIX(const int64_t* flags, int64_t B, int64_t N, int64_t V,           \
-                                                int64_t H, int64_t L) {                                         \
-    Network<T> net{};                                                                                           \
-    net.flags = flags, net.B = B, net.N = N, net.V = V, net.H = H, net.L = L;                                   \
-    return B * net.tape_per_graph();                                                                            \
-  }                                                                                                             \
-  extern "C" void network_forward_##SUFFIX(const T* const* weights, const int64_t* flags, const T* embedding,    \
-                                           const T* embedding_bias, const T* positions, const T* vectors,       \
-                                           const T* features, const T* alpha, double alpha_constant,            \
-                                           const T* mask, const T* neighbours, T* tape, T* h_out, T* u_out,     \
-                                           int64_t B, int64_t N, int64_t F, int64_t V, int64_t H, int64_t L,    \
-                                           double distance_bound, int n_threads) {                              \
-    FlushDenormals flush; /* the calling thread's part */                                           \
-    const Network<T> net{weights, flags, embedding, embedding_bias, positions, vectors, features, alpha, mask,  \
-                         neighbours, T(alpha_constant), B, N, F, V, H, L, T(distance_bound * distance_bound)};  \
-    network_forward(net, tape, h_out, u_out, n_threads);                                                        \
-  }                                                                                                             \
-  extern "C" void network_backward_##SUFFIX(                                                                    \
-      const T* const* weights, const int64_t* flags, const T* embedding, const T* embedding_bias,               \
-      const T* positions, const T* vectors, const T* features, const T* alpha, double alpha_constant,           \
-      const T* mask, const T* neighbours, const T* tape, const T* dh_out, const T* du_out, T* const* grads,     \
-      T* grad_embedding, T* grad_embedding_bias, T* dalpha, int64_t B, int64_t N, int64_t F, int64_t V,         \
-      int64_t H, int64_t L, double distance_bound, int n_threads) {                                             \
-    FlushDenormals flush; /* the calling thread's part */                                           \
-    const Network<T> net{weights, flags, embedding, embedding_bias, positions, vectors, features, alpha, mask,  \
-                         neighbours, T(alpha_constant), B, N, F, V, H, L, T(distance_bound * distance_bound)};  \
-    network_backward(net, tape, dh_out, du_out, grads, grad_embedding, grad_embedding_bias, dalpha, n_threads); \
-  }
-
-EXPORT_NETWORK(float, f32)
-EXPORT_NETWORK(double, f64)

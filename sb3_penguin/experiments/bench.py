@@ -20,7 +20,7 @@ from typing import Any
 import torch as th
 
 from sb3_penguin import registry
-from sb3_penguin.edge_kernel import native_available, use_backend
+from sb3_penguin.edge_kernel import native_available, use_kernel
 from sb3_penguin.experiments.bench_flops import count_minibatch, gemm_rate
 from sb3_penguin.network_kernel import use_network_kernel
 from sb3_penguin.networks import build_network
@@ -66,7 +66,7 @@ def _baseline(name: str) -> str:
 def path(name: str) -> contextlib.AbstractContextManager:
     """The code path a ``...@layers`` or ``...@torch`` name asks for (the network kernel otherwise)."""
     if name.endswith("@torch"):
-        return use_backend("torch")
+        return use_kernel("torch")
     if name.endswith("@layers"):
         return use_network_kernel(False)
     return contextlib.nullcontext()
@@ -108,6 +108,18 @@ def layer_costs_ms(
 
 
 MATMUL_OPS = frozenset({"aten::mm", "aten::addmm", "aten::bmm", "aten::baddbmm", "aten::mv", "aten::addmv"})
+#: Profiler events of the native kernels, by row of :data:`PROFILE_ROWS`: the operators and the
+#: autograd nodes around them.
+KERNEL_EVENTS = {
+    "sb3_penguin::network_forward": "network_forward",
+    "GeneratedBackwardFor_sb3_penguin_network_forward_default": "network_forward",
+    "sb3_penguin::network_backward": "network_backward",
+    "GeneratedBackwardFor_sb3_penguin_network_forward_defaultBackward": "network_backward",
+    "sb3_penguin::edge_forward": "edge_native",
+    "GeneratedBackwardFor_sb3_penguin_edge_forward_default": "edge_native",
+    "sb3_penguin::edge_backward": "edge_native",
+    "GeneratedBackwardFor_sb3_penguin_edge_forward_defaultBackward": "edge_native",
+}
 
 
 def profile_layer(model: str = "penguin", n_nodes: int = 6, batch: int = 1000, steps: int = 3) -> dict:
@@ -137,12 +149,8 @@ def profile_layer(model: str = "penguin", n_nodes: int = 6, batch: int = 1000, s
     times: dict[str, float] = {}
     ops = 0
     for event in prof.key_averages(group_by_input_shape=True):
-        if event.key.startswith("_NativeNetworkBackward"):
-            key = "network_backward"
-        elif event.key.startswith("_NativeNetwork"):
-            key = "network_forward"
-        elif event.key.startswith("_NativeEdgeMessages"):
-            key = "edge_native"
+        if event.key in KERNEL_EVENTS:
+            key = KERNEL_EVENTS[event.key]
         elif event.key.startswith("aten::"):
             ops += event.count
             size = "edge" if any(edge_sized(shape) for shape in event.input_shapes if shape) else "node"

@@ -1,7 +1,7 @@
 """The FLOPs of a graph-network minibatch, and this machine's GEMM rate on the same shapes.
 
 :func:`count_minibatch` runs a policy and a value network's forward and backward (the bench's
-minibatch) on the PyTorch reference path, ``use_backend("torch")``, and counts every matrix
+minibatch) on the PyTorch reference path, ``use_kernel("torch")``, and counts every matrix
 product it runs, ``2 m k n`` for each ``mm``/``addmm``/``bmm``/``baddbmm``, under a
 ``TorchDispatchMode`` (what ``torch.utils.flop_counter`` counts, with the shapes kept). These are
 the model's FLOPs: the native kernels run the same products, and in addition their backward
@@ -25,7 +25,7 @@ import torch as th
 from torch.utils._python_dispatch import TorchDispatchMode
 
 from sb3_penguin import edge_kernel
-from sb3_penguin.edge_kernel import use_backend
+from sb3_penguin.edge_kernel import use_kernel
 
 aten = th.ops.aten
 _PRODUCTS = {aten.mm.default, aten.addmm.default, aten.bmm.default, aten.baddbmm.default}
@@ -84,7 +84,7 @@ def count_minibatch(forward: Callable[[], th.Tensor]) -> dict[str, Any]:
         ``(m, k, n)`` with its count.
     """
     forward_counter, backward_counter = MatmulCounter(), MatmulCounter()
-    with use_backend("torch"):
+    with use_kernel("torch"):
         with forward_counter, _marking_edges(forward_counter):
             loss = forward()
         with backward_counter:
