@@ -57,7 +57,7 @@ import platform
 import subprocess
 import tempfile
 import warnings
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any, Literal, NamedTuple
 
@@ -97,6 +97,17 @@ class _State:
     error: str | None = None
     warned = False
     kernel: Kernel = "auto"
+    #: What runs once the library is loaded (:func:`on_load`).
+    load_hooks: list[Callable[[], None]] = []
+
+
+def on_load(hook: Callable[[], None]) -> None:
+    """Run ``hook`` once the native library is loaded (at once if it is): a module that uses
+    operators of the library registers their Python parts so, without this module importing it."""
+    if _State.loaded:
+        hook()
+    else:
+        _State.load_hooks.append(hook)
 
 
 @contextlib.contextmanager
@@ -208,11 +219,10 @@ def _load() -> bool:
     except (OSError, RuntimeError, subprocess.SubprocessError) as error:
         _State.error = f"{type(error).__name__}: {error}"
         return False
-    from sb3_penguin import network_kernel  # it imports this module
-
     _register()
-    network_kernel._register()
     _State.loaded = True
+    for hook in _State.load_hooks:
+        hook()
     return True
 
 

@@ -367,7 +367,8 @@ def _network_backward(
 
 def _register() -> None:
     """Read the slots and flags, and register the network operators' fake implementations and
-    autograd formulas (once, when :mod:`sb3_penguin.edge_kernel` loads the library)."""
+    autograd formulas (once, when :mod:`sb3_penguin.edge_kernel` loads the library:
+    :func:`~sb3_penguin.edge_kernel.on_load`)."""
     names = th.ops.sb3_penguin.slot_names()
     _Layout.slots = tuple((path, name) for path, _, name in (slot.rpartition(".") for slot in names))
     _Layout.flags = tuple(th.ops.sb3_penguin.flag_names())
@@ -377,6 +378,9 @@ def _register() -> None:
         "sb3_penguin::network_forward", _network_backward, setup_context=_network_setup_context
     )
     th.library.register_autograd("sb3_penguin::network_backward", edge_kernel._differentiable_once)
+
+
+edge_kernel.on_load(_register)
 
 
 def network_forward(

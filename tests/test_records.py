@@ -117,7 +117,7 @@ def test_records_are_reproducible_bytes_and_keep_nan_and_infinity(tmp_path: Path
     data = path.read_bytes()
     assert data[4:8] == b"\0\0\0\0"  # no timestamp in the gzip header
     assert records.encode([row]) == data  # the same records give the same bytes
-    back = records.from_record(records.read_records(tmp_path)[0], tmp_path)
+    back = RunRecord.from_record(records.read_records(tmp_path)[0], tmp_path)
     assert back.config["hyperparams"]["max_grad_norm"] == math.inf and math.isnan(
         back.health["max_value_ratio"]
     )

@@ -36,6 +36,7 @@ import csv
 import json
 import math
 from collections import defaultdict
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -116,6 +117,38 @@ class RunRecord:
     #: ``file``, ``sha256`` and ``bytes`` of the trained model, as its record states (empty for a
     #: run read from its folder).
     recorded_model: dict[str, Any] = field(default_factory=dict)
+
+    @classmethod
+    def from_record(cls, row: Mapping[str, Any], out: Path) -> RunRecord:
+        """The run of a record of ``<out>/records.jsonl.gz``
+        (:func:`~sb3_penguin.experiments.reproduce.records.to_record`); its ``path`` is where its
+        run folder is, or would be: it need not exist."""
+        returns = row.get("returns") or {}
+
+        def number(value: Any) -> float:
+            return math.nan if value is None else float(value)
+
+        return cls(
+            path=Path(out) / row["run_dir"],
+            condition=row["condition"],
+            model=row["model"],
+            env_id=row["env_id"],
+            policy=row["policy"],
+            seed=int(row["seed"]),
+            env_kwargs=dict(row.get("env_kwargs") or {}),
+            config=dict(row.get("config") or {}),
+            cell=dict(row.get("cell") or {}),
+            curve=[(int(step), float(value)) for step, value in row.get("curve") or []],
+            final_return=number(returns.get("final")),
+            first_return=number(returns.get("first")),
+            mean_return=number(returns.get("mean")),
+            auc=number(returns.get("auc")),
+            n_episodes=int(returns.get("episodes") or 0),
+            alpha=[dict(a) for a in row.get("alpha") or []],
+            health=dict(row.get("health") or {}),
+            diagnostics=dict(row.get("diagnostics") or {}),
+            recorded_model=dict(row.get("trained_model") or {}),
+        )
 
     @property
     def equivariance(self) -> dict[str, float]:
@@ -412,7 +445,7 @@ def discover_runs(out: Path, recorded: bool = True) -> list[RunRecord]:
         present = {(r.condition, r.model, r.seed) for r in records}
         for key, row in run_records.recorded(out).items():
             if key not in present:
-                records.append(run_records.from_record(row, Path(out)))
+                records.append(RunRecord.from_record(row, Path(out)))
     return sorted(records, key=lambda r: r.path)
 
 

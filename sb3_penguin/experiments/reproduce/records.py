@@ -37,7 +37,6 @@ import gzip
 import hashlib
 import io
 import json
-import math
 from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -131,17 +130,13 @@ def recorded(out: Path) -> dict[Key, dict[str, Any]]:
     return {key_of(row): row for row in read_records(out)}
 
 
-def _number(value: Any) -> float:
-    return math.nan if value is None else float(value)
-
-
 def to_record(
     record: RunRecord,
     out: Path,
     model: Mapping[str, Any],
     random_action_return: float | None = None,
 ) -> dict[str, Any]:
-    """The record of one run (what :func:`from_record` reads back).
+    """The record of one run (what :meth:`~sb3_penguin.experiments.reproduce.aggregation.RunRecord.from_record` reads back).
 
     :param record: the run, as aggregation read it.
     :param out: its results folder.
@@ -173,32 +168,3 @@ def to_record(
         "trained_model": dict(model),
         "random_action_return": random_action_return,
     }
-
-
-def from_record(row: Mapping[str, Any], out: Path) -> RunRecord:
-    """The :class:`~sb3_penguin.experiments.reproduce.aggregation.RunRecord` of a record (its
-    ``path`` is where its run folder is, or would be: it need not exist)."""
-    from sb3_penguin.experiments.reproduce.aggregation import RunRecord
-
-    returns = row.get("returns") or {}
-    return RunRecord(
-        path=Path(out) / row["run_dir"],
-        condition=row["condition"],
-        model=row["model"],
-        env_id=row["env_id"],
-        policy=row["policy"],
-        seed=int(row["seed"]),
-        env_kwargs=dict(row.get("env_kwargs") or {}),
-        config=dict(row.get("config") or {}),
-        cell=dict(row.get("cell") or {}),
-        curve=[(int(step), float(value)) for step, value in row.get("curve") or []],
-        final_return=_number(returns.get("final")),
-        first_return=_number(returns.get("first")),
-        mean_return=_number(returns.get("mean")),
-        auc=_number(returns.get("auc")),
-        n_episodes=int(returns.get("episodes") or 0),
-        alpha=[dict(a) for a in row.get("alpha") or []],
-        health=dict(row.get("health") or {}),
-        diagnostics=dict(row.get("diagnostics") or {}),
-        recorded_model=dict(row.get("trained_model") or {}),
-    )
