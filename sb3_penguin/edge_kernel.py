@@ -233,6 +233,12 @@ def native_available() -> bool:
     return _load()
 
 
+def native_isa() -> str | None:
+    """The instruction set the native kernels were compiled for (``"avx512f"``, ``"avx2+fma"``,
+    ``"neon"`` or ``"generic"``), None where they are unavailable."""
+    return str(th.ops.sb3_penguin.isa()) if _load() else None
+
+
 def native_error() -> str | None:
     """Why the native kernel is unavailable (None if it loaded)."""
     _load()

@@ -222,6 +222,17 @@ def use_network_kernel(enabled: bool) -> Iterator[None]:
         _Switch.enabled = previous
 
 
+def compute_path() -> str:
+    """How graph networks run in this process, as a run records it: ``"network kernel (<isa>)"``,
+    ``"layers with the edge kernel (<isa>)"`` or ``"pytorch"`` (for CPU float32/float64 networks;
+    see :func:`applies`). The paths give the same function with different rounding, so a run
+    repeats bit for bit only on the same path and instruction set."""
+    if edge_kernel._State.kernel == "torch" or not edge_kernel.native_available():
+        return "pytorch"
+    where = "network kernel" if _Switch.enabled else "layers with the edge kernel"
+    return f"{where} ({edge_kernel.native_isa()})"
+
+
 def applies(network: GraphNetwork, positions: th.Tensor, vectors: th.Tensor, features: th.Tensor) -> bool:
     """Whether :func:`network_forward` can run ``network`` on these inputs now.
 

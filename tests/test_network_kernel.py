@@ -586,3 +586,16 @@ def test_a_compiled_policy_breaks_no_graph_at_the_operators() -> None:
     kernel_files = (edge_kernel.__file__, network_kernel.__file__)
     for reason in explanation.break_reasons:
         assert not any(frame.filename in kernel_files for frame in reason.user_stack), reason
+
+
+@pytest.mark.skipif(not edge_kernel.native_available(), reason="no native library")
+def test_the_compute_path_names_the_path_and_the_instruction_set() -> None:
+    isa = edge_kernel.native_isa()
+    flags = next(line for line in open("/proc/cpuinfo") if line.startswith("flags")).split()
+    # -march=native: the library is built for this machine's widest vectors.
+    assert isa == ("avx512f" if "avx512f" in flags else "avx2+fma" if {"avx2", "fma"} <= set(flags) else isa)
+    assert network_kernel.compute_path() == f"network kernel ({isa})"
+    with network_kernel.use_network_kernel(False):
+        assert network_kernel.compute_path() == f"layers with the edge kernel ({isa})"
+    with use_kernel("torch"):
+        assert network_kernel.compute_path() == "pytorch"

@@ -108,20 +108,22 @@ def test_a_saved_older_config_yml_gives_a_clear_error(tmp_path: Path) -> None:
     assert finished_spec_mismatch(run, tmp_path) is None
 
 
-@pytest.mark.parametrize(
-    "path",
-    [
-        ROOT / "results/edge-mlp-check/runs/Spread-v0/gnn/0/config.yml",
-        next((ROOT / "results/medium/runs").glob("*/*/*/config.yml")),
-        next((ROOT / "results/highway-check/runs").glob("*/*/*/config.yml")),
-    ],
-    ids=["edge-mlp-check", "medium", "highway-check"],
-)
-def test_committed_config_yml_files_stay_readable_and_name_what_they_lack(path: Path) -> None:
-    record = yaml.safe_load(path.read_text())
+def committed_config(folder: str) -> dict:
+    """A committed run's ``config.yml`` record: from the folder's records, or a run folder's file."""
+    from sb3_penguin.experiments.reproduce.records import read_records
+
+    rows = read_records(ROOT / "results" / folder)
+    if rows:
+        return dict(rows[0]["config"])
+    return yaml.safe_load(next((ROOT / "results" / folder / "runs").glob("*/*/*/config.yml")).read_text())
+
+
+@pytest.mark.parametrize("folder", ["edge-mlp-check", "medium", "highway-check"])
+def test_committed_config_yml_files_stay_readable_and_name_what_they_lack(folder: str) -> None:
+    record = committed_config(folder)
     assert record["env_id"] and record["n_envs"] >= 1 and "hyperparams" in record  # what the tools read
     with pytest.raises(ValueError, match=r"has no .*agents.*: an older train\.py wrote it"):
-        RunConfig.read(path)
+        RunConfig.from_dict(record)
 
 
 @pytest.mark.parametrize(

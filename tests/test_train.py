@@ -18,9 +18,9 @@ import yaml
 from conftest import ROOT
 from stable_baselines3 import PPO
 
-from sb3_penguin import edge_kernel
+from sb3_penguin import edge_kernel, network_kernel
 from sb3_penguin.experiments.enjoy import latest_run, record
-from sb3_penguin.experiments.provenance import LOCK_FILE, lock_record
+from sb3_penguin.experiments.provenance import LOCK_FILE, cpu_model, lock_record
 from sb3_penguin.experiments.run_config import (
     AGENT_SLOTS,
     RunConfig,
@@ -47,6 +47,7 @@ def test_train_entry_point_writes_every_artifact(tmp_path, capsys) -> None:
     assert config["env_id"] == "SpreadBias-v0" and config["seed"] == 0 and config["num_timesteps"] >= 100
     assert config["hyperparams"]["learning_rate"] == pytest.approx(3e-4)
     assert config["native_kernel"] is edge_kernel.native_available()
+    assert config["compute_path"] == network_kernel.compute_path() and config["cpu"] == cpu_model()
     versions = config["versions"]
     assert versions["git_commit"]
     for name in ("mpe2", "pettingzoo", "highway_env", "supersuit", "numpy", "stable_baselines3", "gymnasium"):

@@ -2,6 +2,7 @@
 //   edge_forward, edge_backward        the edge block (edge_messages.cpp)
 //   network_forward, network_backward  a whole GraphNetwork (graph_network.cpp)
 //   slot_names, flag_names             the names of the network's parameter slots and layer flags
+//   isa                                the instruction set the kernels were compiled for
 // The operators take CPU float32/float64 tensors of one dtype, make them contiguous and check the
 // shapes they read. Their fake implementations and autograd formulas are registered from Python
 // (sb3_penguin/edge_kernel.py, sb3_penguin/network_kernel.py). The backward operators have no
@@ -363,6 +364,19 @@ std::vector<std::string> slot_names() { return {SB3P_SLOTS(SB3P_NAME)}; }
 std::vector<std::string> flag_names() { return {SB3P_FLAGS(SB3P_NAME)}; }
 #undef SB3P_NAME
 
+// The instruction set the kernels were compiled for (-march=native picks the machine's).
+std::string isa() {
+#if defined(__AVX512F__)
+  return "avx512f";
+#elif defined(__AVX2__) && defined(__FMA__)
+  return "avx2+fma";
+#elif defined(__ARM_NEON)
+  return "neon";
+#else
+  return "generic";
+#endif
+}
+
 }  // namespace
 
 TORCH_LIBRARY(sb3_penguin, m) {
@@ -393,6 +407,7 @@ TORCH_LIBRARY(sb3_penguin, m) {
       tags);
   m.def("slot_names() -> str[]", &slot_names);
   m.def("flag_names() -> str[]", &flag_names);
+  m.def("isa() -> str", &isa);
 }
 
 TORCH_LIBRARY_IMPL(sb3_penguin, CPU, m) {

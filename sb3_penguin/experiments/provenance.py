@@ -60,6 +60,17 @@ def imported_at_commit() -> str:
     return git_commit()
 
 
+def cpu_model() -> str:
+    """The CPU's model name from ``/proc/cpuinfo`` (``platform.processor()`` elsewhere)."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown"
+
+
 #: Distributions whose versions every run records (``config.yml`` -> ``versions``).
 RECORDED_PACKAGES = (
     "mpe2",

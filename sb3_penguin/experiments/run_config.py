@@ -98,7 +98,17 @@ SCHEDULE_KEYS = ("learning_rate", "clip_range", "clip_range_vf")
 #: The VecEnv wrapper that every entry's ``vec_env_wrapper`` begins with: one slot per agent.
 AGENT_SLOTS = "penguin_envs.vec_env.AgentSlotsVecEnv"
 #: ``config.yml`` keys that record the run rather than its configuration (:meth:`RunConfig.read` skips them).
-RECORD_KEYS = ("slots", "native_kernel", "versions", "started", "finished", "num_timesteps", "interrupted")
+RECORD_KEYS = (
+    "slots",
+    "native_kernel",
+    "compute_path",
+    "cpu",
+    "versions",
+    "started",
+    "finished",
+    "num_timesteps",
+    "interrupted",
+)
 #: A class named in the YAML and its keyword arguments (rl-zoo's ``{class: kwargs}``).
 ClassSpec = tuple[str, dict[str, Any]]
 

@@ -25,7 +25,6 @@ import argparse
 import csv
 import json
 import math
-import platform
 import shlex
 import statistics
 import sys
@@ -37,6 +36,7 @@ import numpy as np
 import yaml
 
 from penguin_envs.families import MPE_IDS
+from sb3_penguin.experiments.provenance import cpu_model
 from sb3_penguin.experiments.reproduce.presets import MEDIUM_MPE_STEPS, Run, deduplicate, estimate_minutes
 
 
@@ -277,17 +277,6 @@ def read_updates(run_dir: Path) -> dict[str, list[float]]:
     return series
 
 
-def cpu_model() -> str:
-    """The CPU's model name from ``/proc/cpuinfo`` (``platform.processor()`` elsewhere)."""
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
-
-
 def summarise_run(run: Run, run_dir: Path) -> dict[str, Any]:
     """The compact summary of one finished screen run in ``run_dir`` (see the module docstring)."""
     from stable_baselines3 import PPO
@@ -311,9 +300,18 @@ def summarise_run(run: Run, run_dir: Path) -> dict[str, Any]:
         "cell": run.spec(),
         "config": {
             key: record.config.get(key)
-            for key in ("algo", "hyperparams", "num_timesteps", "torch_threads", "native_kernel", "versions")
+            for key in (
+                "algo",
+                "hyperparams",
+                "num_timesteps",
+                "torch_threads",
+                "native_kernel",
+                "compute_path",
+                "versions",
+            )
         },
-        "cpu": cpu_model(),
+        # The training machine's, where its config.yml records it.
+        "cpu": record.config.get("cpu") or cpu_model(),
         "curve": record.curve,
         "final_return": record.final_return,
         "first_return": record.first_return,

@@ -27,8 +27,8 @@ from typing import TYPE_CHECKING, Any
 
 import torch as th
 
-from sb3_penguin import edge_kernel
-from sb3_penguin.experiments.provenance import run_metadata
+from sb3_penguin import edge_kernel, network_kernel
+from sb3_penguin.experiments.provenance import cpu_model, run_metadata
 from sb3_penguin.experiments.run_config import (
     ALGORITHMS,
     CONFIG_DIR,
@@ -171,8 +171,10 @@ def build_callbacks(config: RunConfig, model: BaseAlgorithm) -> BaseCallback:
 def run_record() -> dict[str, Any]:
     """What ``config.yml`` records about the run besides its configuration, at its start."""
     return {
-        # the native kernel or PyTorch's layers: the same function, at different speeds
+        # the native kernel or PyTorch's layers: the same function, at different speeds and rounding
         "native_kernel": edge_kernel.native_available(),
+        "compute_path": network_kernel.compute_path(),
+        "cpu": cpu_model(),
         "versions": run_metadata(),
         "started": time.strftime("%Y-%m-%d %H:%M:%S"),
     }
