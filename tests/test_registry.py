@@ -27,6 +27,8 @@ ALLOWED = {
     # SCREEN and its setting groups name particular runs of the committed grid (env, model,
     # seed), a record of what was screened, not the list of models.
     Path("sb3_penguin/experiments/stability.py"),
+    # Likewise the KL check's CELLS: the committed cells it trained again.
+    Path("sb3_penguin/experiments/kl_check.py"),
 }
 #: Names in one literal that make it a list of models.
 MIN_NAMES = 3
