@@ -28,7 +28,7 @@ def rollout_symmetry_stats(
     }
     mask = observations[MASK].reshape(-1, n_nodes) > 0.5
     with th.no_grad():
-        alpha = policy.mlp_extractor.policy_net.symmetry_scores(
+        alpha = policy.mlp_extractor.policy_net.node_alpha(
             th.as_tensor(flat[POSITIONS], device=policy.device),
             th.as_tensor(flat[FEATURES], device=policy.device),
         )

@@ -73,27 +73,25 @@ def constant_symmetry_score(symmetry_score: SymmetryScore | th.Tensor) -> float 
     raise ValueError(f"symmetry_score must be {_SCORE_KINDS}, got {symmetry_score!r}")
 
 
-def check_symmetry_score(
-    symmetry_score: th.Tensor | float, built_for: float | None, owner: str = "layer"
-) -> None:
+def check_alpha(alpha: th.Tensor | float, built_for: float | None, owner: str = "layer") -> None:
     """Raise a ValueError where alpha needs a branch that a module built for ``built_for`` lacks.
 
     A module built for the constant alpha 1 has only the equivariant branch and one built for 0
     only the non-equivariant one, so each runs only at that alpha; any other module has both.
 
-    :param symmetry_score: alpha given at forward time, a float or a tensor.
+    :param alpha: the symmetry score alpha given at forward time, a float or a tensor.
     :param built_for: the constant alpha the module was built for, None where it varies.
     :param owner: what the message calls the module (``"layer"``, ``"network"``).
     """
-    if isinstance(symmetry_score, th.Tensor):
-        if built_for not in (0.0, 1.0) or symmetry_score.numel() == 0:
+    if isinstance(alpha, th.Tensor):
+        if built_for not in (0.0, 1.0) or alpha.numel() == 0:
             return
-        if bool((symmetry_score == built_for).all()):
+        if bool((alpha == built_for).all()):
             return
-        low, high = float(symmetry_score.min()), float(symmetry_score.max())
+        low, high = float(alpha.min()), float(alpha.max())
         given = f"a tensor alpha with values in [{low:g}, {high:g}]"
     else:
-        value = float(symmetry_score)
+        value = float(alpha)
         if not 0.0 <= value <= 1.0:
             raise ValueError(f"alpha must lie in [0, 1], got alpha = {value:g}")
         if built_for not in (0.0, 1.0) or value == built_for:
@@ -302,7 +300,7 @@ class PartiallyEquivariantLayer(nn.Module):
     the equivariant one (``phi_m``, ``phi_u``, ``phi_e``, ``phi_v``) exists unless alpha is the
     constant 0, the non-equivariant one (``phi_n`` and the ``u^p`` output of ``phi_h``) unless
     it is the constant 1. At forward time a layer with one branch accepts only the alpha it was
-    built for (:func:`check_symmetry_score`).
+    built for (:func:`check_alpha`).
 
     :param hidden_dim: size of the invariant node embedding ``h``.
     :param n_vectors: number of extra equivariant vector channels ``v`` (velocity, heading).
@@ -376,16 +374,16 @@ class PartiallyEquivariantLayer(nn.Module):
         """Whether the layer has the non-equivariant branch (it was not built for alpha = 1)."""
         return self.constant_score != 1.0
 
-    def branches(self, symmetry_score: th.Tensor | float) -> tuple[bool, bool]:
+    def branches(self, alpha: th.Tensor | float) -> tuple[bool, bool]:
         """``(equivariant, non-equivariant)``: which branches a forward at this alpha runs.
 
         A branch runs where the layer has it, unless alpha is the float that weights it by zero
         (1 for the non-equivariant branch, 0 for the equivariant one).
         """
-        constant = not isinstance(symmetry_score, th.Tensor)
+        constant = not isinstance(alpha, th.Tensor)
         return (
-            self.has_equivariant_branch and not (constant and float(symmetry_score) == 0.0),
-            self.has_non_equivariant_branch and not (constant and float(symmetry_score) == 1.0),
+            self.has_equivariant_branch and not (constant and float(alpha) == 0.0),
+            self.has_non_equivariant_branch and not (constant and float(alpha) == 1.0),
         )
 
     def forward(
@@ -393,7 +391,7 @@ class PartiallyEquivariantLayer(nn.Module):
         h: th.Tensor,
         u: th.Tensor,
         vectors: th.Tensor,
-        symmetry_score: th.Tensor | float,
+        alpha: th.Tensor | float,
         edge_mask: th.Tensor | None,
         n_neighbours: th.Tensor | float,
         n_receivers: int | None = None,
@@ -403,8 +401,8 @@ class PartiallyEquivariantLayer(nn.Module):
         :param h: invariant node embeddings ``(B, N, H)``.
         :param u: coordinate embeddings ``(B, N, 2)``.
         :param vectors: extra vector channels ``(B, N, V, 2)``.
-        :param symmetry_score: alpha, ``(B, N, 1)`` or a Python float; a float 0 or 1 skips the
-            branch it weights by zero.
+        :param alpha: the symmetry score alpha, ``(B, N, 1)`` or a Python float; a float 0 or 1
+            skips the branch it weights by zero.
         :param edge_mask: ``(B, N, N)``, 1 where node j sends to node i (``j != i``, both real);
             None for a complete graph without padding (the fast path).
         :param n_neighbours: ``(B, N, 1)`` number of real neighbours of each node, or one number
@@ -412,10 +410,10 @@ class PartiallyEquivariantLayer(nn.Module):
         :param n_receivers: update only the first ``R`` nodes (the policy needs only node 0 from
             its last layer); None updates all.
         :return: ``(h', u')`` for the updated nodes; ``u'`` is None when ``compute_coordinates`` is False.
-        :raises ValueError: if alpha needs a branch the layer lacks (see :func:`check_symmetry_score`).
+        :raises ValueError: if alpha needs a branch the layer lacks (see :func:`check_alpha`).
         """
-        alpha = symmetry_score if isinstance(symmetry_score, th.Tensor) else float(symmetry_score)
-        check_symmetry_score(alpha, self.constant_score)
+        alpha = alpha if isinstance(alpha, th.Tensor) else float(alpha)
+        check_alpha(alpha, self.constant_score)
         use_eq, use_neq = self.branches(alpha)
         h_all, u_all, vectors_all = h, u, vectors
         if n_receivers is not None:

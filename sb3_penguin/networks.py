@@ -18,12 +18,13 @@ from sb3_penguin.layers import (
     DEFAULT_COORDINATE_UPDATE,
     DEFAULT_EDGE_MLP,
     CoordinateUpdate,
+    EdgeMLP,
     EdgeMLPForm,
     EquivarianceEstimator,
     PartiallyEquivariantLayer,
     SymmetryScore,
     SymmetryScoreFn,
-    check_symmetry_score,
+    check_alpha,
     constant_symmetry_score,
 )
 
@@ -44,12 +45,12 @@ class GraphOutput(NamedTuple):
 
     :param h: invariant embeddings ``h^L``, ``(B, N, H)``.
     :param u: coordinate embeddings ``u^L``, ``(B, N, 2)`` (None if coordinates were not computed).
-    :param symmetry_score: alpha per node, ``(B, N)``.
+    :param alpha: the symmetry score alpha per node, ``(B, N)``.
     """
 
     h: th.Tensor
     u: th.Tensor | None
-    symmetry_score: th.Tensor
+    alpha: th.Tensor
 
 
 def _shape_error(name: str, tensor: th.Tensor, expected: str) -> ValueError:
@@ -140,13 +141,13 @@ class GraphNetwork(nn.Module):
         self.n_features = n_features
         self.n_vectors = n_vectors
         self.hidden_dim = hidden_dim
-        self.distance_bound = check_bound("distance_bound", distance_bound)
+        self._distance_bound = check_bound("distance_bound", distance_bound)
         self.check_inputs = check_inputs
         if isinstance(symmetry_score, th.Tensor):
             # A tensor alpha belongs to one batch; the network computes alpha per call.
             raise ValueError(
                 "symmetry_score must be 'learned', a float in [0, 1] or a callable, got a tensor; "
-                "pass a tensor alpha to forward(symmetry_score=...) instead"
+                "pass a tensor alpha to forward(alpha=...) instead"
             )
         self.constant_score = constant_symmetry_score(symmetry_score)
         self.estimator: EquivarianceEstimator | None = None
@@ -164,7 +165,7 @@ class GraphNetwork(nn.Module):
                 coordinate_update=coordinate_update,
                 compute_coordinates=compute_final_coordinates or index < n_layers - 1,
                 edge_mlp=edge_mlp,
-                distance_bound=self.distance_bound,
+                distance_bound=self._distance_bound,
             )
             for index in range(n_layers)
         )
@@ -172,11 +173,25 @@ class GraphNetwork(nn.Module):
         # The native network kernel caches which parameters it passes (see sb3_penguin.network_kernel).
         self.register_load_state_dict_post_hook(lambda module, _: network_kernel.clear_cache(module))
 
+    @property
+    def distance_bound(self) -> float | None:
+        """The bound ``c`` of the message MLPs' distance feature (None: the squared distance)."""
+        return self._distance_bound
+
+    @distance_bound.setter
+    def distance_bound(self, bound: float | None) -> None:
+        self._distance_bound = check_bound("distance_bound", bound)
+        for layer in self.layers:
+            assert isinstance(layer, PartiallyEquivariantLayer)
+            if layer.has_equivariant_branch:
+                assert isinstance(layer.phi_m, EdgeMLP)
+                layer.phi_m.distance_bound = self._distance_bound
+
     def _apply(self, fn: Any, recurse: bool = True) -> GraphNetwork:
         network_kernel.clear_cache(self)
         return super()._apply(fn, recurse)
 
-    def symmetry_scores(self, positions: th.Tensor, features: th.Tensor) -> th.Tensor:
+    def node_alpha(self, positions: th.Tensor, features: th.Tensor) -> th.Tensor:
         """The symmetry score alpha per node, ``(B, N)``, in [0, 1].
 
         :param positions: ``(B, N, 2)`` node positions.
@@ -211,7 +226,7 @@ class GraphNetwork(nn.Module):
         features: th.Tensor,
         node_mask: th.Tensor | None = None,
         agent_only: bool = False,
-        symmetry_score: th.Tensor | float | None = None,
+        alpha: th.Tensor | float | None = None,
     ) -> GraphOutput:
         """Run the network on a batch of dense graphs.
 
@@ -221,9 +236,9 @@ class GraphNetwork(nn.Module):
         :param node_mask: ``(B, N)``, 1 for real nodes and 0 for padding (None: all real).
         :param agent_only: compute the last layer for node 0 only (the observing agent), so
             ``h`` and ``u`` have one node; alpha is still returned for every node.
-        :param symmetry_score: alpha to use instead of the network's own, a float or ``(B, N)``;
-            None uses the network's.
-        :raises ValueError: if ``symmetry_score`` needs a branch the network lacks (a network
+        :param alpha: the symmetry score alpha to use instead of the network's own, a float or
+            ``(B, N)``; None uses the network's.
+        :raises ValueError: if ``alpha`` needs a branch the network lacks (a network
             built for alpha = 1 or 0 runs only at that alpha).
         """
         if self.check_inputs:
@@ -240,61 +255,61 @@ class GraphNetwork(nn.Module):
             n_neighbours = edge_mask.sum(2, keepdim=True)
 
         score: th.Tensor | float
-        if symmetry_score is None:
-            alpha = self.symmetry_scores(positions, features)
-            score = self.constant_score if self.constant_score is not None else alpha.unsqueeze(-1)
+        if alpha is None:
+            per_node = self.node_alpha(positions, features)
+            score = self.constant_score if self.constant_score is not None else per_node.unsqueeze(-1)
         else:
-            check_symmetry_score(symmetry_score, self.constant_score, owner="network")
-            if isinstance(symmetry_score, th.Tensor):
-                if tuple(symmetry_score.shape) != (batch, n_nodes):
-                    raise _shape_error("symmetry_score", symmetry_score, f"(batch={batch}, nodes={n_nodes})")
-                alpha = symmetry_score.to(positions.dtype)
-                score = alpha.unsqueeze(-1)
+            check_alpha(alpha, self.constant_score, owner="network")
+            if isinstance(alpha, th.Tensor):
+                if tuple(alpha.shape) != (batch, n_nodes):
+                    raise _shape_error("alpha", alpha, f"(batch={batch}, nodes={n_nodes})")
+                per_node = alpha.to(positions.dtype)
+                score = per_node.unsqueeze(-1)
             else:
-                score = float(symmetry_score)
-                alpha = positions.new_full((batch, n_nodes), score)
+                score = float(alpha)
+                per_node = positions.new_full((batch, n_nodes), score)
         if network_kernel.applies(self, positions, vectors, features):  # the whole network in one native call
             native = network_kernel.network_forward(
                 self, positions, vectors, features, edge_mask, n_neighbours, score, agent_only
             )
             if native is not None:
-                return GraphOutput(native[0], native[1], alpha)
+                return GraphOutput(native[0], native[1], per_node)
         h = self.embedding(features)
         u = positions
         last = len(self.layers) - 1
         for index, layer in enumerate(self.layers):
             n_receivers = 1 if agent_only and index == last else None
             h, u = layer(h, u, vectors, score, edge_mask, n_neighbours, n_receivers)
-        return GraphOutput(h, u, alpha)
+        return GraphOutput(h, u, per_node)
 
 
-def network_config(model: str, **overrides: Any) -> dict[str, Any]:
+def network_config(model_name: str, **overrides: Any) -> dict[str, Any]:
     """The :class:`GraphNetwork` keyword arguments of a named model, with every default filled in.
 
-    :param model: a row of :data:`MODEL_CONFIGS` (:data:`sb3_penguin.registry.NETWORK_MODELS`).
+    :param model_name: a row of :data:`MODEL_CONFIGS` (:data:`sb3_penguin.registry.NETWORK_MODELS`).
     :param overrides: keyword arguments of :class:`GraphNetwork` over the model's row; a None
         keeps the model's value.
     :return: the row with ``hidden_dim``, ``n_layers``, ``coordinate_update`` and ``edge_mlp`` filled in, and the
         overrides applied.
     """
-    if model not in MODEL_CONFIGS:
-        raise ValueError(f"unknown model {model!r}; valid models are {sorted(MODEL_CONFIGS)}")
+    if model_name not in MODEL_CONFIGS:
+        raise ValueError(f"unknown model {model_name!r}; valid models are {sorted(MODEL_CONFIGS)}")
     return {
         "hidden_dim": DEFAULT_HIDDEN_DIM,
         "n_layers": DEFAULT_N_LAYERS,
         "coordinate_update": DEFAULT_COORDINATE_UPDATE,
         "edge_mlp": DEFAULT_EDGE_MLP,
-        **MODEL_CONFIGS[model],
+        **MODEL_CONFIGS[model_name],
         **{key: value for key, value in overrides.items() if value is not None},
     }
 
 
-def build_network(model: str, n_features: int, n_vectors: int = 1, **kwargs: Any) -> GraphNetwork:
+def build_network(model_name: str, n_features: int, n_vectors: int = 1, **kwargs: Any) -> GraphNetwork:
     """Build the :class:`GraphNetwork` of a named model (a row of :data:`MODEL_CONFIGS`).
 
-    :param model: a row of :data:`MODEL_CONFIGS`.
+    :param model_name: a row of :data:`MODEL_CONFIGS`.
     :param n_features: invariant features per node.
     :param n_vectors: extra vector channels per node.
     :param kwargs: :class:`GraphNetwork` arguments over the model's row (see :func:`network_config`).
     """
-    return GraphNetwork(n_features, n_vectors, **network_config(model, **kwargs))
+    return GraphNetwork(n_features, n_vectors, **network_config(model_name, **kwargs))

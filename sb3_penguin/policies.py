@@ -11,6 +11,7 @@ spaces (Discrete, Box steering) read an invariant head on ``h^L_0``.
 from __future__ import annotations
 
 import inspect
+import warnings
 from collections.abc import Mapping
 from typing import Any, Literal
 
@@ -25,11 +26,12 @@ from torch import nn
 
 from penguin_envs.graph import FEATURES, MASK, POSITIONS, VECTORS, check_graph_space
 from sb3_penguin import registry
-from sb3_penguin.bounds import check_bound, radial_squash
+from sb3_penguin.bounds import BOUND_KEYS, check_bound, radial_squash, resolve_bounds
 from sb3_penguin.layers import (
     CoordinateUpdate,
     EdgeMLPForm,
     PartiallyEquivariantLayer,
+    constant_symmetry_score,
     edge_mlp_of_state_dict,
 )
 from sb3_penguin.networks import (
@@ -43,6 +45,19 @@ from sb3_penguin.networks import (
 
 ActionHead = Literal["auto", "equivariant", "invariant"]
 ACTION_HEADS = ("auto", "equivariant", "invariant")
+
+
+def _model_name(model_name: str | None, model: str | None) -> str | None:
+    """The model name given as ``model_name`` or as the deprecated keyword ``model``."""
+    if model is None:
+        return model_name
+    if model_name is not None:
+        raise TypeError(
+            f"got model_name={model_name!r} and model={model!r}; model is deprecated, pass model_name only"
+        )
+    # saved policy_kwargs and policy.save() files may hold the keyword model
+    warnings.warn("the keyword model is deprecated; use model_name", DeprecationWarning, stacklevel=3)
+    return model
 
 
 def _graph_inputs(obs: dict[str, th.Tensor]) -> tuple[th.Tensor, th.Tensor, th.Tensor, th.Tensor]:
@@ -79,6 +94,11 @@ class GraphActorCriticNetworks(nn.Module):
         (:func:`~sb3_penguin.bounds.radial_squash`); None: no bound. Equivariant actions only.
     :param value_position_bound: the value network reads the positions radially squashed to norms
         below this; None: the positions as observed.
+    :param distance_bound: both networks' message MLPs read the bounded distance feature for this
+        ``c`` (:class:`GraphNetwork`'s ``distance_bound``); None: the squared distance.
+
+    The three bounds are the module's extra state (``_extra_state`` in its state dict), so that a
+    saved model says which bounds it was trained with.
     """
 
     def __init__(
@@ -89,6 +109,7 @@ class GraphActorCriticNetworks(nn.Module):
         equivariant_actions: bool,
         action_bound: float | None = None,
         value_position_bound: float | None = None,
+        distance_bound: float | None = None,
     ) -> None:
         super().__init__()
         self.equivariant_actions = equivariant_actions
@@ -101,7 +122,7 @@ class GraphActorCriticNetworks(nn.Module):
             )
         self.n_features, self.n_vectors = n_features, n_vectors
         # Both networks read the same observation, so it is validated once per call, here.
-        network_kwargs = {**network_kwargs, "check_inputs": False}
+        network_kwargs = {**network_kwargs, "check_inputs": False, "distance_bound": distance_bound}
         self.policy_net = GraphNetwork(
             n_features, n_vectors, compute_final_coordinates=equivariant_actions, **network_kwargs
         )
@@ -111,6 +132,32 @@ class GraphActorCriticNetworks(nn.Module):
         hidden_dim = network_kwargs["hidden_dim"]
         self.latent_dim_pi = 2 if equivariant_actions else hidden_dim
         self.latent_dim_vf = hidden_dim
+
+    @property
+    def bounds(self) -> dict[str, float | None]:
+        """The bound of each of :data:`~sb3_penguin.bounds.BOUND_KEYS` (None: unbounded)."""
+        return {
+            "action_bound": self.action_bound,
+            "value_position_bound": self.value_position_bound,
+            "distance_bound": self.policy_net.distance_bound,
+        }
+
+    def get_extra_state(self) -> dict[str, float | None]:
+        """The bounds, saved in the state dict."""
+        return self.bounds
+
+    def set_extra_state(self, state: Any) -> None:
+        """Apply the bounds of a state dict (:meth:`get_extra_state`).
+
+        :raises ValueError: for a state that is not a dict of exactly the bounds.
+        """
+        if not isinstance(state, dict) or set(state) != set(BOUND_KEYS):
+            raise ValueError(f"the saved bounds must be a dict of {list(BOUND_KEYS)}, got {state!r}")
+        if state["action_bound"] is not None and not self.equivariant_actions:
+            raise ValueError("the saved action_bound needs the equivariant action head")
+        self.action_bound = check_bound("action_bound", state["action_bound"])
+        self.value_position_bound = check_bound("value_position_bound", state["value_position_bound"])
+        self.policy_net.distance_bound = self.value_net.distance_bound = state["distance_bound"]
 
     def _inputs(self, obs: dict[str, th.Tensor]) -> tuple[th.Tensor, th.Tensor, th.Tensor, th.Tensor]:
         inputs = _graph_inputs(obs)
@@ -161,8 +208,9 @@ class GraphActorCriticPolicy(ActorCriticPolicy):
     e.g. ``PPO("PenguinPolicy", env)``. The observation space must be a graph Dict
     (:mod:`penguin_envs.graph`).
 
-    :param model: a graph model of :mod:`sb3_penguin.registry` (a row of
-        :data:`~sb3_penguin.networks.MODEL_CONFIGS`); default: the subclass's.
+    :param model_name: a graph model of :mod:`sb3_penguin.registry` (a row of
+        :data:`~sb3_penguin.networks.MODEL_CONFIGS`); default: the subclass's
+        :attr:`default_model_name`.
     :param n_layers: message-passing layers per network (default 2).
     :param hidden_dim: width of ``h`` and of every MLP (paper: 32).
     :param symmetry_score: override the model's alpha: ``"learned"``, a float in [0, 1], or a
@@ -173,33 +221,39 @@ class GraphActorCriticPolicy(ActorCriticPolicy):
         (faster: no final SiLU, so the second Linear runs per node); see :class:`~sb3_penguin.layers.EdgeMLP`.
     :param action_head: ``"equivariant"`` (mean = ``u^L_0``, isotropic std; 2-D Box only),
         ``"invariant"`` (a Linear head on ``h^L_0``), or ``"auto"`` (equivariant for 2-D Box).
+    :param bounded: True (the default): in a network with the equivariant branch (every model
+        but the GNN, alpha = 0), each of the three bounds below that is not given is
+        :data:`~sb3_penguin.bounds.DEFAULT_BOUND` (``action_bound`` only for the equivariant
+        action head); the stability screen chose this (docs: training). False: the paper's
+        networks, with only the bounds given (so ``bounded=False`` alone is the paper's networks,
+        and ``bounded=False, action_bound=3.0`` bounds the action mean only).
     :param action_bound: the bound ``b`` of an equivariant squash of the action mean,
         ``v -> v b tanh(|v| / b) / |v|`` (:func:`~sb3_penguin.bounds.radial_squash`): it keeps the
         direction, so the action distribution stays exactly O(2)-equivariant, and bounds the norm
-        by ``b``. None (the paper's networks): the mean is ``u^L_0`` unbounded. Equivariant action
-        head only.
+        by ``b``. Equivariant action head only. None: as ``bounded`` says.
     :param value_position_bound: the value network reads every position radially squashed to a
         norm below this bound (the same squash, about the world origin), so that its output stays
-        bounded when the observed geometry grows; exactly O(2)-invariant. None: the positions as
-        observed.
+        bounded when the observed geometry grows; exactly O(2)-invariant. None: as ``bounded`` says.
     :param distance_bound: both networks' message MLPs ``phi_m`` read the bounded distance feature
         ``c^2 tanh(|u_i - u_j|^2 / c^2)`` for this ``c`` instead of ``|u_i - u_j|^2``
         (:func:`~sb3_penguin.edge_kernel.distance_feature`), so that the invariant embeddings
         stay bounded and the coordinate outputs grow at most linearly with the observed
-        geometry; exactly O(2)-invariant. None (the paper's networks): the squared distance.
+        geometry; exactly O(2)-invariant. None: as ``bounded`` says.
     :param estimator_lr_scale: the Equivariance Estimators' learning rate, as a multiple of the
         algorithm's (their own optimizer parameter group, scaled at every optimizer step, so
         SB3's learning-rate schedule still applies); 1: one learning rate for every parameter.
         Only for a learned symmetry score.
     :param ortho_init: SB3's orthogonal re-initialisation; off by default because it would
         overwrite EGNN's small coordinate-MLP initialisation.
+    :param model: deprecated; use ``model_name``.
     :param kwargs: the remaining :class:`ActorCriticPolicy` arguments (``log_std_init``,
         ``optimizer_class``...). ``net_arch`` and ``features_extractor_class`` do not apply.
         Optimizers that take ``fused`` (Adam, the default) get ``fused=True``, others that take
         ``foreach`` get ``foreach=True``, unless ``optimizer_kwargs`` names either.
     """
 
-    default_model = "penguin"
+    #: The graph model of :mod:`sb3_penguin.registry` that the policy builds unless given ``model_name``.
+    default_model_name = "penguin"
     # SB3 types mlp_extractor as its MlpExtractor, while its custom-policy guide has
     # _build_mlp_extractor set any module with latent_dim_pi/vf and forward_actor/critic
     mlp_extractor: GraphActorCriticNetworks  # type: ignore[assignment]
@@ -209,24 +263,32 @@ class GraphActorCriticPolicy(ActorCriticPolicy):
         observation_space: spaces.Space,
         action_space: spaces.Space,
         lr_schedule: Schedule,
-        model: str | None = None,
+        model_name: str | None = None,
         n_layers: int = DEFAULT_N_LAYERS,
         hidden_dim: int = DEFAULT_HIDDEN_DIM,
         symmetry_score: SymmetryScore | None = None,
         coordinate_update: CoordinateUpdate | None = None,
         edge_mlp: EdgeMLPForm | None = None,
         action_head: ActionHead = "auto",
+        bounded: bool = True,
         action_bound: float | None = None,
         value_position_bound: float | None = None,
         distance_bound: float | None = None,
         estimator_lr_scale: float = 1.0,
         ortho_init: bool = False,
+        model: str | None = None,
         **kwargs: Any,
     ) -> None:
         self.n_nodes, self.n_features, self.n_vectors = check_graph_space(observation_space)
-        # GraphActorCriticNetworks checks the bounds: it is what applies them.
-        self.action_bound = action_bound
-        self.value_position_bound = value_position_bound
+        if not isinstance(bounded, bool):
+            raise ValueError(f"bounded must be True or False, got {bounded!r}")
+        # The bounds as given: a state dict without saved bounds is resolved from them (load_state_dict).
+        self.given_bounds = {
+            "action_bound": action_bound,
+            "value_position_bound": value_position_bound,
+            "distance_bound": distance_bound,
+        }
+        self.bounded = bounded
         if check_bound("estimator_lr_scale", estimator_lr_scale) is None:
             raise ValueError(f"estimator_lr_scale must be a finite number > 0, got {estimator_lr_scale!r}")
         self.estimator_lr_scale = float(estimator_lr_scale)
@@ -256,21 +318,21 @@ class GraphActorCriticPolicy(ActorCriticPolicy):
             if option in accepted and not {"fused", "foreach"} & set(optimizer_kwargs):
                 kwargs["optimizer_kwargs"] = {option: True, **optimizer_kwargs}
                 break
-        self.model = model or self.default_model
+        #: The graph model of :mod:`sb3_penguin.registry` that the policy builds.
+        self.model_name = _model_name(model_name, model) or self.default_model_name
         self.network_kwargs = network_config(
-            self.model,
+            self.model_name,
             n_layers=n_layers,
             hidden_dim=hidden_dim,
             symmetry_score=symmetry_score,
             coordinate_update=coordinate_update,
             edge_mlp=edge_mlp,
-            distance_bound=distance_bound,
         )
         if self.estimator_lr_scale != 1.0 and self.network_kwargs["symmetry_score"] != "learned":
             raise ValueError(
-                f"estimator_lr_scale={estimator_lr_scale!r} needs an Equivariance Estimator, but {self.model!r} "
-                f"has symmetry_score={self.network_kwargs['symmetry_score']!r}; use it with a learned score "
-                "(PenguinPolicy) or leave it at 1"
+                f"estimator_lr_scale={estimator_lr_scale!r} needs an Equivariance Estimator, but "
+                f"{self.model_name!r} has symmetry_score={self.network_kwargs['symmetry_score']!r}; "
+                "use it with a learned score (PenguinPolicy) or leave it at 1"
             )
         self._lr_schedule = lr_schedule
         super().__init__(
@@ -282,14 +344,25 @@ class GraphActorCriticPolicy(ActorCriticPolicy):
             **kwargs,
         )
 
+    def resolved_bounds(self, bounded: bool | None = None) -> dict[str, float | None]:
+        """The bounds this policy builds its networks with (:func:`~sb3_penguin.bounds.resolve_bounds`).
+
+        :param bounded: resolve as if built with this ``bounded`` (default: its own).
+        """
+        return resolve_bounds(
+            self.bounded if bounded is None else bounded,
+            self.given_bounds,
+            equivariant_actions=self.action_head == "equivariant",
+            equivariant_branch=constant_symmetry_score(self.network_kwargs["symmetry_score"]) != 0.0,
+        )
+
     def _build_mlp_extractor(self) -> None:
         self.mlp_extractor = GraphActorCriticNetworks(
             self.n_features,
             self.n_vectors,
             self.network_kwargs,
             self.action_head == "equivariant",
-            action_bound=self.action_bound,
-            value_position_bound=self.value_position_bound,
+            **self.resolved_bounds(),
         )
 
     def _build(self, lr_schedule: Schedule) -> None:
@@ -341,16 +414,16 @@ class GraphActorCriticPolicy(ActorCriticPolicy):
         data.pop("features_extractor_class", None)
         data.pop("features_extractor_kwargs", None)
         data.update(
-            model=self.model,
+            model_name=self.model_name,
             n_layers=self.network_kwargs["n_layers"],
             hidden_dim=self.network_kwargs["hidden_dim"],
             symmetry_score=self.network_kwargs["symmetry_score"],
             coordinate_update=self.network_kwargs["coordinate_update"],
             edge_mlp=self.network_kwargs["edge_mlp"],
             action_head=self.action_head,
-            action_bound=self.action_bound,
-            value_position_bound=self.value_position_bound,
-            distance_bound=self.network_kwargs.get("distance_bound"),
+            # The bounds as built, taken literally on rebuilding.
+            bounded=False,
+            **self.mlp_extractor.bounds,
             estimator_lr_scale=self.estimator_lr_scale,
         )
         return data
@@ -371,9 +444,13 @@ class GraphActorCriticPolicy(ActorCriticPolicy):
             device = self.device
             self._build(self._lr_schedule)
             self.to(device)
+        key = "mlp_extractor._extra_state"
+        if key not in state_dict and any(k.startswith("mlp_extractor.") for k in state_dict):
+            # A state dict without saved bounds holds the paper's networks with only the bounds given.
+            state_dict = {**state_dict, key: self.resolved_bounds(bounded=False)}
         return super().load_state_dict(state_dict, strict=strict, assign=assign)
 
-    def symmetry_scores(self, obs: dict[str, np.ndarray]) -> np.ndarray:
+    def node_alpha(self, obs: dict[str, np.ndarray]) -> np.ndarray:
         """The policy network's symmetry score alpha per node, ``(batch, nodes)`` or ``(nodes,)``.
 
         :param obs: a graph observation, single or batched.
@@ -381,7 +458,7 @@ class GraphActorCriticPolicy(ActorCriticPolicy):
         tensors, vectorized = self.obs_to_tensor(obs)
         assert isinstance(tensors, dict)  # obs is a dict
         with th.no_grad():
-            alpha = self.mlp_extractor.policy_net.symmetry_scores(tensors[POSITIONS], tensors[FEATURES])
+            alpha = self.mlp_extractor.policy_net.node_alpha(tensors[POSITIONS], tensors[FEATURES])
         values = alpha.cpu().numpy()
         return values if vectorized else values[0]
 
@@ -402,25 +479,25 @@ def _unscale_learning_rates(optimizer: th.optim.Optimizer, *_: Any) -> None:
 class PenguinPolicy(GraphActorCriticPolicy):
     """PEnGUiN: alpha learned per node by the Equivariance Estimator."""
 
-    default_model = "penguin"
+    default_model_name = "penguin"
 
 
 class E2GN2Policy(GraphActorCriticPolicy):
     """E2GN2 (McClellan et al. 2024): alpha = 1, unbiased coordinate update ``u_i phi_e(m_i) + ...``."""
 
-    default_model = "e2gn2"
+    default_model_name = "e2gn2"
 
 
 class EGNNPolicy(GraphActorCriticPolicy):
     """EGNN (Satorras et al. 2021): alpha = 1, coordinate update ``u_i + C sum_j (u_i - u_j) phi_x(m_ij)``."""
 
-    default_model = "egnn"
+    default_model_name = "egnn"
 
 
 class GNNPolicy(GraphActorCriticPolicy):
     """A plain GNN: alpha = 0, messages from raw ``(h_i, h_j, u_i, u_j)``."""
 
-    default_model = "gnn"
+    default_model_name = "gnn"
 
 
 class BlendPolicy(GraphActorCriticPolicy):
@@ -431,7 +508,7 @@ class BlendPolicy(GraphActorCriticPolicy):
     learned, per-node alpha adds from simply having two branches.
     """
 
-    default_model = "blend"
+    default_model_name = "blend"
 
 
 #: The equivariant branch's modules of a :class:`~sb3_penguin.layers.PartiallyEquivariantLayer`:
@@ -538,7 +615,7 @@ class RPPPolicy(GraphActorCriticPolicy):
         non-zero ``weight_decay`` (the groups set their own).
     """
 
-    default_model = "rpp"
+    default_model_name = "rpp"
 
     def __init__(
         self,
@@ -609,29 +686,31 @@ class PenguinExtractor(BaseFeaturesExtractor):
     action head, or DQN a graph network; its output is O(2)-invariant for E2GN2 and EGNN.
 
     :param observation_space: a graph Dict observation space.
-    :param model: a row of :data:`~sb3_penguin.networks.MODEL_CONFIGS` (``"rpp"`` is Blend's
-        network here: RPP's prior lives in :class:`RPPPolicy`'s optimizer).
+    :param model_name: a row of :data:`~sb3_penguin.networks.MODEL_CONFIGS` (``"rpp"`` is Blend's
+        network here: RPP's prior lives in :class:`RPPPolicy`'s optimizer); default: ``"penguin"``.
     :param n_layers: message-passing layers.
     :param hidden_dim: width, which is also ``features_dim``.
     :param symmetry_score: override the model's alpha.
     :param coordinate_update: override the model's coordinate update.
     :param edge_mlp: ``"reference"`` (default) or ``"affine"`` message MLPs.
+    :param model: deprecated; use ``model_name``.
     """
 
     def __init__(
         self,
         observation_space: spaces.Dict,
-        model: str = "penguin",
+        model_name: str | None = None,
         n_layers: int = DEFAULT_N_LAYERS,
         hidden_dim: int = DEFAULT_HIDDEN_DIM,
         symmetry_score: SymmetryScore | None = None,
         coordinate_update: CoordinateUpdate | None = None,
         edge_mlp: EdgeMLPForm | None = None,
+        model: str | None = None,
     ) -> None:
         _, n_features, n_vectors = check_graph_space(observation_space)
         super().__init__(observation_space, features_dim=hidden_dim)
         kwargs = network_config(
-            model,
+            _model_name(model_name, model) or "penguin",
             n_layers=n_layers,
             hidden_dim=hidden_dim,
             symmetry_score=symmetry_score,

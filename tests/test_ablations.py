@@ -47,7 +47,7 @@ def test_rows_aliases_and_exports() -> None:
     for name, cls in ABLATIONS.items():
         assert PPO.policy_aliases[name] is cls and A2C.policy_aliases[name] is cls
         assert getattr(sb3_penguin, name) is cls and name in sb3_penguin.__all__
-    assert BlendPolicy.default_model == "blend" and RPPPolicy.default_model == "rpp"
+    assert BlendPolicy.default_model_name == "blend" and RPPPolicy.default_model_name == "rpp"
 
 
 @pytest.mark.parametrize("policy", sorted(ABLATIONS))
@@ -86,7 +86,7 @@ def test_alpha_is_exactly_one_half_without_an_estimator(policy: str) -> None:
         )
     names = [name for name, _ in model.policy.named_parameters()]
     assert not any("estimator" in name for name in names)
-    alpha = model.policy.symmetry_scores(obs)
+    alpha = model.policy.node_alpha(obs)
     assert alpha.shape == obs["mask"].shape
     assert (alpha == 0.5).all()
 

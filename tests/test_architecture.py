@@ -1,4 +1,4 @@
-"""The package's shape: a light library import and an import graph without cycles."""
+"""The package's shape: a light library import, an import graph without cycles, one meaning per name."""
 
 from __future__ import annotations
 
@@ -9,6 +9,7 @@ from pathlib import Path
 
 import pytest
 from conftest import ROOT
+from gymnasium import spaces
 
 PACKAGES = ("sb3_penguin", "penguin_envs")
 SIMULATORS = ("mpe2", "pettingzoo", "highway_env", "supersuit")
@@ -123,3 +124,74 @@ def test_the_library_never_imports_the_experiments() -> None:
         name: sorted(t for t in graph[name] if t.startswith("sb3_penguin.experiments")) for name in library
     }
     assert {name: targets for name, targets in leaks.items() if targets} == {}
+
+
+# --- one meaning per name ----------------------------------------------------------------------
+
+#: The names of the symmetry-score build setting (``"learned"``, a float, a callable), which the
+#: per-node alpha it yields does not reuse.
+SETTING_NAMES = ("symmetry_score", "symmetry_scores")
+
+
+def names_reusing_the_setting(tree: ast.AST) -> list[str]:
+    """Functions named after the setting, forward passes that take alpha under its name, and tensor
+    fields named after it."""
+    found = []
+    for node in ast.walk(tree):
+        if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+            if node.name in SETTING_NAMES:
+                found.append(f"def {node.name}")
+            arguments = node.args.posonlyargs + node.args.args + node.args.kwonlyargs
+            if node.name in ("forward", "branches") and any(a.arg in SETTING_NAMES for a in arguments):
+                found.append(f"{node.name}(symmetry_score)")
+        elif isinstance(node, ast.ClassDef):
+            for statement in node.body:
+                if (
+                    isinstance(statement, ast.AnnAssign)
+                    and isinstance(statement.target, ast.Name)
+                    and statement.target.id in SETTING_NAMES
+                    and "Tensor" in ast.unparse(statement.annotation)
+                ):
+                    found.append(f"{node.name}.{statement.target.id}")
+    return found
+
+
+def test_symmetry_score_names_the_setting_and_alpha_the_tensor() -> None:
+    reused = {
+        str(path.relative_to(ROOT)): names
+        for package in PACKAGES
+        for path in sorted((ROOT / package).rglob("*.py"))
+        if (names := names_reusing_the_setting(ast.parse(path.read_text())))
+    }
+    assert reused == {}
+    from sb3_penguin.networks import GraphNetwork, GraphOutput
+    from sb3_penguin.policies import GraphActorCriticPolicy
+
+    assert GraphOutput._fields == ("h", "u", "alpha")
+    for owner in (GraphNetwork, GraphActorCriticPolicy):
+        assert callable(owner.node_alpha) and not any(hasattr(owner, name) for name in SETTING_NAMES)
+
+
+def test_the_name_check_finds_a_reused_name() -> None:
+    """Negative control: each of the three kinds of reuse is found."""
+    source = (
+        "class Output(NamedTuple):\n    symmetry_score: th.Tensor\n"
+        "class Net:\n    def forward(self, x, symmetry_score=None): ...\n"
+        "    def symmetry_scores(self, x): ...\n"
+    )
+    assert names_reusing_the_setting(ast.parse(source)) == [
+        "Output.symmetry_score",
+        "forward(symmetry_score)",
+        "def symmetry_scores",
+    ]
+
+
+def test_the_policy_names_its_model_apart_from_the_callbacks_algorithm() -> None:
+    """``model`` is SB3's algorithm (``BaseCallback.model``); the policy's registry row is ``model_name``."""
+    from penguin_envs.graph import graph_space
+    from sb3_penguin.policies import E2GN2Policy
+
+    policy = E2GN2Policy(graph_space(3, 2), spaces.Box(-1, 1, (2,)), lambda _: 3e-4)
+    assert policy.model_name == E2GN2Policy.default_model_name == "e2gn2"
+    assert not hasattr(policy, "model") and not hasattr(E2GN2Policy, "default_model")
+    assert policy._get_constructor_parameters()["model_name"] == "e2gn2"

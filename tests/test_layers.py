@@ -192,13 +192,13 @@ def test_alpha_zero_reproduces_gnn_bit_for_bit() -> None:
 def test_learned_alpha_is_in_open_interval_and_depends_on_position_and_type() -> None:
     net = network("penguin")
     positions, vectors, features = make_graph(batch=50)
-    alpha = net(positions, vectors, features).symmetry_score
+    alpha = net(positions, vectors, features).alpha
     assert alpha.shape == positions.shape[:2]
     assert (alpha > 0).all() and (alpha < 1).all()
-    assert (net(positions + 0.5, vectors, features).symmetry_score - alpha).abs().max() > 1e-4
-    assert (net(positions, vectors, features.roll(1, dims=-1)).symmetry_score - alpha).abs().max() > 1e-4
+    assert (net(positions + 0.5, vectors, features).alpha - alpha).abs().max() > 1e-4
+    assert (net(positions, vectors, features.roll(1, dims=-1)).alpha - alpha).abs().max() > 1e-4
     # alpha does not depend on velocities: the estimator sees only type and position.
-    assert th.equal(net(positions, 3 * vectors, features).symmetry_score, alpha)
+    assert th.equal(net(positions, 3 * vectors, features).alpha, alpha)
 
 
 def test_learned_alpha_stays_strictly_inside_zero_one_when_saturated() -> None:
@@ -206,11 +206,11 @@ def test_learned_alpha_stays_strictly_inside_zero_one_when_saturated() -> None:
     with th.no_grad():
         net.estimator.net[-1].bias.fill_(1e4)
     positions, vectors, features = make_graph(dtype=th.float32)
-    alpha = net(positions, vectors, features).symmetry_score
+    alpha = net(positions, vectors, features).alpha
     assert (alpha < 1).all()
     with th.no_grad():
         net.estimator.net[-1].bias.fill_(-1e4)
-    assert (net(positions, vectors, features).symmetry_score > 0).all()
+    assert (net(positions, vectors, features).alpha > 0).all()
 
 
 def test_gradients_reach_the_estimator() -> None:
@@ -224,7 +224,7 @@ def test_gradients_reach_the_estimator() -> None:
 def test_hand_designed_region_alpha_is_exactly_zero_inside_and_one_outside() -> None:
     net = network("penguin", symmetry_score=lambda x, h: 1.0 - ((x[..., 0] > 0) & (x[..., 1] > 0)).double())
     positions, vectors, features = make_graph(batch=40)
-    alpha = net(positions, vectors, features).symmetry_score
+    alpha = net(positions, vectors, features).alpha
     inside = (positions[..., 0] > 0) & (positions[..., 1] > 0)
     assert inside.any() and (~inside).any()
     assert (alpha[inside] == 0).all() and (alpha[~inside] == 1).all()
@@ -243,7 +243,7 @@ def test_permutation_equivariance(model: str) -> None:
     moved = net(positions[:, perm], vectors[:, perm], features[:, perm])
     assert (moved.u - base.u[:, perm]).abs().max() < TOL
     assert (moved.h - base.h[:, perm]).abs().max() < TOL
-    assert (moved.symmetry_score - base.symmetry_score[:, perm]).abs().max() < TOL
+    assert (moved.alpha - base.alpha[:, perm]).abs().max() < TOL
 
 
 @pytest.mark.parametrize("model", sorted(MODEL_CONFIGS))
@@ -345,11 +345,11 @@ def test_a_constant_alpha_strictly_between_zero_and_one_mixes_both_branches() ->
     net = network("penguin", symmetry_score=0.5)
     graph = make_graph()
     half = net(*graph)
-    assert (half.symmetry_score == 0.5).all()
-    zero, one = net(*graph, symmetry_score=0.0), net(*graph, symmetry_score=1.0)
+    assert (half.alpha == 0.5).all()
+    zero, one = net(*graph, alpha=0.0), net(*graph, alpha=1.0)
     assert (half.h - zero.h).abs().max() > 1e-4 and (half.h - one.h).abs().max() > 1e-4
     assert (half.u - zero.u).abs().max() > 1e-4 and (half.u - one.u).abs().max() > 1e-4
-    tensor = net(*graph, symmetry_score=th.full(graph[0].shape[:2], 0.5, dtype=th.float64))
+    tensor = net(*graph, alpha=th.full(graph[0].shape[:2], 0.5, dtype=th.float64))
     assert (tensor.h - half.h).abs().max() < 1e-12 and (tensor.u - half.u).abs().max() < 1e-12
 
 
@@ -425,12 +425,12 @@ def test_a_one_branch_layer_runs_at_its_own_alpha_as_a_float_or_a_tensor(built_f
         ),
         ("e2gn2", 0.0, r"this network has only the equivariant branch .*so alpha must be 1 .*got alpha = 0;"),
         ("egnn", th.zeros(5, 6), r"this network has only the equivariant branch .*values in \[0, 0\]"),
-        ("penguin", th.ones(5), r"symmetry_score has shape \(5,\), expected \(batch=5, nodes=6\)"),
+        ("penguin", th.ones(5), r"alpha has shape \(5,\), expected \(batch=5, nodes=6\)"),
     ],
 )
 def test_a_network_refuses_an_alpha_its_branches_cannot_honour(model: str, alpha, match: str) -> None:
     with pytest.raises(ValueError, match=match):
-        network(model)(*make_graph(), symmetry_score=alpha)
+        network(model)(*make_graph(), alpha=alpha)
 
 
 def test_value_network_skips_final_coordinates() -> None:
@@ -503,7 +503,7 @@ def test_bad_symmetry_score_callable(score, match: str) -> None:
         ({"coordinate_update": "se3"}, "coordinate_update must be one of"),
         (
             {"symmetry_score": th.ones(5, 6)},
-            r"got a tensor; pass a tensor alpha to forward\(symmetry_score=\.\.\.\)",
+            r"got a tensor; pass a tensor alpha to forward\(alpha=\.\.\.\)",
         ),
     ],
 )
@@ -531,7 +531,7 @@ def test_agent_only_output_equals_node_zero_of_the_full_output(model: str, n_lay
     assert agent.h.shape == (5, 1, 32) and agent.u.shape == (5, 1, 2)
     assert (agent.h[:, 0] - full.h[:, 0]).abs().max() < 1e-12
     assert (agent.u[:, 0] - full.u[:, 0]).abs().max() < 1e-12
-    assert th.equal(agent.symmetry_score, full.symmetry_score)
+    assert th.equal(agent.alpha, full.alpha)
 
 
 def reference_layer(layer, h, u, v, alpha):
@@ -583,7 +583,7 @@ def test_layer_matches_the_paper_equations_evaluated_edge_by_edge(model: str, ed
     assert layer.phi_m.edge_mlp == edge_mlp
     positions, vectors, features = make_graph(batch=2)
     h0 = net.embedding(features)
-    alpha = net.symmetry_scores(positions, features)
+    alpha = net.node_alpha(positions, features)
     out = net(positions, vectors, features)
     for b in range(2):
         h_ref, u_ref = reference_layer(layer, h0[b], positions[b], vectors[b], alpha[b])

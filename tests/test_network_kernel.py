@@ -92,7 +92,7 @@ def assert_same(native, pytorch, tol: float) -> None:
         if got is not None:
             assert got.shape == expected.shape
             assert ((got - expected).abs() / (1.0 + expected.abs())).max() <= tol
-    assert th.equal(native.symmetry_score, pytorch.symmetry_score.detach())
+    assert th.equal(native.alpha, pytorch.alpha.detach())
 
 
 @needs_native
@@ -154,7 +154,7 @@ def test_given_and_hand_designed_scores_take_the_native_path() -> None:
     network = build_network("penguin", 4, 1).double()
     alpha = th.rand(4, 5, dtype=th.float64)
     for score in (alpha, 0.3):
-        native, pytorch = both_paths(network, positions, vectors, features, symmetry_score=score)
+        native, pytorch = both_paths(network, positions, vectors, features, alpha=score)
         assert_same(native, pytorch, 1e-12)
     hand = build_network("penguin", 4, 1, symmetry_score=lambda p, f: th.sigmoid(p[..., 0])).double()
     assert_same(*both_paths(hand, positions, vectors, features, agent_only=True), 1e-12)
@@ -235,9 +235,7 @@ def test_native_gradients_pass_gradcheck(edge_mlp) -> None:
 
     def outputs(score, *weights):
         params = dict(zip(names, weights, strict=True))
-        out = th.func.functional_call(
-            network, params, (positions, vectors, features, mask), {"symmetry_score": score}
-        )
+        out = th.func.functional_call(network, params, (positions, vectors, features, mask), {"alpha": score})
         return out.h, out.u
 
     weights = [dict(network.named_parameters())[n].detach().clone().requires_grad_() for n in names]

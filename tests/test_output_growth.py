@@ -40,7 +40,7 @@ def test_the_largest_node_distance_scales_with_the_positions(spread) -> None:
 @pytest.mark.parametrize(("model", "network"), [("e2gn2", "fresh"), ("penguin", "fresh, bounded")])
 def test_the_committed_table_is_what_the_measurement_gives(spread, model, network) -> None:
     venv, obs = spread
-    options = output_growth.BOUNDED_OPTIONS["bounded"] if network.endswith("bounded") else {}
+    options = output_growth.FRESH_NETWORKS[network]
     rows = output_growth.output_growth(output_growth._fresh_policy(model, venv, options), obs)
     expected = committed_rows("Spread-v0", model, network)
     assert len(rows) == len(expected) == len(output_growth.SCALES)

@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
+import warnings
+import zipfile
 
 import gymnasium as gym
 import numpy as np
@@ -75,6 +78,81 @@ def test_committed_models_load_strictly_and_predict_deterministically(run: str) 
     np.testing.assert_array_equal(model.predict(obs, deterministic=True)[0], first)
     np.testing.assert_array_equal(fresh.predict(obs, deterministic=True)[0], first)
     assert np.isfinite(first).all()
+
+
+MEDIUM_MODEL = ROOT / "results" / "medium" / "runs" / "Spread-v0" / "penguin" / "0" / "model.zip"
+
+
+def test_a_committed_model_loads_without_a_deprecation_and_predicts() -> None:
+    saved = json.loads(zipfile.ZipFile(MEDIUM_MODEL).read("data"))["policy_kwargs"]
+    assert saved == {"n_layers": 2, "hidden_dim": 32}
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", DeprecationWarning)
+        model = PPO.load(MEDIUM_MODEL, device="cpu")
+    assert isinstance(model.policy, PenguinPolicy) and model.policy.model_name == "penguin"
+    model.observation_space.seed(0)
+    obs = {key: value[None] for key, value in model.observation_space.sample().items()}
+    obs["mask"] = np.ones_like(obs["mask"])
+    actions = model.predict(obs, deterministic=True)[0]
+    assert actions.shape == (1, 2) and np.isfinite(actions).all()
+    alpha = model.policy.node_alpha(obs)
+    assert alpha.shape == obs["mask"].shape and ((alpha > 0) & (alpha < 1)).all()
+
+
+def same_state(first: th.nn.Module, second: th.nn.Module) -> bool:
+    """The same state dict keys and values (tensors equal, extra states such as the bounds alike)."""
+    a, b = first.state_dict(), second.state_dict()
+    return a.keys() == b.keys() and all(
+        th.equal(a[k], b[k]) if isinstance(a[k], th.Tensor) else a[k] == b[k] for k in a
+    )
+
+
+def graph_policy(
+    policy_class: type[GraphActorCriticPolicy] = PenguinPolicy, **kwargs
+) -> GraphActorCriticPolicy:
+    space = penguin_envs.make_vec_env("Spread-v0").observation_space
+    th.manual_seed(0)
+    return policy_class(space, gym.spaces.Box(-1, 1, (2,)), lambda _: 3e-4, **kwargs)
+
+
+def test_the_deprecated_model_keyword_warns_and_builds_the_same_policy() -> None:
+    with pytest.warns(DeprecationWarning, match="model is deprecated; use model_name"):
+        old = graph_policy(model="e2gn2")
+    new = graph_policy(model_name="e2gn2")
+    assert old.model_name == new.model_name == "e2gn2" and old.network_kwargs == new.network_kwargs
+    assert same_state(old, new)
+    assert "model" not in old._get_constructor_parameters()
+    with pytest.raises(TypeError, match="model is deprecated, pass model_name only"):
+        graph_policy(model="e2gn2", model_name="gnn")
+
+
+def test_policy_kwargs_with_the_deprecated_model_keyword_train_save_and_load(tmp_path) -> None:
+    env = penguin_envs.make_vec_env("Spread-v0", n_envs=1, seed=0)
+    with pytest.warns(DeprecationWarning, match="use model_name"):
+        model = PPO("PenguinPolicy", env, seed=0, policy_kwargs={"model": "gnn"}, **FAST_PPO)
+    assert model.policy.model_name == "gnn" and model.policy.mlp_extractor.policy_net.constant_score == 0.0
+    model.save(tmp_path / "model.zip")
+    with pytest.warns(DeprecationWarning, match="use model_name"):
+        loaded = PPO.load(tmp_path / "model.zip", device="cpu")
+    obs = env.reset()
+    np.testing.assert_array_equal(
+        model.predict(obs, deterministic=True)[0], loaded.predict(obs, deterministic=True)[0]
+    )
+
+
+def test_a_policy_file_saved_with_the_model_keyword_loads(tmp_path) -> None:
+    """``policy.save()`` stores the constructor keywords, which a file may hold as ``model``."""
+    policy = graph_policy(model_name="e2gn2")
+    data = policy._get_constructor_parameters()
+    data["model"] = data.pop("model_name")
+    th.save({"state_dict": policy.state_dict(), "data": data}, tmp_path / "policy.pth")
+    with pytest.warns(DeprecationWarning, match="use model_name"):
+        loaded = PenguinPolicy.load(str(tmp_path / "policy.pth"), device="cpu")
+    assert loaded.model_name == "e2gn2" and loaded.mlp_extractor.policy_net.estimator is None
+    obs = {key: value[None] for key, value in policy.observation_space.sample().items()}
+    np.testing.assert_array_equal(
+        policy.predict(obs, deterministic=True)[0], loaded.predict(obs, deterministic=True)[0]
+    )
 
 
 # --- symmetry of the action distribution and the value ---------------------------------------
@@ -166,17 +244,17 @@ def test_named_policies_and_aliases() -> None:
 
 
 @pytest.mark.parametrize("policy", POLICY_NAMES)
-def test_symmetry_scores_per_node(policy: str) -> None:
+def test_node_alpha_per_node(policy: str) -> None:
     env, obs = slot_observations()
     model = PPO(policy, env, **FAST_PPO)
-    alpha = model.policy.symmetry_scores(obs)
+    alpha = model.policy.node_alpha(obs)
     assert alpha.shape == obs["mask"].shape
     expected = {"E2GN2Policy": 1.0, "EGNNPolicy": 1.0, "GNNPolicy": 0.0}
     if policy in expected:
         assert (alpha == expected[policy]).all()
     else:
         assert (alpha > 0).all() and (alpha < 1).all() and alpha.std() > 0
-    single = model.policy.symmetry_scores({k: v[0] for k, v in obs.items()})
+    single = model.policy.node_alpha({k: v[0] for k, v in obs.items()})
     np.testing.assert_allclose(single, alpha[0], rtol=1e-6)
 
 
@@ -227,7 +305,7 @@ def test_penguin_extractor_works_with_other_algorithms(algo) -> None:
         env,
         policy_kwargs={
             "features_extractor_class": PenguinExtractor,
-            "features_extractor_kwargs": {"model": "e2gn2"},
+            "features_extractor_kwargs": {"model_name": "e2gn2"},
         },
         **kwargs,
     )
@@ -239,16 +317,27 @@ def test_penguin_extractor_features_are_invariant_for_e2gn2() -> None:
     _, obs = slot_observations()
     obs = {k: v.astype(np.float64) for k, v in obs.items()}
     space = penguin_envs.make_vec_env("Spread-v0").observation_space
-    extractor = PenguinExtractor(space, model="e2gn2").double()
+    extractor = PenguinExtractor(space, model_name="e2gn2").double()
     assert extractor(as_tensors(obs)).shape == (obs["mask"].shape[0], 32)
     assert_equivariant(
         lambda graph: extractor(as_tensors(graph)), [obs], ["graph"], ["scalar"], n_samples=4, tolerance=1e-9
     )
-    gnn = PenguinExtractor(space, model="gnn").double()
+    gnn = PenguinExtractor(space, model_name="gnn").double()
     error = equivariance_error(
         lambda graph: gnn(as_tensors(graph)), [obs], ["graph"], ["scalar"], o2_samples(1)
     )
     assert error.max() > 1e-4
+
+
+def test_the_extractor_takes_the_deprecated_model_keyword() -> None:
+    space = penguin_envs.make_vec_env("Spread-v0").observation_space
+    th.manual_seed(0)
+    with pytest.warns(DeprecationWarning, match="model is deprecated; use model_name"):
+        old = PenguinExtractor(space, model="gnn")
+    th.manual_seed(0)
+    new = PenguinExtractor(space, model_name="gnn")
+    assert old.network.constant_score == new.network.constant_score == 0.0
+    assert same_state(old, new)
 
 
 # --- reproducibility --------------------------------------------------------------------------

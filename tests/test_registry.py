@@ -72,7 +72,7 @@ def test_every_row_builds(row: registry.Model) -> None:
     if trained.network is None:
         assert row.name not in MODEL_CONFIGS and not issubclass(policy, GraphActorCriticPolicy)
     else:
-        assert issubclass(policy, GraphActorCriticPolicy) and policy.default_model == trained.name
+        assert issubclass(policy, GraphActorCriticPolicy) and policy.default_model_name == trained.name
         kwargs = network_config(trained.name, **overrides)
         assert kwargs.items() >= {**trained.network, **overrides}.items()
         assert len(GraphNetwork(4, 1, **kwargs).layers) == kwargs["n_layers"]

@@ -48,9 +48,16 @@ from sb3_penguin.experiments.reproduce.presets import (
     estimate_minutes,
     filtered,
     largest_budget,
+    stored_spec,
 )
 from sb3_penguin.experiments.reproduce.records import read_records
-from sb3_penguin.experiments.reproduce.runner import MODEL_RECORD, is_finished, keeps_model, startable
+from sb3_penguin.experiments.reproduce.runner import (
+    MODEL_RECORD,
+    finished_spec_mismatch,
+    is_finished,
+    keeps_model,
+    startable,
+)
 from sb3_penguin.experiments.reproduce.statistics import Difference, Interval
 from sb3_penguin.experiments.train import CONFIG_DIR
 
@@ -856,7 +863,7 @@ def test_role_alpha_averages_the_nodes_of_each_role() -> None:
     from sb3_penguin.experiments.reproduce.diagnostics import role_alpha
 
     class Policy:
-        def symmetry_scores(self, obs: dict) -> np.ndarray:
+        def node_alpha(self, obs: dict) -> np.ndarray:
             alpha = np.zeros((4, 7))
             alpha[:, 5] = 0.9  # the evader
             alpha[:, 6] = 0.1  # the decoy
@@ -1148,3 +1155,25 @@ def test_report_sets_the_measured_training_speed_against_the_plan(
     assert f"| Spread-v0 | {steps / seconds:,.0f} {ratio} |" in text and "Tag-v0" not in text, text
     estimate = (100 / PARALLEL_EFFICIENCY + RUN_OVERHEAD_S) * 2 / 2 / 3600
     assert f"{2 * seconds / 3600:.1f} worker-hours" in text and f"was {estimate:.1f} h on 2 workers" in text
+
+
+@pytest.mark.parametrize("name", ["quick", "medium", "paper", "edge-mlp-check", "learning-check"])
+def test_the_presets_of_the_committed_folders_train_the_papers_networks(name) -> None:
+    runs = PRESETS[name].runs()
+    graph = [run for run in runs if run.policy != "mlp"]
+    assert graph and all(run.policy_kwargs["bounded"] is False for run in graph)
+    assert all("bounded" not in run.policy_kwargs for run in runs if run.policy == "mlp")
+
+
+def test_a_graph_run_names_bounded_and_a_cell_without_it_reads_as_the_papers_networks(tmp_path) -> None:
+    default = Run("Spread-v0", "penguin", 0, 1000)
+    paper = Run("Spread-v0", "penguin", 0, 1000, policy_kwargs={"bounded": False})
+    assert default.policy_kwargs == {"bounded": True} and Run("Spread-v0", "mlp", 0, 1000).policy_kwargs == {}
+    # A cell.yml written with no bounded: the paper's networks, so it is the run of bounded=False only.
+    cell = {**paper.spec(), "policy_kwargs": {}}
+    assert stored_spec(cell)["policy_kwargs"] == {"bounded": False}
+    assert stored_spec({**cell, "policy": "mlp"})["policy_kwargs"] == {}
+    (tmp_path / "cell.yml").write_text(yaml.safe_dump(cell))
+    (tmp_path / "config.yml").write_text(yaml.safe_dump({"env_id": "Spread-v0"}))
+    assert finished_spec_mismatch(paper, tmp_path) is None
+    assert "bounded" in (finished_spec_mismatch(default, tmp_path) or "")

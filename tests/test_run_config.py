@@ -288,7 +288,7 @@ def test_the_runner_trains_the_run_configuration_of_its_cell() -> None:
         env_id="TagSafety-v0",
         policy=hand_alpha.zoo,
         steps=200,
-        policy_kwargs=dict(hand_alpha.policy_kwargs),
+        policy_kwargs={"bounded": True, **hand_alpha.policy_kwargs},
         threads=1,
     )
     assert config.policy_kwargs["symmetry_score"] == hand_alpha.policy_kwargs["symmetry_score"]

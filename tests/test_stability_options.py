@@ -13,7 +13,7 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.logger import Logger
 
 import sb3_penguin  # noqa: F401 - registers the aliases
-from sb3_penguin.bounds import check_bound, radial_squash
+from sb3_penguin.bounds import BOUND_KEYS, DEFAULT_BOUND, check_bound, radial_squash
 from sb3_penguin.edge_kernel import native_available, use_kernel
 from sb3_penguin.equivariance import assert_equivariant, equivariance_error, o2_samples
 from sb3_penguin.policies import GraphActorCriticPolicy
@@ -26,8 +26,6 @@ BOUNDS = [
     {"action_bound": 3.0, "value_position_bound": 3.0},
     {"action_bound": 3.0, "value_position_bound": 3.0, "distance_bound": 3.0},
 ]
-#: The bounds that together bound every graph policy's action mean and value.
-ALL_BOUNDS = BOUNDS[-1]
 #: Position scales of the growth tests.
 SCALES = (1.0, 4.0, 16.0, 64.0)
 
@@ -50,19 +48,23 @@ def float64(obs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
 
 def trained_policy(policy: str, env_id: str = "Spread-v0", **kwargs) -> tuple[GraphActorCriticPolicy, dict]:
     """A policy trained a little (so that no check passes on an untrained network's near-zero
-    outputs), in float64, and observations of its env."""
+    outputs), in float64, and observations of its env. Only the bounds in ``kwargs`` apply
+    (``bounded=False``) unless ``kwargs`` says ``bounded``."""
+    kwargs = {"bounded": False, **kwargs}
     env, obs = slot_observations(env_id)
     model = PPO(policy, env, seed=0, policy_kwargs=kwargs, **FAST_PPO)
     model.learn(96)
     return model.policy.double(), float64(obs)
 
 
-def growth(policy: GraphActorCriticPolicy, obs: dict[str, np.ndarray]) -> tuple[list[float], list[float]]:
-    """Largest action-mean norm and largest |value| with every position multiplied by each of :data:`SCALES`."""
+def growth(
+    policy: GraphActorCriticPolicy, obs: dict[str, np.ndarray], scales: tuple[float, ...] = SCALES
+) -> tuple[list[float], list[float]]:
+    """Largest action-mean norm and largest |value| with every position multiplied by each of ``scales``."""
     func = mean_and_value(policy)
     means, values = [], []
     with th.no_grad():
-        for scale in SCALES:
+        for scale in scales:
             mean, value = func({**obs, "positions": obs["positions"] * scale})
             means.append(float(mean.norm(dim=-1).max()))
             values.append(float(value.abs().max()))
@@ -142,9 +144,9 @@ def test_networks_that_break_the_symmetry_still_break_it_with_each_bound(policy,
 # --- bounded growth when the observed geometry is scaled --------------------------------------
 
 
-def at_most_linear(outputs: list[float]) -> bool:
-    """Whether no step of :data:`SCALES` grows an output by more than the scale itself (10% slack)."""
-    steps = zip(outputs, outputs[1:], SCALES, SCALES[1:])
+def at_most_linear(outputs: list[float], scales: tuple[float, ...] = SCALES) -> bool:
+    """Whether no step of ``scales`` grows an output by more than the scale itself (10% slack)."""
+    steps = zip(outputs, outputs[1:], scales, scales[1:])
     return all(after <= 1.1 * (high / low) * before + 1e-12 for before, after, low, high in steps)
 
 
@@ -171,6 +173,29 @@ def test_unbounded_e2gn2_style_outputs_grow_faster_than_linearly(policy) -> None
     assert values[-1] > largest * values[0]
 
 
+@pytest.mark.parametrize("policy", ["PenguinPolicy", "E2GN2Policy", "BlendPolicy", "EGNNPolicy"])
+def test_the_default_networks_grow_at_most_linearly(policy) -> None:
+    # The defaults (bounded=True) are the three bounds at DEFAULT_BOUND; the negative control is
+    # test_unbounded_e2gn2_style_outputs_grow_faster_than_linearly (bounded=False).
+    model, obs = trained_policy(policy, bounded=True)
+    assert model.mlp_extractor.bounds == dict.fromkeys(BOUND_KEYS, DEFAULT_BOUND)
+    means, values = growth(model, obs)
+    # Bounded action means; values that grow at most linearly and stop changing far out.
+    assert max(means) <= DEFAULT_BOUND * (1.0 + 1e-12)
+    assert at_most_linear(values) and abs(values[-1] - values[-2]) <= 1e-2 * (1.0 + values[-2])
+
+
+def test_the_default_gnn_is_unbounded_and_grows_at_most_linearly() -> None:
+    # Without the equivariant branch the defaults add no bound: the GNN is the paper's network,
+    # a SiLU MLP of the positions, which is affine in the scale far out. Nearer in, the SiLUs'
+    # bends make a step of 4 in the scale grow an output by more than 4, so the check starts at 256.
+    model, obs = trained_policy("GNNPolicy", bounded=True)
+    assert model.mlp_extractor.bounds == dict.fromkeys(BOUND_KEYS)
+    far = (256.0, 1024.0, 4096.0, 16384.0)
+    means, values = growth(model, obs, far)
+    assert at_most_linear(means, far) and at_most_linear(values, far)
+
+
 @pytest.mark.parametrize("policy", ["E2GN2Policy", "EGNNPolicy"])
 def test_a_distance_bound_alone_makes_equivariant_networks_grow_at_most_linearly(policy) -> None:
     # The bounded edge feature bounds the invariant stream, so the value stays bounded and the
@@ -195,7 +220,7 @@ def test_without_a_distance_bound_the_same_networks_grow_faster_than_linearly(po
 @pytest.mark.skipif(not native_available(), reason="no native library")
 @pytest.mark.parametrize("policy", ["PenguinPolicy", "E2GN2Policy", "GNNPolicy"])
 def test_native_kernel_and_pytorch_agree_with_the_options(policy) -> None:
-    model, obs = trained_policy(policy, **ALL_BOUNDS)
+    model, obs = trained_policy(policy, bounded=True)
     obs = {**obs, "positions": obs["positions"] * 8.0}
     func = mean_and_value(model)
     with th.no_grad():
@@ -287,3 +312,69 @@ def test_options_survive_save_and_load(tmp_path) -> None:
     np.testing.assert_array_equal(
         loaded.predict(obs, deterministic=True)[0], model.predict(obs, deterministic=True)[0]
     )
+
+
+def test_bounded_must_be_a_bool() -> None:
+    env, _ = slot_observations()
+    with pytest.raises(ValueError, match="bounded must be True or False"):
+        PPO("PenguinPolicy", env, policy_kwargs={"bounded": "yes"}, **FAST_PPO)
+
+
+def test_the_default_bounds_leave_an_invariant_action_head_unbounded() -> None:
+    env, _ = slot_observations()
+    model = PPO("E2GN2Policy", env, policy_kwargs={"action_head": "invariant"}, **FAST_PPO)
+    assert model.policy.mlp_extractor.bounds == {
+        "action_bound": None,
+        "value_position_bound": DEFAULT_BOUND,
+        "distance_bound": DEFAULT_BOUND,
+    }
+
+
+def test_a_state_dict_says_which_bounds_it_was_saved_with() -> None:
+    env, obs = slot_observations()
+    model = PPO(
+        "PenguinPolicy", env, seed=0, policy_kwargs={"bounded": False, "action_bound": 2.0}, **FAST_PPO
+    )
+    state = model.policy.state_dict()
+    assert state["mlp_extractor._extra_state"] == {
+        "action_bound": 2.0,
+        "value_position_bound": None,
+        "distance_bound": None,
+    }
+    # Into a policy built with the defaults: it becomes the saved one, and predicts as it does.
+    other = PPO("PenguinPolicy", env, seed=1, **FAST_PPO)
+    assert other.policy.mlp_extractor.bounds == dict.fromkeys(BOUND_KEYS, DEFAULT_BOUND)
+    other.policy.load_state_dict(state)
+    assert other.policy.mlp_extractor.bounds == state["mlp_extractor._extra_state"]
+    assert [
+        n.distance_bound
+        for n in (other.policy.mlp_extractor.policy_net, other.policy.mlp_extractor.value_net)
+    ] == [
+        None,
+        None,
+    ]
+    np.testing.assert_array_equal(
+        other.predict(obs, deterministic=True)[0], model.predict(obs, deterministic=True)[0]
+    )
+
+
+def test_a_state_dict_without_bounds_loads_with_only_the_bounds_given() -> None:
+    # A state dict without saved bounds holds the paper's networks with the bounds its
+    # policy_kwargs gave: loaded into a policy built from those kwargs, it is rebuilt so.
+    env, _ = slot_observations()
+    old = PPO(
+        "PenguinPolicy",
+        env,
+        seed=0,
+        policy_kwargs={"bounded": False, "value_position_bound": 2.0},
+        **FAST_PPO,
+    )
+    state = {k: v for k, v in old.policy.state_dict().items() if k != "mlp_extractor._extra_state"}
+    loaded = PPO("PenguinPolicy", env, seed=1, policy_kwargs={"value_position_bound": 2.0}, **FAST_PPO)
+    assert loaded.policy.mlp_extractor.bounds["distance_bound"] == DEFAULT_BOUND
+    loaded.policy.load_state_dict(state)
+    assert loaded.policy.mlp_extractor.bounds == {
+        "action_bound": None,
+        "value_position_bound": 2.0,
+        "distance_bound": None,
+    }

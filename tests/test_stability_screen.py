@@ -86,6 +86,7 @@ def test_a_screen_run_is_summarised_once_and_reported(tmp_path, monkeypatch) -> 
     assert stability.summarise(out, runs) == []  # a summarised run is finished
     summary = json.loads(written[1].read_text())
     assert summary["setting"] == "combined" and summary["cell"]["policy_kwargs"] == {
+        "bounded": False,
         "action_bound": 3.0,
         "value_position_bound": 3.0,
     }
@@ -111,7 +112,10 @@ def test_the_confirmation_stage_trains_whole_cells_under_one_setting() -> None:
     cells = {(run.env_id, run.policy) for run in runs}
     assert cells == set(stability.CONFIRMATION_CELLS) and len(cells) == 16
     assert {run.seed for run in runs} == set(range(5))
-    assert all(run.policy_kwargs == {"action_bound": 3.0, "value_position_bound": 3.0} for run in runs)
+    assert all(
+        run.policy_kwargs == {"bounded": False, "action_bound": 3.0, "value_position_bound": 3.0}
+        for run in runs
+    )
     with pytest.raises(ValueError, match="unknown setting 'squish'"):
         stability.confirmation_runs("squish")
 

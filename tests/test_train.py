@@ -284,7 +284,8 @@ def test_hyperparams_replace_yaml_entries_as_rl_zoo_does(tmp_path) -> None:
     assert config["hyperparams"]["gamma"] == 0.9
     assert "'action_bound': 3.0" in config["hyperparams"]["policy_kwargs"]
     model = PPO.load(run / "model.zip")
-    assert model.policy.action_bound == 3.0 and model.policy.value_position_bound == 2.0
+    bounds = {"action_bound": 3.0, "value_position_bound": 2.0, "distance_bound": 3.0}
+    assert model.policy.mlp_extractor.bounds == config["bounds"] == bounds
 
 
 @pytest.mark.parametrize(

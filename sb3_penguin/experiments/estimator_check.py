@@ -15,7 +15,7 @@ the estimator's parameters at ``scale`` times the learning rate (:func:`make_opt
 on the same seeds, to see whether a faster estimator moves alpha further.
 
 The network computes alpha once from the inputs and every layer uses it, so the alpha measured
-(:attr:`~sb3_penguin.networks.GraphOutput.symmetry_score` of node 0) is the one that gates node
+(:attr:`~sb3_penguin.networks.GraphOutput.alpha` of node 0) is the one that gates node
 0's coordinate output.
 
 Run ``python -m sb3_penguin.experiments.estimator_check --out results/estimator-check``: it
@@ -138,7 +138,7 @@ def node0_loss(net: GraphNetwork, batch: TaskBatch) -> tuple[th.Tensor, th.Tenso
     """
     # Only node 0's output is trained, so the last layer runs for node 0 alone.
     out = net(batch.positions, batch.vectors, batch.features, agent_only=True)
-    return F.mse_loss(out.u[:, 0], batch.target), out.symmetry_score[:, 0]
+    return F.mse_loss(out.u[:, 0], batch.target), out.alpha[:, 0]
 
 
 def evaluate(net: GraphNetwork, batch: TaskBatch, step: int = 0) -> Evaluation:
@@ -449,7 +449,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
             "target_inside": list(REGION_TARGET),
             "control": "target mean_j (p_j - p_0) everywhere",
             "loss": "MSE of u[:, 0] (node 0's output coordinate) against the target",
-            "alpha": "GraphOutput.symmetry_score[:, 0], the one alpha every layer uses for node 0",
+            "alpha": "GraphOutput.alpha[:, 0], the one alpha every layer uses for node 0",
             "alpha_gap": "mean alpha of node 0 outside the region minus inside",
             "penguin_lr<scale>": "PEnGUiN, the estimator's parameters at scale x learning_rate in Adam",
         },

@@ -389,7 +389,13 @@ def _probe_lines(model: PPO, data: Any, before: dict[str, th.Tensor], header: st
     ]
     effects = []
     for name in before:
-        if not th.is_floating_point(before[name]) or th.equal(before[name], after[name]):
+        tensor = before[name]
+        # The state dict also holds the policy's bounds, a dict.
+        if (
+            not isinstance(tensor, th.Tensor)
+            or not th.is_floating_point(tensor)
+            or th.equal(tensor, after[name])
+        ):
             continue
         model.policy.load_state_dict({**before, name: after[name]})
         step = (after[name] - before[name]).abs().max().item()

@@ -10,10 +10,10 @@ Example::
 
     python -m sb3_penguin.experiments.output_growth --out results/output-growth
 
-measures every graph model on Spread-v0 and TagSafety-v0, freshly initialised, with the stability
-options of the policies (``action_bound``, ``value_position_bound``), and trained (the medium grid's
-seed-0 models, where ``--models-from`` holds them), and writes ``growth.csv``, ``growth.png`` and
-``results.md``.
+measures every graph model on Spread-v0 and TagSafety-v0, freshly initialised as the paper's
+networks (``bounded=False``) and with the default bounds, and trained (the medium grid's seed-0
+models, paper networks, where ``--models-from`` holds them), and writes ``growth.csv``,
+``growth.png`` and ``results.md``.
 """
 
 from __future__ import annotations
@@ -43,8 +43,11 @@ MODELS: tuple[str, ...] = (
 )
 #: The envs measured by the study.
 ENVS: tuple[str, ...] = ("Spread-v0", "TagSafety-v0")
-#: The bounded networks of the study: the stability options of the graph policies.
-BOUNDED_OPTIONS: dict[str, dict[str, float]] = {"bounded": {"action_bound": 3.0, "value_position_bound": 3.0}}
+#: The fresh networks of the study, by name: policy keywords over the zoo YAML's.
+FRESH_NETWORKS: dict[str, dict[str, Any]] = {
+    "fresh": {"bounded": False},  # the paper's networks
+    "fresh, bounded": {},  # the defaults: the bounds of bounded=True
+}
 COLUMNS = ("env", "model", "network", "scale", "largest_distance", "action_norm", "value")
 
 
@@ -115,9 +118,7 @@ def study(models_from: Path | None) -> list[dict[str, Any]]:
     for env_id in ENVS:
         venv, obs = reset_observations(env_id)
         for model in MODELS:
-            networks: dict[str, Any] = {"fresh": _fresh_policy(model, venv, {})}
-            for name, options in BOUNDED_OPTIONS.items():
-                networks[f"fresh, {name}"] = _fresh_policy(model, venv, options)
+            networks = {name: _fresh_policy(model, venv, kw) for name, kw in FRESH_NETWORKS.items()}
             path = None if models_from is None else Path(models_from) / env_id / model / "0" / "model.zip"
             if path is not None and path.is_file():
                 networks["trained"] = PPO.load(path, device="cpu").policy
@@ -183,8 +184,9 @@ def write_study(rows: list[dict[str, Any]], out: Path, command: str) -> None:
         "",
         f"Made by `{command}`. Every observed position of a fresh reset (8 copies, seed 0) multiplied by s;",
         "the largest action-mean norm and the largest |V| over the batch. The applied MPE force is the",
-        "action clipped to norm 1. `fresh`: a new network with the zoo YAML's settings; `fresh, bounded`:",
-        f"the same with {BOUNDED_OPTIONS['bounded']}; `trained`: the medium grid's seed-0 model.",
+        "action clipped to norm 1. `fresh`: a new network of the paper (the zoo YAML with `bounded=False`);",
+        "`fresh, bounded`: the same with the default bounds (`bounded=True`: every bound at 3 where the network",
+        "has the equivariant branch, none for the GNN); `trained`: the medium grid's seed-0 model (paper networks).",
         "",
         "![growth](growth.png)",
         "",

@@ -100,6 +100,7 @@ AGENT_SLOTS = "penguin_envs.vec_env.AgentSlotsVecEnv"
 #: ``config.yml`` keys that record the run rather than its configuration (:meth:`RunConfig.read` skips them).
 RECORD_KEYS = (
     "slots",
+    "bounds",
     "native_kernel",
     "compute_path",
     "cpu",

@@ -183,7 +183,8 @@ def _run(screen: ScreenRun, name: str) -> Run:
         screen.seed,
         SCREEN_STEPS,
         model=model_label(screen.policy, name),
-        policy_kwargs=dict(setting.policy_kwargs),
+        # Every setting is the paper's networks with its own bounds only.
+        policy_kwargs={"bounded": False, **setting.policy_kwargs},
         algo=setting.algo,
     )
 

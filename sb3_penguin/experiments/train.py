@@ -168,9 +168,14 @@ def build_callbacks(config: RunConfig, model: BaseAlgorithm) -> BaseCallback:
     return CallbackList(callbacks)
 
 
-def run_record() -> dict[str, Any]:
-    """What ``config.yml`` records about the run besides its configuration, at its start."""
+def run_record(model: BaseAlgorithm) -> dict[str, Any]:
+    """What ``config.yml`` records about the run besides its configuration, at its start: among
+    it the bounds the graph policy was built with (None for another policy)."""
+    from sb3_penguin.policies import GraphActorCriticPolicy
+
+    policy = model.policy
     return {
+        "bounds": policy.mlp_extractor.bounds if isinstance(policy, GraphActorCriticPolicy) else None,
         # the native kernel or PyTorch's layers: the same function, at different speeds and rounding
         "native_kernel": edge_kernel.native_available(),
         "compute_path": network_kernel.compute_path(),
@@ -246,7 +251,7 @@ def train(
         env.close()
         raise
     run_dir = fresh_run_dir(log_root, config.env_id, config.policy, config.seed)
-    record = run_record()
+    record = run_record(model)
     try:
         config.write(run_dir / "config.yml", **record)
         attach_logs(model=model, monitor=monitor, env_id=config.env_id, run_dir=run_dir, verbose=verbose)

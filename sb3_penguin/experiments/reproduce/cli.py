@@ -48,6 +48,7 @@ from sb3_penguin.experiments.reproduce.presets import (
     estimate_minutes,
     filtered,
     largest_budget,
+    stored_spec,
 )
 from sb3_penguin.experiments.reproduce.publish import CompactError, aggregate, compact, raw_folder
 from sb3_penguin.experiments.reproduce.runner import (
@@ -257,7 +258,7 @@ def plan_problem(preset: Preset, out: Path) -> str | None:
         return None
     try:
         stored = yaml.safe_load(path.read_text()) or []
-        stored_plan = _plan_of(list(stored))
+        stored_plan = _plan_of([stored_spec(spec) for spec in stored])
     except (yaml.YAMLError, TypeError, AttributeError):
         return f"{path} is not a plan this program wrote"
     wanted = _plan_of(_plain([run.spec() for run in preset.runs()]))

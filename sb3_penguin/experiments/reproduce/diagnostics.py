@@ -139,7 +139,7 @@ def alpha_grid(policy: Any, xs: np.ndarray, ys: np.ndarray, node_type: int = 0) 
     features = th.zeros(positions.shape[0], 1, policy.n_features)
     features[..., node_type] = 1.0
     with th.no_grad():
-        alpha = network.symmetry_scores(positions, features)
+        alpha = network.node_alpha(positions, features)
     return alpha.reshape(len(ys), len(xs)).cpu().numpy()
 
 
@@ -217,13 +217,13 @@ def role_alpha(
 ) -> dict[str, float]:
     """The policy network's mean alpha on the objective nodes and on the decoy nodes of ``observations``.
 
-    :param policy: a graph policy (:meth:`~sb3_penguin.policies.GraphActorCriticPolicy.symmetry_scores`).
+    :param policy: a graph policy (:meth:`~sb3_penguin.policies.GraphActorCriticPolicy.node_alpha`).
     :param observations: batched graph observations (e.g. from :func:`collect_observations`).
     :param roles: :func:`node_roles` of their env.
     :return: ``objective`` and ``decoy`` (mean alpha over those nodes and the observations),
         ``difference`` (their difference, objective minus decoy) and ``observations`` (how many).
     """
-    alpha = np.asarray(policy.symmetry_scores(dict(observations)), dtype=float)
+    alpha = np.asarray(policy.node_alpha(dict(observations)), dtype=float)
     objective = alpha[:, roles["objective"]].mean()
     decoy = alpha[:, roles["decoy"]].mean()
     return {

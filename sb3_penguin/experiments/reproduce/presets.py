@@ -96,6 +96,9 @@ class Run:
     :param env_kwargs: env keyword arguments over the ID's defaults.
     :param policy_kwargs: policy keyword arguments over the YAML's; a ``symmetry_score`` that is
         a dotted path (``"pkg.module.fn"``) is imported when the model is built, so specs stay plain data.
+        A graph model's always name ``bounded`` (True where not given), so that its ``cell.yml``
+        says which networks it trained; a ``cell.yml`` of a graph model without it trained the
+        paper's networks.
     :param vec_env: how the env copies are stepped: ``""`` in the training process (the default),
         ``"subproc"`` one process per copy (:attr:`cpus` workers; see
         :data:`~sb3_penguin.experiments.run_config.VEC_ENV_CHOICES`).
@@ -120,6 +123,8 @@ class Run:
             object.__setattr__(self, "condition", self.env_id)
         if not self.model:
             object.__setattr__(self, "model", self.policy)
+        if self.policy in registry.NETWORK_MODELS and "bounded" not in self.policy_kwargs:
+            object.__setattr__(self, "policy_kwargs", {"bounded": True, **self.policy_kwargs})
 
     @classmethod
     def from_spec(cls, spec: Mapping[str, Any]) -> Run:
@@ -198,6 +203,17 @@ class Run:
         return self.steps / (self.throughput() * efficiency) + RUN_OVERHEAD_S
 
 
+def stored_spec(spec: Mapping[str, Any]) -> dict[str, Any]:
+    """A run's spec as read from a ``plan.yml`` or ``cell.yml``, comparable with :meth:`Run.spec`:
+    a graph model's ``policy_kwargs`` that name no ``bounded`` trained the paper's networks, so
+    they read as ``bounded=False``."""
+    spec = dict(spec)
+    kwargs = spec.get("policy_kwargs")
+    if spec.get("policy") in registry.NETWORK_MODELS and isinstance(kwargs, dict) and "bounded" not in kwargs:
+        spec["policy_kwargs"] = {"bounded": False, **kwargs}
+    return spec
+
+
 @dataclass(frozen=True)
 class Sweep:
     """An asymmetry sweep: one env under several observation biases ``obs_bias = (value, 0)``.
@@ -262,6 +278,9 @@ class Preset:
     :param keep_models: which finished runs keep ``model.zip`` unless ``--keep-models`` says
         otherwise (:data:`~sb3_penguin.experiments.reproduce.runner.KEEP_MODELS`).
     :param algo: the algorithm of every run (:attr:`Run.algo`; ``""``: SB3's PPO).
+    :param bounded: the ``bounded`` policy keyword of every graph-model run (False: the paper's
+        networks; see :class:`~sb3_penguin.policies.GraphActorCriticPolicy`). It is named in each
+        such run's ``policy_kwargs``, so that a cell records which networks it trained.
     """
 
     name: str
@@ -280,6 +299,7 @@ class Preset:
     cap_workers: int = 2
     keep_models: str = "all"
     algo: str = ""
+    bounded: bool = True
 
     def steps_for(self, env_id: str, policy: str = "penguin") -> int:
         """The budget of a main-grid run on ``env_id`` (0 if it comes from a YAML entry that does not
@@ -287,6 +307,8 @@ class Preset:
         return _steps(self.steps, env_id, policy)
 
     def _run(self, env_id: str, policy: str, seed: int, steps: int, **kwargs: Any) -> Run:
+        if policy in registry.NETWORK_MODELS:
+            kwargs["policy_kwargs"] = {"bounded": self.bounded, **kwargs.get("policy_kwargs", {})}
         return Run(
             env_id,
             policy,
@@ -495,6 +517,8 @@ HIGHWAY_VEC_ENVS: dict[str, str] = {"Roundabout-v0": "subproc"}
 # 1M on Racetrack-v0 (~42 updates of 24,000) and 200k on Roundabout-v0 (~1,136 updates of 176).
 # The paper states no budget; these are ours.
 
+#: The presets. Those of the committed results folders, and the paper's, train the graph models as
+#: the paper's networks (``bounded=False``).
 PRESETS: dict[str, Preset] = {
     "quick": Preset(
         name="quick",
@@ -511,6 +535,7 @@ PRESETS: dict[str, Preset] = {
         steps=QUICK_STEPS,
         hand_alpha_envs=("TagSafety-v0",),
         sweep=Sweep("SpreadBias-v0", ("penguin", "e2gn2"), (0.0, 0.1, 0.3, 0.6)),
+        bounded=False,
     ),
     "medium": Preset(
         name="medium",
@@ -534,6 +559,7 @@ PRESETS: dict[str, Preset] = {
         cap_hours=MEDIUM_CAP_HOURS,
         cap_workers=MEDIUM_WORKERS,
         keep_models="seed0",
+        bounded=False,
     ),
     "paper": Preset(
         name="paper",
@@ -551,6 +577,7 @@ PRESETS: dict[str, Preset] = {
         hand_alpha_envs=("TagSafety-v0",),
         sweep=Sweep("SpreadBias-v0", ("penguin", "e2gn2"), (0.0, 0.1, 0.3, 0.6)),
         vec_envs=HIGHWAY_VEC_ENVS,
+        bounded=False,
     ),
     # The layout of results/learning-check/ (one seed, a fixed budget per run).
     "edge-mlp-check": Preset(
@@ -565,6 +592,7 @@ PRESETS: dict[str, Preset] = {
         seeds=(0,),
         steps=150_000,
         edge_mlps=("affine",),
+        bounded=False,
     ),
     "learning-check": Preset(
         name="learning-check",
@@ -574,6 +602,7 @@ PRESETS: dict[str, Preset] = {
         models=tuple(m for m in (*GRAPH_MODELS, "mlp") if m != "egnn"),
         seeds=(0,),
         steps=150_000,
+        bounded=False,
     ),
     "smoke": Preset(
         name="smoke",

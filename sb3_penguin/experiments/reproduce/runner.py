@@ -49,7 +49,7 @@ import yaml
 
 from sb3_penguin.experiments.provenance import git_dirty, imported_at_commit
 from sb3_penguin.experiments.reproduce import records as run_records
-from sb3_penguin.experiments.reproduce.presets import Run
+from sb3_penguin.experiments.reproduce.presets import Run, stored_spec
 from sb3_penguin.experiments.run_config import import_symmetry_score
 from sb3_penguin.experiments.train import remove_empty_parents
 
@@ -136,9 +136,10 @@ def finished_spec_mismatch(run: Run, run_dir: Path) -> str | None:
 def spec_mismatch(run: Run, cell: Mapping[str, Any], config: Mapping[str, Any]) -> str | None:
     """Why the finished run whose ``cell.yml`` and ``config.yml`` hold ``cell`` and ``config`` is not
     ``run`` (None when it is); without a cell (the learning-check layout), compared on the config's
-    env, policy, seed and budget."""
+    env, policy, seed and budget. The cell is read with :func:`~sb3_penguin.experiments.reproduce.presets.stored_spec`."""
     if cell:
-        stored = {key: cell.get(key) for key in run.spec()}
+        stored = stored_spec(cell)
+        stored = {key: stored.get(key) for key in run.spec()}
         wanted = run.spec()
     else:
         stored = {k: config.get(k) for k in ("env_id", "policy", "seed", "n_timesteps")}
