@@ -30,29 +30,34 @@ PYTEST_ARGS ?=
 # workers) or paper (10 seeds, a cluster's worth); each worker trains one run at a time with one
 # torch thread. Each call trains into a new $(REPRODUCE_ROOT)/<preset>-<YYYYmmdd-HHMMSS> (default
 # logs/reproduce/); RESUME=DIR resumes one, OUT=DIR names the folder, DRY_RUN=1 only prints the
-# plan, BACKEND=ray runs each run as a Ray task (RAY_ADDRESS=auto or ray://head:10001 joins a
-# cluster, else a one-node Ray here), REPRODUCE_ARGS takes any other flag.
+# plan, EXECUTOR=ray runs each run as a Ray task (RAY_ADDRESS=auto or ray://head:10001 joins a
+# cluster, else a one-node Ray here), REPRODUCE_ARGS takes any other flag. BACKEND= is a deprecated
+# spelling of EXECUTOR=, kept for the command lines and scripts that use it.
 PRESET ?= quick
 WORKERS ?= 2
 DRY_RUN ?=
 RESUME ?=
 OUT ?=
-BACKEND ?= local
+BACKEND ?=
+EXECUTOR ?= $(or $(BACKEND),local)
+ifneq ($(BACKEND),)
+$(warning BACKEND is deprecated; use EXECUTOR)
+endif
 RAY_ADDRESS ?=
 REPRODUCE_ROOT ?=
 REPRODUCE_ARGS ?=
 REPRODUCE_OPTIONS = $(if $(filter-out 0,$(DRY_RUN)),--dry-run) $(if $(RESUME),--resume $(RESUME)) \
-	$(if $(OUT),--out $(OUT)) $(if $(REPRODUCE_ROOT),--root $(REPRODUCE_ROOT)) --backend $(BACKEND) \
+	$(if $(OUT),--out $(OUT)) $(if $(REPRODUCE_ROOT),--root $(REPRODUCE_ROOT)) --executor $(EXECUTOR) \
 	$(if $(RAY_ADDRESS),--ray-address $(RAY_ADDRESS))
 REPRODUCE_MAKE_VARS = $(if $(DRY_RUN),DRY_RUN=$(DRY_RUN)) $(if $(RESUME),RESUME=$(RESUME)) $(if $(OUT),OUT=$(OUT)) \
-	$(if $(filter-out local,$(BACKEND)),BACKEND=$(BACKEND)) $(if $(RAY_ADDRESS),RAY_ADDRESS=$(RAY_ADDRESS)) \
+	$(if $(filter-out local,$(EXECUTOR)),EXECUTOR=$(EXECUTOR)) $(if $(RAY_ADDRESS),RAY_ADDRESS=$(RAY_ADDRESS)) \
 	$(if $(REPRODUCE_ROOT),REPRODUCE_ROOT=$(REPRODUCE_ROOT)) $(if $(REPRODUCE_ARGS),REPRODUCE_ARGS='$(REPRODUCE_ARGS)')
 
 .PHONY: help venv lock test test-fast test-oldest test-latest lint format zoo-configs train enjoy bench reproduce docs clean
 
 help:
 	@echo "make test | test-fast | test-oldest | test-latest | lock | lint | format | zoo-configs | docs"
-	@echo "make train ENV=SpreadBias-v0 POLICY=penguin [ALGO=ppo] [STEPS=] [SEED=] [N_ENVS=] | enjoy | bench | reproduce PRESET=quick|medium|paper [WORKERS=2] [BACKEND=local|ray]"
+	@echo "make train ENV=SpreadBias-v0 POLICY=penguin [ALGO=ppo] [STEPS=] [SEED=] [N_ENVS=] | enjoy | bench | reproduce PRESET=quick|medium|paper [WORKERS=2] [EXECUTOR=local|ray]"
 	@echo "Variables:"
 	@echo "  ENV=SpreadBias-v0      Gymnasium ID to train/enjoy (penguin_envs.ENV_IDS)"
 	@echo "  POLICY=penguin         penguin|e2gn2|egnn|gnn|mlp|blend|rpp (blend, rpp: the ablations)"
@@ -66,7 +71,8 @@ help:
 	@echo "  RUN=                   run folder for enjoy (default: the latest run)"
 	@echo "  PRESET=quick           reproduce grid: quick, medium or paper"
 	@echo "  WORKERS=2              reproduce: runs trained at once"
-	@echo "  BACKEND=local          reproduce: local (process pool) or ray (RAY_ADDRESS= joins a cluster)"
+	@echo "  EXECUTOR=local         reproduce: local (process pool) or ray (RAY_ADDRESS= joins a cluster)"
+	@echo "  BACKEND=               deprecated; use EXECUTOR"
 	@echo "  REPRODUCE_ARGS=        extra arguments of sb3_penguin.experiments.reproduce"
 
 # The exact versions the tests pass with: a fresh clone installs the lock, then the project itself.

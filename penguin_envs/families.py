@@ -1,7 +1,7 @@
 """The one registry of env families: every Gymnasium ID of the package, and how to build it.
 
 A family (MPE, highway) is described by one :class:`EnvFamily`: its IDs, the team env that
-``gymnasium.make`` builds, its ``default_config``, its PettingZoo view and its simulation backends.
+``gymnasium.make`` builds, its ``default_config``, its PettingZoo view and its simulators.
 Everything is named by ``"module:attribute"`` strings and imported only when used (HighwayEnv's
 style), so importing this module imports no simulator. Adding a family is one new subpackage and
 one entry of :data:`FAMILIES`; nothing else branches on the ID.
@@ -55,10 +55,10 @@ class EnvFamily:
         the valid keys on an unknown one).
     :param parallel_env: ``"module:Class"`` of the PettingZoo ParallelEnv view,
         ``Class(env_id, render_mode=None, **kwargs)``.
-    :param backends: ``{name: "module:Class" or None}``; the first is the default. None means
+    :param simulators: ``{name: "module:Class" or None}``; the first is the default. None means
         the family's team envs stepped by an SB3 VecEnv; a class is a VecEnv of its own,
         ``Class(env_id, n_envs=..., flatten=..., **kwargs)``, with one slot per agent per copy.
-    :param train_backend: the backend training uses by default (the fastest one that is checked
+    :param train_simulator: the simulator training uses by default (the fastest one that is checked
         against the reference).
     :param agents_key: the configuration key that holds the number of learning agents.
     """
@@ -69,8 +69,8 @@ class EnvFamily:
     team_env_takes_id: bool
     config: str
     parallel_env: str
-    backends: Mapping[str, str | None] = field(default_factory=dict)
-    train_backend: str = ""
+    simulators: Mapping[str, str | None] = field(default_factory=dict)
+    train_simulator: str = ""
     agents_key: str = "n_agents"
 
     def team_env_class(self, env_id: str) -> type[TeamEnv]:
@@ -95,28 +95,28 @@ class EnvFamily:
         return int(self.make_config(env_id, **kwargs)[self.agents_key])
 
     @property
-    def default_backend(self) -> str:
-        """The backend :func:`penguin_envs.make_vec_env` uses unless told otherwise."""
-        return next(iter(self.backends))
+    def default_simulator(self) -> str:
+        """The simulator :func:`penguin_envs.make_vec_env` uses unless told otherwise."""
+        return next(iter(self.simulators))
 
-    def backend_vec_env(self, env_id: str, backend: str, *, vec_env_cls: bool = False) -> str | None:
-        """The VecEnv entry point of ``backend`` (see ``backends``), checked.
+    def simulator_vec_env(self, env_id: str, simulator: str, *, vec_env_cls: bool = False) -> str | None:
+        """The VecEnv entry point of ``simulator`` (see ``simulators``), checked.
 
         :param vec_env_cls: whether the caller picks the VecEnv class that steps the copies (SB3's
             ``SubprocVecEnv``, say).
-        :return: ``"module:Class"`` of the backend's own VecEnv, or None for the team envs stepped by
-            an SB3 VecEnv.
-        :raises ValueError: for a backend the family lacks, or ``vec_env_cls`` with a backend that
-            steps every copy in one process.
+        :return: ``"module:Class"`` of the simulator's own VecEnv, or None for the team envs stepped
+            by an SB3 VecEnv.
+        :raises ValueError: for a simulator the family lacks, or ``vec_env_cls`` with a simulator
+            that steps every copy in one process.
         """
-        if backend not in self.backends:
+        if simulator not in self.simulators:
             raise ValueError(
-                f"unknown backend {backend!r} for {env_id}; its backends: {', '.join(self.backends)}"
+                f"unknown simulator {simulator!r} for {env_id}; its simulators: {', '.join(self.simulators)}"
             )
-        own_vec_env = self.backends[backend]
+        own_vec_env = self.simulators[simulator]
         if own_vec_env is not None and vec_env_cls:
             raise ValueError(
-                f"backend {backend!r} of {env_id} steps every copy in one process: another VecEnv class "
+                f"simulator {simulator!r} of {env_id} steps every copy in one process: another VecEnv class "
                 "(vec_env_cls, vec_env='subproc') does not apply; use the default one (vec_env='dummy')"
             )
         return own_vec_env
@@ -131,8 +131,8 @@ FAMILIES: tuple[EnvFamily, ...] = (
         team_env_takes_id=True,
         config="penguin_envs.mpe.config",
         parallel_env="penguin_envs.mpe.parallel:MPEGraphParallelEnv",
-        backends={"mpe2": None, "batched": "penguin_envs.mpe.batched_vec_env:BatchedMPEVecEnv"},
-        train_backend="batched",
+        simulators={"mpe2": None, "batched": "penguin_envs.mpe.batched_vec_env:BatchedMPEVecEnv"},
+        train_simulator="batched",
     ),
     EnvFamily(
         name="highway",
@@ -144,8 +144,8 @@ FAMILIES: tuple[EnvFamily, ...] = (
         team_env_takes_id=False,
         config="penguin_envs.highway.config",
         parallel_env="penguin_envs.highway.parallel:HighwayGraphParallelEnv",
-        backends={"highway-env": None},
-        train_backend="highway-env",
+        simulators={"highway-env": None},
+        train_simulator="highway-env",
         agents_key="controlled_vehicles",
     ),
 )

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import inspect
 import time
+import warnings
 from collections.abc import Callable, Sequence
 from functools import partial
 from typing import Any, Protocol, TypeGuard, cast, runtime_checkable
@@ -307,10 +308,11 @@ def make_vec_env(
     n_envs: int = 1,
     seed: int | None = None,
     *,
-    backend: str | None = None,
+    simulator: str | None = None,
     flatten_obs: bool = False,
     vec_env_cls: type[DummyVecEnv | SubprocVecEnv] | None = None,
     vec_env_kwargs: dict[str, Any] | None = None,
+    backend: str | None = None,
     **kwargs: Any,
 ) -> VecEnv:
     """An SB3 VecEnv of ``n_envs`` copies of ``env_id`` with one slot per agent per copy.
@@ -321,7 +323,7 @@ def make_vec_env(
     :param n_envs: number of independent copies of the team.
     :param seed: copies are seeded ``seed, seed + 1, ...`` at the first reset (and the action
         space is seeded); None leaves them random. ``PPO(..., seed=s)`` re-seeds the same way.
-    :param backend: simulator, one of the family's ``backends`` (default: its first). MPE:
+    :param simulator: one of the family's ``simulators`` (default: its first). MPE:
         ``"mpe2"`` (an :class:`AgentSlotsVecEnv` over mpe2's own physics) or ``"batched"`` (a
         :class:`~penguin_envs.mpe.batched_vec_env.BatchedMPEVecEnv`: the same physics,
         observations, rewards and infos, all copies stepped at once, without
@@ -329,14 +331,23 @@ def make_vec_env(
     :param flatten_obs: flat vector observations for ``MlpPolicy`` instead of graph dicts.
     :param vec_env_cls: VecEnv class of the copies (default ``DummyVecEnv``; ``SubprocVecEnv`` works).
     :param vec_env_kwargs: keyword arguments of ``vec_env_cls``.
+    :param backend: deprecated; use ``simulator``.
     :param kwargs: keyword arguments of the env (see :func:`penguin_envs.default_config`).
-    :raises ValueError: for an unknown ID, backend or ``n_envs < 1``.
-    :raises TypeError: for an unknown keyword argument.
+    :raises ValueError: for an unknown ID, simulator or ``n_envs < 1``.
+    :raises TypeError: for an unknown keyword argument, or both ``simulator`` and ``backend``.
     """
+    if backend is not None:
+        if simulator is not None:
+            raise TypeError(
+                f"got simulator={simulator!r} and backend={backend!r}; backend is deprecated, pass simulator only"
+            )
+        # scripts written against the keyword backend keep working
+        warnings.warn("the keyword backend is deprecated; use simulator", DeprecationWarning, stacklevel=2)
+        simulator = backend
     family = family_of(env_id)
-    backend = family.default_backend if backend is None else backend
-    own_vec_env = family.backend_vec_env(
-        env_id, backend, vec_env_cls=vec_env_cls is not None or bool(vec_env_kwargs)
+    simulator = family.default_simulator if simulator is None else simulator
+    own_vec_env = family.simulator_vec_env(
+        env_id, simulator, vec_env_cls=vec_env_cls is not None or bool(vec_env_kwargs)
     )
     if isinstance(n_envs, bool) or not isinstance(n_envs, (int, np.integer)) or n_envs < 1:
         raise ValueError(f"n_envs must be a positive integer, got {n_envs!r}")

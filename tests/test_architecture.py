@@ -3,8 +3,11 @@
 from __future__ import annotations
 
 import ast
+import io
+import re
 import subprocess
 import sys
+import tokenize
 from pathlib import Path
 
 import pytest
@@ -195,3 +198,85 @@ def test_the_policy_names_its_model_apart_from_the_callbacks_algorithm() -> None
     assert policy.model_name == E2GN2Policy.default_model_name == "e2gn2"
     assert not hasattr(policy, "model") and not hasattr(E2GN2Policy, "default_model")
     assert policy._get_constructor_parameters()["model_name"] == "e2gn2"
+
+
+#: ``backend`` could mean the kernel (``edge_kernel.Kernel``), the simulator
+#: (``make_vec_env(simulator=...)``) or a grid's executor (``run_grid(executor=...)``): the packages
+#: say those three words, and ``backend`` only in its deprecated spellings, each where it is kept
+#: working, as ``(module, top-level definition)``.
+BACKEND_ALIASES = {
+    ("penguin_envs/vec_env.py", "make_vec_env"),
+    ("sb3_penguin/experiments/train.py", "build_parser"),
+    ("sb3_penguin/experiments/run_config.py", "RECORDED_ALIASES"),
+    ("sb3_penguin/experiments/reproduce/cli.py", "build_parser"),
+    ("sb3_penguin/experiments/reproduce/runner.py", "run_grid"),
+}
+BACKEND = re.compile("backend", re.IGNORECASE)
+
+
+def _words(node: ast.AST) -> list[str]:
+    """The names a node gives or uses, and its text if it is a string."""
+    if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)):
+        return [node.name]
+    if isinstance(node, ast.alias):
+        return [node.name, node.asname or ""]
+    if isinstance(node, ast.Constant) and isinstance(node.value, str):
+        return [node.value]
+    attribute = {ast.Name: "id", ast.Attribute: "attr", ast.arg: "arg", ast.keyword: "arg"}.get(type(node))
+    return [getattr(node, attribute) or ""] if attribute else []
+
+
+def _owner(statement: ast.stmt) -> str:
+    if isinstance(statement, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)):
+        return statement.name
+    if isinstance(statement, (ast.Assign, ast.AnnAssign)):
+        return ast.unparse(statement.targets[0] if isinstance(statement, ast.Assign) else statement.target)
+    return f"line {statement.lineno}"
+
+
+def backend_mentions(source: str) -> list[tuple[str, str]]:
+    """Every name, string and comment of ``source`` that says backend (any case), with the
+    top-level definition or assignment that holds it."""
+    tree = ast.parse(source)
+    hits = [
+        (node.lineno, word)
+        for node in ast.walk(tree)
+        if hasattr(node, "lineno")
+        for word in _words(node)
+        if BACKEND.search(word)
+    ]
+    hits += [
+        (token.start[0], token.string)
+        for token in tokenize.generate_tokens(io.StringIO(source).readline)
+        if token.type == tokenize.COMMENT and BACKEND.search(token.string)
+    ]
+    spans = [(s.lineno, s.end_lineno or s.lineno, _owner(s)) for s in tree.body]
+    owner = {line: name for first, last, name in spans for line in range(first, last + 1)}
+    return sorted({(owner.get(line, f"line {line}"), word) for line, word in hits})
+
+
+def test_backend_is_left_only_in_its_deprecated_spellings() -> None:
+    found = {
+        (path.relative_to(ROOT).as_posix(), owner)
+        for package in PACKAGES
+        for path in sorted((ROOT / package).rglob("*.py"))
+        for owner, _ in backend_mentions(path.read_text())
+    }
+    assert found - BACKEND_ALIASES == set()
+    assert found == BACKEND_ALIASES  # and each deprecated spelling is still there
+
+
+def test_the_backend_check_finds_names_strings_and_comments() -> None:
+    """Negative control: a constant, a parameter, a docstring and a comment are each found."""
+    source = (
+        'BACKENDS = ("local", "ray")\n'
+        "def run(backend):  # one Ray backend\n"
+        '    """Run on ``backend``."""\n'
+        "    return kernel\n"
+    )
+    assert backend_mentions(source) == [
+        ("BACKENDS", "BACKENDS"),
+        ("run", "# one Ray backend"),
+        ("run", "Run on ``backend``."),
+        ("run", "backend"),
+    ]

@@ -37,8 +37,8 @@ def test_bench_smoke_writes_every_section(tmp_path, capsys) -> None:
     )
     assert results["layers"]["6"]["gnn"]["ratio_to_gnn"] == 1.0
     assert results["layers"]["6"]["gnn+affine"]["ratio_to_gnn"] == 1.0
-    assert results["envs"]["mpe2_backend"]["supersuit"] > 0
-    assert results["envs"]["batched_backend"]["batched"]["8"] > 0
+    assert results["envs"]["mpe2_simulator"]["supersuit"] > 0
+    assert results["envs"]["batched_simulator"]["batched"]["8"] > 0
     assert results["ppo"]["ratio_penguin_to_mlp"] > 0
     roundabout = results["highway"]["Roundabout-v0"]
     assert roundabout["agent_steps_per_s"] > 0

@@ -1,11 +1,11 @@
-"""The batched MPE backend against mpe2, step for step (the JaxMARL approach, tests/mpe/test_mpe.py).
+"""The batched MPE simulator against mpe2, step for step (the JaxMARL approach, tests/mpe/test_mpe.py).
 
-Both backends start from the same states (the same seeds, or a state copied into both with
+Both simulators start from the same states (the same seeds, or a state copied into both with
 ``set_state``), get the same actions, and must give the same world states, graph observations
 (float64, before the float32 cast), rewards, done flags, ``TimeLimit.truncated``,
 ``terminal_observation`` and ``episode`` statistics, to :data:`TOL`. Collision episodes are driven
 by scripted actions and assert that contacts happened, so they cannot pass vacuously. The decoys'
-random forces come from per-copy generators seeded as the mpe2 backend seeds its copies, so their
+random forces come from per-copy generators seeded as the mpe2 simulator seeds its copies, so their
 equivalence is checked, not skipped.
 """
 
@@ -28,9 +28,11 @@ from penguin_envs.vec_env import AgentSlotsVecEnv
 IDS = penguin_envs.MPE_IDS
 
 
-def backends(env_id: str, n_envs: int, seed: int, **kwargs: Any) -> tuple[AgentSlotsVecEnv, BatchedMPEVecEnv]:
+def simulators(
+    env_id: str, n_envs: int, seed: int, **kwargs: Any
+) -> tuple[AgentSlotsVecEnv, BatchedMPEVecEnv]:
     reference = penguin_envs.make_vec_env(env_id, n_envs=n_envs, seed=seed, **kwargs)
-    batched = penguin_envs.make_vec_env(env_id, n_envs=n_envs, seed=seed, backend="batched", **kwargs)
+    batched = penguin_envs.make_vec_env(env_id, n_envs=n_envs, seed=seed, simulator="batched", **kwargs)
     assert isinstance(reference, AgentSlotsVecEnv) and isinstance(batched, BatchedMPEVecEnv)
     return reference, batched
 
@@ -51,7 +53,7 @@ def reference_obs64(reference: AgentSlotsVecEnv) -> dict[str, np.ndarray]:
 
 
 class Tracker:
-    """Compares the two backends after each step and records the largest differences."""
+    """Compares the two simulators after each step and records the largest differences."""
 
     def __init__(self, reference: AgentSlotsVecEnv, batched: BatchedMPEVecEnv) -> None:
         self.reference, self.batched = reference, batched
@@ -126,7 +128,7 @@ class Tracker:
 )
 def test_seeded_rollouts_match_mpe2(env_id: str, kwargs: dict) -> None:
     """Same seeds, same random actions: 120 steps over 3 episodes with automatic resets."""
-    reference, batched = backends(env_id, n_envs=2, seed=3, max_cycles=40, **kwargs)
+    reference, batched = simulators(env_id, n_envs=2, seed=3, max_cycles=40, **kwargs)
     tracker = Tracker(reference, batched)
     tracker.compare_obs(reference.reset(), batched.reset())
     tracker.compare_state()
@@ -177,7 +179,7 @@ def tag_setup(core) -> Callable[[dict[str, np.ndarray]], np.ndarray]:
 @pytest.mark.parametrize("env_id", IDS)
 def test_collision_episodes_match_mpe2(env_id: str) -> None:
     """Copied start states and scripted, colliding actions: 120 steps of contact forces."""
-    reference, batched = backends(env_id, n_envs=1, seed=0, max_cycles=150)
+    reference, batched = simulators(env_id, n_envs=1, seed=0, max_cycles=150)
     reference.reset()
     batched.reset()
     core = cores(reference)[0]
@@ -221,7 +223,7 @@ def test_collision_episodes_match_mpe2(env_id: str) -> None:
 
 def test_reset_mid_episode_and_per_copy_reset_keep_the_streams_in_step() -> None:
     """An early reset rewinds the pre-drawn decoy noise; a reset of one copy desynchronises it."""
-    reference, batched = backends("SpreadDecoy-v0", n_envs=2, seed=5, max_cycles=12)
+    reference, batched = simulators("SpreadDecoy-v0", n_envs=2, seed=5, max_cycles=12)
     tracker = Tracker(reference, batched)
     tracker.compare_obs(reference.reset(), batched.reset())
     actions = random_actions(reference, 40, seed=2)
@@ -246,7 +248,7 @@ def test_reset_mid_episode_and_per_copy_reset_keep_the_streams_in_step() -> None
 
 
 def test_flat_observations_match_mpe2() -> None:
-    reference, batched = backends("TagBias-v0", n_envs=2, seed=1, max_cycles=5, flatten_obs=True)
+    reference, batched = simulators("TagBias-v0", n_envs=2, seed=1, max_cycles=5, flatten_obs=True)
     assert batched.observation_space == reference.observation_space
     tracker = Tracker(reference, batched)
     tracker.compare_obs(reference.reset(), batched.reset())
@@ -256,7 +258,7 @@ def test_flat_observations_match_mpe2() -> None:
 
 # -- API ---------------------------------------------------------------------------------------
 def test_spaces_seeding_and_attributes() -> None:
-    reference, batched = backends("TagSafety-v0", n_envs=3, seed=0)
+    reference, batched = simulators("TagSafety-v0", n_envs=3, seed=0)
     assert batched.num_envs == reference.num_envs == 9
     assert batched.observation_space == reference.observation_space
     assert batched.action_space == reference.action_space
@@ -278,7 +280,7 @@ def test_spaces_seeding_and_attributes() -> None:
     ids=["slots", "flat", "nan"],
 )
 def test_bad_actions_raise(actions: np.ndarray, match: str) -> None:
-    batched = penguin_envs.make_vec_env("Spread-v0", n_envs=2, seed=0, backend="batched")
+    batched = penguin_envs.make_vec_env("Spread-v0", n_envs=2, seed=0, simulator="batched")
     batched.reset()
     with pytest.raises(ValueError, match=match):
         batched.step(actions)
@@ -287,24 +289,24 @@ def test_bad_actions_raise(actions: np.ndarray, match: str) -> None:
 def test_non_mpe_ids_and_vec_env_cls_are_refused() -> None:
     for env_id in penguin_envs.HIGHWAY_IDS:
         with pytest.raises(
-            ValueError, match="unknown backend 'batched' for .*-v0; its backends: highway-env"
+            ValueError, match="unknown simulator 'batched' for .*-v0; its simulators: highway-env"
         ):
-            penguin_envs.make_vec_env(env_id, backend="batched")
+            penguin_envs.make_vec_env(env_id, simulator="batched")
     with pytest.raises(ValueError, match="vec_env_cls"):
-        penguin_envs.make_vec_env("Spread-v0", backend="batched", vec_env_cls=object)
+        penguin_envs.make_vec_env("Spread-v0", simulator="batched", vec_env_cls=object)
     with pytest.raises(ValueError, match="Unknown"):
-        penguin_envs.make_vec_env("Sprad-v0", backend="batched")
+        penguin_envs.make_vec_env("Sprad-v0", simulator="batched")
     with pytest.raises(TypeError, match="unknown keyword"):
-        penguin_envs.make_vec_env("Spread-v0", backend="batched", n_agent=3)
+        penguin_envs.make_vec_env("Spread-v0", simulator="batched", n_agent=3)
 
 
 # -- SB3 ---------------------------------------------------------------------------------------
-def test_ppo_trains_identically_on_both_backends() -> None:
+def test_ppo_trains_identically_on_both_simulators() -> None:
     """Same seed, same env outputs: PPO's rollouts, logged returns and weights are the same."""
     th.set_num_threads(1)
     runs = []
-    for backend in ("mpe2", "batched"):
-        env = penguin_envs.make_vec_env("SpreadBias-v0", n_envs=2, max_cycles=10, backend=backend)
+    for simulator in ("mpe2", "batched"):
+        env = penguin_envs.make_vec_env("SpreadBias-v0", n_envs=2, max_cycles=10, simulator=simulator)
         model = PPO(
             "MultiInputPolicy",
             env,
@@ -327,11 +329,11 @@ def test_ppo_trains_identically_on_both_backends() -> None:
     th.testing.assert_close(params_b, params_a, atol=1e-6, rtol=0.0)
 
 
-def test_penguin_policy_runs_on_the_batched_backend() -> None:
+def test_penguin_policy_runs_on_the_batched_simulator() -> None:
     import sb3_penguin  # noqa: F401 - registers the policy aliases
 
     th.set_num_threads(1)
-    env = penguin_envs.make_vec_env("Tag-v0", n_envs=4, seed=0, backend="batched")
+    env = penguin_envs.make_vec_env("Tag-v0", n_envs=4, seed=0, simulator="batched")
     model = PPO("PenguinPolicy", env, n_steps=25, batch_size=100, n_epochs=1, seed=0)
     model.learn(total_timesteps=600)
     assert model.num_timesteps >= 600 and len(model.ep_info_buffer) > 0

@@ -33,7 +33,7 @@ def test_every_id_belongs_to_exactly_one_family():
     assert sorted(ids) == sorted(penguin_envs.ENV_IDS) and len(ids) == len(set(ids))
     for family in penguin_envs.FAMILIES:
         assert set(family.team_envs) == set(family.ids)
-        assert family.default_backend in family.backends and family.train_backend in family.backends
+        assert family.default_simulator in family.simulators and family.train_simulator in family.simulators
 
 
 @pytest.mark.parametrize("env_id", PAPER_IDS)
@@ -180,10 +180,26 @@ def test_bad_values_name_the_kwarg(env_id, kwargs, fragment):
         mpe_config.make_config(env_id, **kwargs)
 
 
-@pytest.mark.parametrize("backend", ["jax", "vmas", ""])
-def test_unknown_backend(backend):
-    with pytest.raises(ValueError, match="backend.*mpe2"):
-        penguin_envs.make_vec_env("Spread-v0", backend=backend)
+@pytest.mark.parametrize("simulator", ["jax", "vmas", ""])
+def test_unknown_simulator(simulator):
+    with pytest.raises(ValueError, match="simulator.*mpe2"):
+        penguin_envs.make_vec_env("Spread-v0", simulator=simulator)
+
+
+def test_the_deprecated_backend_keyword_warns_and_picks_the_same_simulator():
+    with pytest.warns(DeprecationWarning, match="the keyword backend is deprecated; use simulator"):
+        old = penguin_envs.make_vec_env("Spread-v0", n_envs=2, seed=0, backend="batched")
+    new = penguin_envs.make_vec_env("Spread-v0", n_envs=2, seed=0, simulator="batched")
+    try:
+        assert type(old) is type(new) and old.num_envs == new.num_envs
+        old_obs, new_obs = old.reset(), new.reset()
+        for key in new_obs:
+            np.testing.assert_array_equal(old_obs[key], new_obs[key])
+    finally:
+        old.close()
+        new.close()
+    with pytest.raises(TypeError, match="backend is deprecated, pass simulator only"):
+        penguin_envs.make_vec_env("Spread-v0", simulator="mpe2", backend="batched")
 
 
 @pytest.mark.parametrize("n_envs", [0, -1, 1.5, True])

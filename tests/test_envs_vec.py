@@ -237,9 +237,9 @@ def test_rejects_non_team_vec_env():
         AgentSlotsVecEnv(sb3_make_vec_env("Pendulum-v1", n_envs=1))
 
 
-@pytest.mark.parametrize("backend", ["mpe2", "batched"])
-def test_nan_action_error_names_the_copy_and_agent(backend):
-    venv = penguin_envs.make_vec_env("Spread-v0", n_envs=2, seed=0, backend=backend)
+@pytest.mark.parametrize("simulator", ["mpe2", "batched"])
+def test_nan_action_error_names_the_copy_and_agent(simulator):
+    venv = penguin_envs.make_vec_env("Spread-v0", n_envs=2, seed=0, simulator=simulator)
     venv.reset()
     actions = np.zeros((6, 2))
     actions[4, 1] = np.nan

@@ -8,10 +8,12 @@ import json
 import math
 import os
 import re
+import shutil
 import signal
 import subprocess
 import sys
 import time
+from dataclasses import fields, replace
 from pathlib import Path
 
 import numpy as np
@@ -56,6 +58,7 @@ from sb3_penguin.experiments.reproduce.runner import (
     finished_spec_mismatch,
     is_finished,
     keeps_model,
+    spec_mismatch,
     startable,
 )
 from sb3_penguin.experiments.reproduce.statistics import Difference, Interval
@@ -64,7 +67,7 @@ from sb3_penguin.experiments.train import CONFIG_DIR
 REPO = Path(__file__).resolve().parents[1]
 
 #: 2 envs x {PEnGUiN, GNN} + the hand-designed alpha + one sweep point (bias 0 is Spread-v0): 6 runs
-#: of one rollout each (249 agent-steps with n_envs=1).
+#: of one rollout each (249 agent-steps with copies=1).
 TINY = Preset(
     name="tiny-test",
     description="test grid",
@@ -72,7 +75,7 @@ TINY = Preset(
     models=("penguin", "gnn"),
     seeds=(0,),
     steps=100,
-    n_envs=1,
+    copies=1,
     hand_alpha_envs=("TagSafety-v0",),
     sweep=Sweep("SpreadBias-v0", ("penguin",), (0.0, 0.6)),
 )
@@ -514,10 +517,39 @@ def test_two_run_grid_on_ray(tmp_path: Path) -> None:
     # Ray >= 2.5x removed ray.init(local_mode=True) (it raises); the grid starts a one-node Ray on
     # this machine instead, where each run is a Ray task in its own worker process.
     runs = [Run("Spread-v0", "gnn", seed, 100, 1) for seed in (0, 1)]
-    results = run_grid(runs, tmp_path, workers=2, backend="ray", ray_init_kwargs={"num_cpus": 2})
+    results = run_grid(runs, tmp_path, workers=2, executor="ray", ray_init_kwargs={"num_cpus": 2})
     assert [r.status for r in results] == ["done", "done"], [r.message for r in results]
     assert all(is_finished(run.directory(tmp_path)) for run in runs)
-    assert [r.status for r in run_grid(runs, tmp_path, workers=2, backend="ray")] == ["skipped", "skipped"]
+    assert [r.status for r in run_grid(runs, tmp_path, workers=2, executor="ray")] == ["skipped", "skipped"]
+
+
+def test_run_grid_takes_the_deprecated_backend_keyword_as_the_executor(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from sb3_penguin.experiments.reproduce import runner
+
+    called: list[str] = []
+    monkeypatch.setattr(runner, "_run_ray", lambda *args: called.append("ray") or [])
+    monkeypatch.setattr(runner, "_run_local", lambda *args: called.append("local") or [])
+    runs = [Run("Spread-v0", "gnn", 0, 100, 1)]
+    with pytest.warns(DeprecationWarning, match="the keyword backend is deprecated; use executor"):
+        run_grid(runs, tmp_path / "old", backend="ray")
+    run_grid(runs, tmp_path / "new", executor="ray")
+    run_grid(runs, tmp_path / "local")
+    assert called == ["ray", "ray", "local"]
+    assert (tmp_path / "old" / "plan.yml").read_text() == (tmp_path / "new" / "plan.yml").read_text()
+    with pytest.raises(TypeError, match="backend is deprecated, pass executor only"):
+        run_grid(runs, tmp_path / "both", executor="ray", backend="local")
+    with pytest.raises(ValueError, match=r"executor must be one of \('local', 'ray'\)"):
+        run_grid(runs, tmp_path / "slurm", executor="slurm")
+
+
+def test_the_deprecated_backend_option_warns_and_sets_the_executor() -> None:
+    parser = cli.build_parser()
+    with pytest.warns(DeprecationWarning, match="--backend is deprecated; use --executor"):
+        old = parser.parse_args(["--backend", "ray"])
+    assert vars(old) == vars(parser.parse_args(["--executor", "ray"]))
+    assert parser.parse_args([]).executor == "local" and "--backend" not in parser.format_help()
 
 
 def _ignore_sigint() -> None:
@@ -566,6 +598,43 @@ def test_terminated_grid_saves_running_runs_as_interrupted_and_resumes(
     runs = filtered(PRESETS["smoke"], steps=100).runs()
     assert [r.status for r in run_grid(runs, tmp_path, workers=1)] == ["done", "done"]
     assert len(list((tmp_path / "incomplete").glob("Spread-v0/*/0-*"))) == 2
+
+
+def test_the_deprecated_n_envs_of_a_run_and_a_preset_warns_and_means_copies() -> None:
+    with pytest.warns(DeprecationWarning, match="the keyword n_envs is deprecated; use copies"):
+        old = Run("Spread-v0", "gnn", 0, 100, n_envs=2)
+    assert old == Run("Spread-v0", "gnn", 0, 100, copies=2) == Run("Spread-v0", "gnn", 0, 100, 2)
+    assert old.spec()["copies"] == 2 and "n_envs" not in old.spec()
+    with pytest.warns(DeprecationWarning, match="Run.n_envs is deprecated; use copies"):
+        assert old.n_envs == 2
+    with pytest.raises(TypeError, match="n_envs is deprecated, pass copies only"):
+        Run("Spread-v0", "gnn", 0, 100, copies=2, n_envs=2)
+    others = {f.name: getattr(TINY, f.name) for f in fields(TINY) if f.name != "copies"}
+    with pytest.warns(DeprecationWarning, match="the keyword n_envs is deprecated; use copies"):
+        preset = Preset(**others, n_envs=1)
+    assert preset == TINY and preset.runs() == TINY.runs()
+    with pytest.warns(DeprecationWarning, match="Preset.n_envs is deprecated; use copies"):
+        assert preset.n_envs == 1
+    assert replace(TINY, steps=200).copies == 1  # dataclasses.replace passes copies, not the alias
+
+
+@pytest.mark.parametrize("folder", ["quick", "medium", "edge-mlp-check"])
+def test_committed_plans_and_cells_that_name_the_copies_n_envs_stay_readable(folder: str) -> None:
+    out = REPO / "results" / folder
+    stored = yaml.safe_load((out / "plan.yml").read_text())
+    assert "n_envs" in stored[0] and "copies" not in stored[0]  # written under the zoo YAML's key
+    preset = PRESETS[folder]
+    assert cli.plan_problem(preset, out) is None
+    wanted = {(run.condition, run.model, run.seed): run for run in preset.runs()}
+    for spec in map(stored_spec, stored):
+        assert spec == wanted[(spec["condition"], spec["model"], spec["seed"])].spec()
+        assert Run.from_spec(spec).copies == spec["copies"]
+    # the cells of its run folders and of its records (a compacted folder keeps only the records)
+    cells = [yaml.safe_load(path.read_text()) for path in sorted((out / "runs").glob("*/*/*/cell.yml"))[:3]]
+    cells += [row["cell"] for row in read_records(out)[:3]]
+    assert cells and all("n_envs" in cell for cell in cells)
+    for cell in cells:
+        assert spec_mismatch(wanted[(cell["condition"], cell["model"], cell["seed"])], cell, {}) is None
 
 
 def _fake_finished(run: Run, out: Path) -> None:
@@ -929,7 +998,7 @@ def test_cached_diagnostics_of_another_version_are_recomputed(
     assert len(calls) == 2
 
 
-def test_train_refuses_subprocess_envs_for_the_batched_backend() -> None:
+def test_train_refuses_subprocess_envs_for_the_batched_simulator() -> None:
     from sb3_penguin.experiments.run_config import RunConfig
 
     with pytest.raises(ValueError, match="subproc"):
@@ -949,14 +1018,32 @@ def test_highway_run_with_subprocess_envs(tmp_path: Path) -> None:
     assert cell["vec_env"] == "subproc" and cell["cpus"] == 2
 
 
-def test_make_reproduce_passes_the_backend_and_the_ray_address() -> None:
+def test_make_reproduce_passes_the_executor_and_the_ray_address() -> None:
     makefile = (REPO / "Makefile").read_text().replace("\\\n", " ")
     options = re.search(r"^REPRODUCE_OPTIONS = (.*)$", makefile, re.MULTILINE).group(1)
     assert (
-        "--backend $(BACKEND)" in options and "$(if $(RAY_ADDRESS),--ray-address $(RAY_ADDRESS))" in options
+        "--executor $(EXECUTOR)" in options and "$(if $(RAY_ADDRESS),--ray-address $(RAY_ADDRESS))" in options
     )
-    assert re.search(r"^BACKEND \?= local$", makefile, re.MULTILINE)
-    assert "BACKEND=$(BACKEND)" in re.search(r"^REPRODUCE_MAKE_VARS = (.*)$", makefile, re.MULTILINE).group(1)
+    assert re.search(r"^EXECUTOR \?= \$\(or \$\(BACKEND\),local\)$", makefile, re.MULTILINE)
+    make_vars = re.search(r"^REPRODUCE_MAKE_VARS = (.*)$", makefile, re.MULTILINE).group(1)
+    assert "EXECUTOR=$(EXECUTOR)" in make_vars
+
+
+@pytest.mark.skipif(shutil.which("make") is None, reason="needs make")
+def test_make_reproduce_takes_the_deprecated_backend_variable_as_the_executor() -> None:
+    """``make -n`` prints the commands without running them."""
+    env = {k: v for k, v in os.environ.items() if k not in ("BACKEND", "EXECUTOR", "MAKEFLAGS")}
+
+    def dry_run(*variables: str) -> subprocess.CompletedProcess:
+        command = ["make", "-n", "reproduce", *variables]
+        return subprocess.run(command, cwd=REPO, env=env, capture_output=True, text=True, timeout=60)
+
+    old, new = dry_run("BACKEND=ray"), dry_run("EXECUTOR=ray")
+    assert "BACKEND is deprecated; use EXECUTOR" in old.stderr and "deprecated" not in new.stderr
+    assert old.stdout == new.stdout and "--executor ray" in new.stdout and "EXECUTOR=ray" in new.stdout
+    assert "--executor local" in dry_run().stdout
+    help_text = subprocess.run(["make", "help"], cwd=REPO, env=env, capture_output=True, text=True).stdout
+    assert "EXECUTOR=local" in help_text and "BACKEND=               deprecated; use EXECUTOR" in help_text
 
 
 def test_committed_quick_report_is_the_statistics_of_its_runs() -> None:

@@ -25,7 +25,7 @@ from sb3_penguin.registry import MODELS
 HONOURED_ZOO_KEYS = {"n_timesteps", "n_envs", "policy", "env_kwargs", "vec_env_wrapper", "callback"}
 #: The config.yml keys that the other tools read (runner, aggregation, report, enjoy, provenance).
 READ_KEYS = ("env_id", "policy", "seed", "n_timesteps", "planned_timesteps", "n_envs", "env_kwargs")
-READ_KEYS += ("backend", "vec_env", "algo", "hyperparams", "torch_threads")
+READ_KEYS += ("simulator", "vec_env", "algo", "hyperparams", "torch_threads")
 
 
 @pytest.mark.parametrize(
@@ -45,15 +45,26 @@ def test_simulator_copies_agents_and_slots_are_resolved_once(
     assert (config.simulator, config.copies, config.agents) == (simulator, copies, agents)
     assert config.slots == copies * agents
     # the env that make_vec_env builds from the configuration has exactly those slots
-    venv = penguin_envs.make_vec_env(env_id, n_envs=1, backend=config.simulator, **config.env_kwargs)
+    venv = penguin_envs.make_vec_env(env_id, n_envs=1, simulator=config.simulator, **config.env_kwargs)
     try:
         assert venv.num_envs == config.agents
     finally:
         venv.close()
 
 
+def test_a_config_yml_that_records_the_simulator_as_backend_reads_back(tmp_path: Path) -> None:
+    config = RunConfig.resolve(env_id="Spread-v0", policy="gnn", steps=100, copies=1, simulator="mpe2")
+    path = tmp_path / "config.yml"
+    config.write(path)
+    record = yaml.safe_load(path.read_text())
+    path.write_text(yaml.safe_dump({("backend" if k == "simulator" else k): v for k, v in record.items()}))
+    assert RunConfig.read(path) == config
+
+
 def test_the_simulator_is_checked_before_anything_is_built() -> None:
-    with pytest.raises(ValueError, match="unknown backend 'mpe3' for Spread-v0; its backends: mpe2, batched"):
+    with pytest.raises(
+        ValueError, match="unknown simulator 'mpe3' for Spread-v0; its simulators: mpe2, batched"
+    ):
         RunConfig.resolve(env_id="Spread-v0", policy="gnn", simulator="mpe3")
     with pytest.raises(ValueError, match="steps every copy in one process.*vec_env='subproc'"):
         RunConfig.resolve(env_id="Spread-v0", policy="gnn", vec_env="subproc")

@@ -28,7 +28,7 @@ from sb3_penguin.experiments.run_config import (
     parse_hyperparams,
     plan_budget,
 )
-from sb3_penguin.experiments.train import fresh_run_dir, main, train
+from sb3_penguin.experiments.train import build_parser, fresh_run_dir, main, train
 
 ENV = {**os.environ, "OMP_NUM_THREADS": "1"}
 
@@ -60,6 +60,14 @@ def test_train_entry_point_writes_every_artifact(tmp_path, capsys) -> None:
     # statistics are written, not left in the logger
     assert config["num_timesteps"] == 102 and config["hyperparams"]["n_steps"] == 34
     assert progress[-1]["train/n_updates"] == "10" and progress[-1]["train/loss"]
+
+
+def test_the_deprecated_backend_option_warns_and_sets_the_simulator() -> None:
+    parser = build_parser()
+    with pytest.warns(DeprecationWarning, match="--backend is deprecated; use --simulator"):
+        old = parser.parse_args(["--backend", "mpe2"])
+    assert vars(old) == vars(parser.parse_args(["--simulator", "mpe2"]))
+    assert "--backend" not in parser.format_help()
 
 
 def test_lock_record_names_packages_that_differ_from_the_lock(tmp_path) -> None:

@@ -1,8 +1,8 @@
-"""The batched MPE backend as an SB3 VecEnv: one slot per agent per copy of a variant.
+"""The batched MPE simulator as an SB3 VecEnv: one slot per agent per copy of a variant.
 
-:class:`BatchedMPEVecEnv` is ``make_vec_env(ID, n_envs, backend="batched")``. It holds one
+:class:`BatchedMPEVecEnv` is ``make_vec_env(ID, n_envs, simulator="batched")``. It holds one
 :class:`~penguin_envs.mpe.physics.BatchedMPEWorld`, which steps every copy at once and matches the
-``"mpe2"`` backend bit for bit, and gives it the interface of that backend: the slot layout,
+``"mpe2"`` simulator bit for bit, and gives it the interface of that simulator: the slot layout,
 ``TimeLimit.truncated``, ``terminal_observation`` and ``episode`` infos of
 :class:`~penguin_envs.vec_env.AgentSlotsVecEnv` over SB3's ``DummyVecEnv``, automatic resets, and
 seeding copy ``c`` with ``seed + c`` as ``DummyVecEnv`` does.
@@ -60,7 +60,7 @@ class BatchedCopy:
         self.venv.set_state(state, self.index)
 
     def render(self) -> None:
-        """The batched backend does not render (use ``backend="mpe2"``)."""
+        """The batched simulator does not render (use ``simulator="mpe2"``)."""
         return None
 
     def close(self) -> None:
@@ -73,7 +73,7 @@ class BatchedCopy:
 class BatchedMPEVecEnv(VecEnv):
     """All copies of an MPE variant in one SB3 VecEnv, one slot per agent per copy, stepped at once.
 
-    The interface is that of ``make_vec_env(ID, n_envs, backend="mpe2")`` (an
+    The interface is that of ``make_vec_env(ID, n_envs, simulator="mpe2")`` (an
     :class:`~penguin_envs.vec_env.AgentSlotsVecEnv` over a ``DummyVecEnv`` of
     :class:`~penguin_envs.vec_env.TeamEnv`): ``num_envs = n_envs * n_agents``, slot
     ``k = copy * n_agents + agent``; observations are graph dicts (or flat vectors with
@@ -86,7 +86,7 @@ class BatchedMPEVecEnv(VecEnv):
     :param n_envs: number of copies.
     :param flatten: flat float32 observations (for ``MlpPolicy``), as ``make_vec_env(flatten_obs=True)``.
     :param kwargs: keyword arguments of the variant (see :func:`penguin_envs.mpe.config.default_config`).
-    :raises ValueError: for an ID whose base scenario this backend does not implement, or a bad kwarg.
+    :raises ValueError: for an ID whose base scenario this simulator does not implement, or a bad kwarg.
     """
 
     def __init__(
@@ -95,8 +95,8 @@ class BatchedMPEVecEnv(VecEnv):
         variant = get_variant(env_id)
         if variant.base not in BATCHED_BASES:
             raise ValueError(
-                f"backend='batched' implements only the MPE scenarios {BATCHED_BASES}; {env_id!r} has base "
-                f"{variant.base!r}: use backend='mpe2' or the ID's own backend"
+                f"simulator='batched' implements only the MPE scenarios {BATCHED_BASES}; {env_id!r} has base "
+                f"{variant.base!r}: use simulator='mpe2' or the ID's own simulator"
             )
         if isinstance(n_envs, bool) or not isinstance(n_envs, (int, np.integer)) or n_envs < 1:
             raise ValueError(f"n_envs must be a positive integer, got {n_envs!r}")
@@ -188,7 +188,7 @@ class BatchedMPEVecEnv(VecEnv):
     def reset_copy(self, index: int, seed: int | None = None) -> dict[str, np.ndarray]:
         """Reset copy ``index`` only and return its team observation (``(A, ...)`` graph arrays).
 
-        As with ``env_method("reset")`` on the ``"mpe2"`` backend, the slots' running episode
+        As with ``env_method("reset")`` on the ``"mpe2"`` simulator, the slots' running episode
         statistics are not restarted; only :meth:`reset` restarts them.
         """
         return self.world.reset_copy(index, seed=seed)
@@ -259,7 +259,7 @@ class BatchedMPEVecEnv(VecEnv):
         """Nothing to release."""
 
     def get_images(self) -> Sequence[np.ndarray | None]:
-        """The batched backend does not render."""
+        """The batched simulator does not render."""
         return [None] * self.n_copies
 
     def _copy_indices(self, indices: VecEnvIndices) -> list[int]:

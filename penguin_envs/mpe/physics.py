@@ -1,6 +1,6 @@
 """The batched MPE physics: every copy of a variant stepped at once with numpy array operations.
 
-:class:`BatchedMPEWorld` is a second implementation of what the ``"mpe2"`` backend
+:class:`BatchedMPEWorld` is a second implementation of what the ``"mpe2"`` simulator
 (:class:`~penguin_envs.mpe.core.MPECore` on mpe2's ``SimpleEnv``) computes, with the state of all
 copies held as ``(copies, entities, 2)`` float64 arrays. A step has no Python loop over copies or
 entities, only short loops over the terms of a contact-force or pursuer sum, which keep mpe2's
@@ -26,18 +26,18 @@ generator. What it re-implements, each against the source it must match:
 
 Static entity properties (sizes, ``movable``, ``collide``, ``accel``, ``max_speed``, mass) and
 world constants (``dt``, damping, contact parameters) are read from the same mpe2 scenario objects
-the ``"mpe2"`` backend builds, so the two cannot drift apart in configuration.
+the ``"mpe2"`` simulator builds, so the two cannot drift apart in configuration.
 
 Every arithmetic operation is written in the order mpe2 and our scenarios perform it, so that the
-two backends agree bit for bit, not merely to 1e-9 (``tests/test_envs_batched.py``). One detail
+two simulators agree bit for bit, not merely to 1e-9 (``tests/test_envs_batched.py``). One detail
 this needs: ``v @ v`` on a 2-vector (used by the evader and the decoys) goes through BLAS ``ddot``,
 which rounds differently from ``v[0]**2 + v[1]**2`` in about one case in six; :func:`_dot2` uses a
 stacked ``matmul``, which calls the same ``ddot`` per row.
 
 Random numbers: each copy owns a ``numpy.random.Generator`` seeded exactly as the ``"mpe2"``
-backend seeds its copy (``gymnasium.utils.seeding.np_random(seed + copy)`` at a seeded reset), and
+simulator seeds its copy (``gymnasium.utils.seeding.np_random(seed + copy)`` at a seeded reset), and
 draws from it in the same order, so a seeded ``make_vec_env`` gives the same episodes on both
-backends. The decoys' random forces for a whole episode are drawn at its reset, in one call per copy
+simulators. The decoys' random forces for a whole episode are drawn at its reset, in one call per copy
 (the stream is the same as one draw per step, since nothing else draws during an episode); a reset
 before the time limit rewinds the generator so that the next placement still matches.
 
@@ -58,7 +58,7 @@ from penguin_envs.mpe.core import clip_by_norm
 from penguin_envs.mpe.evader import _EPS as EVADER_EPS
 from penguin_envs.mpe.scenarios import NODE_TYPES, SELF, TEAMMATE, build_scenario
 
-#: The base scenarios this backend implements.
+#: The base scenarios this simulator implements.
 BATCHED_BASES = ("spread", "tag")
 #: SimpleEnv's action sensitivity for an agent whose ``accel`` is None.
 DEFAULT_ACCEL = 5.0
@@ -92,12 +92,12 @@ class BatchedMPEWorld:
     Positions and velocities are ``(n_copies, n_entities, 2)`` float64 arrays in mpe2's
     ``world.entities`` order; each copy has its own generator and step counter. The entity layout
     and every constant are read from the mpe2 scenario that :func:`~penguin_envs.mpe.scenarios.build_scenario`
-    builds for ``base`` and ``config``, as the ``"mpe2"`` backend does.
+    builds for ``base`` and ``config``, as the ``"mpe2"`` simulator does.
 
     :param base: the variant's base scenario, one of :data:`BATCHED_BASES`.
     :param config: the variant's complete config (:func:`penguin_envs.mpe.config.make_config`).
     :param n_copies: number of copies.
-    :raises ValueError: for a base scenario this backend does not implement, or a config that asks
+    :raises ValueError: for a base scenario this simulator does not implement, or a config that asks
         for mpe2's action noise.
     """
 
@@ -125,7 +125,7 @@ class BatchedMPEWorld:
 
     # -- construction -------------------------------------------------------------------------
     def _read_scenario(self) -> None:
-        """Entity layout and constants from the mpe2 scenario the ``"mpe2"`` backend would build."""
+        """Entity layout and constants from the mpe2 scenario the ``"mpe2"`` simulator would build."""
         scenario, world = build_scenario(self.base, self.config)
         entities = world.entities
         index = {id(entity): k for k, entity in enumerate(entities)}
@@ -133,7 +133,7 @@ class BatchedMPEWorld:
         self.n_entities = len(entities)
         for agent in world.agents:
             if agent.u_noise or agent.c_noise:
-                raise ValueError("the batched backend does not implement mpe2's action noise")
+                raise ValueError("the batched simulator does not implement mpe2's action noise")
         self.dt = float(world.dt)
         self.damping = float(world.damping)
         self.contact_force = float(world.contact_force)
@@ -264,7 +264,7 @@ class BatchedMPEWorld:
     def place(self, k: int, seed: int | None = None) -> None:
         """mpe2's ``reset_world`` plus our scenario's additions for copy ``k``, with its generator.
 
-        The draws are those of the ``"mpe2"`` backend, in its order: one ``uniform`` per agent,
+        The draws are those of the ``"mpe2"`` simulator, in its order: one ``uniform`` per agent,
         then per landmark (decoys included), the rejection draws of spawns inside the penalty
         region, the decoys' own placement, then (ours only) the episode's decoy noise.
         """

@@ -268,7 +268,7 @@ def bench_rollout(n_envs: int = 8, calls: int = 300) -> dict:
     import penguin_envs
     import sb3_penguin  # noqa: F401 - registers the aliases
 
-    env = penguin_envs.make_vec_env("SpreadBias-v0", n_envs=n_envs, seed=0, backend="batched")
+    env = penguin_envs.make_vec_env("SpreadBias-v0", n_envs=n_envs, seed=0, simulator="batched")
     obs = env.reset()
     assert isinstance(obs, dict)  # graph observations
     runs = [(policy, policy) for policy in GRAPH_POLICIES] + [("PenguinPolicy@layers", "PenguinPolicy")]
@@ -374,14 +374,14 @@ def bench_ppo(updates: int = 2, n_envs: int = 8, rounds: int = 3, **kwargs) -> d
     runs = [(policy, "batched") for policy in GRAPH_POLICIES]
     runs += [("PenguinPolicy+affine", "batched"), ("PenguinPolicy@layers", "batched")]
     runs += [("PenguinPolicy", "mpe2"), ("MultiInputPolicy", "batched")]
-    for name, backend in runs:
-        env = penguin_envs.make_vec_env("SpreadBias-v0", n_envs=n_envs, seed=0, backend=backend)
+    for name, simulator in runs:
+        env = penguin_envs.make_vec_env("SpreadBias-v0", n_envs=n_envs, seed=0, simulator=simulator)
         policy = name.split("+")[0].split("@")[0]
         extra: dict[str, Any] = mlp if policy == "MultiInputPolicy" else {}
         if "+affine" in name:
             extra = {"policy_kwargs": {"edge_mlp": "affine"}}
         with path(name):
-            models[f"{name}/{backend}"] = ppo_model(policy, env, **extra, **kwargs)
+            models[f"{name}/{simulator}"] = ppo_model(policy, env, **extra, **kwargs)
     timings: dict[str, list[dict[str, float]]] = {key: [] for key in models}
     for _ in range(rounds):
         for key, model in models.items():
@@ -403,11 +403,11 @@ def bench_ppo(updates: int = 2, n_envs: int = 8, rounds: int = 3, **kwargs) -> d
     for key in models:
         if key == BASELINE_KEY:
             continue
-        policy, backend = key.split("/")
+        policy, simulator = key.split("/")
         rate = median[key]["agent_steps_per_s"]
         results[key] = rate
         print(
-            f"  {policy:<22} on SpreadBias-v0 ({backend:>7}): {rate:8.0f} ({rate / baseline:.2f}x)",
+            f"  {policy:<22} on SpreadBias-v0 ({simulator:>7}): {rate:8.0f} ({rate / baseline:.2f}x)",
             _split(median[key]),
         )
     results["ratio_penguin_to_mlp"] = results["PenguinPolicy/batched"] / baseline
@@ -435,7 +435,7 @@ def bench_envs(
     ]
     for name, rate, ratio in rows:
         print(f"  {name:<48} {rate:10.0f} ({ratio:.2f}x)")
-    return {"mpe2_backend": result, "batched_backend": batched}
+    return {"mpe2_simulator": result, "batched_simulator": batched}
 
 
 def bench_highway(seconds: float = 10.0, smoke: bool = False) -> dict:
@@ -495,7 +495,7 @@ def to_markdown(results: dict) -> str:
         "|---|---|",
     ]
     lines += [f"| `{name}` | {ms:.3f} |" for name, ms in rollout.items() if name != "graphs"]
-    mpe2, batched = envs["mpe2_backend"], envs["batched_backend"]
+    mpe2, batched = envs["mpe2_simulator"], envs["batched_simulator"]
     lines += [
         "",
         "**Env throughput**, random actions:",
@@ -507,14 +507,14 @@ def to_markdown(results: dict) -> str:
         f"| SuperSuit + mpe2 simple_spread, 8 copies (baseline) | {mpe2['supersuit']:,.0f} | 1.00x |"
     )
     lines.append(
-        f"| `make_vec_env('SpreadBias-v0', 8, backend='mpe2')` | {mpe2['penguin_envs']:,.0f} | {mpe2['ratio']:.2f}x |"
+        f"| `make_vec_env('SpreadBias-v0', 8, simulator='mpe2')` | {mpe2['penguin_envs']:,.0f} | {mpe2['ratio']:.2f}x |"
     )
     lines.append(
         f"| mpe2 `simple_spread_env.parallel_env` (baseline) | {batched['mpe2_parallel_env']:,.0f} | 1.00x |"
     )
     for copies, rate in batched["batched"].items():
         lines.append(
-            f"| `make_vec_env('SpreadBias-v0', {copies}, backend='batched')` | {rate:,.0f} | {batched['ratio'][copies]:.1f}x |"
+            f"| `make_vec_env('SpreadBias-v0', {copies}, simulator='batched')` | {rate:,.0f} | {batched['ratio'][copies]:.1f}x |"
         )
     if "highway" in results:
         from sb3_penguin.experiments.bench_highway import to_markdown as highway_rows
@@ -544,9 +544,9 @@ def to_markdown(results: dict) -> str:
     ]
     for key, rate in ppo.items():
         if key in seconds:
-            policy, backend = key.split("/")
+            policy, simulator = key.split("/")
             lines.append(
-                f"| `{policy}` | SpreadBias-v0 ({backend}) | {rate:,.0f} | {rate / base:.2f}x | {split(key)} |"
+                f"| `{policy}` | SpreadBias-v0 ({simulator}) | {rate:,.0f} | {rate / base:.2f}x | {split(key)} |"
             )
     for profile in results["profiles"]:
         lines += [

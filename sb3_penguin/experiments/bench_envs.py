@@ -9,8 +9,8 @@ Measures agent-steps per second with random actions (pre-drawn, so sampling is n
 alternating the two for a few rounds and keeping each one's best round, which is the least
 disturbed by other processes. Run ``python -m sb3_penguin.experiments.bench_envs [--seconds S]``.
 
-:func:`measure_batched` (``--batched``) measures the batched backend
-(``make_vec_env(env_id, n_envs, backend="batched")``) at a few copy counts against mpe2's plain
+:func:`measure_batched` (``--batched``) measures the batched simulator
+(``make_vec_env(env_id, n_envs, simulator="batched")``) at a few copy counts against mpe2's plain
 ``simple_spread_env.parallel_env(continuous_actions=True)`` stepped with action dicts.
 """
 
@@ -37,12 +37,12 @@ def _rate(step: Callable[[np.ndarray], object], actions: np.ndarray, seconds: fl
 
 
 def penguin_stepper(
-    env_id: str, n_envs: int, n_actions: int = 100, backend: str = "mpe2"
+    env_id: str, n_envs: int, n_actions: int = 100, simulator: str = "mpe2"
 ) -> tuple[Callable, np.ndarray]:
-    """A step function and pre-drawn random actions for ``make_vec_env(env_id, n_envs, backend=backend)``."""
+    """A step function and pre-drawn random actions for ``make_vec_env(env_id, n_envs, simulator=simulator)``."""
     from penguin_envs import make_vec_env
 
-    venv = make_vec_env(env_id, n_envs=n_envs, seed=0, backend=backend)
+    venv = make_vec_env(env_id, n_envs=n_envs, seed=0, simulator=simulator)
     venv.reset()
     rng = np.random.default_rng(0)
     # uniform in the unit square: the force range that matters (the env clips by norm to 1)
@@ -90,7 +90,7 @@ def measure_batched(
     seconds: float = 1.0,
     rounds: int = 3,
 ) -> dict:
-    """Best-of-``rounds`` agent-steps/s of the batched backend at each copy count in ``n_envs``, and
+    """Best-of-``rounds`` agent-steps/s of the batched simulator at each copy count in ``n_envs``, and
     of mpe2's plain ``simple_spread_env.parallel_env``, each round ``seconds`` per contender
     (about ``(len(n_envs) + 1) * rounds * seconds`` in all, plus a second of set-up).
 
@@ -99,7 +99,7 @@ def measure_batched(
     """
     contenders = {"mpe2_parallel_env": mpe2_parallel_stepper()}
     for copies in n_envs:
-        contenders[str(copies)] = penguin_stepper(env_id, copies, n_actions=50, backend="batched")
+        contenders[str(copies)] = penguin_stepper(env_id, copies, n_actions=50, simulator="batched")
     for step, actions in contenders.values():
         _rate(step, actions[:5], 0.0)  # warm-up
     best = dict.fromkeys(contenders, 0.0)
@@ -143,7 +143,7 @@ def main(argv: list[str] | None = None) -> None:
         type=int,
         nargs="*",
         metavar="COPIES",
-        help="also measure backend='batched' at these copy counts (default 64 256) against mpe2's parallel_env",
+        help="also measure simulator='batched' at these copy counts (default 64 256) against mpe2's parallel_env",
     )
     args = parser.parse_args(argv)
     result = measure(args.env, args.n_envs, args.seconds, args.rounds)
@@ -161,7 +161,7 @@ def main(argv: list[str] | None = None) -> None:
         print(f"mpe2 simple_spread_env.parallel_env: {batched['mpe2_parallel_env']:,.0f} agent-steps/s")
         for n, rate in batched["batched"].items():
             print(
-                f"make_vec_env({args.env!r}, n_envs={n}, backend='batched'): {rate:,.0f} agent-steps/s "
+                f"make_vec_env({args.env!r}, n_envs={n}, simulator='batched'): {rate:,.0f} agent-steps/s "
                 f"({batched['ratio'][n]:.0f}x, target >= 20x)"
             )
 

@@ -29,13 +29,15 @@ Every key of a zoo YAML entry means in ``make train`` what it means in rl-zoo
 
 from __future__ import annotations
 
+import argparse
 import ast
 import difflib
 import importlib
 import inspect
 import math
 import os
-from collections.abc import Mapping
+import warnings
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -55,7 +57,7 @@ CONFIG_DIR = PACKAGED_CONFIGS if PACKAGED_CONFIGS.is_dir() else REPOSITORY / "zo
 #: The zoo YAML files: the paper's models, the MLP and the ablations (:mod:`sb3_penguin.registry`).
 POLICY_CHOICES = ZOO_MODELS
 #: How the env copies of a run are stepped: ``"dummy"`` in the training process (SB3's
-#: ``DummyVecEnv``, or the MPE batched backend's own VecEnv), ``"subproc"`` one process per copy
+#: ``DummyVecEnv``, or the batched MPE simulator's own VecEnv), ``"subproc"`` one process per copy
 #: (SB3's ``SubprocVecEnv``; for envs whose simulator, not the policy, is the bottleneck: highway).
 VEC_ENV_CHOICES = ("dummy", "subproc")
 #: The algorithms ``--algo`` picks, by name: SB3's PPO, or RLlib's PPO loss (the paper's PPO,
@@ -396,6 +398,34 @@ def parse_hyperparams(items: list[str]) -> dict[str, Any]:
     return parsed
 
 
+class DeprecatedOption(argparse.Action):
+    """A deprecated spelling of a command-line option, left out of ``--help``: it warns, naming the
+    option to use, and stores its value where that option does (``dest``).
+
+    :param replacement: the option to use instead (``"--simulator"``).
+    """
+
+    def __init__(self, option_strings: Sequence[str], dest: str, *, replacement: str, **kwargs: Any) -> None:
+        super().__init__(option_strings, dest, default=argparse.SUPPRESS, help=argparse.SUPPRESS, **kwargs)
+        self.replacement = replacement
+
+    def __call__(
+        self,
+        parser: argparse.ArgumentParser,
+        namespace: argparse.Namespace,
+        values: Any,
+        option_string: str | None = None,
+    ) -> None:
+        # Python's default filters hide a DeprecationWarning raised inside argparse; a command
+        # line's user is who must see it
+        with warnings.catch_warnings():
+            warnings.simplefilter("default", DeprecationWarning)
+            warnings.warn(
+                f"{option_string} is deprecated; use {self.replacement}", DeprecationWarning, stacklevel=2
+            )
+        setattr(namespace, self.dest, values)
+
+
 def yaml_data(value: Any, what: str, source: str) -> Any:
     """``value`` as ``config.yml`` reads it back (tuples become lists), so that a configuration
     equals its own record.
@@ -492,8 +522,8 @@ def resolve_layout(
     from penguin_envs import family_of
 
     family = family_of(env_id)
-    simulator = family.train_backend if simulator is None else simulator
-    family.backend_vec_env(env_id, simulator, vec_env_cls=vec_env == "subproc")
+    simulator = family.train_simulator if simulator is None else simulator
+    family.simulator_vec_env(env_id, simulator, vec_env_cls=vec_env == "subproc")
     merged = yaml_data({**entry.get("env_kwargs", {}), **env_kwargs}, "env_kwargs", source)
     copies = int(copies if copies is not None else entry.get("n_envs", 1))
     if copies < 1:
@@ -535,7 +565,7 @@ class RunConfig:
     :param steps: the agent-steps asked for.
     :param planned_steps: the agent-steps trained: whole rollouts (:func:`plan_budget`).
     :param budget: how ``steps`` rounds to ``planned_steps``, in words.
-    :param simulator: the backend that simulates the env (see :class:`penguin_envs.families.EnvFamily`).
+    :param simulator: what simulates the env (see :class:`penguin_envs.families.EnvFamily`).
     :param copies: the env copies.
     :param agents: the learning agents of each copy.
     :param vec_env: how the copies are stepped (:data:`VEC_ENV_CHOICES`).
@@ -601,7 +631,7 @@ class RunConfig:
         ``<config_dir>/<policy>.yml`` with the arguments over it, all checked before anything is
         built, the env ID first. The arguments left out come from the YAML (``steps``: its
         ``n_timesteps``, ``copies``: its ``n_envs``, ``n_steps``), ``simulator`` from the family's
-        ``train_backend`` (for MPE ``"batched"``, checked step for step against ``"mpe2"`` in
+        ``train_simulator`` (for MPE ``"batched"``, checked step for step against ``"mpe2"`` in
         ``tests/test_envs_batched.py``) and ``threads`` from ``$OMP_NUM_THREADS`` (else 1).
 
         :param n_steps: PPO's steps per slot and rollout; never changed to fit the budget when given.
@@ -674,12 +704,14 @@ class RunConfig:
     def from_dict(cls, record: Mapping[str, Any], source: str = "config.yml") -> RunConfig:
         """The configuration that :meth:`to_dict` recorded as ``record``.
 
+        :param record: the ``config.yml`` entries; a key of :data:`RECORDED_ALIASES` reads as its field's.
         :param source: where ``record`` comes from, for messages.
         :raises ValueError: for a record without every key of :data:`CONFIG_KEYS` (one of an older
             ``train.py``: its keys read as before with ``yaml.safe_load``), with keys it does not
             know, with ``slots`` other than ``n_envs x agents``, or with ``policy_kwargs`` that
             are not Python literals (a function's repr, say).
         """
+        record = {RECORDED_ALIASES.get(key, key): value for key, value in record.items()}
         missing = [key for key in CONFIG_KEYS.values() if key not in record]
         if missing:
             raise ValueError(
@@ -723,7 +755,7 @@ class RunConfig:
 
 
 #: ``config.yml``'s key of each recorded field of :class:`RunConfig` (``policy_kwargs`` is inside
-#: ``hyperparams``); the keys that other tools read (``n_envs``, ``backend``, ...) keep their names.
+#: ``hyperparams``); the copies are rl-zoo's ``n_envs``, the budget its ``n_timesteps``.
 CONFIG_KEYS: dict[str, str] = {
     "env_id": "env_id",
     "policy": "policy",
@@ -735,7 +767,7 @@ CONFIG_KEYS: dict[str, str] = {
     "copies": "n_envs",
     "agents": "agents",
     "env_kwargs": "env_kwargs",
-    "simulator": "backend",
+    "simulator": "simulator",
     "vec_env": "vec_env",
     "vec_env_wrapper": "vec_env_wrapper",
     "callback": "callback",
@@ -743,3 +775,6 @@ CONFIG_KEYS: dict[str, str] = {
     "hyperparams": "hyperparams",
     "threads": "torch_threads",
 }
+#: ``config.yml`` keys that older runs record for a field of :data:`CONFIG_KEYS` (the committed
+#: results hold them), read as that field's key.
+RECORDED_ALIASES: dict[str, str] = {"backend": "simulator"}

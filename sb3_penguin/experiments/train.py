@@ -34,6 +34,7 @@ from sb3_penguin.experiments.run_config import (
     CONFIG_DIR,
     POLICY_CHOICES,
     VEC_ENV_CHOICES,
+    DeprecatedOption,
     RunConfig,
     algorithm_class,
     parse_hyperparams,
@@ -100,7 +101,7 @@ def build_env(config: RunConfig) -> tuple[VecEnv, VecMonitor]:
         config.env_id,
         n_envs=config.copies,
         seed=config.seed,
-        backend=config.simulator,
+        simulator=config.simulator,
         flatten_obs=config.flatten,
         **options,
         **config.env_kwargs,
@@ -301,8 +302,9 @@ def build_parser() -> argparse.ArgumentParser:
         "--threads", type=int, default=None, help="torch threads (default: $OMP_NUM_THREADS or 1)"
     )
     parser.add_argument(
-        "--backend", default=None, help="simulator (MPE: batched (default) or mpe2; highway: highway-env)"
+        "--simulator", default=None, help="MPE: batched (default) or mpe2; highway: highway-env"
     )
+    parser.add_argument("--backend", dest="simulator", action=DeprecatedOption, replacement="--simulator")
     parser.add_argument(
         "--vec-env",
         default="dummy",
@@ -335,7 +337,7 @@ def main(argv: list[str] | None = None) -> None:
         steps=args.steps,
         seed=args.seed,
         copies=args.n_envs,
-        simulator=args.backend,
+        simulator=args.simulator,
         n_steps=args.n_steps,
         vec_env=args.vec_env,
         algo=args.algo,

@@ -1,6 +1,6 @@
 """Reproduce the paper: a resumable experiment grid, its aggregation, figures and claims check.
 
-``make reproduce PRESET=quick|medium|paper [WORKERS=N] [BACKEND=local|ray]`` runs
+``make reproduce PRESET=quick|medium|paper [WORKERS=N] [EXECUTOR=local|ray]`` runs
 :func:`~sb3_penguin.experiments.reproduce.cli.main`.
 The pieces, in the order data flows:
 

@@ -5,7 +5,7 @@ Examples::
     python -m sb3_penguin.experiments.reproduce --preset quick --workers 2          # make reproduce PRESET=quick
     python -m sb3_penguin.experiments.reproduce --preset paper --dry-run            # the runs and the budget
     python -m sb3_penguin.experiments.reproduce --preset paper --envs Spread-v0,Tag-v0 --seeds 0-2
-    python -m sb3_penguin.experiments.reproduce --preset paper --backend ray --ray-address auto
+    python -m sb3_penguin.experiments.reproduce --preset paper --executor ray --ray-address auto
     python -m sb3_penguin.experiments.reproduce --preset medium --dry-run            # plan, hours, CPU-hours, cap
     python -m sb3_penguin.experiments.reproduce --preset quick --resume logs/reproduce/quick-20250101-120000
     python -m sb3_penguin.experiments.reproduce --preset quick --out results/quick --aggregate-only
@@ -52,7 +52,7 @@ from sb3_penguin.experiments.reproduce.presets import (
 )
 from sb3_penguin.experiments.reproduce.publish import CompactError, aggregate, compact, raw_folder
 from sb3_penguin.experiments.reproduce.runner import (
-    BACKENDS,
+    EXECUTORS,
     KEEP_MODELS,
     RAY_ADDRESS_VARIABLE,
     PlanError,
@@ -60,6 +60,7 @@ from sb3_penguin.experiments.reproduce.runner import (
     run_grid,
     run_is_finished,
 )
+from sb3_penguin.experiments.run_config import DeprecatedOption
 from sb3_penguin.experiments.train import ALGORITHMS
 
 #: Where new results folders go unless --root or $REPRODUCE_ROOT says otherwise (git-ignored).
@@ -118,7 +119,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--workers", type=int, default=2, help="runs at a time (default 2)")
     parser.add_argument("--threads", type=int, default=1, help="torch threads per run (default 1)")
     parser.add_argument(
-        "--backend", default="local", choices=BACKENDS, help="process pool or one Ray task per run"
+        "--executor", default="local", choices=EXECUTORS, help="process pool or one Ray task per run"
+    )
+    parser.add_argument(
+        "--backend", dest="executor", choices=EXECUTORS, action=DeprecatedOption, replacement="--executor"
     )
     parser.add_argument(
         "--ray-address",
@@ -417,7 +421,7 @@ def _run(args: argparse.Namespace, argv: list[str] | None) -> int:
                 out,
                 args.workers,
                 args.threads,
-                backend=args.backend,
+                executor=args.executor,
                 ray_address=args.ray_address,
                 keep_models=keep_models,
             )

@@ -22,10 +22,11 @@ from __future__ import annotations
 
 import functools
 import json
-from collections.abc import Iterable, Mapping
+import warnings
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, TypeVar
 
 from penguin_envs.families import HIGHWAY_IDS, MPE_IDS
 from sb3_penguin import registry
@@ -68,8 +69,9 @@ PARALLEL_EFFICIENCY = 0.85
 RUN_OVERHEAD_S = 5.0
 #: Start-up of a run with subprocess envs (each of its 8 env processes imports the simulator).
 SUBPROC_OVERHEAD_S = 15.0
-#: Agent-steps of one PPO rollout with each zoo YAML (``n_envs x agents x n_steps``); budgets of
-#: whole rollouts train exactly what they say (:func:`~sb3_penguin.experiments.run_config.plan_budget`).
+#: Agent-steps of one PPO rollout with each zoo YAML (``copies x agents x n_steps``, its ``n_envs``
+#: the copies); budgets of whole rollouts train exactly what they say
+#: (:func:`~sb3_penguin.experiments.run_config.plan_budget`).
 ROLLOUT_AGENT_STEPS: dict[str, int] = {
     **dict.fromkeys(MPE_IDS, 8 * 3 * 83),  # 1,992
     "Racetrack-v0": 8 * 2 * 1500,  # 24,000
@@ -77,11 +79,51 @@ ROLLOUT_AGENT_STEPS: dict[str, int] = {
 }
 
 
+#: Keys of stored specs (``plan.yml``, ``cell.yml``, records) that name a :class:`Run` field
+#: otherwise: older grids wrote the env copies under the zoo YAML's key.
+SPEC_ALIASES: dict[str, str] = {"n_envs": "copies"}
+
+_Class = TypeVar("_Class", bound="type[Any]")
+
+
 def _plain(value: Any) -> Any:
     """A YAML/JSON-safe copy (tuples become lists), so specs compare equal after a round trip."""
     return json.loads(json.dumps(value))
 
 
+def _deprecated_alias(alias: str, name: str) -> Callable[[_Class], _Class]:
+    """A dataclass decorator: ``alias`` is a deprecated spelling of the field ``name``, as a keyword of
+    the constructor and as an attribute; each use warns, naming ``name``."""
+
+    def decorate(cls: _Class) -> _Class:
+        init = vars(cls)["__init__"]  # the dataclass's own
+
+        @functools.wraps(init)
+        def __init__(self: Any, *args: Any, **kwargs: Any) -> None:
+            if alias in kwargs:
+                if name in kwargs:
+                    raise TypeError(f"got {name} and {alias}; {alias} is deprecated, pass {name} only")
+                # presets written in Python with the keyword keep working
+                warnings.warn(
+                    f"the keyword {alias} is deprecated; use {name}", DeprecationWarning, stacklevel=2
+                )
+                kwargs[name] = kwargs.pop(alias)
+            init(self, *args, **kwargs)
+
+        def read(self: Any) -> Any:
+            warnings.warn(
+                f"{cls.__name__}.{alias} is deprecated; use {name}", DeprecationWarning, stacklevel=2
+            )
+            return getattr(self, name)
+
+        cls.__init__ = __init__
+        setattr(cls, alias, property(read, doc=f"Deprecated; use :attr:`{name}`."))
+        return cls
+
+    return decorate
+
+
+@_deprecated_alias("n_envs", "copies")
 @dataclass(frozen=True)
 class Run:
     """One cell of a grid: one training run.
@@ -90,7 +132,7 @@ class Run:
     :param policy: the model's zoo YAML (:data:`~sb3_penguin.registry.ZOO_MODELS`).
     :param seed: the training seed.
     :param steps: agent-steps (PPO stops at the first whole rollout at or beyond it).
-    :param n_envs: env copies (default: the YAML's ``n_envs``).
+    :param copies: env copies (default: the YAML's ``n_envs``); ``n_envs`` is its deprecated spelling.
     :param condition: results label of the env configuration (default ``env_id``).
     :param model: results label of the model (default ``policy``).
     :param env_kwargs: env keyword arguments over the ID's defaults.
@@ -110,7 +152,7 @@ class Run:
     policy: str
     seed: int
     steps: int
-    n_envs: int | None = None
+    copies: int | None = None
     condition: str = ""
     model: str = ""
     env_kwargs: Mapping[str, Any] = field(default_factory=dict)
@@ -129,9 +171,10 @@ class Run:
     @classmethod
     def from_spec(cls, spec: Mapping[str, Any]) -> Run:
         """The run that :meth:`spec` (a ``plan.yml`` entry, or the cell part of ``cell.yml``) describes;
-        keys that are not fields of a run (``cell.yml``'s ``host``, ``cpus``, ...) are ignored."""
+        keys that are not fields of a run (``cell.yml``'s ``host``, ``cpus``, ...) are ignored, and
+        those of :data:`SPEC_ALIASES` read as their field."""
         names = {f.name for f in fields(cls)}
-        return cls(**{key: value for key, value in spec.items() if key in names})
+        return cls(**{key: value for key, value in _field_keys(spec).items() if key in names})
 
     def directory(self, out: Path) -> Path:
         """Where the finished run lives: ``<out>/runs/<condition>/<model>/<seed>``."""
@@ -150,7 +193,7 @@ class Run:
             "policy": self.policy,
             "seed": self.seed,
             "steps": self.steps,
-            "n_envs": self.n_envs,
+            "copies": self.copies,
             "env_kwargs": dict(self.env_kwargs),
             "policy_kwargs": dict(self.policy_kwargs),
         }
@@ -174,7 +217,7 @@ class Run:
             policy=self.policy,
             steps=self.steps,
             seed=self.seed,
-            copies=self.n_envs,
+            copies=self.copies,
             vec_env=self.vec_env or "dummy",
             algo=self.algo or "ppo",
             env_kwargs=dict(self.env_kwargs),
@@ -203,11 +246,16 @@ class Run:
         return self.steps / (self.throughput() * efficiency) + RUN_OVERHEAD_S
 
 
+def _field_keys(spec: Mapping[str, Any]) -> dict[str, Any]:
+    """``spec`` with the keys of :data:`SPEC_ALIASES` as their field's."""
+    return {SPEC_ALIASES.get(key, key): value for key, value in spec.items()}
+
+
 def stored_spec(spec: Mapping[str, Any]) -> dict[str, Any]:
     """A run's spec as read from a ``plan.yml`` or ``cell.yml``, comparable with :meth:`Run.spec`:
-    a graph model's ``policy_kwargs`` that name no ``bounded`` trained the paper's networks, so
-    they read as ``bounded=False``."""
-    spec = dict(spec)
+    the keys of :data:`SPEC_ALIASES` read as their field's, and a graph model's ``policy_kwargs``
+    that name no ``bounded`` trained the paper's networks, so they read as ``bounded=False``."""
+    spec = _field_keys(spec)
     kwargs = spec.get("policy_kwargs")
     if spec.get("policy") in registry.NETWORK_MODELS and isinstance(kwargs, dict) and "bounded" not in kwargs:
         spec["policy_kwargs"] = {"bounded": False, **kwargs}
@@ -252,6 +300,7 @@ def _steps(steps: int | Mapping[str, int] | None, env_id: str, policy: str) -> i
     return int(steps)
 
 
+@_deprecated_alias("n_envs", "copies")
 @dataclass(frozen=True)
 class Preset:
     """A named grid: ``envs x models x seeds``, plus the hand-designed alpha, a sweep and further grids.
@@ -263,7 +312,8 @@ class Preset:
     :param seeds: training seeds.
     :param steps: agent-steps per run: one number, one per env ID, or None for each zoo YAML's
         ``n_timesteps`` (the single place that holds the default budgets).
-    :param n_envs: env copies per run (default: the YAML's).
+    :param copies: env copies per run (default: the YAML's ``n_envs``); ``n_envs`` is its
+        deprecated spelling.
     :param hand_alpha_envs: envs on which a PEnGUiN with the hand-designed alpha is trained.
     :param sweep: the asymmetry sweep, if any.
     :param edge_mlps: further ``edge_mlp`` forms (``"affine"``) of the main grid's graph models,
@@ -289,7 +339,7 @@ class Preset:
     models: tuple[str, ...]
     seeds: tuple[int, ...]
     steps: int | Mapping[str, int] | None
-    n_envs: int | None = None
+    copies: int | None = None
     hand_alpha_envs: tuple[str, ...] = ()
     sweep: Sweep | None = None
     edge_mlps: tuple[str, ...] = ()
@@ -314,7 +364,7 @@ class Preset:
             policy,
             seed,
             steps,
-            self.n_envs,
+            self.copies,
             vec_env=self.vec_envs.get(env_id, ""),
             algo=self.algo,
             **kwargs,
@@ -433,7 +483,7 @@ def deduplicate(runs: Iterable[Run]) -> list[Run]:
                 spec["policy_kwargs"],
                 spec["seed"],
                 spec["steps"],
-                spec["n_envs"],
+                spec["copies"],
                 spec.get("algo", ""),
             ],
             sort_keys=True,
@@ -456,9 +506,9 @@ def estimate_minutes(runs: Iterable[Run], workers: int) -> float:
         return 0.0
     workers = max(1, workers)
     efficiency = 1.0 if workers <= 1 else PARALLEL_EFFICIENCY
-    slots = [min(run.cpus, workers) for run in runs]
-    total = sum(run.estimated_seconds(efficiency) * slot for run, slot in zip(runs, slots))
-    return total / min(workers, sum(slots)) / 60.0
+    occupied = [min(run.cpus, workers) for run in runs]
+    total = sum(run.estimated_seconds(efficiency) * held for run, held in zip(runs, occupied))
+    return total / min(workers, sum(occupied)) / 60.0
 
 
 def cpu_hours(runs: Iterable[Run]) -> float:
@@ -567,7 +617,7 @@ PRESETS: dict[str, Preset] = {
             "The paper's grid: 8 MPE + 2 highway conditions x {PEnGUiN, E2GN2, EGNN, GNN, MLP} and "
             "the ablations {Blend, RPP} x 10 seeds at each zoo YAML's n_timesteps (MPE 2M, "
             "Racetrack-v0 1M, Roundabout-v0 200k agent-steps), plus the hand-designed alpha and the "
-            "SpreadBias-v0 sweep: 750 runs, meant for a Ray cluster (--backend ray; --dry-run "
+            "SpreadBias-v0 sweep: 750 runs, meant for a Ray cluster (--executor ray; --dry-run "
             "prints the estimated time)."
         ),
         envs=MPE_IDS + HIGHWAY_IDS,
@@ -611,7 +661,7 @@ PRESETS: dict[str, Preset] = {
         models=("gnn", "mlp"),
         seeds=(0,),
         steps=200,
-        n_envs=1,
+        copies=1,
     ),
 }
 

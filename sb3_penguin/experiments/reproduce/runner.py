@@ -39,6 +39,7 @@ import shutil
 import signal
 import time
 import traceback
+import warnings
 from collections.abc import Iterator, Mapping, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass
@@ -56,7 +57,8 @@ from sb3_penguin.experiments.train import remove_empty_parents
 CELL_FILE = "cell.yml"
 #: What replaces ``model.zip`` in a run folder whose model was removed (``keep_models``).
 MODEL_RECORD = "model_removed.json"
-BACKENDS = ("local", "ray")
+#: How a grid's runs are executed: a local process pool, or one Ray task per run.
+EXECUTORS = ("local", "ray")
 #: Which trained models a results folder keeps: every one, seed 0's of each cell, or none (the
 #: others are replaced by :data:`MODEL_RECORD`, see :func:`remove_model`).
 KEEP_MODELS = ("all", "seed0", "none")
@@ -519,7 +521,7 @@ def _run_ray(
     try:
         import ray
     except ImportError as error:
-        raise PlanError("--backend ray needs Ray: pip install -e '.[ray]'") from error
+        raise PlanError("--executor ray needs Ray: pip install -e '.[ray]'") from error
     thread_env = {name: str(threads) for name in THREAD_VARIABLES}
     started = False
     address = address or os.environ.get(RAY_ADDRESS_VARIABLE) or None
@@ -575,11 +577,13 @@ def run_grid(
     out: Path,
     workers: int = 2,
     threads: int = 1,
-    backend: str = "local",
+    executor: str = "local",
     ray_address: str | None = None,
     ray_init_kwargs: dict[str, Any] | None = None,
     config_dir: Path | None = None,
     keep_models: str = "all",
+    *,
+    backend: str | None = None,
 ) -> list[RunResult]:
     """Run every cell that is not finished yet and return what happened to each.
 
@@ -588,18 +592,29 @@ def run_grid(
     :param workers: runs at a time (local: processes; Ray without an address: CPUs of the
         one-node cluster it starts).
     :param threads: torch threads per run.
-    :param backend: ``"local"`` (process pool) or ``"ray"`` (one Ray task per run).
+    :param executor: :data:`EXECUTORS`: ``"local"`` (process pool) or ``"ray"`` (one Ray task per run).
     :param ray_address: a Ray cluster to join (``"auto"``, ``"ray://host:10001"``); None takes
         ``$RAY_ADDRESS``, and without it starts a one-node Ray here. On a multi-node cluster
         ``out`` must be on storage every node shares.
     :param ray_init_kwargs: extra ``ray.init`` arguments (e.g. a ``runtime_env``).
     :param config_dir: the zoo YAML folder (default ``zoo_configs/``).
     :param keep_models: :data:`KEEP_MODELS`: which finished runs keep ``model.zip``.
+    :param backend: deprecated; use ``executor``.
     :raises PlanError: before anything trains, if the plan cannot run.
+    :raises ValueError: for an executor not in :data:`EXECUTORS`.
+    :raises TypeError: for an ``executor`` other than the default with ``backend``.
     """
     imported_at_commit()  # the code this process and its runs use, before HEAD can move on
-    if backend not in BACKENDS:
-        raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
+    if backend is not None:
+        if executor not in ("local", backend):  # "local": the default, not a choice
+            raise TypeError(
+                f"got executor={executor!r} and backend={backend!r}; backend is deprecated, pass executor only"
+            )
+        # scripts written against the keyword backend keep working
+        warnings.warn("the keyword backend is deprecated; use executor", DeprecationWarning, stacklevel=2)
+        executor = backend
+    if executor not in EXECUTORS:
+        raise ValueError(f"executor must be one of {EXECUTORS}, got {executor!r}")
     keeps_model(0, keep_models)  # an unknown policy fails before anything trains
     out = Path(out)
     problems = check_plan(runs, out, config_dir)
@@ -620,7 +635,7 @@ def run_grid(
             log(result)
         if not pending:
             return skipped
-        if backend == "ray":
+        if executor == "ray":
             done = _run_ray(
                 pending, out, workers, threads, log, ray_address, ray_init_kwargs, config_dir, keep_models
             )
