@@ -25,6 +25,7 @@ from sb3_penguin.experiments.reproduce.cli import main
 from sb3_penguin.experiments.reproduce.diagnostics import DIAGNOSTICS_VERSION
 from sb3_penguin.experiments.reproduce.presets import Run
 from sb3_penguin.experiments.reproduce.publish import (
+    RECORDED_TABLES,
     WORKING_STATE,
     CompactError,
     aggregate,
@@ -42,19 +43,9 @@ from sb3_penguin.experiments.reproduce.runner import (
 )
 from sb3_penguin.experiments.train import CONFIG_DIR
 
-#: The tables that a rebuild writes and that must come out byte for byte as committed.
-TABLES = (
-    "results.md",
-    "curves.csv",
-    "alpha.csv",
-    "runs.csv",
-    "summary.csv",
-    "alpha_heatmap.csv",
-    "claims.json",
-    "statistics.json",
-    "provenance.json",
-    "records.jsonl.gz",
-)
+#: The tables that a rebuild writes and that must come out byte for byte as committed: those the
+#: records determine, and the two that also count the run folders present.
+TABLES = (*RECORDED_TABLES, "results.md", "provenance.json")
 #: Every committed results folder with records.
 RECORDED = sorted(
     path.parent for path in (ROOT / "results").glob("**/records.jsonl.gz") if "cache" not in path.parts
