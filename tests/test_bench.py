@@ -8,6 +8,8 @@ import pytest
 
 from sb3_penguin.experiments import bench_envs, bench_highway
 from sb3_penguin.experiments.bench import main
+from sb3_penguin.experiments.provenance import cpu_model
+from sb3_penguin.network_kernel import compute_path
 
 
 @pytest.mark.expensive
@@ -15,6 +17,10 @@ def test_bench_smoke_writes_every_section(tmp_path, capsys) -> None:
     output = tmp_path / "results.json"
     main(["--smoke", "--threads", "1", "--output", str(output)])
     results = json.loads(output.read_text())
+    # The machine a reader needs to weigh the figures: its CPU and the path the networks took.
+    assert results["machine"]["cpu"] == cpu_model()
+    assert results["machine"]["compute_path"] == compute_path()
+    assert f"CPU: {cpu_model()}, {compute_path()}" in output.with_suffix(".md").read_text()
     models = ("penguin", "e2gn2", "egnn", "gnn")
     assert set(results["layers"]["6"]) == {
         *models,

@@ -22,7 +22,8 @@ import torch as th
 from sb3_penguin import registry
 from sb3_penguin.edge_kernel import native_available, use_kernel
 from sb3_penguin.experiments.bench_flops import count_minibatch, gemm_rate
-from sb3_penguin.network_kernel import use_network_kernel
+from sb3_penguin.experiments.provenance import cpu_model
+from sb3_penguin.network_kernel import compute_path, use_network_kernel
 from sb3_penguin.networks import build_network
 
 #: The models of the layer benchmarks: the paper's graph models.
@@ -452,7 +453,9 @@ def to_markdown(results: dict) -> str:
     """The tables of README's Performance section, from a results dict of :func:`main`."""
     layers, envs, ppo = results["layers"], results["envs"], results["ppo"]
     lines = [
-        f"`{results['command']}` ({results['machine']['threads']} torch threads, torch {results['machine']['torch']}).",
+        f"`{results['command']}` ({results['machine']['threads']} torch threads, torch {results['machine']['torch']}"
+        # The committed bench files record neither.
+        f"; CPU: {results['machine'].get('cpu', 'not recorded')}, {results['machine'].get('compute_path', 'path not recorded')}).",
         "",
         "**Layer cost**: forward + backward of a policy and a value network on one minibatch, ms (ratio to GNN",
         "on the same path), by the network kernel: the reference edge MLP (EGNN's, the default), then the affine",
@@ -584,7 +587,13 @@ def main(argv: list[str] | None = None) -> None:
     results: dict[str, Any] = {
         "command": "python -m sb3_penguin.experiments.bench "
         + " ".join(argv if argv is not None else sys.argv[1:]),
-        "machine": {"platform": platform.platform(), "torch": str(th.__version__), "threads": args.threads},
+        "machine": {
+            "platform": platform.platform(),
+            "cpu": cpu_model(),
+            "compute_path": compute_path(),
+            "torch": str(th.__version__),
+            "threads": args.threads,
+        },
         "layers": bench_layers(tuple(args.nodes), args.batch),
         "rollout": bench_rollout(calls=20 if args.smoke else 300),
         "envs": bench_envs(

@@ -66,7 +66,11 @@ from sb3_penguin.experiments.train import ALGORITHMS
 #: Where new results folders go unless --root or $REPRODUCE_ROOT says otherwise (git-ignored).
 DEFAULT_ROOT = Path("logs") / "reproduce"
 ROOT_VARIABLE = "REPRODUCE_ROOT"
-ESTIMATE_NOTE = "at the planning speeds of presets.THROUGHPUT and presets.HIGHWAY_THROUGHPUT"
+#: Where the planning speeds come from: the committed bench runs, not the machine that plans.
+ESTIMATE_NOTE = (
+    "at the planning speeds of presets.THROUGHPUT and presets.HIGHWAY_THROUGHPUT, measured on the "
+    "AVX-512 machine of bench/results-1thread.json and bench/highway.json, not on this one"
+)
 
 
 class FolderError(RuntimeError):
