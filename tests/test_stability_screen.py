@@ -156,3 +156,11 @@ def test_the_confirmation_report_counts_failures_and_compares_with_the_healthy_m
     assert stability.main([*args, "--medium-runs", str(MEDIUM_RUNS)]) == 0
     assert (tmp_path / "results.md").read_text() == "the screen's report"
     assert "In all: 5 runs" in (tmp_path / "confirmation-combined.md").read_text()
+
+
+def test_the_screen_report_counts_the_screen_runs_only(tmp_path) -> None:
+    # Spread-v0 PEnGUiN seed 4 is screened; seed 0 is a confirmation seed only.
+    fake_summary(tmp_path, "all-bounds", "Spread-v0", "penguin", 4, -15.0, 0.02, 1.0)
+    fake_summary(tmp_path, "all-bounds", "Spread-v0", "penguin", 0, -15.0, 0.02, 1.0)
+    assert [(s["condition"], s["seed"]) for s in stability.screen_summaries(tmp_path)] == [("Spread-v0", 4)]
+    assert len(stability.load_summaries(tmp_path)) == 2  # the confirmation report reads both

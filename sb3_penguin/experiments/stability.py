@@ -352,6 +352,13 @@ def pending(out: Path, runs: Sequence[Run]) -> list[Run]:
     return [run for run in runs if not summary_path(out, run).is_file()]
 
 
+def screen_summaries(out: Path) -> list[dict[str, Any]]:
+    """The summaries in ``<out>/runs`` of the screen's runs (:func:`screen_runs`) only: the
+    confirmation's other seeds of a setting have their own report."""
+    paths = sorted({summary_path(out, run) for run in screen_runs()})
+    return [json.loads(path.read_text()) for path in paths if path.is_file()]
+
+
 def load_summaries(out: Path) -> list[dict[str, Any]]:
     """Every summary in ``<out>/runs``."""
     return [json.loads(path.read_text()) for path in sorted((Path(out) / "runs").glob("*/*/*/*.json"))]
@@ -447,8 +454,7 @@ def report(out: Path, medium_runs: Path, command: str) -> str:
     """``results.md`` of the screen: per setting, the collapsed runs, the flagged value networks,
     the largest approx_kl, the normalised final return and AUC with 95% bootstrap intervals, the
     equivariance error, the output growth and alpha's signal; then every run side by side."""
-
-    summaries = load_summaries(out)
+    summaries = screen_summaries(out)
     medians = medium_reference(medium_runs)
     randoms = random_returns(out, sorted({s["condition"] for s in summaries}))
     by_setting: dict[str, list[dict[str, Any]]] = {name: [] for name in ALL_SETTINGS}
