@@ -59,3 +59,20 @@ def test_bounded_fresh_networks_stay_bounded_and_unbounded_ones_do_not() -> None
             assert float(row["action_norm"]) <= 3.0 * (1 + 1e-6)
         elif row["network"] == "fresh":
             assert float(row["action_norm"]) > 100.0
+
+
+def test_the_studys_trained_models_are_the_medium_grids_seed_0_models() -> None:
+    from sb3_penguin.experiments.reproduce import records
+
+    medium = ROOT / "results" / "medium"
+    recorded = {(r["condition"], r["model"], r["seed"]): r for r in records.read_records(medium)}
+    models = sorted((ROOT / "results" / "output-growth" / "models").glob("*/*/0/model.zip"))
+    assert len(models) == len(output_growth.ENVS) * len(output_growth.MODELS)
+    for path in models:
+        env_id, model = path.parts[-4], path.parts[-3]
+        original = medium / "runs" / env_id / model / "0" / "model.zip"
+        if original.is_file():  # the medium grid's run folder, where it is in the tree
+            expected = records.sha256_of(original)
+        else:  # else its record
+            expected = recorded[(env_id, model, 0)]["trained_model"]["sha256"]
+        assert records.sha256_of(path) == expected, path

@@ -80,7 +80,8 @@ def test_committed_models_load_strictly_and_predict_deterministically(run: str) 
     assert np.isfinite(first).all()
 
 
-MEDIUM_MODEL = ROOT / "results" / "medium" / "runs" / "Spread-v0" / "penguin" / "0" / "model.zip"
+#: The medium grid's seed-0 Spread-v0 PEnGUiN, as the output-growth study keeps it.
+MEDIUM_MODEL = ROOT / "results" / "output-growth" / "models" / "Spread-v0" / "penguin" / "0" / "model.zip"
 
 
 def test_a_committed_model_loads_without_a_deprecation_and_predicts() -> None:

@@ -12,8 +12,8 @@ Example::
 
 measures every graph model on Spread-v0 and TagSafety-v0, freshly initialised as the paper's
 networks (``bounded=False``) and with the default bounds, and trained (the medium grid's seed-0
-models, paper networks, where ``--models-from`` holds them), and writes ``growth.csv``,
-``growth.png`` and ``results.md``.
+models, paper networks, copied into ``results/output-growth/models``, or where ``--models-from``
+says), and writes ``growth.csv``, ``growth.png`` and ``results.md``.
 """
 
 from __future__ import annotations
@@ -215,8 +215,9 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument(
         "--models-from",
         type=Path,
-        default=Path("results") / "medium" / "runs",
-        help="runs/<env>/<model>/0/model.zip of trained models (skipped where absent)",
+        default=Path("results") / "output-growth" / "models",
+        help="<env>/<model>/0/model.zip of trained models (skipped where absent); the default holds "
+        "copies of the medium grid's seed-0 models of the study",
     )
     args = parser.parse_args(argv)
     th.set_num_threads(1)
