@@ -589,7 +589,8 @@ def test_terminated_grid_saves_running_runs_as_interrupted_and_resumes(
             break
     time.sleep(1.0)
     process.send_signal(signal.SIGTERM)
-    output = process.communicate(timeout=120)[0]
+    # Saving the two runs takes seconds, but over 120 s on a 2-core machine that also trains.
+    output = process.communicate(timeout=300)[0]
     assert process.returncode == 130, output[-2000:]
     assert not list((tmp_path / "runs").glob("*/*/*"))  # nothing half-done among the results
     saved = [yaml.safe_load(p.read_text()) for p in (tmp_path / "staging").rglob("config.yml")]
