@@ -86,6 +86,8 @@ def check_graph_inputs(
     for name, (tensor, shape, text) in expected.items():
         if tuple(tensor.shape) != shape:
             raise _shape_error(name, tensor, text)
+    if th.compiler.is_compiling():
+        return  # a data-dependent check would break the graph; eager calls make it
     for name, tensor in (("positions", positions), ("vectors", vectors), ("features", features)):
         if not th.isfinite(tensor).all():
             raise ValueError(f"{name} (shape {tuple(tensor.shape)}) contains NaN or infinite values")
@@ -244,7 +246,8 @@ class GraphNetwork(nn.Module):
         if self.check_inputs:
             check_graph_inputs(positions, vectors, features, node_mask, self.n_features, self.n_vectors)
         batch, n_nodes = positions.shape[:2]
-        if node_mask is None or bool((node_mask > 0).all()):
+        # Compiled, a mask takes the masked path: branching on its values would break the graph.
+        if node_mask is None or (not th.compiler.is_compiling() and bool((node_mask > 0).all())):
             # Complete graph without padding: the layers exclude self-edges without a mask.
             edge_mask = None
             n_neighbours: th.Tensor | float = float(n_nodes - 1)

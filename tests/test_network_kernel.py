@@ -560,9 +560,9 @@ def test_inductor_compiled_network_matches_eager() -> None:
 
 
 @needs_native
-def test_a_compiled_policy_breaks_no_graph_at_the_operators() -> None:
-    """``torch.compile`` of a PenguinPolicy's PPO loss terms: the network operator is in the graphs,
-    and no graph break is in the kernel modules (the policy's input checks may break graphs)."""
+def test_a_compiled_policy_is_one_graph_with_both_networks_operators() -> None:
+    """``torch.compile`` of a PenguinPolicy's PPO loss terms: one graph, no break, holding the
+    network operator of the policy and the value network, and equal to eager."""
     from stable_baselines3 import PPO
 
     import penguin_envs
@@ -577,13 +577,12 @@ def test_a_compiled_policy_breaks_no_graph_at_the_operators() -> None:
         return values.sum() + log_prob.sum()
 
     explanation = th._dynamo.explain(terms)(obs)
+    assert (explanation.graph_count, explanation.graph_break_count) == (1, 0), explanation.break_reasons
     operators = [
         str(n.target) for g in explanation.graphs for n in g.graph.nodes if "sb3_penguin" in str(n.target)
     ]
     assert operators.count("sb3_penguin.network_forward") == 2  # policy and value networks
-    kernel_files = (edge_kernel.__file__, network_kernel.__file__)
-    for reason in explanation.break_reasons:
-        assert not any(frame.filename in kernel_files for frame in reason.user_stack), reason
+    th.testing.assert_close(th.compile(terms, fullgraph=True, backend="aot_eager")(obs), terms(obs))
 
 
 @pytest.mark.skipif(not edge_kernel.native_available(), reason="no native library")
