@@ -158,9 +158,24 @@ def test_the_confirmation_report_counts_failures_and_compares_with_the_healthy_m
     assert "In all: 5 runs" in (tmp_path / "confirmation-combined.md").read_text()
 
 
-def test_the_screen_report_counts_the_screen_runs_only(tmp_path) -> None:
-    # Spread-v0 PEnGUiN seed 4 is screened; seed 0 is a confirmation seed only.
-    fake_summary(tmp_path, "all-bounds", "Spread-v0", "penguin", 4, -15.0, 0.02, 1.0)
-    fake_summary(tmp_path, "all-bounds", "Spread-v0", "penguin", 0, -15.0, 0.02, 1.0)
-    assert [(s["condition"], s["seed"]) for s in stability.screen_summaries(tmp_path)] == [("Spread-v0", 4)]
-    assert len(stability.load_summaries(tmp_path)) == 2  # the confirmation report reads both
+def test_each_report_counts_its_own_runs(tmp_path) -> None:
+    # Spread-v0 PEnGUiN seed 4 is screened and confirmed; seed 0 is confirmed only; TagDecoy-v0
+    # E2GN2 seed 1 is screened only.
+    for env_id, policy, seed in [
+        ("Spread-v0", "penguin", 4),
+        ("Spread-v0", "penguin", 0),
+        ("TagDecoy-v0", "e2gn2", 1),
+    ]:
+        fake_summary(tmp_path, "all-bounds", env_id, policy, seed, -15.0, 0.02, 1.0)
+    runs = {
+        "screen": stability.screen_runs(),
+        "confirmation": stability.confirmation_runs("all-bounds"),
+    }
+    found = {
+        name: sorted((s["condition"], s["seed"]) for s in stability.planned_summaries(tmp_path, plan))
+        for name, plan in runs.items()
+    }
+    assert found == {
+        "screen": [("Spread-v0", 4), ("TagDecoy-v0", 1)],
+        "confirmation": [("Spread-v0", 0), ("Spread-v0", 4)],
+    }

@@ -352,16 +352,11 @@ def pending(out: Path, runs: Sequence[Run]) -> list[Run]:
     return [run for run in runs if not summary_path(out, run).is_file()]
 
 
-def screen_summaries(out: Path) -> list[dict[str, Any]]:
-    """The summaries in ``<out>/runs`` of the screen's runs (:func:`screen_runs`) only: the
-    confirmation's other seeds of a setting have their own report."""
-    paths = sorted({summary_path(out, run) for run in screen_runs()})
+def planned_summaries(out: Path, runs: Sequence[Run]) -> list[dict[str, Any]]:
+    """The summaries in ``<out>/runs`` of ``runs`` only: a report of the screen or of one
+    confirmation counts its own runs, whatever else a setting has trained."""
+    paths = sorted({summary_path(out, run) for run in runs})
     return [json.loads(path.read_text()) for path in paths if path.is_file()]
-
-
-def load_summaries(out: Path) -> list[dict[str, Any]]:
-    """Every summary in ``<out>/runs``."""
-    return [json.loads(path.read_text()) for path in sorted((Path(out) / "runs").glob("*/*/*/*.json"))]
 
 
 # --- the report ---------------------------------------------------------------------------------
@@ -454,7 +449,7 @@ def report(out: Path, medium_runs: Path, command: str) -> str:
     """``results.md`` of the screen: per setting, the collapsed runs, the flagged value networks,
     the largest approx_kl, the normalised final return and AUC with 95% bootstrap intervals, the
     equivariance error, the output growth and alpha's signal; then every run side by side."""
-    summaries = screen_summaries(out)
+    summaries = planned_summaries(out, screen_runs())
     medians = medium_reference(medium_runs)
     randoms = random_returns(out, sorted({s["condition"] for s in summaries}))
     by_setting: dict[str, list[dict[str, Any]]] = {name: [] for name in ALL_SETTINGS}
@@ -584,7 +579,7 @@ def confirmation_report(out: Path, setting: str, medium_runs: Path, command: str
     value networks, largest approx_kl and final return against the medium grid's non-collapsed seeds
     of the same cell (mean and 95% bootstrap interval each)."""
 
-    summaries = [row for row in load_summaries(out) if row["setting"] == setting]
+    summaries = planned_summaries(out, confirmation_runs(setting))
     medians = medium_reference(medium_runs)
     committed = _committed_finals(medium_runs)
     randoms = random_returns(out, sorted({env_id for env_id, _ in CONFIRMATION_CELLS}))
