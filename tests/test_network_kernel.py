@@ -585,8 +585,10 @@ def test_a_compiled_policy_is_one_graph_with_both_networks_operators() -> None:
     th.testing.assert_close(th.compile(terms, fullgraph=True, backend="aot_eager")(obs), terms(obs))
 
 
-@pytest.mark.skipif(not edge_kernel.native_available(), reason="no native library")
 def test_the_compute_path_names_the_path_and_the_instruction_set() -> None:
+    if not edge_kernel.native_available():  # no compiler or no ninja: everything runs in PyTorch
+        assert network_kernel.compute_path() == "pytorch" and edge_kernel.native_isa() is None
+        return
     isa = edge_kernel.native_isa()
     flags = next(line for line in open("/proc/cpuinfo") if line.startswith("flags")).split()
     # -march=native: the library is built for this machine's widest vectors.

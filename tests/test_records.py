@@ -215,8 +215,8 @@ def test_every_committed_report_rebuilds_from_its_committed_tables(folder: Path,
 
 def test_a_changed_return_changes_the_rebuilt_report(tmp_path: Path) -> None:
     """The negative control of the rebuild: one return changed in the records, another report."""
-    if not RECORDED:
-        pytest.skip("no committed results folder has records yet")
+    # Without recorded folders the rebuild test above would have no cases and check nothing.
+    assert RECORDED, "no committed results folder has records.jsonl.gz"
     folder = min(RECORDED, key=lambda f: (f / records.RECORDS_FILE).stat().st_size)
     copy = _committed_copy(folder, tmp_path / folder.name)
     rows = records.read_records(copy)

@@ -1030,7 +1030,10 @@ def test_make_reproduce_passes_the_executor_and_the_ray_address() -> None:
     assert "EXECUTOR=$(EXECUTOR)" in make_vars
 
 
-@pytest.mark.skipif(shutil.which("make") is None, reason="needs make")
+@pytest.mark.skipif(
+    shutil.which("make") is None,
+    reason="GNU make is not installed: the test reads the Makefile through make -n",
+)
 def test_make_reproduce_takes_the_deprecated_backend_variable_as_the_executor() -> None:
     """``make -n`` prints the commands without running them."""
     env = {k: v for k, v in os.environ.items() if k not in ("BACKEND", "EXECUTOR", "MAKEFLAGS")}
