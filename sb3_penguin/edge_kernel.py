@@ -33,7 +33,8 @@ Each module registers its operators' fake implementations (their output shapes, 
 raises, as the backward operators have none. So a compiled network holds the kernels inside its
 graph, without a graph break. The library is built on first use by
 :mod:`torch.utils.cpp_extension` (with the ``ninja`` package) and the system C++ compiler
-(``$CXX``, default ``c++``, ``-O3 -march=native -fopenmp``) in a fresh directory, and moved whole
+(``$CXX``, default ``c++``, ``-O3 -march=native -fopenmp``; ``$SB3_PENGUIN_ISA=avx2`` builds the
+AVX2 path on an AVX-512 machine, :data:`ISA_CAPS`) in a fresh directory, and moved whole
 into ``~/.cache/sb3_penguin/kernels`` (or ``$SB3_PENGUIN_CACHE``), keyed by the sources, the
 compiler, the CPU and the torch version, so that parallel workers never load a half-built
 library. The kernels split the batch over torch's intra-op threads (``torch.set_num_threads``;
@@ -78,6 +79,10 @@ BUILDS: tuple[tuple[tuple[str, ...], tuple[str, ...]], ...] = (
     (("-O3", "-march=native"), ("-lpthread",)),
     (("-O3",), ("-lpthread",)),
 )
+#: ``$SB3_PENGUIN_ISA``: the widest instruction set the kernels are built for. ``native`` (the
+#: default) is this machine's; ``avx2`` leaves AVX-512 out (``-mno-avx512f``), so that an AVX-512
+#: machine builds, runs and tests the AVX2 + FMA path that a CPU without AVX-512 would take.
+ISA_CAPS: dict[str, tuple[str, ...]] = {"native": (), "avx2": ("-mno-avx512f",)}
 #: Widest ``H`` and ``G`` the kernel's stack buffers hold (``kMaxWidth`` in the source).
 MAX_WIDTH = 512
 #: Below this many edge channels a call runs on one thread (waking threads costs more).
@@ -159,8 +164,19 @@ def _ninja_on_path() -> Iterator[None]:
         os.environ["PATH"] = previous
 
 
-def _build(output: Path) -> None:
-    """Build and load the library, trying :data:`BUILDS` in order, and move it to ``output``.
+def _builds() -> tuple[tuple[tuple[str, ...], tuple[str, ...]], ...]:
+    """:data:`BUILDS` with ``$SB3_PENGUIN_ISA``'s flags added to those that build for this machine."""
+    cap = os.environ.get("SB3_PENGUIN_ISA", "native")
+    if cap not in ISA_CAPS:
+        raise ValueError(f"SB3_PENGUIN_ISA must be one of {sorted(ISA_CAPS)}, got {cap!r}")
+    extra = ISA_CAPS[cap]
+    return tuple(
+        (flags + extra if "-march=native" in flags else flags, link_flags) for flags, link_flags in BUILDS
+    )
+
+
+def _build(output: Path, builds: tuple[tuple[tuple[str, ...], tuple[str, ...]], ...]) -> None:
+    """Build and load the library, trying ``builds`` (:func:`_builds`) in order, and move it to ``output``.
 
     Each try builds in a directory of its own, and the library is moved into place whole, so
     parallel workers never read a half-built one (a cpp_extension build directory is locked by a
@@ -177,7 +193,7 @@ def _build(output: Path) -> None:
         warnings.catch_warnings(record=True) as caught,
     ):
         warnings.simplefilter("always")
-        for index, (flags, link_flags) in enumerate(BUILDS):
+        for index, (flags, link_flags) in enumerate(builds):
             directory = Path(tmp) / str(index)
             directory.mkdir()
             try:
@@ -205,17 +221,18 @@ def _load() -> bool:
         _State.error = "disabled by SB3_PENGUIN_NATIVE=0"
         return False
     compiler = os.environ.get("CXX", "c++")
+    builds = _builds()  # a bad $SB3_PENGUIN_ISA raises here: it is the user's error, not the build's
     try:
         version = subprocess.run([compiler, "--version"], capture_output=True, text=True, timeout=60).stdout
         key = hashlib.sha256(
             b"".join(source.read_bytes() for source in SOURCES)
-            + repr((BUILDS, version, _cpu_signature(), th.__version__, th.version.git_version)).encode()
+            + repr((builds, version, _cpu_signature(), th.__version__, th.version.git_version)).encode()
         ).hexdigest()[:16]
         path = _cache_dir() / f"sb3_penguin-{key}.so"
         if path.exists():
             th.ops.load_library(str(path))
         else:
-            _build(path)
+            _build(path, builds)
     except (OSError, RuntimeError, subprocess.SubprocessError) as error:
         _State.error = f"{type(error).__name__}: {error}"
         return False

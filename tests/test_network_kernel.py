@@ -2,6 +2,11 @@
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
+from pathlib import Path
+
 import pytest
 import torch as th
 from test_edge_kernel import recording_backend
@@ -591,10 +596,49 @@ def test_the_compute_path_names_the_path_and_the_instruction_set() -> None:
         return
     isa = edge_kernel.native_isa()
     flags = next(line for line in open("/proc/cpuinfo") if line.startswith("flags")).split()
-    # -march=native: the library is built for this machine's widest vectors.
-    assert isa == ("avx512f" if "avx512f" in flags else "avx2+fma" if {"avx2", "fma"} <= set(flags) else isa)
+    # -march=native: the library is built for this machine's widest vectors, AVX-512 left out
+    # under SB3_PENGUIN_ISA=avx2.
+    avx512 = "avx512f" in flags and os.environ.get("SB3_PENGUIN_ISA", "native") != "avx2"
+    assert isa == ("avx512f" if avx512 else "avx2+fma" if {"avx2", "fma"} <= set(flags) else isa)
     assert network_kernel.compute_path() == f"network kernel ({isa})"
     with network_kernel.use_network_kernel(False):
         assert network_kernel.compute_path() == f"layers with the edge kernel ({isa})"
     with use_kernel("torch"):
         assert network_kernel.compute_path() == "pytorch"
+
+
+#: The tests that a build for another instruction set must pass too: every network and the edge
+#: block against PyTorch in float64 (values and gradients, bounded and not), and the path it names.
+OTHER_ISA_TESTS = (
+    "test_network_kernel.py::test_native_matches_pytorch_in_float64",
+    "test_network_kernel.py::test_native_matches_pytorch_with_a_distance_bound",
+    "test_network_kernel.py::test_native_gradients_match_at_every_width",
+    "test_network_kernel.py::test_the_compute_path_names_the_path_and_the_instruction_set",
+    "test_edge_kernel.py::test_native_matches_reference",
+    "test_edge_kernel.py::test_native_matches_reference_with_a_distance_bound",
+)
+
+
+def test_the_avx2_build_matches_pytorch(tmp_path) -> None:
+    """SB3_PENGUIN_ISA=avx2 builds the 16-register AVX2 + FMA blocks (on an AVX-512 machine too),
+    which a CPU without AVX-512 runs: they pass the float64 comparisons in a fresh process."""
+    tests = [
+        str(Path(__file__).with_name(name.split("::")[0])) + "::" + name.split("::")[1]
+        for name in OTHER_ISA_TESTS
+    ]
+    result = subprocess.run(
+        [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", *tests],
+        capture_output=True,
+        text=True,
+        env={**os.environ, "SB3_PENGUIN_ISA": "avx2", "SB3_PENGUIN_CACHE": str(tmp_path)},
+    )
+    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-2000:]
+    assert " passed" in result.stdout and "skipped" not in result.stdout, result.stdout[-2000:]
+
+
+def test_a_bad_instruction_set_cap_names_the_choices(monkeypatch) -> None:
+    monkeypatch.setenv("SB3_PENGUIN_ISA", "avx1024")
+    with pytest.raises(
+        ValueError, match=r"SB3_PENGUIN_ISA must be one of \['avx2', 'native'\], got 'avx1024'"
+    ):
+        edge_kernel._builds()

@@ -20,6 +20,7 @@
 #include <omp.h>
 #endif
 #include <thread>
+#include <type_traits>
 #include <vector>
 #if defined(__SSE__) || defined(__x86_64__)
 #include <xmmintrin.h>
@@ -323,6 +324,9 @@ constexpr int64_t kBlock = 6;
 #else
 #define SB3P_VECTOR_BYTES 32
 #endif
+// The vector registers that register blocks are sized for: 32 zmm with AVX-512, 16 ymm with AVX2
+// (NEON's 32 q registers hold 16 of these 32-byte vectors).
+constexpr int64_t kRegisters = SB3P_VECTOR_BYTES == 64 ? 32 : 16;
 
 template <typename T>
 struct Simd {
@@ -381,11 +385,35 @@ struct Simd {
   static V sigmoid(V x) { return T(1) / (T(1) + exp(-x)); }
 };
 
+// Calls fn(std::integral_constant<int64_t, n>{}) for 1 <= n <= kBlock.
+template <typename F>
+inline void for_block(int64_t n, F&& fn) {
+  static_assert(kBlock == 6, "for_block's cases are 1 to kBlock");
+  switch (n) {
+    case 1: return fn(std::integral_constant<int64_t, 1>{});
+    case 2: return fn(std::integral_constant<int64_t, 2>{});
+    case 3: return fn(std::integral_constant<int64_t, 3>{});
+    case 4: return fn(std::integral_constant<int64_t, 4>{});
+    case 5: return fn(std::integral_constant<int64_t, 5>{});
+    case 6: return fn(std::integral_constant<int64_t, 6>{});
+    default: return;
+  }
+}
+
+// The most vectors of a row that kRows rows of accumulators, one weight row and a broadcast hold
+// in the vector registers, as a divisor of the row's kRow vectors (at least 1).
+constexpr int64_t column_group(int64_t row_vectors, int64_t rows) {
+  for (int64_t c = row_vectors; c > 1; --c)
+    if (row_vectors % c == 0 && rows * c + c + 1 <= kRegisters) return c;
+  return 1;
+}
+
 template <typename T>
 struct FastEdges {
   using S = Simd<T>;
   using V = typename S::V;
   static constexpr int64_t K = S::kRow;
+  static constexpr int64_t kGroup = column_group(K, kBlock);
   const Args<T>& A;
 
   // a = silu(p) (and da = silu'(p)) for p = r + s + e * we.
@@ -398,39 +426,62 @@ struct FastEdges {
     }
   }
 
-  // t_n = W a_n + bias for the n edges of a block (W transposed: row h is column h of W).
-  static void linear_block(int64_t n, const T* wt, const T* bias, const V (*a)[K], V (*t)[K]) {
-    for (int64_t x = 0; x < n; ++x)
-      for (int64_t k = 0; k < K; ++k) t[x][k] = S::load(bias + k * S::kLanes);
-    for (int64_t h = 0; h < kWidth; ++h) {
-      V w[K];
-      for (int64_t k = 0; k < K; ++k) w[k] = S::load(wt + h * kWidth + k * S::kLanes);
-      for (int64_t x = 0; x < n; ++x) {
-        const T ah = a[x][h / S::kLanes][h % S::kLanes];
-        for (int64_t k = 0; k < K; ++k) t[x][k] += w[k] * ah;
+  // t_n = W a_n + bias for the n edges of a block (W transposed: row h is column h of W). The
+  // block's accumulators stay in registers only where their number is known at compile time, so
+  // n is a template argument (dispatched by `for_block`), and the columns go in groups of kGroup
+  // vectors that fit the registers with one weight row and a broadcast.
+  template <int64_t kN>
+  static void linear_block_n(const T* __restrict__ wt, const T* __restrict__ bias, const V (*a)[K], V (*t)[K]) {
+    for (int64_t k0 = 0; k0 < K; k0 += kGroup) {
+      V acc[kN][kGroup];
+      for (int64_t x = 0; x < kN; ++x)
+        for (int64_t c = 0; c < kGroup; ++c) acc[x][c] = S::load(bias + (k0 + c) * S::kLanes);
+      for (int64_t h = 0; h < kWidth; ++h) {
+        V w[kGroup];
+        for (int64_t c = 0; c < kGroup; ++c) w[c] = S::load(wt + h * kWidth + (k0 + c) * S::kLanes);
+        for (int64_t x = 0; x < kN; ++x) {
+          const T ah = a[x][h / S::kLanes][h % S::kLanes];
+          for (int64_t c = 0; c < kGroup; ++c) acc[x][c] += w[c] * ah;
+        }
       }
+      for (int64_t x = 0; x < kN; ++x)
+        for (int64_t c = 0; c < kGroup; ++c) t[x][k0 + c] = acc[x][c];
     }
+  }
+  static void linear_block(int64_t n, const T* wt, const T* bias, const V (*a)[K], V (*t)[K]) {
+    for_block(n, [&](auto kN) { linear_block_n<decltype(kN)::value>(wt, bias, a, t); });
   }
 
   // The backward of t_n = W a_n + b: ga_n += W^T gt_n and grad W += sum_n gt_n a_n^T, one row g of
-  // W at a time.
-  static void linear_block_backward(int64_t n, const T* w, const V (*gt)[K], const V (*a)[K], V (*ga)[K],
-                                    T* gw) {
-    for (int64_t g = 0; g < kWidth; ++g) {
-      V wrow[K], grow[K];
-      for (int64_t k = 0; k < K; ++k) {
-        wrow[k] = S::load(w + g * kWidth + k * S::kLanes);
-        grow[k] = S::load(gw + g * kWidth + k * S::kLanes);
-      }
-      for (int64_t x = 0; x < n; ++x) {
-        const T gtg = gt[x][g / S::kLanes][g % S::kLanes];
-        for (int64_t k = 0; k < K; ++k) {
-          ga[x][k] += wrow[k] * gtg;
-          grow[k] += gtg * a[x][k];
+  // W at a time, in column groups as above.
+  template <int64_t kN>
+  static void linear_block_backward_n(const T* __restrict__ w, const V (*gt)[K], const V (*a)[K], V (*ga)[K],
+                                      T* __restrict__ gw) {
+    for (int64_t k0 = 0; k0 < K; k0 += kGroup) {
+      V acc[kN][kGroup];
+      for (int64_t x = 0; x < kN; ++x)
+        for (int64_t c = 0; c < kGroup; ++c) acc[x][c] = ga[x][k0 + c];
+      for (int64_t g = 0; g < kWidth; ++g) {
+        V wrow[kGroup], grow[kGroup];
+        for (int64_t c = 0; c < kGroup; ++c) {
+          wrow[c] = S::load(w + g * kWidth + (k0 + c) * S::kLanes);
+          grow[c] = S::load(gw + g * kWidth + (k0 + c) * S::kLanes);
         }
+        for (int64_t x = 0; x < kN; ++x) {
+          const T gtg = gt[x][g / S::kLanes][g % S::kLanes];
+          for (int64_t c = 0; c < kGroup; ++c) {
+            acc[x][c] += wrow[c] * gtg;
+            grow[c] += gtg * a[x][k0 + c];
+          }
+        }
+        for (int64_t c = 0; c < kGroup; ++c) S::store(gw + g * kWidth + (k0 + c) * S::kLanes, grow[c]);
       }
-      for (int64_t k = 0; k < K; ++k) S::store(gw + g * kWidth + k * S::kLanes, grow[k]);
+      for (int64_t x = 0; x < kN; ++x)
+        for (int64_t c = 0; c < kGroup; ++c) ga[x][k0 + c] = acc[x][c];
     }
+  }
+  static void linear_block_backward(int64_t n, const T* w, const V (*gt)[K], const V (*a)[K], V (*ga)[K], T* gw) {
+    for_block(n, [&](auto kN) { linear_block_backward_n<decltype(kN)::value>(w, gt, a, ga, gw); });
   }
 
   // t_n = W_g c_n + b_g for the messages c_n of a block.

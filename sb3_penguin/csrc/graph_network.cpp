@@ -7,7 +7,7 @@
 #include "edge_messages.cpp"
 
 #include <unordered_map>
-#ifdef __AVX512F__
+#if defined(__AVX512F__) || defined(__AVX2__)
 #include <immintrin.h>
 #endif
 
@@ -96,8 +96,21 @@ enum Slot : int64_t { SB3P_SLOTS(SB3P_ENUMERATOR) kSlots };
 enum Flag : int64_t { SB3P_FLAGS(SB3P_ENUMERATOR) kFlags };
 #undef SB3P_ENUMERATOR
 
+#if defined(__AVX2__) && !defined(__AVX512F__)
+// Lanes [0, n) of a 32-byte vector of 4- or 8-byte values, as AVX's masked loads and stores take
+// them (the top bit of each lane).
+template <typename T>
+inline __m256i lanes_below(int64_t n) {
+  if constexpr (sizeof(T) == 4)
+    return _mm256_cmpgt_epi32(_mm256_set1_epi32(static_cast<int>(n)), _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7));
+  else
+    return _mm256_cmpgt_epi64(_mm256_set1_epi64x(n), _mm256_setr_epi64x(0, 1, 2, 3));
+}
+#endif
+
 // The first n < kLanes values at p into a vector (the rest zero), and back: masked loads and
-// stores with AVX-512, which neither read nor write past the n values.
+// stores with AVX-512 and AVX2, which neither read nor write past the n values (a byte copy
+// elsewhere, which costs more than the products it feeds on these narrow rows).
 template <typename T>
 inline typename Simd<T>::V load_part(const T* p, int64_t n) {
   using V = typename Simd<T>::V;
@@ -106,6 +119,12 @@ inline typename Simd<T>::V load_part(const T* p, int64_t n) {
     return reinterpret_cast<V>(_mm512_maskz_loadu_ps(static_cast<__mmask16>((1u << n) - 1), p));
   } else if constexpr (sizeof(T) == 8 && sizeof(V) == 64) {
     return reinterpret_cast<V>(_mm512_maskz_loadu_pd(static_cast<__mmask8>((1u << n) - 1), p));
+  }
+#elif defined(__AVX2__)
+  if constexpr (sizeof(T) == 4 && sizeof(V) == 32) {
+    return reinterpret_cast<V>(_mm256_maskload_ps(reinterpret_cast<const float*>(p), lanes_below<T>(n)));
+  } else if constexpr (sizeof(T) == 8 && sizeof(V) == 32) {
+    return reinterpret_cast<V>(_mm256_maskload_pd(reinterpret_cast<const double*>(p), lanes_below<T>(n)));
   }
 #endif
   V v{};
@@ -122,19 +141,74 @@ inline void store_part(T* p, typename Simd<T>::V v, int64_t n) {
     _mm512_mask_storeu_pd(p, static_cast<__mmask8>((1u << n) - 1), reinterpret_cast<__m512d>(v));
     return;
   }
+#elif defined(__AVX2__)
+  if constexpr (sizeof(T) == 4 && sizeof(v) == 32) {
+    _mm256_maskstore_ps(reinterpret_cast<float*>(p), lanes_below<T>(n), reinterpret_cast<__m256>(v));
+    return;
+  } else if constexpr (sizeof(T) == 8 && sizeof(v) == 32) {
+    _mm256_maskstore_pd(reinterpret_cast<double*>(p), lanes_below<T>(n), reinterpret_cast<__m256d>(v));
+    return;
+  }
 #endif
   std::memcpy(p, &v, n * sizeof(T));
 }
 
-// y[r] = (accumulate ? y[r] : 0) + W x[r] + b for rows r, W given transposed as wt (in, out).
-// A block of rows stays in registers: KV whole vectors of each output row, and a partial vector
-// for the last out - KV * kLanes columns (fewer than a vector).
+// Rows of accumulators for nv vectors each that fit the vector registers with one weight row and
+// a broadcast (at most 8).
+constexpr int64_t rows_in_registers(int64_t nv) {
+  return std::max<int64_t>(1, std::min<int64_t>(8, (kRegisters - nv - 1) / nv));
+}
+// The widest column slice, in vectors, that the register blocks below take at once: 4 with 32
+// registers (6 rows of 4), 2 with 16 (6 rows of 2, as in BLIS's 6x16 AVX2 kernel).
+constexpr int64_t kSliceVectors = kRegisters >= 32 ? 4 : 2;
+
+// Calls fn(KV, tail) with compile-time KV (whole vectors, at most kSliceVectors) and tail (a
+// partial vector) for the column slice [c0, c0 + width) of a row, for every slice of `columns`.
+template <typename T, typename F>
+void for_column_slices(int64_t columns, F&& fn) {
+  constexpr int64_t L = Simd<T>::kLanes, kWide = kSliceVectors * L;
+  for (int64_t c0 = 0; c0 < columns; c0 += kWide) {
+    const int64_t width = std::min(kWide, columns - c0);
+    const int64_t whole = width / L;
+    const bool tail = width % L != 0;
+    using std::integral_constant;
+    using Zero = integral_constant<int64_t, 0>;
+    using One = integral_constant<int64_t, 1>;
+    using Two = integral_constant<int64_t, 2>;
+    using Three = integral_constant<int64_t, 3>;
+    using Four = integral_constant<int64_t, 4>;
+    using Yes = std::true_type;
+    using No = std::false_type;
+    switch (2 * whole + tail) {
+      case 1: fn(c0, width, Zero{}, Yes{}); break;
+      case 2: fn(c0, width, One{}, No{}); break;
+      case 3: fn(c0, width, One{}, Yes{}); break;
+      case 4: fn(c0, width, Two{}, No{}); break;
+      default:
+        if constexpr (kSliceVectors >= 4) {
+          switch (2 * whole + tail) {
+            case 5: fn(c0, width, Two{}, Yes{}); break;
+            case 6: fn(c0, width, Three{}, No{}); break;
+            case 7: fn(c0, width, Three{}, Yes{}); break;
+            case 8: fn(c0, width, Four{}, No{}); break;
+            default: break;
+          }
+        }
+    }
+  }
+}
+
+// y[r] = (accumulate ? y[r] : 0) + W x[r] + b for rows r and the `out` columns of one slice, W
+// given transposed as wt (in, out; row stride wt_stride). A block of kRows rows stays in
+// registers: KV whole vectors of each output row, and a partial vector for the last out - KV *
+// kLanes columns (fewer than a vector).
 template <typename T, int64_t KV, bool kTail>
 void dense_simd(const T* __restrict__ x, int64_t rows, int64_t in, int64_t x_stride, const T* __restrict__ wt,
-                const T* __restrict__ b, int64_t out, T* __restrict__ y, bool accumulate, int64_t y_stride) {
+                int64_t wt_stride, const T* __restrict__ b, int64_t out, T* __restrict__ y, bool accumulate,
+                int64_t y_stride) {
   using S = Simd<T>;
   using V = typename S::V;
-  constexpr int64_t L = S::kLanes, kRows = 4, NV = KV + (kTail ? 1 : 0);
+  constexpr int64_t L = S::kLanes, NV = KV + (kTail ? 1 : 0), kRows = rows_in_registers(NV);
   const int64_t tail = out - KV * L;
   auto load = [&](const T* p, int64_t v) { return v < KV ? S::load(p + v * L) : load_part(p + v * L, tail); };
   for (int64_t r = 0; r < rows; r += kRows) {
@@ -150,7 +224,7 @@ void dense_simd(const T* __restrict__ x, int64_t rows, int64_t in, int64_t x_str
     if (n == kRows) {
       for (int64_t k = 0; k < in; ++k) {
         V w[NV];
-        for (int64_t v = 0; v < NV; ++v) w[v] = load(wt + k * out, v);
+        for (int64_t v = 0; v < NV; ++v) w[v] = load(wt + k * wt_stride, v);
         for (int64_t q = 0; q < kRows; ++q) {
           const T xk = xr[q * x_stride + k];
           for (int64_t v = 0; v < NV; ++v) acc[q][v] += w[v] * xk;
@@ -160,7 +234,7 @@ void dense_simd(const T* __restrict__ x, int64_t rows, int64_t in, int64_t x_str
       for (int64_t k = 0; k < in; ++k)
         for (int64_t q = 0; q < n; ++q) {
           const T xk = xr[q * x_stride + k];
-          for (int64_t v = 0; v < NV; ++v) acc[q][v] += load(wt + k * out, v) * xk;
+          for (int64_t v = 0; v < NV; ++v) acc[q][v] += load(wt + k * wt_stride, v) * xk;
         }
     }
     for (int64_t q = 0; q < n; ++q) {
@@ -173,33 +247,11 @@ void dense_simd(const T* __restrict__ x, int64_t rows, int64_t in, int64_t x_str
 template <typename T>
 void dense(const T* __restrict__ x, int64_t rows, int64_t in, int64_t x_stride, const T* __restrict__ wt,
            const T* __restrict__ b, int64_t out, T* __restrict__ y, bool accumulate = false, int64_t y_stride = -1) {
-  constexpr int64_t L = Simd<T>::kLanes;
   if (y_stride < 0) y_stride = out;
-  const bool tail = out % L != 0;
-  switch (4 * (out / L) + tail) {
-    case 1: return dense_simd<T, 0, true>(x, rows, in, x_stride, wt, b, out, y, accumulate, y_stride);
-    case 4: return dense_simd<T, 1, false>(x, rows, in, x_stride, wt, b, out, y, accumulate, y_stride);
-    case 5: return dense_simd<T, 1, true>(x, rows, in, x_stride, wt, b, out, y, accumulate, y_stride);
-    case 8: return dense_simd<T, 2, false>(x, rows, in, x_stride, wt, b, out, y, accumulate, y_stride);
-    case 9: return dense_simd<T, 2, true>(x, rows, in, x_stride, wt, b, out, y, accumulate, y_stride);
-    case 12: return dense_simd<T, 3, false>(x, rows, in, x_stride, wt, b, out, y, accumulate, y_stride);
-    case 13: return dense_simd<T, 3, true>(x, rows, in, x_stride, wt, b, out, y, accumulate, y_stride);
-    case 16: return dense_simd<T, 4, false>(x, rows, in, x_stride, wt, b, out, y, accumulate, y_stride);
-    default: break;
-  }
-  for (int64_t r = 0; r < rows; ++r) {
-    const T* __restrict__ xr = x + r * x_stride;
-    T* __restrict__ yr = y + r * y_stride;
-    if (!accumulate)
-      for (int64_t o = 0; o < out; ++o) yr[o] = b ? b[o] : T(0);
-    else if (b)
-      for (int64_t o = 0; o < out; ++o) yr[o] += b[o];
-    for (int64_t k = 0; k < in; ++k) {
-      const T xk = xr[k];
-      const T* __restrict__ w = wt + k * out;
-      for (int64_t o = 0; o < out; ++o) yr[o] += w[o] * xk;
-    }
-  }
+  for_column_slices<T>(out, [&](int64_t c0, int64_t width, auto kv, auto tail) {
+    dense_simd<T, decltype(kv)::value, decltype(tail)::value>(x, rows, in, x_stride, wt + c0, out, b ? b + c0 : b,
+                                                              width, y + c0, accumulate, y_stride);
+  });
 }
 
 // The same for the first R of every graph's N rows (the receivers), written as B * R rows.
@@ -265,7 +317,7 @@ void input_grad_receivers(const T* dy, int64_t B, int64_t N, int64_t R, int64_t 
           dx_stride);
 }
 
-// dW (out, ld) columns [c0, c0 + in) += dy^T x over rows, and db (out) += the column sums of dy.
+// dW (out, ld) columns [c0, c0 + in) += dy^T x over rows, for the `in` columns of one slice.
 // Rows go in chunks that stay in L1; a block of kOut rows of dW stays in registers (KV whole
 // vectors and, where in is not a multiple of kLanes, a partial one each).
 template <typename T, int64_t KV, bool kTail>
@@ -273,7 +325,7 @@ void weight_grad_simd(const T* __restrict__ dy, int64_t rows, int64_t out, const
                       int64_t x_stride, T* __restrict__ dw, int64_t ld, int64_t c0) {
   using S = Simd<T>;
   using V = typename S::V;
-  constexpr int64_t L = S::kLanes, kChunk = 64, kOut = 4, NV = KV + (kTail ? 1 : 0);
+  constexpr int64_t L = S::kLanes, kChunk = 64, NV = KV + (kTail ? 1 : 0), kOut = rows_in_registers(NV);
   const int64_t tail = in - KV * L;
   auto load = [&](const T* p, int64_t v) { return v < KV ? S::load(p + v * L) : load_part(p + v * L, tail); };
   for (int64_t r0 = 0; r0 < rows; r0 += kChunk) {
@@ -310,6 +362,7 @@ void weight_grad_simd(const T* __restrict__ dy, int64_t rows, int64_t out, const
   }
 }
 
+// dW (out, ld) columns [c0, c0 + in) += dy^T x over rows, and db (out) += the column sums of dy.
 template <typename T>
 void weight_grad(const T* dy, int64_t rows, int64_t out, const T* x, int64_t in, int64_t x_stride, T* dw,
                  int64_t ld, int64_t c0, T* db) {
@@ -317,27 +370,10 @@ void weight_grad(const T* dy, int64_t rows, int64_t out, const T* x, int64_t in,
     for (int64_t r = 0; r < rows; ++r)
       for (int64_t o = 0; o < out; ++o) db[o] += dy[r * out + o];
   if (!dw || in == 0) return;
-  constexpr int64_t L = Simd<T>::kLanes;
-  const bool tail = in % L != 0;
-  // More than 4 vectors of columns go the scalar way below (the blocks hold at most 4).
-  switch (in > 4 * L ? -1 : 4 * (in / L) + tail) {
-    case 1: return weight_grad_simd<T, 0, true>(dy, rows, out, x, in, x_stride, dw, ld, c0);
-    case 4: return weight_grad_simd<T, 1, false>(dy, rows, out, x, in, x_stride, dw, ld, c0);
-    case 5: return weight_grad_simd<T, 1, true>(dy, rows, out, x, in, x_stride, dw, ld, c0);
-    case 8: return weight_grad_simd<T, 2, false>(dy, rows, out, x, in, x_stride, dw, ld, c0);
-    case 9: return weight_grad_simd<T, 2, true>(dy, rows, out, x, in, x_stride, dw, ld, c0);
-    case 12: return weight_grad_simd<T, 3, false>(dy, rows, out, x, in, x_stride, dw, ld, c0);
-    case 13: return weight_grad_simd<T, 3, true>(dy, rows, out, x, in, x_stride, dw, ld, c0);
-    case 16: return weight_grad_simd<T, 4, false>(dy, rows, out, x, in, x_stride, dw, ld, c0);
-    default: break;
-  }
-  for (int64_t r = 0; r < rows; ++r)
-    for (int64_t o = 0; o < out; ++o) {
-      const T g = dy[r * out + o];
-      T* row = dw + o * ld + c0;
-      const T* xr = x + r * x_stride;
-      for (int64_t k = 0; k < in; ++k) row[k] += g * xr[k];
-    }
+  for_column_slices<T>(in, [&](int64_t s0, int64_t width, auto kv, auto tail) {
+    weight_grad_simd<T, decltype(kv)::value, decltype(tail)::value>(dy, rows, out, x + s0, width, x_stride, dw, ld,
+                                                                    c0 + s0);
+  });
 }
 
 // The same where x is the receivers' rows (the first R of every graph's N).
