@@ -66,7 +66,7 @@ help:
 	@echo "  STEPS=100000           agent-steps budget, rounded up to whole PPO rollouts"
 	@echo "  SEED=0                 seed of the run"
 	@echo "  N_ENVS=                env copies (default: the YAML's n_envs)"
-	@echo "  THREADS=2              torch threads of train and bench"
+	@echo "  THREADS=2              torch threads of train (bench runs at 1 and at 2)"
 	@echo "  LOG_DIR=logs           where train writes runs and enjoy finds them"
 	@echo "  RUN=                   run folder for enjoy (default: the latest run)"
 	@echo "  PRESET=quick           reproduce grid: quick, medium or paper"
@@ -131,8 +131,10 @@ train: venv
 enjoy: venv
 	$(PY) -m sb3_penguin.experiments.enjoy --env $(ENV) --policy $(POLICY) --log-dir $(LOG_DIR) $(if $(RUN),--run $(RUN))
 
+# Both thread counts in one run: the grid trains at 1 thread per worker, a single run at 2.
 bench: venv
-	$(PY) -m sb3_penguin.experiments.bench --threads $(THREADS) --output bench/results.json
+	$(PY) -m sb3_penguin.experiments.bench --threads 1 --output bench/results-1thread.json
+	$(PY) -m sb3_penguin.experiments.bench --threads 2 --output bench/results.json
 
 reproduce: venv
 	REPRODUCE_COMMAND="$(strip make reproduce PRESET=$(PRESET) WORKERS=$(WORKERS) $(REPRODUCE_MAKE_VARS))" \

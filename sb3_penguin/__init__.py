@@ -3,6 +3,7 @@
 from sb3_penguin.equivariance import assert_equivariant, equivariance_error, random_o2
 from sb3_penguin.layers import EquivarianceEstimator, PartiallyEquivariantLayer
 from sb3_penguin.networks import MODEL_CONFIGS, GraphNetwork, GraphOutput, build_network
+from sb3_penguin.path_choice import choose as choose_compute_path
 
 __version__ = "0.1.0"
 
@@ -14,6 +15,7 @@ __all__ = [
     "PartiallyEquivariantLayer",
     "assert_equivariant",
     "build_network",
+    "choose_compute_path",
     "equivariance_error",
     "random_o2",
 ]

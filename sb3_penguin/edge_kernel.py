@@ -104,6 +104,8 @@ class _State:
     kernel: Kernel = "auto"
     #: What runs once the library is loaded (:func:`on_load`).
     load_hooks: list[Callable[[], None]] = []
+    #: The loaded library's file (its name is the build's key).
+    library: Path | None = None
 
 
 def on_load(hook: Callable[[], None]) -> None:
@@ -229,6 +231,7 @@ def _load() -> bool:
             + repr((builds, version, _cpu_signature(), th.__version__, th.version.git_version)).encode()
         ).hexdigest()[:16]
         path = _cache_dir() / f"sb3_penguin-{key}.so"
+        _State.library = path
         if path.exists():
             th.ops.load_library(str(path))
         else:
@@ -254,6 +257,12 @@ def native_isa() -> str | None:
     """The instruction set the native kernels were compiled for (``"avx512f"``, ``"avx2+fma"``,
     ``"neon"`` or ``"generic"``), None where they are unavailable."""
     return str(th.ops.sb3_penguin.isa()) if _load() else None
+
+
+def native_library() -> Path | None:
+    """The loaded native library's file, None where it is unavailable: its name keys what is
+    cached for this build (:mod:`sb3_penguin.path_choice`)."""
+    return _State.library if _load() else None
 
 
 def native_error() -> str | None:

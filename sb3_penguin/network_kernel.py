@@ -33,7 +33,8 @@ float64, values and every gradient, and checks the operators with :func:`torch.l
 from __future__ import annotations
 
 import contextlib
-from collections.abc import Iterator, Sequence
+import os
+from collections.abc import Callable, Iterator, Sequence
 from typing import TYPE_CHECKING, Any, cast
 
 import torch as th
@@ -203,13 +204,53 @@ def clear_cache(network: GraphNetwork) -> None:
     network.__dict__.pop("_native_plans", None)
 
 
+#: ``$SB3_PENGUIN_NETWORK_KERNEL``: ``auto`` (the default: the path chosen for this machine),
+#: ``1`` (always the network kernel) or ``0`` (always the layers, with the edge kernel).
+NETWORK_KERNEL_SETTINGS = ("auto", "1", "0")
+
+
+#: The two native paths: the whole network in one call, or its PyTorch layers with the edge kernel.
+PATHS = ("network kernel", "layers with the edge kernel")
+
+
 class _Switch:
-    enabled = True
+    #: Whether the network kernel runs; None until it is first needed, then chosen.
+    enabled: bool | None = None
+    #: Chooses for this machine (:func:`sb3_penguin.path_choice.prefers_network_kernel`, set by
+    #: that module, which builds networks: this module cannot import them).
+    chooser: Callable[[], bool] | None = None
+
+
+def network_kernel_on() -> bool:
+    """Whether graph networks run on the network kernel in this process.
+
+    Unless :func:`use_network_kernel` or ``$SB3_PENGUIN_NETWORK_KERNEL`` says, the path is the
+    faster of the network kernel and the layers on this machine, timed once and cached
+    (:mod:`sb3_penguin.path_choice`).
+    """
+    if _Switch.enabled is None:
+        setting = os.environ.get("SB3_PENGUIN_NETWORK_KERNEL", "auto")
+        if setting not in NETWORK_KERNEL_SETTINGS:
+            raise ValueError(
+                f"SB3_PENGUIN_NETWORK_KERNEL must be one of {NETWORK_KERNEL_SETTINGS}, got {setting!r}"
+            )
+        if setting != "auto":
+            _Switch.enabled = setting == "1"
+        elif _Switch.chooser is None or not edge_kernel.native_available():
+            _Switch.enabled = True  # nothing to choose between (applies() then says no)
+        else:
+            chooser, _Switch.chooser = _Switch.chooser, None  # its own timing must not choose again
+            try:
+                _Switch.enabled = chooser()
+            finally:
+                _Switch.chooser = chooser
+    return bool(_Switch.enabled)
 
 
 @contextlib.contextmanager
 def use_network_kernel(enabled: bool) -> Iterator[None]:
-    """Run graph networks with (True, the default) or without the network kernel inside the block.
+    """Run graph networks with (True) or without the network kernel inside the block, whichever
+    path :func:`network_kernel_on` chose.
 
     Without it they run their PyTorch layers, with the edge kernel for the edge block as set by
     :func:`~sb3_penguin.edge_kernel.use_kernel`: ``with use_network_kernel(False): ...`` times or
@@ -229,7 +270,7 @@ def compute_path() -> str:
     repeats bit for bit only on the same path and instruction set."""
     if edge_kernel._State.kernel == "torch" or not edge_kernel.native_available():
         return "pytorch"
-    where = "network kernel" if _Switch.enabled else "layers with the edge kernel"
+    where = PATHS[0] if network_kernel_on() else PATHS[1]
     return f"{where} ({edge_kernel.native_isa()})"
 
 
@@ -240,7 +281,7 @@ def applies(network: GraphNetwork, positions: th.Tensor, vectors: th.Tensor, fea
     ``"torch"``, CPU float32 or float64 parameters and inputs of one dtype, and, with gradients
     on, inputs that do not require a gradient.
     """
-    if not _Switch.enabled or edge_kernel._State.kernel == "torch":
+    if edge_kernel._State.kernel == "torch" or not network_kernel_on():
         return False
     if positions.device.type != "cpu" or positions.dtype not in (th.float32, th.float64):
         return False

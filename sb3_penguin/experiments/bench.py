@@ -68,9 +68,7 @@ def path(name: str) -> contextlib.AbstractContextManager:
     """The code path a ``...@layers`` or ``...@torch`` name asks for (the network kernel otherwise)."""
     if name.endswith("@torch"):
         return use_kernel("torch")
-    if name.endswith("@layers"):
-        return use_network_kernel(False)
-    return contextlib.nullcontext()
+    return use_network_kernel(not name.endswith("@layers"))
 
 
 def _forward_backward(policy, value, inputs: tuple[th.Tensor, th.Tensor, th.Tensor]) -> None:
