@@ -33,6 +33,7 @@ float64, values and every gradient, and checks the operators with :func:`torch.l
 from __future__ import annotations
 
 import contextlib
+import operator
 import os
 from collections.abc import Callable, Iterator, Sequence
 from typing import TYPE_CHECKING, Any, cast
@@ -135,6 +136,13 @@ class _Plan:
             self._walk(network, "embedding", "weight"),
             self._walk(network, "embedding", "bias"),
         )
+        # current() runs on every call: each (container, name) once, identities apart from values.
+        unique = {(id(container), name): (container, name, value) for container, name, value in self._links}
+        by_value = [link for link in unique.values() if isinstance(link[2], str | bool | int)]
+        by_identity = [link for link in unique.values() if not isinstance(link[2], str | bool | int)]
+        self._identity_keys = [(container, name) for container, name, _ in by_identity]
+        self._identities = [value for _, _, value in by_identity]
+        self._values = by_value
         present = [*self.weights, *self.embedding]
         # Every parameter is read in place: each must be a contiguous CPU tensor of one dtype.
         self.usable = self.usable and all(
@@ -192,10 +200,9 @@ class _Plan:
 
     def current(self) -> bool:
         """Whether every module, parameter and flag the plan was built from is still in place."""
-        return all(
-            container.get(name) is value
-            or (isinstance(value, str | bool | int) and container.get(name) == value)
-            for container, name, value in self._links
+        found = [container.get(name) for container, name in self._identity_keys]
+        return all(map(operator.is_, found, self._identities)) and all(
+            container.get(name) == value for container, name, value in self._values
         )
 
 

@@ -8,6 +8,7 @@ interpreter with a compiler) or train for many updates; ``make test-fast`` skips
 from __future__ import annotations
 
 import importlib.util
+import os
 from pathlib import Path
 from types import ModuleType
 
@@ -17,6 +18,10 @@ import yaml
 from stable_baselines3.common.callbacks import BaseCallback
 
 import penguin_envs
+
+# The tests hold the network kernel to the layers, so they run it wherever it applies rather than
+# the path that this machine would choose (tests/test_path_choice.py tests the choice).
+os.environ.setdefault("SB3_PENGUIN_NETWORK_KERNEL", "1")
 
 #: The repository root.
 ROOT = Path(__file__).resolve().parent.parent

@@ -12,7 +12,7 @@ import torch as th
 from test_edge_kernel import recording_backend
 from torch.utils._python_dispatch import TorchDispatchMode
 
-from sb3_penguin import edge_kernel, network_kernel, path_choice
+from sb3_penguin import edge_kernel, network_kernel
 from sb3_penguin.edge_kernel import use_kernel
 from sb3_penguin.networks import MODEL_CONFIGS, build_network
 
@@ -600,7 +600,6 @@ def test_the_compute_path_names_the_path_and_the_instruction_set() -> None:
     # under SB3_PENGUIN_ISA=avx2.
     avx512 = "avx512f" in flags and os.environ.get("SB3_PENGUIN_ISA", "native") != "avx2"
     assert isa == ("avx512f" if avx512 else "avx2+fma" if {"avx2", "fma"} <= set(flags) else isa)
-    assert network_kernel.compute_path() == f"{path_choice.choose()['path']} ({isa})"
     with network_kernel.use_network_kernel(True):
         assert network_kernel.compute_path() == f"network kernel ({isa})"
     with network_kernel.use_network_kernel(False):
@@ -621,6 +620,7 @@ OTHER_ISA_TESTS = (
 )
 
 
+@pytest.mark.expensive
 def test_the_avx2_build_matches_pytorch(tmp_path) -> None:
     """SB3_PENGUIN_ISA=avx2 builds the 16-register AVX2 + FMA blocks (on an AVX-512 machine too),
     which a CPU without AVX-512 runs: they pass the float64 comparisons in a fresh process."""

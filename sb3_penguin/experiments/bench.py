@@ -592,8 +592,10 @@ def main(argv: list[str] | None = None) -> None:
             "torch": str(th.__version__),
             "threads": args.threads,
         },
-        "layers": bench_layers(tuple(args.nodes), args.batch),
+        # Rollouts first: after the 32-node minibatches of the layer table, the same process timed
+        # them up to 1.7x slower (glibc's heap after the large tensors), which no training run sees.
         "rollout": bench_rollout(calls=20 if args.smoke else 300),
+        "layers": bench_layers(tuple(args.nodes), args.batch),
         "envs": bench_envs(
             seconds=args.env_seconds,
             rounds=1 if args.smoke else 3,
