@@ -382,14 +382,22 @@ def _network_setup_context(ctx: Any, inputs: tuple[Any, ...], output: tuple[th.T
     )
     ctx.slots, ctx.flags, ctx.alpha_constant = slots, flags, alpha_constant
     ctx.distance_bound, ctx.threads = distance_bound, threads
+    # No zeros for the tape's gradient (it has none): materialised, they filled a tape-sized
+    # tensor on every backward (fresh pages: 5x the page faults of a PPO update). An unused h gets
+    # its zeros in the backward.
+    ctx.mark_non_differentiable(output[2])
+    ctx.set_materialize_grads(False)
+    ctx.h_shape = output[0].shape
 
 
 def _network_backward(
-    ctx: Any, grad_h: th.Tensor, grad_u: th.Tensor | None, grad_tape: th.Tensor | None
+    ctx: Any, grad_h: th.Tensor | None, grad_u: th.Tensor | None, grad_tape: th.Tensor | None
 ) -> tuple[Any, ...]:
     tape, embedding, embedding_bias, positions, vectors, features, alpha, mask, neighbours, *weights = (
         ctx.saved_tensors
     )
+    if grad_h is None:
+        grad_h = tape.new_zeros(ctx.h_shape)
     grads, grad_embedding, grad_embedding_bias, grad_alpha = th.ops.sb3_penguin.network_backward(
         grad_h,
         grad_u,
