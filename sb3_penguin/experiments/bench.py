@@ -21,7 +21,7 @@ import torch as th
 
 from sb3_penguin import registry
 from sb3_penguin.edge_kernel import native_available, use_kernel
-from sb3_penguin.experiments.bench_flops import count_minibatch, gemm_rate
+from sb3_penguin.experiments.bench_flops import count_minibatch, gemm_pass
 from sb3_penguin.experiments.provenance import cpu_model
 from sb3_penguin.network_kernel import compute_path, use_network_kernel
 from sb3_penguin.networks import build_network
@@ -216,11 +216,13 @@ def bench_layers(node_counts: tuple[int, ...] = (6, 9, 32), batch: int = 1000) -
     return results
 
 
-def bench_efficiency(layers: dict, n_nodes: int = 6, batch: int = 1000) -> dict:
+def bench_efficiency(n_nodes: int = 6, batch: int = 1000, rounds: int = 7) -> dict:
     """Achieved GFLOPS of each model's minibatch against ``th.mm`` on the same shapes, in this run.
 
-    The FLOPs are counted on the PyTorch reference path (:func:`~sb3_penguin.experiments.bench_flops.count_minibatch`);
-    the time is the layer table's, on the default path (the network kernel).
+    The FLOPs are counted on the PyTorch reference path (:func:`~sb3_penguin.experiments.bench_flops.count_minibatch`).
+    The minibatch (on the network kernel) and one pass of ``th.mm`` over its shapes are timed in
+    turn, ``rounds`` times, and each time is the median: a slow spell of a shared machine then hits
+    both alike (timed apart, minutes from each other, the ratio moved past 100%).
     """
     inputs = _minibatch(batch, n_nodes)
     results: dict = {}
@@ -235,9 +237,21 @@ def bench_efficiency(layers: dict, n_nodes: int = 6, batch: int = 1000) -> dict:
             )
 
         counted = count_minibatch(loss)
-        ms = layers[str(n_nodes)][name]["ms"]
+        gemm_once = gemm_pass(counted["shapes"])
+        model_s, gemm_s = [], []
+        for step in range(rounds + 1):  # the first round warms up
+            with path(name):
+                start = time.perf_counter()
+                _forward_backward(policy, value, inputs)
+                elapsed = time.perf_counter() - start
+            start = time.perf_counter()
+            gemm_once()
+            if step > 0:
+                model_s.append(elapsed)
+                gemm_s.append(time.perf_counter() - start)
+        ms = 1000.0 * sorted(model_s)[len(model_s) // 2]
         achieved = counted["model_gflop"] / (ms / 1000.0)
-        gemm = gemm_rate(counted["shapes"])
+        gemm = counted["model_gflop"] / sorted(gemm_s)[len(gemm_s) // 2]
         results[name] = {
             "model_gflop": counted["model_gflop"],
             "recompute_gflop": counted["recompute_gflop"],
@@ -474,9 +488,10 @@ def to_markdown(results: dict) -> str:
     efficiency = results["efficiency"]
     lines += [
         "",
-        "**Efficiency** of the 6-node minibatch above: its matrix-product FLOPs, counted on the PyTorch path",
+        "**Efficiency** of the 6-node minibatch: its matrix-product FLOPs, counted on the PyTorch path",
         "(forward and backward; the native backward also recomputes the edge MLP's forward products, shown",
-        "apart), over the network kernel's time, against `th.mm` on exactly the same shapes in this run:",
+        "apart), over the network kernel's time, against `th.mm` on exactly the same shapes, the two timed",
+        "in turn (the medians of 7 rounds):",
         "",
         "| model | GFLOP | recomputed GFLOP | ms | achieved GFLOPS | th.mm GFLOPS, same shapes | share |",
         "|---|---|---|---|---|---|---|",
@@ -612,7 +627,7 @@ def main(argv: list[str] | None = None) -> None:
             for model in ("penguin", "penguin@layers")
         ],
     }
-    results["efficiency"] = bench_efficiency(results["layers"], args.nodes[0], args.batch)
+    results["efficiency"] = bench_efficiency(args.nodes[0], args.batch, rounds=1 if args.smoke else 7)
     args.output.parent.mkdir(parents=True, exist_ok=True)
     args.output.write_text(json.dumps(results, indent=2))
     args.output.with_suffix(".md").write_text(to_markdown(results))

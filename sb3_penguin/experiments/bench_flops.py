@@ -9,14 +9,13 @@ recomputes the edge MLP's forward products instead of storing edge-sized tensors
 recomputation is counted separately (the edge-sized products of the forward). Elementwise work
 (the SiLUs, the sums) is not counted.
 
-:func:`gemm_rate` times ``th.mm`` on exactly the counted shapes, as often as each occurs, so the
+:func:`gemm_pass` runs ``th.mm`` on exactly the counted shapes, as often as each occurs, so the
 ratio of the two says how close the network comes to the machine's own matrix-product speed.
 """
 
 from __future__ import annotations
 
 import contextlib
-import time
 from collections import Counter
 from collections.abc import Callable, Iterator
 from typing import Any
@@ -97,17 +96,16 @@ def count_minibatch(forward: Callable[[], th.Tensor]) -> dict[str, Any]:
     }
 
 
-def gemm_rate(shapes: Counter[tuple[int, int, int]], repeats: int = 5) -> float:
-    """GFLOPS of ``th.mm`` on exactly these shapes, each as often as counted (median of ``repeats``)."""
+def gemm_pass(shapes: Counter[tuple[int, int, int]]) -> Callable[[], None]:
+    """One pass of ``th.mm`` over exactly these shapes, each as often as counted (warmed up)."""
     operands = {shape: (th.randn(shape[0], shape[1]), th.randn(shape[1], shape[2])) for shape in shapes}
-    for a, b in operands.values():  # warm up
+    for a, b in operands.values():
         th.mm(a, b)
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
+
+    def run() -> None:
         for shape, count in shapes.items():
             a, b = operands[shape]
             for _ in range(count):
                 th.mm(a, b)
-        times.append(time.perf_counter() - start)
-    return gflop(shapes) / sorted(times)[len(times) // 2]
+
+    return run
