@@ -43,8 +43,10 @@ class Model:
         model without a graph network of its own.
     :param throughput: planning agent-steps per second of one MPE training process with one
         torch thread (PPO with the paper's MPE settings, the reference edge MLP, the network
-        kernel), from ``python -m sb3_penguin.experiments.bench --threads 1 --output
-        bench/results-1thread.json``; None for a variant, which is planned as its base.
+        kernel), from the one-thread bench run that planned the committed grids, kept as
+        ``bench/planning-1thread.json`` (``make bench`` writes new runs to
+        ``bench/results-1thread.json``: the planning speeds change with the grids they plan, not
+        with every bench run); None for a variant, which is planned as its base.
     :param base: a variant's row, whose zoo YAML it trains with; ``""`` for every other role.
     :param policy_kwargs: a variant's policy keyword arguments over its base's YAML; a
         ``symmetry_score`` that is a dotted path is imported where the run trains.

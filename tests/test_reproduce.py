@@ -812,7 +812,7 @@ def test_medium_preset_fits_its_cap_with_the_committed_throughput(capsys: pytest
 
 def test_planning_speeds_are_the_committed_bench_figures() -> None:
     """THROUGHPUT and HIGHWAY_THROUGHPUT restate the committed bench runs that their comments name."""
-    ppo = json.loads((REPO / "bench" / "results-1thread.json").read_text())["ppo"]
+    ppo = json.loads((REPO / "bench" / "planning-1thread.json").read_text())["ppo"]
     classes = {
         "penguin": "Penguin",
         "e2gn2": "E2GN2",

@@ -69,7 +69,7 @@ ROOT_VARIABLE = "REPRODUCE_ROOT"
 #: Where the planning speeds come from: the committed bench runs, not the machine that plans.
 ESTIMATE_NOTE = (
     "at the planning speeds of presets.THROUGHPUT and presets.HIGHWAY_THROUGHPUT, measured on the "
-    "AVX-512 machine of bench/results-1thread.json and bench/highway.json, not on this one"
+    "AVX-512 machine of bench/planning-1thread.json and bench/highway.json, not on this one"
 )
 
 

@@ -11,7 +11,7 @@ Budget arithmetic
 :func:`estimate_minutes` (what ``--dry-run`` prints) divides each run's agent-steps by the
 planning throughput of its model (:data:`THROUGHPUT`, agent-steps per second of one training
 process with one torch thread, from the committed one-thread bench run
-``bench/results-1thread.json``; highway runs use :data:`HIGHWAY_THROUGHPUT`, measured end to end
+``bench/planning-1thread.json``; highway runs use :data:`HIGHWAY_THROUGHPUT`, measured end to end
 with each way of stepping the env copies), adds :data:`RUN_OVERHEAD_S` per run, and spreads the
 total over the workers: a one-CPU run at :data:`PARALLEL_EFFICIENCY`, a run with subprocess envs
 (:attr:`Run.cpus` = :data:`SUBPROC_CPUS`) occupies that many workers at its measured speed.
