@@ -621,7 +621,7 @@ OTHER_ISA_TESTS = (
 
 
 @pytest.mark.expensive
-def test_the_avx2_build_matches_pytorch(tmp_path) -> None:
+def test_the_avx2_build_matches_pytorch() -> None:
     """SB3_PENGUIN_ISA=avx2 builds the 16-register AVX2 + FMA blocks (on an AVX-512 machine too),
     which a CPU without AVX-512 runs: they pass the float64 comparisons in a fresh process."""
     tests = [
@@ -632,7 +632,7 @@ def test_the_avx2_build_matches_pytorch(tmp_path) -> None:
         [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", *tests],
         capture_output=True,
         text=True,
-        env={**os.environ, "SB3_PENGUIN_ISA": "avx2", "SB3_PENGUIN_CACHE": str(tmp_path)},
+        env={**os.environ, "SB3_PENGUIN_ISA": "avx2"},  # its own build key: cached apart
     )
     assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-2000:]
     assert " passed" in result.stdout and "skipped" not in result.stdout, result.stdout[-2000:]
