@@ -236,22 +236,29 @@ def network_kernel_on() -> bool:
     (:mod:`sb3_penguin.path_choice`).
     """
     if _Switch.enabled is None:
-        setting = os.environ.get("SB3_PENGUIN_NETWORK_KERNEL", "auto")
-        if setting not in NETWORK_KERNEL_SETTINGS:
-            raise ValueError(
-                f"SB3_PENGUIN_NETWORK_KERNEL must be one of {NETWORK_KERNEL_SETTINGS}, got {setting!r}"
-            )
-        if setting != "auto":
-            _Switch.enabled = setting == "1"
-        elif _Switch.chooser is None or not edge_kernel.native_available():
-            _Switch.enabled = True  # nothing to choose between (applies() then says no)
-        else:
-            chooser, _Switch.chooser = _Switch.chooser, None  # its own timing must not choose again
-            try:
-                _Switch.enabled = chooser()
-            finally:
-                _Switch.chooser = chooser
+        _Switch.enabled = _chosen()
     return bool(_Switch.enabled)
+
+
+# Tracing (torch.compile) takes the choice as a constant instead of tracing the timing.
+@th.compiler.assume_constant_result
+def _chosen() -> bool:
+    """The path that the environment or this machine's timing chooses (:func:`network_kernel_on`)."""
+    setting = os.environ.get("SB3_PENGUIN_NETWORK_KERNEL", "auto")
+    if setting not in NETWORK_KERNEL_SETTINGS:
+        raise ValueError(
+            f"SB3_PENGUIN_NETWORK_KERNEL must be one of {NETWORK_KERNEL_SETTINGS}, got {setting!r}"
+        )
+    if setting != "auto":
+        return setting == "1"
+    chooser = _Switch.chooser
+    if chooser is None or not edge_kernel.native_available():
+        return True  # nothing to choose between (applies() then says no)
+    _Switch.chooser = None  # its own timing must not choose again
+    try:
+        return chooser()
+    finally:
+        _Switch.chooser = chooser
 
 
 @contextlib.contextmanager

@@ -21,6 +21,7 @@ import contextlib
 import json
 import os
 import time
+import warnings
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
@@ -104,28 +105,39 @@ def _locked(path: Path) -> Iterator[None]:
             fcntl.flock(handle, fcntl.LOCK_UN)
 
 
+def _timed_choice() -> dict[str, Any]:
+    seconds = time_paths()
+    # Ties go to the network kernel: it needs no BLAS and gives rollouts one native call.
+    faster = NETWORK_KERNEL if seconds[NETWORK_KERNEL] <= seconds[LAYERS] else LAYERS
+    return {"path": faster, "seconds": seconds, "threads": th.get_num_threads()}
+
+
 def choose() -> dict[str, Any]:
-    """This machine's choice, from its file, or timed now and written there.
+    """This machine's choice, from its file, or timed now and written there (timed in this
+    process alone, with a warning, where the file cannot be written).
 
     :return: ``{"path": NETWORK_KERNEL or LAYERS, "seconds": {path: seconds}, "threads": n}``.
     """
     path = choice_file()
     if path is None:
         raise RuntimeError(f"no native library to choose a path for: {edge_kernel.native_error()}")
-    with _locked(path):
-        if path.exists():
-            with contextlib.suppress(OSError, ValueError, KeyError):
-                choice = json.loads(path.read_text())
-                if choice["path"] in (NETWORK_KERNEL, LAYERS):
-                    return choice
-        seconds = time_paths()
-        # Ties go to the network kernel: it needs no BLAS and gives rollouts one native call.
-        faster = NETWORK_KERNEL if seconds[NETWORK_KERNEL] <= seconds[LAYERS] else LAYERS
-        choice = {"path": faster, "seconds": seconds, "threads": th.get_num_threads()}
-        partial = path.with_suffix(f".{os.getpid()}.tmp")
-        partial.write_text(json.dumps(choice, indent=1))
-        os.replace(partial, path)
-        return choice
+    try:
+        with _locked(path):
+            if path.exists():
+                with contextlib.suppress(OSError, ValueError, KeyError):
+                    kept = json.loads(path.read_text())
+                    if kept["path"] in (NETWORK_KERNEL, LAYERS):
+                        return kept
+            choice = _timed_choice()
+            partial = path.with_suffix(f".{os.getpid()}.tmp")
+            partial.write_text(json.dumps(choice, indent=1))
+            os.replace(partial, path)
+            return choice
+    except OSError as error:
+        warnings.warn(
+            f"cannot keep the compute path's choice in {path} ({error}); it is timed in this process alone"
+        )
+        return _timed_choice()
 
 
 def prefers_network_kernel() -> bool:

@@ -91,3 +91,30 @@ def test_timing_both_paths_leaves_the_callers_random_state() -> None:
     # Negative control: building the timed networks without forking the state moves it.
     build_network("penguin", 4, 1)
     assert not th.equal(th.random.get_rng_state(), state)
+
+
+def test_a_network_compiled_before_the_choice_is_one_graph(fresh_choice) -> None:
+    """The first call may come inside torch.compile: the choice (file, lock, timing) runs
+    eagerly at trace time instead of being traced, which would break the graph."""
+    fresh_choice({NETWORK_KERNEL: 2.0, LAYERS: 1.0})
+    th.manual_seed(0)
+    network = build_network("penguin", 4, 1, check_inputs=False)
+    graphs = (
+        th.randn(8, 6, 2),
+        th.randn(8, 6, 1, 2),
+        th.nn.functional.one_hot(th.randint(0, 4, (8, 6)), 4).float(),
+    )
+    compiled = th.compile(lambda *g: network(*g, agent_only=True).u, fullgraph=True, backend="eager")
+    with th.no_grad():
+        th.testing.assert_close(compiled(*graphs), network(*graphs, agent_only=True).u)
+    assert network_kernel.network_kernel_on() is not edge_kernel.native_available()  # the layers won
+
+
+def test_an_unwritable_choice_file_warns_and_times_in_this_process(
+    fresh_choice, monkeypatch, tmp_path
+) -> None:
+    fresh_choice({NETWORK_KERNEL: 2.0, LAYERS: 1.0})
+    monkeypatch.setattr(path_choice, "choice_file", lambda: tmp_path / "missing" / "choice.json")
+    with pytest.warns(UserWarning, match="cannot keep the compute path's choice"):
+        assert path_choice.choose()["path"] == LAYERS
+    assert len(fresh_choice.timed) == 1
