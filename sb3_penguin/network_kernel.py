@@ -263,8 +263,8 @@ def _chosen() -> bool:
 
 @contextlib.contextmanager
 def use_network_kernel(enabled: bool) -> Iterator[None]:
-    """Run graph networks with (True) or without the network kernel inside the block, whichever
-    path :func:`network_kernel_on` chose.
+    """Run graph networks with (True) or without the network kernel inside the block, whatever
+    path :func:`network_kernel_on` chose for the process.
 
     Without it they run their PyTorch layers, with the edge kernel for the edge block as set by
     :func:`~sb3_penguin.edge_kernel.use_kernel`: ``with use_network_kernel(False): ...`` times or
@@ -390,7 +390,7 @@ def _network_setup_context(ctx: Any, inputs: tuple[Any, ...], output: tuple[th.T
     ctx.slots, ctx.flags, ctx.alpha_constant = slots, flags, alpha_constant
     ctx.distance_bound, ctx.threads = distance_bound, threads
     # No zeros for the tape's gradient (it has none): materialised, they filled a tape-sized
-    # tensor on every backward (fresh pages: 5x the page faults of a PPO update). An unused h gets
+    # tensor on every backward (fresh pages: most of a PPO update's page faults). An unused h gets
     # its zeros in the backward.
     ctx.mark_non_differentiable(output[2])
     ctx.set_materialize_grads(False)
