@@ -158,6 +158,23 @@ def test_the_confirmation_report_counts_failures_and_compares_with_the_healthy_m
     assert "In all: 5 runs" in (tmp_path / "confirmation-combined.md").read_text()
 
 
+def test_the_confirmation_report_shows_how_each_collapsed_run_failed(tmp_path) -> None:
+    (tmp_path / "random_returns.json").write_text(json.dumps(medium_random_returns()))
+    curve = [[100, -30.0], [200, -14.0], [300, -45.0]]
+    for seed, final in ((0, -45.0), (1, -15.0)):  # seed 0 collapsed, seed 1 healthy
+        fake_summary(tmp_path, "combined", "Spread-v0", "penguin", seed, final, 0.02, 1.0)
+        path = tmp_path / "runs" / "combined" / "Spread-v0" / "penguin" / f"{seed}.json"
+        summary = json.loads(path.read_text())
+        summary["curve"] = curve
+        summary["updates"]["train/value_loss"] = [50.0, 5.0, 400.0]
+        path.write_text(json.dumps(summary))
+    text = stability.confirmation_report(tmp_path, "combined", MEDIUM_RUNS, "test")
+    assert "## The collapsed runs" in text
+    rows = [line for line in text.splitlines() if line.startswith("| Spread-v0 penguin ") and " at " in line]
+    assert len(rows) == 1 and rows[0].startswith("| Spread-v0 penguin 0 |")
+    assert "| -14.0 at 200 | -45.0 | 0.02 | 5 -> 400 |" in rows[0]
+
+
 def test_each_report_counts_its_own_runs(tmp_path) -> None:
     # Spread-v0 PEnGUiN seed 4 is screened and confirmed; seed 0 is confirmed only; TagDecoy-v0
     # E2GN2 seed 1 is screened only.

@@ -630,8 +630,55 @@ def confirmation_report(out: Path, setting: str, medium_runs: Path, command: str
         "",
         f"In all: {totals[0]} runs; collapsed: {totals[1]}; flagged value networks: {totals[2]}; "
         f"with an update of approx_kl > 1: {totals[3]}.",
+        *_collapse_section(summaries, medians, randoms),
     ]
     return "\n".join(lines) + "\n"
+
+
+def _collapse_section(
+    summaries: Sequence[Mapping[str, Any]],
+    medians: Mapping[tuple[str, str], float],
+    randoms: Mapping[str, float],
+) -> list[str]:
+    """How each collapsed run of a report failed: its learning curve's best point against its end,
+    its largest approx_kl and its value loss at the best point and at the end, beside the cell's
+    range (median - random) that the collapse rule's threshold halves."""
+    rows = [
+        row
+        for row in summaries
+        if row.get("curve")
+        and collapsed(
+            row["final_return"], medians[(row["condition"], row["policy"])], randoms[row["condition"]]
+        )
+    ]
+    if not rows:
+        return []
+    lines = [
+        "",
+        "## The collapsed runs",
+        "",
+        "Best: the learning curve's highest point (return, agent-steps); value loss: the update's at the best"
+        " point -> the last update's.",
+        "",
+        "| run | cell's range (median - random) | threshold | best | final | largest approx_kl | value loss |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for row in sorted(rows, key=lambda r: (r["condition"], r["policy"], r["seed"])):
+        cell = (row["condition"], row["policy"])
+        median, random = medians[cell], randoms[row["condition"]]
+        steps, best = max(row["curve"], key=lambda point: point[1])
+        losses = row["updates"].get("train/value_loss", [])
+        at_best = (
+            losses[min(len(losses) - 1, round(len(losses) * steps / row["curve"][-1][0]) - 1)]
+            if losses
+            else math.nan
+        )
+        lines.append(
+            f"| {row['condition']} {row['policy']} {row['seed']} | {median - random:.1f} | "
+            f"{random + 0.5 * (median - random):.1f} | {best:.1f} at {steps:,.0f} | {row['final_return']:.1f} | "
+            f"{largest_kl(row):.3g} | {at_best:.3g} -> {losses[-1] if losses else math.nan:.3g} |"
+        )
+    return lines
 
 
 def _committed_finals(runs_csv: Path) -> dict[tuple[str, str, int], float]:
