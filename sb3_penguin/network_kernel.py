@@ -41,6 +41,7 @@ from typing import TYPE_CHECKING, Any, cast
 import torch as th
 
 from sb3_penguin import edge_kernel
+from sb3_penguin.bounds import NORM_EPS
 from sb3_penguin.edge_kernel import MAX_WIDTH
 
 if TYPE_CHECKING:
@@ -381,6 +382,28 @@ def _network_backward_fake(
     )
 
 
+def _network_inference_fake(
+    weights: list[th.Tensor],
+    slots: list[int],
+    flags: list[int],
+    embedding: th.Tensor,
+    embedding_bias: th.Tensor,
+    positions: th.Tensor,
+    vectors: th.Tensor,
+    features: th.Tensor,
+    estimator: list[th.Tensor],
+    *args: Any,
+) -> tuple[th.Tensor, th.Tensor]:
+    """``network_inference``'s outputs: node 0's ``(B, D)`` and alpha ``(B, N)`` (empty without
+    the estimator)."""
+    batch, n_nodes = positions.shape[:2]
+    head_weight = args[6]
+    _, coordinates = _last_layer(flags)
+    width = head_weight.shape[0] if head_weight is not None else 2 if coordinates else embedding.shape[0]
+    alpha = positions.new_empty(batch, n_nodes) if estimator else positions.new_empty(0)
+    return positions.new_empty(batch, width), alpha
+
+
 def _network_setup_context(ctx: Any, inputs: tuple[Any, ...], output: tuple[th.Tensor, ...]) -> None:
     weights, slots, flags, embedding, embedding_bias, positions, vectors, features, alpha = inputs[:9]
     alpha_constant, mask, neighbours, distance_bound, _, threads = inputs[9:]
@@ -439,6 +462,15 @@ def _network_backward(
     )
 
 
+def _without_gradients(ctx: Any, *grads: Any) -> Any:
+    """``network_inference``'s autograd formula: it has none (rollout steps run without
+    gradients; training runs ``network_forward``). Without one, autograd would silently take its
+    outputs as constants."""
+    raise RuntimeError(
+        "network_inference has no gradient: train through network_forward (GraphNetwork.forward)"
+    )
+
+
 def _register() -> None:
     """Read the slots and flags, and register the network operators' fake implementations and
     autograd formulas (once, when :mod:`sb3_penguin.edge_kernel` loads the library:
@@ -448,6 +480,8 @@ def _register() -> None:
     _Layout.flags = tuple(th.ops.sb3_penguin.flag_names())
     th.library.register_fake("sb3_penguin::network_forward", _network_forward_fake)
     th.library.register_fake("sb3_penguin::network_backward", _network_backward_fake)
+    th.library.register_fake("sb3_penguin::network_inference", _network_inference_fake)
+    th.library.register_autograd("sb3_penguin::network_inference", _without_gradients)
     th.library.register_autograd(
         "sb3_penguin::network_forward", _network_backward, setup_context=_network_setup_context
     )
@@ -455,6 +489,19 @@ def _register() -> None:
 
 
 edge_kernel.on_load(_register)
+
+
+def _plan(network: GraphNetwork, score: th.Tensor | float, n_nodes: int, agent_only: bool) -> _Plan:
+    """The current plan of ``network`` for this alpha (a tensor or a constant) and receivers."""
+    last = len(network.layers) - 1
+    n_receivers = [1 if agent_only and index == last else n_nodes for index in range(last + 1)]
+    branches = [layer.branches(score) for layer in _layers(network)]
+    plans = network.__dict__.setdefault("_native_plans", {})
+    key = (tuple(branches), tuple(n_receivers))
+    plan = plans.get(key)
+    if plan is None or not plan.current():
+        plan = plans[key] = _Plan(network, branches, n_receivers)
+    return plan
 
 
 def network_forward(
@@ -476,14 +523,7 @@ def network_forward(
     """
     batch, n_nodes = positions.shape[:2]
     dtype = positions.dtype
-    last = len(network.layers) - 1
-    n_receivers = [1 if agent_only and index == last else n_nodes for index in range(last + 1)]
-    branches = [layer.branches(score) for layer in _layers(network)]
-    plans = network.__dict__.setdefault("_native_plans", {})
-    key = (tuple(branches), tuple(n_receivers))
-    plan = plans.get(key)
-    if plan is None or not plan.current():
-        plan = plans[key] = _Plan(network, branches, n_receivers)
+    plan = _plan(network, score, n_nodes, agent_only)
     if not plan.usable:
         return None
     alpha = None if isinstance(score, float) else score.reshape(batch, n_nodes).to(dtype)
@@ -509,3 +549,68 @@ def network_forward(
         edge_kernel._n_threads(batch * n_nodes * n_nodes * network.hidden_dim),
     )
     return h_out, u_out if _layers(network)[-1].compute_coordinates else None
+
+
+def network_inference(
+    network: GraphNetwork,
+    positions: th.Tensor,
+    vectors: th.Tensor,
+    features: th.Tensor,
+    edge_mask: th.Tensor | None,
+    n_neighbours: th.Tensor | float,
+    position_bound: float | None,
+    head: th.nn.Linear | None,
+    output_bound: float | None,
+) -> tuple[th.Tensor, th.Tensor] | None:
+    """Node 0's output and alpha of ``network`` for a rollout step, in one native call
+    (``network_inference``): the positions radially squashed to ``position_bound``, alpha from
+    the network's Equivariance Estimator (or its constant), the network, and then ``head`` on
+    ``h^L_0``, or else ``u^L_0`` squashed to ``output_bound`` (``h^L_0`` without coordinates).
+
+    :return: ``(output (B, D), alpha (B, N))``, or None where the call does not apply: gradients
+        on, a callable alpha, or parameters or inputs that :func:`network_forward` cannot take.
+    """
+    if (
+        th.is_grad_enabled()
+        or network.score_fn is not None
+        or not applies(network, positions, vectors, features)
+    ):
+        return None
+    batch, n_nodes = positions.shape[:2]
+    dtype = positions.dtype
+    estimator = network.estimator
+    constant = float(network.constant_score or 0.0)
+    # A tensor alpha runs both branches; a constant runs those that it weights.
+    plan = _plan(network, positions if estimator is not None else constant, n_nodes, agent_only=True)
+    estimator_weights: list[th.Tensor] = []
+    if estimator is not None:
+        first, second = cast(th.nn.Linear, estimator.net[0]), cast(th.nn.Linear, estimator.net[2])
+        estimator_weights = [first.weight, first.bias, second.weight, second.bias]
+    head_weight, head_bias = (None, None) if head is None else (head.weight, head.bias)
+    extra = [*estimator_weights, *([] if head is None else [head.weight, head.bias])]
+    if not plan.usable or not all(w.dtype == dtype and w.device.type == "cpu" for w in extra):
+        return None
+    out, alpha = th.ops.sb3_penguin.network_inference(
+        plan.weights,
+        plan.slots,
+        plan.flags,
+        *plan.embedding,
+        positions.to(dtype),
+        vectors.to(dtype),
+        features.to(dtype),
+        estimator_weights,
+        estimator.eps if estimator is not None else 0.0,
+        constant,
+        None if edge_mask is None else edge_mask.to(dtype),
+        None if isinstance(n_neighbours, float) else n_neighbours.reshape(batch, n_nodes).to(dtype),
+        network.distance_bound or 0.0,
+        position_bound or 0.0,
+        head_weight,
+        head_bias,
+        output_bound or 0.0,
+        NORM_EPS,
+        edge_kernel._n_threads(batch * n_nodes * n_nodes * network.hidden_dim),
+    )
+    if estimator is None:
+        alpha = positions.new_full((batch, n_nodes), constant)
+    return out, alpha

@@ -93,6 +93,20 @@ def check_graph_inputs(
             raise ValueError(f"{name} (shape {tuple(tensor.shape)}) contains NaN or infinite values")
 
 
+def edges(positions: th.Tensor, node_mask: th.Tensor | None) -> tuple[th.Tensor | None, th.Tensor | float]:
+    """The edge mask ``(B, N, N)`` and each node's neighbour count ``(B, N, 1)`` of graphs with
+    these real nodes (``node_mask`` ``(B, N)``), or ``(None, N - 1)`` for complete graphs without
+    padding, where the layers exclude self-edges without a mask."""
+    n_nodes = positions.shape[1]
+    # Compiled, a mask takes the masked path: branching on its values would break the graph.
+    if node_mask is None or (not th.compiler.is_compiling() and bool((node_mask > 0).all())):
+        return None, float(n_nodes - 1)
+    node_mask = (node_mask > 0).to(positions.dtype)
+    not_self = 1.0 - th.eye(n_nodes, dtype=positions.dtype, device=positions.device)
+    edge_mask = node_mask.unsqueeze(2) * node_mask.unsqueeze(1) * not_self
+    return edge_mask, edge_mask.sum(2, keepdim=True)
+
+
 class GraphNetwork(nn.Module):
     """A stack of partially equivariant layers with a shared per-node symmetry score.
 
@@ -246,17 +260,7 @@ class GraphNetwork(nn.Module):
         if self.check_inputs:
             check_graph_inputs(positions, vectors, features, node_mask, self.n_features, self.n_vectors)
         batch, n_nodes = positions.shape[:2]
-        # Compiled, a mask takes the masked path: branching on its values would break the graph.
-        if node_mask is None or (not th.compiler.is_compiling() and bool((node_mask > 0).all())):
-            # Complete graph without padding: the layers exclude self-edges without a mask.
-            edge_mask = None
-            n_neighbours: th.Tensor | float = float(n_nodes - 1)
-        else:
-            node_mask = (node_mask > 0).to(positions.dtype)
-            not_self = 1.0 - th.eye(n_nodes, dtype=positions.dtype, device=positions.device)
-            edge_mask = node_mask.unsqueeze(2) * node_mask.unsqueeze(1) * not_self
-            n_neighbours = edge_mask.sum(2, keepdim=True)
-
+        edge_mask, n_neighbours = edges(positions, node_mask)
         score: th.Tensor | float
         if alpha is None:
             per_node = self.node_alpha(positions, features)
@@ -284,6 +288,31 @@ class GraphNetwork(nn.Module):
             n_receivers = 1 if agent_only and index == last else None
             h, u = layer(h, u, vectors, score, edge_mask, n_neighbours, n_receivers)
         return GraphOutput(h, u, per_node)
+
+    def node0_inference(
+        self,
+        positions: th.Tensor,
+        vectors: th.Tensor,
+        features: th.Tensor,
+        node_mask: th.Tensor | None = None,
+        position_bound: float | None = None,
+        head: nn.Linear | None = None,
+        output_bound: float | None = None,
+    ) -> tuple[th.Tensor, th.Tensor] | None:
+        """Node 0's output and alpha for a rollout step, without gradients, in one native call
+        (:func:`~sb3_penguin.network_kernel.network_inference`): alpha, the network on the
+        positions radially squashed to ``position_bound``, and ``head`` on ``h^L_0``, or else
+        ``u^L_0`` squashed to ``output_bound`` (``h^L_0`` without final coordinates).
+
+        :return: ``(output, alpha)``, or None where the native call does not apply (then use
+            :meth:`forward`).
+        """
+        if self.check_inputs:
+            check_graph_inputs(positions, vectors, features, node_mask, self.n_features, self.n_vectors)
+        edge_mask, n_neighbours = edges(positions, node_mask)
+        return network_kernel.network_inference(
+            self, positions, vectors, features, edge_mask, n_neighbours, position_bound, head, output_bound
+        )
 
 
 def network_config(model_name: str, **overrides: Any) -> dict[str, Any]:

@@ -67,9 +67,10 @@ def _workload() -> Callable[[], None]:
             for _ in range(ROLLOUT_CALLS):
                 policy(*rollout, agent_only=True)
                 value(*rollout, agent_only=True)
-        for _ in range(MINIBATCH_CALLS):
-            loss = policy(*minibatch, agent_only=True).u[:, 0].square().sum()
-            (loss + value(*minibatch, agent_only=True).h[:, 0].sum()).backward()
+        with th.enable_grad():  # the first graph network may run under no_grad (a rollout, predict)
+            for _ in range(MINIBATCH_CALLS):
+                loss = policy(*minibatch, agent_only=True).u[:, 0].square().sum()
+                (loss + value(*minibatch, agent_only=True).h[:, 0].sum()).backward()
 
     return run
 

@@ -193,6 +193,25 @@ class GraphActorCriticNetworks(nn.Module):
         mean = out.u[:, 0]
         return mean if self.action_bound is None else radial_squash(mean, self.action_bound)
 
+    def rollout_step(
+        self, obs: dict[str, th.Tensor], value_head: nn.Linear
+    ) -> tuple[th.Tensor, th.Tensor] | None:
+        """``(latent_pi, values)`` without gradients, each network with its estimator, bounds and
+        head in one native call (:meth:`GraphNetwork.node0_inference`); the value head is
+        ``value_head``. None where the native calls do not apply.
+
+        :param obs: the graph observation dict.
+        :param value_head: the policy's value head (SB3's ``value_net``).
+        """
+        inputs = self._inputs(obs)
+        actor = self.policy_net.node0_inference(*inputs, output_bound=self.action_bound)
+        if actor is None:
+            return None
+        critic = self.value_net.node0_inference(
+            *inputs, position_bound=self.value_position_bound, head=value_head
+        )
+        return None if critic is None else (actor[0], critic[0])
+
     def _critic(self, inputs: tuple[th.Tensor, ...]) -> th.Tensor:
         positions, *rest = inputs
         if self.value_position_bound is not None:
@@ -382,6 +401,30 @@ class GraphActorCriticPolicy(ActorCriticPolicy):
         if any(group.get("lr_scale", 1.0) != 1.0 for group in self.optimizer.param_groups):
             self.optimizer.register_step_pre_hook(_scale_learning_rates)
             self.optimizer.register_step_post_hook(_unscale_learning_rates)
+
+    def forward(self, obs: th.Tensor, deterministic: bool = False) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
+        """SB3's ``forward`` (actions, values and their log-probabilities). Without gradients (a
+        rollout step) each network runs with its Equivariance Estimator, bounds and head in one
+        native call where it can (:meth:`GraphActorCriticNetworks.rollout_step`); the
+        distribution, sampling and log-probabilities are SB3's.
+
+        :param obs: the graph observation dict.
+        :param deterministic: the distribution's mode instead of a sample.
+        """
+        step = None
+        if (
+            not th.is_grad_enabled()
+            and self.share_features_extractor
+            and isinstance(self.value_net, nn.Linear)
+        ):
+            step = self.mlp_extractor.rollout_step(self.extract_features(obs), self.value_net)  # type: ignore[arg-type]
+        if step is None:
+            return super().forward(obs, deterministic)
+        latent_pi, values = step
+        distribution = self._get_action_dist_from_latent(latent_pi)
+        actions = distribution.get_actions(deterministic=deterministic)
+        log_prob = distribution.log_prob(actions)
+        return actions.reshape((-1, *self.action_space.shape)), values, log_prob  # type: ignore[misc]
 
     def parameter_groups(self) -> list[dict[str, Any]]:
         """The optimizer's parameter groups.

@@ -93,6 +93,14 @@ def test_timing_both_paths_leaves_the_callers_random_state() -> None:
     assert not th.equal(th.random.get_rng_state(), state)
 
 
+def test_the_timing_runs_under_no_grad() -> None:
+    """The first graph network of a process may run under ``no_grad`` (a rollout step, ``predict``);
+    the timing's minibatch still runs its backward."""
+    with th.no_grad():
+        seconds = path_choice.time_paths()
+    assert set(seconds) == {NETWORK_KERNEL, LAYERS} and all(0 < s < 60 for s in seconds.values())
+
+
 def test_a_network_compiled_before_the_choice_is_one_graph(fresh_choice) -> None:
     """The first call may come inside torch.compile: the choice (file, lock, timing) runs
     eagerly at trace time instead of being traced, which would break the graph."""

@@ -1,6 +1,8 @@
 // The native kernels as PyTorch operators, in the namespace sb3_penguin (torch.library):
 //   edge_forward, edge_backward        the edge block (edge_messages.cpp)
 //   network_forward, network_backward  a whole GraphNetwork (graph_network.cpp)
+//   network_inference                  a rollout step of a GraphNetwork: its symmetry score, the
+//                                      network and its head, without gradients
 //   slot_names, flag_names             the names of the network's parameter slots and layer flags
 //   isa                                the instruction set the kernels were compiled for
 // The operators take CPU float32/float64 tensors of one dtype, make them contiguous and check the
@@ -325,6 +327,110 @@ std::tuple<at::Tensor, at::Tensor, at::Tensor> network_forward_op(
   return {h_out, u_out, tape};
 }
 
+// v * b tanh(|v| / b) / |v| for each of the n 2-vectors of v, in place, with |v| at least norm_eps
+// (sb3_penguin.bounds.radial_squash).
+template <typename T>
+void radial_squash(T* v, int64_t n, T bound, T norm_eps) {
+  for (int64_t k = 0; k < n; ++k) {
+    T* x = v + 2 * k;
+    const T norm = std::sqrt(std::max(x[0] * x[0] + x[1] * x[1], norm_eps * norm_eps));
+    const T scale = bound * std::tanh(norm / bound) / norm;
+    x[0] *= scale;
+    x[1] *= scale;
+  }
+}
+
+// The Equivariance Estimator's alpha of every node: eps + (1 - 2 eps) sigmoid(phi_alpha([f, x]))
+// with phi_alpha = Linear(F + 2, A) -> SiLU -> Linear(A, 1) (sb3_penguin.layers.EquivarianceEstimator).
+template <typename T>
+void estimator_alpha(const T* features, const T* positions, int64_t rows, int64_t F, const at::Tensor& w1,
+                     const at::Tensor& b1, const at::Tensor& w2, const at::Tensor& b2, T eps, T* alpha) {
+  const int64_t A = w1.size(0), in = F + 2;
+  Buffer<T> x(rows * in), hidden(rows * A);
+  for (int64_t r = 0; r < rows; ++r) {
+    std::copy(features + r * F, features + (r + 1) * F, &x[r * in]);
+    std::copy(positions + 2 * r, positions + 2 * r + 2, &x[r * in + F]);
+  }
+  const Buffer<T> w1t = transposed(w1.const_data_ptr<T>(), A, in, 0, in);
+  dense(x.data(), rows, in, in, w1t.data(), b1.const_data_ptr<T>(), A, hidden.data());
+  silu_inplace(hidden.data(), rows * A);
+  const T *w = w2.const_data_ptr<T>(), bias = *b2.const_data_ptr<T>();
+  for (int64_t r = 0; r < rows; ++r) {
+    T logit = 0;
+    for (int64_t k = 0; k < A; ++k) logit += w[k] * hidden[r * A + k];
+    alpha[r] = eps + (T(1) - T(2) * eps) * sigmoid(logit + bias);
+  }
+}
+
+// A rollout step of one network, without a tape: the positions radially squashed to
+// position_bound (if > 0; the value network's value_position_bound), alpha from the estimator's
+// four tensors (W1, b1, W2, b2; none: alpha_constant), the network, and node 0's output: h^L_0
+// through the head Linear if given, else u^L_0 squashed to output_bound (if > 0; the action
+// bound), else h^L_0. Returns the output (B, D) and alpha (B, N) (empty without the estimator).
+std::tuple<at::Tensor, at::Tensor> network_inference_op(
+    at::TensorList weights, at::IntArrayRef slots, at::IntArrayRef flags, const at::Tensor& embedding,
+    const at::Tensor& embedding_bias, const at::Tensor& positions, const at::Tensor& vectors,
+    const at::Tensor& features, at::TensorList estimator, double estimator_eps, double alpha_constant,
+    const OptionalTensor& mask, const OptionalTensor& neighbours, double distance_bound, double position_bound,
+    const OptionalTensor& head_weight, const OptionalTensor& head_bias, double output_bound, double norm_eps,
+    int64_t threads) {
+  TORCH_CHECK(threads >= 1, "threads must be positive, got ", threads);
+  check_floating_cpu(positions, "positions");
+  TORCH_CHECK(positions.dim() == 3 && positions.size(2) == 2 && features.dim() == 3,
+              "positions must be (batch, nodes, 2) and features (batch, nodes, F)");
+  const int64_t B = positions.size(0), N = positions.size(1), F = features.size(2);
+  at::Tensor points = position_bound > 0 ? positions.clone(at::MemoryFormat::Contiguous) : positions.contiguous();
+  const at::Tensor feats = input(features, points, "features", {B, N, F});
+  TORCH_CHECK(estimator.empty() || estimator.size() == 4, "the estimator is (W1, b1, W2, b2) or nothing, got ",
+              estimator.size(), " tensors");
+  std::vector<at::Tensor> est;
+  if (!estimator.empty()) {
+    const int64_t A = estimator[0].size(0);
+    est = {input(estimator[0], points, "estimator W1", {A, F + 2}), input(estimator[1], points, "estimator b1", {A}),
+           input(estimator[2], points, "estimator W2", {1, A}), input(estimator[3], points, "estimator b2", {1})};
+  }
+  at::Tensor alpha = est.empty() ? absent(points) : at::empty({B, N}, points.options());
+  AT_DISPATCH_FLOATING_TYPES(points.scalar_type(), "network_inference_inputs", [&] {
+    using T = scalar_t;
+    FlushDenormals flush;
+    if (position_bound > 0) radial_squash(points.mutable_data_ptr<T>(), B * N, T(position_bound), T(norm_eps));
+    if (!est.empty())
+      estimator_alpha(feats.const_data_ptr<T>(), points.const_data_ptr<T>(), B * N, F, est[0], est[1], est[2],
+                      est[3], T(estimator_eps), alpha.mutable_data_ptr<T>());
+  });
+  const NetworkInputs in(weights, slots, flags, embedding, embedding_bias, points, vectors, feats,
+                         est.empty() ? OptionalTensor() : OptionalTensor(alpha), alpha_constant, mask, neighbours,
+                         distance_bound);
+  const int64_t R = in.receivers(), H = in.H;
+  const bool head = head_weight.has_value() && head_weight->defined();
+  const int64_t D = head ? head_weight->size(0) : in.coordinates() ? 2 : H;
+  const at::Tensor hw = head ? input(head_weight, points, "head_weight", {D, H}) : at::Tensor();
+  const at::Tensor hb = head ? input(head_bias, points, "head_bias", {D}) : at::Tensor();
+  at::Tensor h_out = at::empty({B, R, H}, points.options());
+  at::Tensor u_out = at::empty({B, R, in.coordinates() ? 2 : 0}, points.options());
+  at::Tensor out = at::empty({B, D}, points.options());
+  AT_DISPATCH_FLOATING_TYPES(points.scalar_type(), "network_inference", [&] {
+    using T = scalar_t;
+    std::vector<const T*> table;
+    const Network<T> net = in.network(table);
+    FlushDenormals flush;
+    network_forward(net, static_cast<T*>(nullptr), h_out.mutable_data_ptr<T>(),
+                    in.coordinates() ? u_out.mutable_data_ptr<T>() : nullptr, static_cast<int>(threads));
+    const T *h = h_out.const_data_ptr<T>(), *u = u_out.const_data_ptr<T>();
+    T* y = out.mutable_data_ptr<T>();
+    if (head) {
+      const Buffer<T> wt = transposed(hw.const_data_ptr<T>(), D, H, 0, H);
+      dense(h, B, H, R * H, wt.data(), hb.const_data_ptr<T>(), D, y);
+    } else {
+      const int64_t stride = R * D;  // node 0 of each graph's receivers
+      const T* src = in.coordinates() ? u : h;
+      for (int64_t b = 0; b < B; ++b) std::copy(src + b * stride, src + b * stride + D, y + b * D);
+      if (in.coordinates() && output_bound > 0) radial_squash(y, B, T(output_bound), T(norm_eps));
+    }
+  });
+  return {out, alpha};
+}
+
 // Gradients of the weights (as listed), the embedding's weight and bias, and alpha (empty without).
 using NetworkGrads = std::tuple<std::vector<at::Tensor>, at::Tensor, at::Tensor, at::Tensor>;
 
@@ -405,6 +511,13 @@ TORCH_LIBRARY(sb3_penguin, m) {
       "Tensor features, Tensor? alpha, float alpha_constant, Tensor? mask, Tensor? neighbours, "
       "float distance_bound, int threads) -> (Tensor[], Tensor, Tensor, Tensor)",
       tags);
+  m.def(
+      "network_inference(Tensor[] weights, int[] slots, int[] flags, Tensor embedding, Tensor embedding_bias, "
+      "Tensor positions, Tensor vectors, Tensor features, Tensor[] estimator, float estimator_eps, "
+      "float alpha_constant, Tensor? mask, Tensor? neighbours, float distance_bound, float position_bound, "
+      "Tensor? head_weight, Tensor? head_bias, float output_bound, float norm_eps, int threads) -> (Tensor out, "
+      "Tensor alpha)",
+      tags);
   m.def("slot_names() -> str[]", &slot_names);
   m.def("flag_names() -> str[]", &flag_names);
   m.def("isa() -> str", &isa);
@@ -415,4 +528,5 @@ TORCH_LIBRARY_IMPL(sb3_penguin, CPU, m) {
   m.impl("edge_backward", &edge_backward_op);
   m.impl("network_forward", &network_forward_op);
   m.impl("network_backward", &network_backward_op);
+  m.impl("network_inference", &network_inference_op);
 }
