@@ -9,11 +9,13 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import functools
 import json
 import math
 import platform
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -273,10 +275,22 @@ def bench_efficiency(n_nodes: int = 6, batch: int = 1000, rounds: int = 7) -> di
 GRAPH_POLICIES = tuple(registry.MODELS[m].policy.rpartition(".")[2] for m in registry.NETWORK_MODELS)
 
 
-def bench_rollout(n_envs: int = 8, calls: int = 300) -> dict:
+#: The rollout benchmark's baseline: PenguinPolicy's step through SB3's own ``forward``, each network
+#: called layer by layer from Python (its estimator, heads and bounds in PyTorch) on the network kernel.
+SB3_FORWARD = "PenguinPolicy (SB3's forward)"
+
+
+def bench_rollout(n_envs: int = 8, calls: int = 300, rounds: int = 6) -> dict:
     """Milliseconds of one rollout step's inference (SB3's ``policy(obs)``: actions, values and
-    log-probabilities under ``no_grad``) for ``n_envs`` copies x 3 agents of SpreadBias-v0."""
+    log-probabilities under ``no_grad``) for ``n_envs`` copies x 3 agents of SpreadBias-v0.
+
+    The policies are timed in turn, ``calls / rounds`` steps each per round, so that a slow spell of
+    the machine hits them alike; the median step over all rounds is reported. :data:`SB3_FORWARD`
+    times PenguinPolicy through SB3's ``ActorCriticPolicy.forward`` instead of the policy's one
+    native call per network (``network_inference``).
+    """
     from stable_baselines3 import PPO
+    from stable_baselines3.common.policies import ActorCriticPolicy
 
     import penguin_envs
     import sb3_penguin  # noqa: F401 - registers the aliases
@@ -284,21 +298,30 @@ def bench_rollout(n_envs: int = 8, calls: int = 300) -> dict:
     env = penguin_envs.make_vec_env("SpreadBias-v0", n_envs=n_envs, seed=0, simulator="batched")
     obs = env.reset()
     assert isinstance(obs, dict)  # graph observations
-    runs = [(policy, policy) for policy in GRAPH_POLICIES] + [("PenguinPolicy@layers", "PenguinPolicy")]
-    results: dict = {"graphs": env.num_envs}
-    print(f"Rollout inference: one step of {env.num_envs} graphs (actions + values), ms")
-    for name, policy in runs:
+    names = [*GRAPH_POLICIES, SB3_FORWARD, "PenguinPolicy@layers"]
+    steps: dict[str, Callable[[], Any]] = {}
+    for name in names:
+        policy = "PenguinPolicy" if name == SB3_FORWARD else name.split("@")[0]
         model = PPO(policy, env, seed=0, n_steps=8, batch_size=env.num_envs * 8, verbose=0)
         obs_tensor, _ = model.policy.obs_to_tensor(obs)
-        times = []
-        with th.no_grad(), path(name):
-            for step in range(calls + 20):
-                start = time.perf_counter()
-                model.policy(obs_tensor)
-                if step >= 20:
-                    times.append(time.perf_counter() - start)
-        results[name] = 1000.0 * sorted(times)[len(times) // 2]
-        print(f"  {name:<22} {results[name]:6.3f} ms")
+        forward = ActorCriticPolicy.forward if name == SB3_FORWARD else type(model.policy).forward
+        steps[name] = functools.partial(forward, model.policy, obs_tensor)  # type: ignore[arg-type]  # a graph dict
+    times: dict[str, list[float]] = {name: [] for name in names}
+    per_round = max(1, calls // rounds)
+    with th.no_grad():
+        for round_index in range(rounds + 1):  # the first round warms every policy up
+            for name, step in steps.items():
+                with path(name):
+                    for _ in range(per_round):
+                        start = time.perf_counter()
+                        step()
+                        if round_index > 0:
+                            times[name].append(time.perf_counter() - start)
+    results: dict = {"graphs": env.num_envs}
+    print(f"Rollout inference: one step of {env.num_envs} graphs (actions + values), ms")
+    for name in names:
+        results[name] = 1000.0 * sorted(times[name])[len(times[name]) // 2]
+        print(f"  {name:<30} {results[name]:6.3f} ms")
     return results
 
 
