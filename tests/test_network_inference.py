@@ -144,6 +144,9 @@ def test_opcheck_catches_a_wrong_output_width(monkeypatch) -> None:
         ("TagSafety-v0", "PenguinPolicy", {}),
         ("SpreadDecoy-v0", "E2GN2Policy", {"bounded": False}),
         ("Spread-v0", "GNNPolicy", {}),
+        ("Tag-v0", "EGNNPolicy", {}),
+        ("SpreadBias-v0", "BlendPolicy", {}),
+        ("SpreadSafety-v0", "RPPPolicy", {}),
         ("Roundabout-v0", "PenguinPolicy", {}),
     ],
 )
