@@ -383,21 +383,12 @@ def _network_backward_fake(
 
 
 def _network_inference_fake(
-    weights: list[th.Tensor],
-    slots: list[int],
-    flags: list[int],
-    embedding: th.Tensor,
-    embedding_bias: th.Tensor,
-    positions: th.Tensor,
-    vectors: th.Tensor,
-    features: th.Tensor,
-    estimator: list[th.Tensor],
-    *args: Any,
+    weights: list[th.Tensor], slots: list[int], flags: list[int], embedding: th.Tensor, *args: Any
 ) -> tuple[th.Tensor, th.Tensor]:
     """``network_inference``'s outputs: node 0's ``(B, D)`` and alpha ``(B, N)`` (empty without
     the estimator)."""
+    positions, estimator, head_weight = args[1], args[4], args[11]
     batch, n_nodes = positions.shape[:2]
-    head_weight = args[6]
     _, coordinates = _last_layer(flags)
     width = head_weight.shape[0] if head_weight is not None else 2 if coordinates else embedding.shape[0]
     alpha = positions.new_empty(batch, n_nodes) if estimator else positions.new_empty(0)
