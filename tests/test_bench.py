@@ -7,7 +7,7 @@ import json
 import pytest
 
 from sb3_penguin.experiments import bench_envs, bench_highway
-from sb3_penguin.experiments.bench import SB3_FORWARD, main
+from sb3_penguin.experiments.bench import ROLLOUT_GEMM, SB3_FORWARD, main
 from sb3_penguin.experiments.provenance import cpu_model
 from sb3_penguin.network_kernel import compute_path
 
@@ -40,8 +40,9 @@ def test_bench_smoke_writes_every_section(tmp_path, capsys) -> None:
     assert results["rollout"]["graphs"] == 24
     assert all(
         results["rollout"][name] > 0
-        for name in ("PenguinPolicy", "RPPPolicy", "PenguinPolicy@layers", SB3_FORWARD)
+        for name in ("PenguinPolicy", "RPPPolicy", "PenguinPolicy@layers", SB3_FORWARD, ROLLOUT_GEMM)
     )
+    assert 1.0 < results["rollout"]["products_mflop"] < 1000.0
     assert results["layers"]["6"]["gnn"]["ratio_to_gnn"] == 1.0
     assert results["layers"]["6"]["gnn+affine"]["ratio_to_gnn"] == 1.0
     assert results["envs"]["mpe2_simulator"]["supersuit"] > 0

@@ -23,7 +23,7 @@ import torch as th
 
 from sb3_penguin import registry
 from sb3_penguin.edge_kernel import native_available, use_kernel
-from sb3_penguin.experiments.bench_flops import count_minibatch, gemm_pass
+from sb3_penguin.experiments.bench_flops import MatmulCounter, count_minibatch, gemm_pass, gflop
 from sb3_penguin.experiments.provenance import cpu_model
 from sb3_penguin.network_kernel import compute_path, use_network_kernel
 from sb3_penguin.networks import build_network
@@ -278,6 +278,9 @@ GRAPH_POLICIES = tuple(registry.MODELS[m].policy.rpartition(".")[2] for m in reg
 #: The rollout benchmark's baseline: PenguinPolicy's step through SB3's own ``forward``, each network
 #: called layer by layer from Python (its estimator, heads and bounds in PyTorch) on the network kernel.
 SB3_FORWARD = "PenguinPolicy (SB3's forward)"
+#: The rollout benchmark's bound: one pass of ``th.mm`` over the matrix products of PenguinPolicy's
+#: step (counted on the PyTorch path), the time the products alone take at ``th.mm``'s rate.
+ROLLOUT_GEMM = "th.mm on PenguinPolicy's products"
 
 
 def bench_rollout(n_envs: int = 8, calls: int = 300, rounds: int = 6) -> dict:
@@ -287,7 +290,8 @@ def bench_rollout(n_envs: int = 8, calls: int = 300, rounds: int = 6) -> dict:
     The policies are timed in turn, ``calls / rounds`` steps each per round, so that a slow spell of
     the machine hits them alike; the median step over all rounds is reported. :data:`SB3_FORWARD`
     times PenguinPolicy through SB3's ``ActorCriticPolicy.forward`` instead of the policy's one
-    native call per network (``network_inference``).
+    native call per network (``network_inference``), and :data:`ROLLOUT_GEMM` one pass of ``th.mm``
+    over the products of PenguinPolicy's step (``products_mflop``, counted on the PyTorch path).
     """
     from stable_baselines3 import PPO
     from stable_baselines3.common.policies import ActorCriticPolicy
@@ -306,6 +310,11 @@ def bench_rollout(n_envs: int = 8, calls: int = 300, rounds: int = 6) -> dict:
         obs_tensor, _ = model.policy.obs_to_tensor(obs)
         forward = ActorCriticPolicy.forward if name == SB3_FORWARD else type(model.policy).forward
         steps[name] = functools.partial(forward, model.policy, obs_tensor)  # type: ignore[arg-type]  # a graph dict
+    counter = MatmulCounter()
+    with th.no_grad(), use_kernel("torch"), counter:
+        steps["PenguinPolicy"]()
+    steps[ROLLOUT_GEMM] = gemm_pass(counter.shapes)
+    names.append(ROLLOUT_GEMM)
     times: dict[str, list[float]] = {name: [] for name in names}
     per_round = max(1, calls // rounds)
     with th.no_grad():
@@ -317,11 +326,11 @@ def bench_rollout(n_envs: int = 8, calls: int = 300, rounds: int = 6) -> dict:
                         step()
                         if round_index > 0:
                             times[name].append(time.perf_counter() - start)
-    results: dict = {"graphs": env.num_envs}
+    results: dict = {"graphs": env.num_envs, "products_mflop": 1000.0 * gflop(counter.shapes)}
     print(f"Rollout inference: one step of {env.num_envs} graphs (actions + values), ms")
     for name in names:
         results[name] = 1000.0 * sorted(times[name])[len(times[name]) // 2]
-        print(f"  {name:<30} {results[name]:6.3f} ms")
+        print(f"  {name:<34} {results[name]:6.3f} ms")
     return results
 
 
@@ -533,7 +542,14 @@ def to_markdown(results: dict) -> str:
         "| policy | ms |",
         "|---|---|",
     ]
-    lines += [f"| `{name}` | {ms:.3f} |" for name, ms in rollout.items() if name != "graphs"]
+    lines += [
+        f"| `{name}` | {ms:.3f} |" for name, ms in rollout.items() if name not in ("graphs", "products_mflop")
+    ]
+    lines += [
+        "",
+        f"The products of PenguinPolicy's step (counted on the PyTorch path) are {rollout['products_mflop']:.1f}"
+        f" MFLOP; `{ROLLOUT_GEMM}` is one pass of `th.mm` over them.",
+    ]
     mpe2, batched = envs["mpe2_simulator"], envs["batched_simulator"]
     lines += [
         "",
