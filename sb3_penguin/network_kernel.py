@@ -8,7 +8,9 @@ minibatch in PyTorch is a few thousand node-sized ops, and a rollout step of 24 
 few hundred ops of a few microseconds each; natively each is one call, which splits the batch
 over torch's intra-op threads. The symmetry score alpha is computed by the network in PyTorch
 (the estimator, a callable or a constant) and passed in, and its gradient is passed back, so the
-estimator trains through autograd. The fake implementations registered here give the operators'
+estimator trains through autograd. A rollout step goes one call further: ``network_inference``
+(:func:`network_inference`) also computes alpha with the Equivariance Estimator and applies the
+bounds and the head, without gradients. The fake implementations registered here give the operators'
 output shapes, so ``torch.compile`` traces a network with the operators inside its graph.
 
 The forward keeps what the backward needs (each layer's inputs, node terms, messages and
