@@ -580,7 +580,7 @@ def network_inference(
         first, second = cast(th.nn.Linear, estimator.net[0]), cast(th.nn.Linear, estimator.net[2])
         estimator_weights = [first.weight, first.bias, second.weight, second.bias]
     head_weight, head_bias = (None, None) if head is None else (head.weight, head.bias)
-    extra = [*estimator_weights, *([] if head is None else [head.weight, head.bias])]
+    extra = [*estimator_weights, *(w for w in (head_weight, head_bias) if w is not None)]
     if not plan.usable or not all(w.dtype == dtype and w.device.type == "cpu" for w in extra):
         return None
     out, alpha = th.ops.sb3_penguin.network_inference(

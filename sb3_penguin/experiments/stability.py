@@ -668,11 +668,9 @@ def _collapse_section(
         median, random = medians[cell], randoms[row["condition"]]
         steps, best = max(row["curve"], key=lambda point: point[1])
         losses = row["updates"].get("train/value_loss", [])
-        at_best = (
-            losses[min(len(losses) - 1, round(len(losses) * steps / row["curve"][-1][0]) - 1)]
-            if losses
-            else math.nan
-        )
+        # The update that ended at the best point: the curve's last point is the last update's.
+        update = min(len(losses), max(1, round(len(losses) * steps / row["curve"][-1][0]))) - 1
+        at_best = losses[update] if losses else math.nan
         lines.append(
             f"| {row['condition']} {row['policy']} {row['seed']} | {median - random:.1f} | "
             f"{random + 0.5 * (median - random):.1f} | {best:.1f} at {steps:,.0f} | {row['final_return']:.1f} | "
