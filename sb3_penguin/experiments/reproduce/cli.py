@@ -41,6 +41,7 @@ from sb3_penguin.experiments.reproduce import records as run_records
 from sb3_penguin.experiments.reproduce.presets import (
     PRESETS,
     ROLLOUT_AGENT_STEPS,
+    PlanningSpeeds,
     Preset,
     Run,
     _plain,
@@ -186,6 +187,16 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def planning(preset: Preset) -> tuple[PlanningSpeeds | None, str]:
+    """The speeds that plan ``preset`` and where they come from: its measured planning speeds where
+    it has them (:attr:`Preset.speeds_file`), else the bench's."""
+    try:
+        speeds = preset.planning_speeds()
+    except FileNotFoundError as error:
+        return None, f"{ESTIMATE_NOTE} ({error})"
+    return speeds, speeds.note() if speeds is not None else ESTIMATE_NOTE
+
+
 def describe(preset: Preset, workers: int, estimate: bool = True) -> str:
     """The runs of a preset per model and (``estimate``) the estimated wall-clock time of all of them,
     their CPU-hours and, for a preset with a cap, whether it fits."""
@@ -197,10 +208,11 @@ def describe(preset: Preset, workers: int, estimate: bool = True) -> str:
         f"  algorithm: {preset.algo or 'ppo'} (--algo)",
     ]
     if estimate:
-        minutes = estimate_minutes(runs, workers)
+        speeds, note = planning(preset)
+        minutes = estimate_minutes(runs, workers, speeds)
         lines.append(
             f"  whole plan: estimated {minutes:.0f} min ({minutes / 60:.1f} h) on {workers} worker(s), "
-            f"{cpu_hours(runs):.1f} CPU-hours at single-process speed, {ESTIMATE_NOTE}"
+            f"{cpu_hours(runs, speeds):.1f} CPU-hours{'' if speeds else ' at single-process speed'}, {note}"
         )
         lines += cap_lines(preset)
     return "\n".join(lines)
@@ -211,12 +223,13 @@ def cap_lines(preset: Preset) -> list[str]:
     if preset.cap_hours is None:
         return []
     runs = preset.runs()
-    hours = estimate_minutes(runs, preset.cap_workers) / 60
+    speeds, _ = planning(preset)
+    hours = estimate_minutes(runs, preset.cap_workers, speeds) / 60
     fits = "fits" if hours <= preset.cap_hours else "DOES NOT FIT"
     lines = [f"  cap: {preset.cap_hours:g} h on {preset.cap_workers} workers: {fits} ({hours:.2f} h)"]
     mpe = sorted({run.env_id for run in runs if run.env_id in MPE_IDS})
     if mpe:
-        budget = largest_budget(preset, mpe, preset.cap_hours, preset.cap_workers)
+        budget = largest_budget(preset, mpe, preset.cap_hours, preset.cap_workers, speeds)
         rollout = ROLLOUT_AGENT_STEPS[mpe[0]]
         current = sorted({run.steps for run in runs if run.env_id in MPE_IDS})
         lines.append(
@@ -399,10 +412,11 @@ def _run(args: argparse.Namespace, argv: list[str] | None) -> int:
     else:
         print(f"new results folder {out}{' (not created: dry run)' if args.dry_run else ''}")
     if not args.aggregate_only:
-        minutes = estimate_minutes(pending, args.workers)
+        speeds, note = planning(preset)
+        minutes = estimate_minutes(pending, args.workers, speeds)
         print(
             f"  {len(finished)} of {len(runs)} runs already finished there, {len(pending)} to train: estimated "
-            f"{minutes:.0f} min ({minutes / 60:.1f} h) on {args.workers} worker(s) {ESTIMATE_NOTE}",
+            f"{minutes:.0f} min ({minutes / 60:.1f} h) on {args.workers} worker(s) {note}",
             flush=True,
         )
     keep_models = args.keep_models or preset.keep_models

@@ -246,6 +246,89 @@ class Run:
         return self.steps / (self.throughput() * efficiency) + RUN_OVERHEAD_S
 
 
+#: Where the measured planning speeds of presets live (shipped with the package; one file per preset).
+SPEEDS_DIR = Path(__file__).resolve().parent / "speeds"
+
+
+@dataclass(frozen=True)
+class PlanningSpeeds:
+    """Agent-steps per second of a preset's runs, measured on the machine that trains it, with
+    ``workers`` runs at a time (``python -m sb3_penguin.experiments.reproduce.planning`` measures
+    them, through the grid runner itself, and writes this file).
+
+    A run's planned time is its agent-steps at the speed of its model on the measured condition
+    that stands for its own (one per scenario and graph size: the condition's speed depends on
+    its node count), plus the measured start-up. The speeds already hold the slowdown of
+    ``workers`` runs sharing the machine, so :func:`estimate_minutes` applies no
+    :data:`PARALLEL_EFFICIENCY` to them. Runs with subprocess envs (the highway block) keep
+    :data:`HIGHWAY_THROUGHPUT`, which was measured with the machine to themselves, as they train.
+
+    :param speeds: ``{model: {measured condition: agent-steps per second}}``.
+    :param planned_as: ``{condition: the measured condition it is planned at}``.
+    :param workers: runs at a time during the measurement.
+    :param overhead_s: median start-up of a run (its wall time minus SB3's ``time/time_elapsed``).
+    :param cpu: the measuring machine's CPU (``/proc/cpuinfo``'s model name and vector ISA).
+    :param command: the command that measured them.
+    :param source: the file they were read from.
+    """
+
+    speeds: Mapping[str, Mapping[str, float]]
+    planned_as: Mapping[str, str]
+    workers: int
+    overhead_s: float
+    cpu: str = ""
+    command: str = ""
+    source: str = ""
+
+    @classmethod
+    def load(cls, path: Path) -> PlanningSpeeds:
+        """Read a file written by the planning measurement.
+
+        :raises FileNotFoundError: naming the command that writes it.
+        """
+        path = Path(path)
+        if not path.is_file():
+            raise FileNotFoundError(
+                f"{path}: no measured planning speeds; measure them on the machine that trains the grid with "
+                f"python -m sb3_penguin.experiments.reproduce.planning --preset {path.stem}"
+            )
+        data = json.loads(path.read_text())
+        return cls(
+            speeds=data["speeds"],
+            planned_as=data["planned_as"],
+            workers=int(data["workers"]),
+            overhead_s=float(data["overhead_s"]),
+            cpu=data.get("cpu", ""),
+            command=data.get("command", ""),
+            source=str(path),
+        )
+
+    def speed(self, run: Run) -> float:
+        """The planned agent-steps per second of ``run`` (one of ``workers`` at a time).
+
+        :raises KeyError: naming the model or condition that was not measured.
+        """
+        condition = self.planned_as.get(run.condition) or self.planned_as.get(run.env_id)
+        if condition is None:
+            raise KeyError(
+                f"{self.source}: no measured condition stands for {run.condition}; measure it again"
+            )
+        by_condition = self.speeds.get(run.model)
+        if by_condition is None or condition not in by_condition:
+            raise KeyError(f"{self.source}: {run.model} was not measured on {condition}; measure it again")
+        return float(by_condition[condition])
+
+    def seconds(self, run: Run) -> float:
+        """The planned wall time of ``run`` while ``workers`` runs share the machine."""
+        if run.cpus > 1:
+            return run.estimated_seconds(1.0)
+        return run.steps / self.speed(run) + self.overhead_s
+
+    def note(self) -> str:
+        """Where these speeds come from, in one clause."""
+        return f"at the planning speeds measured with {self.workers} runs at a time on {self.cpu} ({self.source})"
+
+
 def _field_keys(spec: Mapping[str, Any]) -> dict[str, Any]:
     """``spec`` with the keys of :data:`SPEC_ALIASES` as their field's."""
     return {SPEC_ALIASES.get(key, key): value for key, value in spec.items()}
@@ -331,6 +414,10 @@ class Preset:
     :param bounded: the ``bounded`` policy keyword of every graph-model run (False: the paper's
         networks; see :class:`~sb3_penguin.policies.GraphActorCriticPolicy`). It is named in each
         such run's ``policy_kwargs``, so that a cell records which networks it trained.
+    :param speeds_file: the file of :data:`SPEEDS_DIR` with this preset's measured planning speeds
+        (:class:`PlanningSpeeds`); ``""``: plan with the bench's :data:`THROUGHPUT`.
+    :param left_out: ``{condition: why}`` of each paper condition the preset does not train, which
+        its report states.
     """
 
     name: str
@@ -350,6 +437,15 @@ class Preset:
     keep_models: str = "all"
     algo: str = ""
     bounded: bool = True
+    speeds_file: str = ""
+    left_out: Mapping[str, str] = field(default_factory=dict)
+
+    def planning_speeds(self) -> PlanningSpeeds | None:
+        """The measured planning speeds of :attr:`speeds_file`, or None without one.
+
+        :raises FileNotFoundError: when the file is named but missing (naming the command that writes it).
+        """
+        return PlanningSpeeds.load(SPEEDS_DIR / self.speeds_file) if self.speeds_file else None
 
     def steps_for(self, env_id: str, policy: str = "penguin") -> int:
         """The budget of a main-grid run on ``env_id`` (0 if it comes from a YAML entry that does not
@@ -494,12 +590,15 @@ def deduplicate(runs: Iterable[Run]) -> list[Run]:
     return kept
 
 
-def estimate_minutes(runs: Iterable[Run], workers: int) -> float:
-    """Wall-clock estimate of a grid on ``workers`` workers (from :data:`THROUGHPUT`).
+def estimate_minutes(runs: Iterable[Run], workers: int, speeds: PlanningSpeeds | None = None) -> float:
+    """Wall-clock estimate of a grid on ``workers`` workers.
 
     A run occupies ``min(run.cpus, workers)`` workers for its estimated time; the total of those
     worker-seconds is spread over the workers. The idle worker while a two-CPU run waits for
     the run before it to end is not counted (at most one run's time per block of highway runs).
+
+    :param speeds: measured planning speeds (:class:`PlanningSpeeds`); without them, the bench's
+        :data:`THROUGHPUT` at :data:`PARALLEL_EFFICIENCY`.
     """
     runs = list(runs)
     if not runs:
@@ -507,16 +606,21 @@ def estimate_minutes(runs: Iterable[Run], workers: int) -> float:
     workers = max(1, workers)
     efficiency = 1.0 if workers <= 1 else PARALLEL_EFFICIENCY
     occupied = [min(run.cpus, workers) for run in runs]
-    total = sum(run.estimated_seconds(efficiency) * held for run, held in zip(runs, occupied))
+    seconds = speeds.seconds if speeds is not None else lambda run: run.estimated_seconds(efficiency)
+    total = sum(seconds(run) * held for run, held in zip(runs, occupied))
     return total / min(workers, sum(occupied)) / 60.0
 
 
-def cpu_hours(runs: Iterable[Run]) -> float:
-    """CPU-hours of a grid at single-process speed (each run's time times its CPUs): what a cluster pays."""
-    return sum(run.estimated_seconds(1.0) * run.cpus for run in runs) / 3600.0
+def cpu_hours(runs: Iterable[Run], speeds: PlanningSpeeds | None = None) -> float:
+    """CPU-hours of a grid (each run's time times its CPUs): what a cluster pays. Without ``speeds``,
+    at single-process speed; with them, at the measured speeds."""
+    seconds = speeds.seconds if speeds is not None else lambda run: run.estimated_seconds(1.0)
+    return sum(seconds(run) * run.cpus for run in runs) / 3600.0
 
 
-def largest_budget(preset: Preset, env_ids: Iterable[str], hours: float, workers: int) -> int:
+def largest_budget(
+    preset: Preset, env_ids: Iterable[str], hours: float, workers: int, speeds: PlanningSpeeds | None = None
+) -> int:
     """The largest budget of whole PPO rollouts for the runs on ``env_ids`` that keeps ``preset``
     within ``hours`` on ``workers`` workers by :func:`estimate_minutes` (the other runs as they are).
 
@@ -531,7 +635,9 @@ def largest_budget(preset: Preset, env_ids: Iterable[str], hours: float, workers
 
     def minutes(updates: int) -> float:
         return estimate_minutes(
-            [replace(run, steps=updates * rollout) if run.env_id in env_ids else run for run in runs], workers
+            [replace(run, steps=updates * rollout) if run.env_id in env_ids else run for run in runs],
+            workers,
+            speeds,
         )
 
     base, slope = minutes(0), minutes(1) - minutes(0)
@@ -563,9 +669,72 @@ MEDIUM_HIGHWAY_STEPS: dict[str, int] = {
 }
 #: The highway envs step their copies in subprocesses where that is faster (see :data:`HIGHWAY_THROUGHPUT`).
 HIGHWAY_VEC_ENVS: dict[str, str] = {"Roundabout-v0": "subproc"}
+#: Large preset: the wall-clock it must fit on :data:`LARGE_WORKERS` workers, at the planning speeds
+#: measured on the machine that trains it (``speeds/large.json``; a test checks the plan against it).
+LARGE_CAP_HOURS = 20.0
+LARGE_WORKERS = 2
+#: Large preset: agent-steps of every MPE run, the first whole rollout of 1,992 at or above 500k.
+LARGE_MPE_STEPS = 252 * ROLLOUT_AGENT_STEPS["Spread-v0"]  # 501,984
+#: Large preset: seeds of every MPE cell. 8 is the aim; with fewer, the cap did not hold 8 at
+#: :data:`LARGE_MPE_STEPS` (seeds go down to 6 before the budget goes below 500k).
+LARGE_SEEDS = 8
+#: Large preset: Roundabout-v0's budget, 200 updates of 176 agent-steps, with 5 seeds.
+LARGE_ROUNDABOUT_STEPS = 200 * ROLLOUT_AGENT_STEPS["Roundabout-v0"]  # 35,200
+#: The models compared in every condition of the large preset: PEnGUiN, its Blend ablation (the
+#: control of the learned score), E2GN2 and the GNN.
+LARGE_MODELS: tuple[str, ...] = ("penguin", "blend", "e2gn2", "gnn")
 # Paper preset: each zoo YAML's n_timesteps, i.e. 2M agent-steps per MPE run (~1,004 updates),
 # 1M on Racetrack-v0 (~42 updates of 24,000) and 200k on Roundabout-v0 (~1,136 updates of 176).
 # The paper states no budget; these are ours.
+
+
+def large_preset(seeds: int = LARGE_SEEDS) -> Preset:
+    """The large preset with ``seeds`` seeds per MPE cell (:data:`LARGE_SEEDS` in :data:`PRESETS`)."""
+    racetrack_hours = (
+        20
+        * 200
+        * ROLLOUT_AGENT_STEPS["Racetrack-v0"]
+        / HIGHWAY_THROUGHPUT["Racetrack-v0"]["dummy"]
+        / LARGE_WORKERS
+        / 3600
+    )
+    return Preset(
+        name="large",
+        description=(
+            f"Every MPE condition x {{PEnGUiN, Blend, E2GN2, GNN}}, {seeds} seeds x {LARGE_MPE_STEPS:,} "
+            f"agent-steps; EGNN on Spread-v0 and Tag-v0 and the hand-designed alpha on TagSafety-v0, "
+            f"{seeds} seeds each; Roundabout-v0 x {{PEnGUiN, E2GN2, EGNN, GNN}} (the models of the highway "
+            f"claim), 5 seeds x {LARGE_ROUNDABOUT_STEPS:,} agent-steps (200 updates) with subprocess envs. Trained "
+            f"with the default bounded networks and SB3's PPO; meant to fit {LARGE_CAP_HOURS:g} h on "
+            f"{LARGE_WORKERS} workers at the planning speeds measured for it; only seed 0's model file of each "
+            "cell is kept."
+        ),
+        envs=MPE_IDS,
+        models=LARGE_MODELS,
+        seeds=tuple(range(seeds)),
+        steps=LARGE_MPE_STEPS,
+        hand_alpha_envs=("TagSafety-v0",),
+        extra=(
+            Grid(("Spread-v0", "Tag-v0"), ("egnn",), tuple(range(seeds)), LARGE_MPE_STEPS),
+            Grid(("Roundabout-v0",), GRAPH_MODELS, tuple(range(5)), LARGE_ROUNDABOUT_STEPS),
+        ),
+        vec_envs=HIGHWAY_VEC_ENVS,
+        cap_hours=LARGE_CAP_HOURS,
+        cap_workers=LARGE_WORKERS,
+        keep_models="seed0",
+        speeds_file="large.json",
+        left_out={
+            "Racetrack-v0": (
+                f"a PPO update on Racetrack-v0 takes {ROLLOUT_AGENT_STEPS['Racetrack-v0']:,} agent-steps (8 copies x 2 "
+                "vehicles x 1,500 steps), so 200 updates, as Roundabout-v0 gets here, are "
+                f"{200 * ROLLOUT_AGENT_STEPS['Racetrack-v0'] / 1e6:.1f}M agent-steps per run: "
+                f"{racetrack_hours:.0f} h on {LARGE_WORKERS} workers for the 4 models x 5 seeds of the highway claim at "
+                f"{HIGHWAY_THROUGHPUT['Racetrack-v0']['dummy']:g} agent-steps/s (a run with the machine to itself), "
+                f"of a {LARGE_CAP_HOURS:g} h cap. The paper preset trains it."
+            )
+        },
+    )
+
 
 #: The presets. Those of the committed results folders, and the paper's, train the graph models as
 #: the paper's networks (``bounded=False``).
@@ -611,6 +780,7 @@ PRESETS: dict[str, Preset] = {
         keep_models="seed0",
         bounded=False,
     ),
+    "large": large_preset(),
     "paper": Preset(
         name="paper",
         description=(

@@ -30,6 +30,7 @@ from sb3_penguin.experiments.reproduce.plots import LAYOUT, MODEL_ORDER
 from sb3_penguin.experiments.reproduce.presets import (
     HAND_ALPHA_MODEL,
     PARALLEL_EFFICIENCY,
+    PRESETS,
     Run,
     estimate_minutes,
 )
@@ -201,28 +202,53 @@ def _health_section(results: Results) -> list[str]:
     return lines
 
 
-def _time_section(results: Results, workers: int = 2) -> list[str]:
-    """Measured training speed of every cell against the planning speed that sized the grid."""
+def _time_section(results: Results, preset_name: str | None = None) -> list[str]:
+    """Measured training speed of every cell against the planning speed that sized the grid, on
+    the workers and CPU the runs recorded."""
     timed = [
         (r, Run.from_spec(r.cell)) for r in results.records if r.cell and r.health.get("training_seconds")
     ]
     if not timed:
         return []
+    preset = PRESETS.get(preset_name or results.out.name)
+    try:
+        speeds = preset.planning_speeds() if preset is not None else None
+    except FileNotFoundError:
+        speeds = None
+    recorded = Counter(r.cell["workers"] for r, _ in timed if "workers" in r.cell)
+    if recorded:
+        workers = recorded.most_common(1)[0][0]
+        on = f"{workers} workers (as {sum(recorded.values())} of the {len(timed)} runs recorded)"
+    else:
+        workers = preset.cap_workers if preset is not None else 2
+        on = f"{workers} workers (the preset's; the runs did not record theirs)"
     models = _ordered_models({r.model for r, _ in timed})
     conditions = _ordered_conditions({r.condition for r, _ in timed})
-    speeds: dict[tuple[str, str], list[float]] = {}
+    speeds_of: dict[tuple[str, str], list[float]] = {}
     planned: dict[tuple[str, str], float] = {}
     for record, run in timed:
         key = (record.condition, record.model)
-        speeds.setdefault(key, []).append(record.agent_steps / record.health["training_seconds"])
-        planned[key] = run.throughput()
+        speeds_of.setdefault(key, []).append(record.agent_steps / record.health["training_seconds"])
+        planned[key] = speeds.speed(run) if speeds is not None and run.cpus == 1 else run.throughput()
+    if speeds is not None:
+        basis = (
+            f"the planning speeds measured for the preset with {speeds.workers} runs at a time on {speeds.cpu} "
+            f"(`{Path(speeds.source).name}`; highway runs: `presets.HIGHWAY_THROUGHPUT`, with the machine to themselves)"
+        )
+    else:
+        basis = (
+            "`presets.THROUGHPUT` and `presets.HIGHWAY_THROUGHPUT` (one process on an otherwise idle machine; a "
+            f"one-CPU run on {workers} workers is planned at {PARALLEL_EFFICIENCY:.0%} of it)"
+        )
+    cpus = Counter(str(r.config.get("cpu") or r.cell.get("cpu") or "not recorded") for r, _ in timed)
     lines = [
         "## Training time",
         "",
         "Each cell: the median over its runs of the agent-steps per second it trained at (agent-steps / SB3's last "
         "`time/time_elapsed`, start-up excluded), and in brackets that speed over its planning speed at the "
-        "aggregation (`presets.THROUGHPUT`, `presets.HIGHWAY_THROUGHPUT`: one process on an otherwise idle "
-        f"machine; a one-CPU run on {workers} workers is planned at {PARALLEL_EFFICIENCY:.0%} of it).",
+        f"aggregation: {basis}. The runs trained on "
+        + ", ".join(f"{cpu} ({n} runs)" for cpu, n in cpus.most_common())
+        + ".",
         "",
         "| condition | " + " | ".join(model_name(m) for m in models) + " |",
         "|---" * (len(models) + 1) + "|",
@@ -230,7 +256,7 @@ def _time_section(results: Results, workers: int = 2) -> list[str]:
     for condition in conditions:
         row = []
         for model in models:
-            values = speeds.get((condition, model))
+            values = speeds_of.get((condition, model))
             if not values:
                 row.append("-")
                 continue
@@ -238,11 +264,11 @@ def _time_section(results: Results, workers: int = 2) -> list[str]:
             row.append(f"{median:,.0f} ({median / planned[(condition, model)]:.2f})")
         lines.append(f"| {condition} | " + " | ".join(row) + " |")
     worker_seconds = sum(r.health["training_seconds"] * run.cpus for r, run in timed)
-    estimate = estimate_minutes([run for _, run in timed], workers) / 60
+    estimate = estimate_minutes([run for _, run in timed], workers, speeds) / 60
     lines += [
         "",
         f"The {len(timed)} runs trained for {worker_seconds / 3600:.1f} worker-hours ({worker_seconds / 3600 / workers:.1f} h "
-        f"on {workers} workers, without start-up and idle workers); the estimate for them at those planning speeds was {estimate:.1f} h "
+        f"on {on}, without start-up and idle workers); the estimate for them at those planning speeds was {estimate:.1f} h "
         f"on {workers} workers ({worker_seconds / 3600 / workers / estimate:.2f} times as long).",
         "",
     ]
@@ -645,6 +671,16 @@ def _claims_section(results: Results) -> list[str]:
     return lines
 
 
+def _left_out_section(preset_name: str | None) -> list[str]:
+    """The paper's conditions that the preset does not train, and why."""
+    preset = PRESETS.get(preset_name or "")
+    if preset is None or not preset.left_out:
+        return []
+    lines = ["## Conditions not trained here", ""]
+    lines += [f"- **{condition}**: {why}" for condition, why in preset.left_out.items()]
+    return lines + [""]
+
+
 def write_report(
     results: Results,
     figures: dict[str, Path | None],
@@ -691,13 +727,14 @@ def write_report(
         "",
         *_equivariance_note(results),
         *_health_section(results),
-        *_time_section(results),
+        *_time_section(results, preset_name),
         *_aggregate_section(results),
         *_hand_alpha_section(results),
         *_sweep_section(results),
         *_alpha_section(results),
         *_blend_section(results),
         *_claims_section(results),
+        *_left_out_section(preset_name),
         "## Figures",
         "",
     ]

@@ -48,7 +48,7 @@ from typing import Any
 
 import yaml
 
-from sb3_penguin.experiments.provenance import git_dirty, imported_at_commit
+from sb3_penguin.experiments.provenance import cpu_model, git_dirty, imported_at_commit
 from sb3_penguin.experiments.reproduce import records as run_records
 from sb3_penguin.experiments.reproduce.presets import Run, stored_spec
 from sb3_penguin.experiments.run_config import import_symmetry_score
@@ -218,6 +218,7 @@ def execute_run(
     threads: int = 1,
     config_dir: Path | str | None = None,
     keep_models: str = "all",
+    workers: int = 1,
 ) -> RunResult:
     """Train ``run`` unless it is finished; what a worker process or a Ray task executes.
 
@@ -228,6 +229,8 @@ def execute_run(
     :param keep_models: :data:`KEEP_MODELS`; a run that does not keep its model has it replaced
         by :data:`MODEL_RECORD` before it moves into ``runs/`` (if its diagnostics fail, the
         model stays and the message says so).
+    :param workers: runs that the grid trains at a time, recorded in ``cell.yml`` with the CPU,
+        since both set the run's speed.
     """
     from sb3_penguin.experiments.train import train
 
@@ -251,6 +254,8 @@ def execute_run(
         "git_dirty": git_dirty(exclude=out),
         "torch_threads": threads,
         "cpus": run.cpus,
+        "workers": workers,
+        "cpu": cpu_model(),
         "host": os.uname().nodename,
     }
     (staging / CELL_FILE).write_text(yaml.safe_dump(cell, sort_keys=False))
@@ -284,11 +289,16 @@ def _start_worker() -> None:
 
 
 def _safe_execute(
-    run: Run, out: Path | str, threads: int, config_dir: Path | str | None = None, keep_models: str = "all"
+    run: Run,
+    out: Path | str,
+    threads: int,
+    config_dir: Path | str | None = None,
+    keep_models: str = "all",
+    workers: int = 1,
 ) -> RunResult:
     # Failures come back as results so that one bad cell does not stop the others.
     try:
-        return execute_run(run, out, threads, config_dir, keep_models)
+        return execute_run(run, out, threads, config_dir, keep_models, workers)
     except Exception as error:  # noqa: BLE001 - reported per run, the grid goes on
         return RunResult(run, "failed", message=f"{type(error).__name__}: {error}\n{traceback.format_exc()}")
 
@@ -465,7 +475,7 @@ def _run_local(
     results: list[RunResult] = []
     if workers <= 1:
         for run in runs:
-            result = _safe_execute(run, out, threads, config_dir, keep_models)
+            result = _safe_execute(run, out, threads, config_dir, keep_models, workers)
             log(result)
             results.append(result)
         return results
@@ -481,7 +491,7 @@ def _run_local(
             # In plan order, as long as the next run's CPUs are free (a two-CPU run waits for both).
             for _ in range(startable(queue, free, workers)):
                 run = queue.pop(0)
-                running[pool.submit(_safe_execute, run, out, threads, config_dir, keep_models)] = run
+                running[pool.submit(_safe_execute, run, out, threads, config_dir, keep_models, workers)] = run
                 free -= min(run.cpus, workers)
             done, _ = wait(running, return_when=FIRST_COMPLETED)
             for future in done:
@@ -543,10 +553,10 @@ def _run_ray(
     task = ray.remote(num_cpus=threads, max_retries=1)(_safe_execute)
     config = str(config_dir) if config_dir else None
     # Ray's stubs type a remote function by the first overload its arity fits, here three
-    # arguments (the last two of _safe_execute's five have defaults), so they refuse five
+    # arguments (the last three of _safe_execute's six have defaults), so they refuse six
     pending = {
         task.options(num_cpus=threads * run.cpus).remote(  # type: ignore[call-arg]
-            run, str(out), threads, config, keep_models
+            run, str(out), threads, config, keep_models, workers
         ): run
         for run in runs
     }
