@@ -20,7 +20,7 @@ import yaml
 from conftest import ROOT, committed_model, data_script
 
 from sb3_penguin.experiments.reproduce import records
-from sb3_penguin.experiments.reproduce.aggregation import RunRecord, discover_runs
+from sb3_penguin.experiments.reproduce.aggregation import Results, RunRecord, collect, discover_runs
 from sb3_penguin.experiments.reproduce.cli import main
 from sb3_penguin.experiments.reproduce.diagnostics import DIAGNOSTICS_VERSION
 from sb3_penguin.experiments.reproduce.presets import Run
@@ -34,6 +34,7 @@ from sb3_penguin.experiments.reproduce.publish import (
     raw_folder,
     rebuild_report,
 )
+from sb3_penguin.experiments.reproduce.report import comparison_section
 from sb3_penguin.experiments.reproduce.runner import (
     MODEL_RECORD,
     check_plan,
@@ -343,3 +344,32 @@ def test_the_command_line_compacts_after_aggregating(
     before = (out / "runs.csv").read_bytes()
     assert main([*args, "--out", "results/grid", "--aggregate-only"]) == 0
     assert (out / "runs.csv").read_bytes() == before
+
+
+def _grid_of_finals(out: Path, finals: tuple[float, ...], monkeypatch: pytest.MonkeyPatch) -> Results:
+    from sb3_penguin.experiments.reproduce import aggregation
+
+    monkeypatch.setattr(aggregation, "random_action_return", lambda env_id, kwargs: -25.0)
+    for seed, final in enumerate(finals):
+        _spread_run(out, seed, final)
+    return collect(out)
+
+
+def test_the_comparison_counts_each_grids_collapsed_runs_and_sets_the_verdicts_side_by_side(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # Random actions -25; the old cell's median is -23, so -40 collapsed (below -24) and -24 did not.
+    old = _grid_of_finals(tmp_path / "old", (-20.0, -22.0, -24.0, -40.0), monkeypatch)
+    new = _grid_of_finals(tmp_path / "new", (-20.0, -21.0, -22.0, -23.0), monkeypatch)
+    text = "\n".join(comparison_section(new, old, "results/old"))
+    assert "| Spread-v0 | GNN | -26.50 ± 4.57 -> -21.50 ± 0.65 |" in text
+    assert "| 1/4 -> 0/4 | 0/4 -> 0/4 |" in text
+    assert (
+        "1 collapsed and 0 diverged value networks of 4 runs in results/old, against 0 and 0 of 4 runs here"
+        in text
+    )
+    assert "400 agent-steps per MPE run, 4 seeds per cell" in text
+    claims = [line for line in text.splitlines() if line.startswith("| C") or line.startswith("| A")]
+    assert [line.split(":")[0] for line in claims] == [f"| C{i}" for i in range(1, 11)] + ["| A1", "| A2"]
+    # Negative control: a grid against itself has the same counts on both sides.
+    assert "| 1/4 -> 1/4 | 0/4 -> 0/4 |" in "\n".join(comparison_section(old, old, "results/old"))

@@ -37,6 +37,7 @@ import yaml
 
 from penguin_envs.families import MPE_IDS
 from sb3_penguin.experiments.provenance import cpu_model
+from sb3_penguin.experiments.reproduce.aggregation import collapsed
 from sb3_penguin.experiments.reproduce.presets import MEDIUM_MPE_STEPS, Run, deduplicate, estimate_minutes
 
 
@@ -382,11 +383,6 @@ def random_returns(out: Path, env_ids: Sequence[str]) -> dict[str, float]:
             known[env_id] = float(random_action_return(env_id, {}))
     path.write_text(json.dumps(known, sort_keys=True, indent=1) + "\n")
     return known
-
-
-def collapsed(final_return: float, median: float, random: float) -> bool:
-    """The medium grid's collapse rule: a final return below ``random + 0.5 (median - random)``."""
-    return final_return < random + 0.5 * (median - random)
 
 
 def alpha_inside_outside(heatmap: list[list[float]]) -> tuple[float, float]:

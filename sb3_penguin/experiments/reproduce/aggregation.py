@@ -387,6 +387,16 @@ def read_health(path: Path, monitor: Path | None = None) -> dict[str, float]:
     return training_health(**read_progress(path), episode_steps=steps, episode_returns=returns)
 
 
+def collapsed(final_return: float, median: float, random: float) -> bool:
+    """Whether a run collapsed: its final return is below ``random + 0.5 (median - random)``, less
+    than halfway from random actions (``random``) to its cell's median final return (``median``).
+
+    On the medium grid the sorted scores have a natural gap there (the runs below it reach 0.41 of
+    the normalised return at most, the next is 0.61).
+    """
+    return final_return < random + 0.5 * (median - random)
+
+
 def value_network_diverged(health: dict[str, float], at_end: bool = False) -> bool:
     """Whether a run's value loss was ever (or, with ``at_end``, at its last update) more than
     :data:`DIVERGED_RATIO` times the mean squared episode return of the rollout it trained on,
@@ -679,7 +689,8 @@ def _write_csv(path: Path, header: list[str], rows: list[dict[str, Any]]) -> Non
 
 def provenance(results: Results) -> dict[str, Any]:
     """Where the runs of a results folder came from: git commits, dirty trees, versions, lock hashes,
-    hosts (from each run's ``config.yml`` and ``cell.yml``), and what aggregated them."""
+    hosts, CPU models and the grid's workers (from each run's ``config.yml`` and ``cell.yml``), and
+    what aggregated them."""
 
     def tally(values: list[Any]) -> dict[str, int]:
         counts: dict[str, int] = defaultdict(int)
@@ -705,6 +716,10 @@ def provenance(results: Results) -> dict[str, Any]:
         "packages_differing_from_lock": differ,
         "versions": {name: tally([v.get(name) for v in versions]) for name in packages},
         "hosts": tally([r.cell.get("host", "unknown") for r in results.records]),
+        "cpu_models": tally(
+            [r.config.get("cpu") or r.cell.get("cpu") or "not recorded" for r in results.records]
+        ),
+        "workers": tally([r.cell.get("workers", "not recorded") for r in results.records]),
         "models_kept": sum(r.model_kept for r in results.records),
         "aggregated_by": results.made.get("aggregated_by") or aggregated_by(results.out),
         "report": {key: results.made.get(key) for key in ("preset", "command", "written")},

@@ -418,6 +418,8 @@ class Preset:
         (:class:`PlanningSpeeds`); ``""``: plan with the bench's :data:`THROUGHPUT`.
     :param left_out: ``{condition: why}`` of each paper condition the preset does not train, which
         its report states.
+    :param compare_with: a committed results folder (relative to the repository) that the report
+        sets against this one, cell by cell and claim by claim; ``""`` for none.
     """
 
     name: str
@@ -439,6 +441,7 @@ class Preset:
     bounded: bool = True
     speeds_file: str = ""
     left_out: Mapping[str, str] = field(default_factory=dict)
+    compare_with: str = ""
 
     def planning_speeds(self) -> PlanningSpeeds | None:
         """The measured planning speeds of :attr:`speeds_file`, or None without one.
@@ -723,6 +726,7 @@ def large_preset(seeds: int = LARGE_SEEDS) -> Preset:
         cap_workers=LARGE_WORKERS,
         keep_models="seed0",
         speeds_file="large.json",
+        compare_with="results/medium",
         left_out={
             "Racetrack-v0": (
                 f"a PPO update on Racetrack-v0 takes {ROLLOUT_AGENT_STEPS['Racetrack-v0']:,} agent-steps (8 copies x 2 "

@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 from scipy import stats as scipy_stats
 
+from sb3_penguin.experiments.provenance import REPOSITORY
 from sb3_penguin.experiments.reproduce import claims as claims_module
 from sb3_penguin.experiments.reproduce import statistics
 from sb3_penguin.experiments.reproduce.aggregation import (
@@ -21,6 +22,8 @@ from sb3_penguin.experiments.reproduce.aggregation import (
     SAFETY_CONDITION,
     STALLED_KL,
     Results,
+    collapsed,
+    collect,
     provenance,
     sweep_points,
     value_network_diverged,
@@ -29,13 +32,17 @@ from sb3_penguin.experiments.reproduce.claims import ALPHA_MIN_EFFECT, ClaimResu
 from sb3_penguin.experiments.reproduce.plots import LAYOUT, MODEL_ORDER
 from sb3_penguin.experiments.reproduce.presets import (
     HAND_ALPHA_MODEL,
+    MPE_IDS,
     PARALLEL_EFFICIENCY,
     PRESETS,
     Run,
     estimate_minutes,
+    stored_spec,
 )
+from sb3_penguin.experiments.reproduce.records import RECORDS_FILE
 from sb3_penguin.experiments.reproduce.runner import MODEL_RECORD
 from sb3_penguin.experiments.reproduce.statistics import Interval
+from sb3_penguin.registry import NETWORK_MODELS
 
 FIGURE_TEXT = {
     "learning_curves.png": "learning curves, one panel per condition: mean across seeds with its 95% bootstrap "
@@ -367,6 +374,11 @@ def _provenance(results: Results) -> list[str]:
         ),
         f"- Versions (first run): {versions}; platform: {first.get('platform', 'unknown')}"
         + (f"; differing between runs: {', '.join(several)} (see `provenance.json`)." if several else "."),
+        "- CPUs of the runs: "
+        + ", ".join(f"{cpu} ({_runs(n)})" for cpu, n in data["cpu_models"].items())
+        + "; runs at a time in the grid: "
+        + ", ".join(f"{workers} ({_runs(n)})" for workers, n in data["workers"].items())
+        + ".",
         f"- Aggregated at commit `{str(data['aggregated_by']['git_commit'])[:10]}`"
         + (" (with uncommitted changes)" if data["aggregated_by"].get("git_dirty") else "")
         + f" with rliable {data['aggregated_by'].get('rliable')}.",
@@ -671,6 +683,117 @@ def _claims_section(results: Results) -> list[str]:
     return lines
 
 
+def _cell_failures(results: Results) -> dict[tuple[str, str], tuple[int, int, int]]:
+    """Per cell: ``(runs, collapsed runs, runs with a diverged value network)``; collapsed by
+    :func:`~sb3_penguin.experiments.reproduce.aggregation.collapsed` against the cell's own median
+    (no count without a random-action return)."""
+    out = {}
+    for (condition, model), records in results.cells().items():
+        finals = [r.final_return for r in records if math.isfinite(r.final_return)]
+        random = results.random.get(condition)
+        median = float(np.median(finals)) if finals else math.nan
+        failed = (
+            sum(collapsed(final, median, random) for final in finals) if random is not None and finals else -1
+        )
+        diverged = sum(bool(r.health) and value_network_diverged(r.health) for r in records)
+        out[(condition, model)] = (len(records), failed, diverged)
+    return out
+
+
+def _settings(results: Results) -> str:
+    """The budgets, seeds per cell, networks and algorithms of a grid's MPE runs, in one clause."""
+    mpe = [r for r in results.records if r.env_id in MPE_IDS]
+    budgets = sorted({int(r.cell.get("steps") or r.config.get("num_timesteps") or 0) for r in mpe})
+    seeds = Counter(len(records) for (c, _), records in results.cells().items() if c in MPE_IDS)
+    graph = [r for r in mpe if r.policy in NETWORK_MODELS]
+    bounded = Counter(
+        bool(stored_spec(r.cell).get("policy_kwargs", {}).get("bounded")) for r in graph if r.cell
+    )
+    algos = Counter(r.cell.get("algo") or "ppo" for r in mpe)
+    return (
+        f"{', '.join(f'{b:,}' for b in budgets)} agent-steps per MPE run, "
+        f"{'/'.join(str(n) for n in sorted(seeds))} seeds per cell, "
+        + ", ".join(
+            f"{'bounded' if b else 'the paper' + chr(39) + 's'} networks in {_runs(n)}"
+            for b, n in bounded.items()
+        )
+        + ", "
+        + ", ".join(f"{algo} in {_runs(n)}" for algo, n in algos.items())
+    )
+
+
+def comparison_section(results: Results, baseline: Results, name: str) -> list[str]:
+    """Every cell and claim of ``results`` set against the same in ``baseline`` (the results folder ``name``)."""
+    here, there = _cell_failures(results), _cell_failures(baseline)
+    cells = sorted(set(here) & set(there))
+    lines = [
+        f"## Against {name}",
+        "",
+        f"Every cell that both grids trained: final return and AUC (mean ± s.e. across seeds), runs that collapsed "
+        f"(a final return less than halfway from random actions to the cell's median) and runs whose value network "
+        f"diverged, out of the cell's runs; {name} first, then this grid.",
+        "",
+        f"- {name}: {_settings(baseline)}.",
+        f"- This grid: {_settings(results)}.",
+        "",
+        "| condition | model | final return | AUC | collapsed | value network diverged |",
+        "|---|---|---|---|---|---|",
+    ]
+
+    def count(value: int, runs: int) -> str:
+        return "-" if value < 0 else f"{value}/{runs}"
+
+    for condition in _ordered_conditions({c for c, _ in cells}):
+        for model in _ordered_models({m for c, m in cells if c == condition}):
+            key = (condition, model)
+            texts = []
+            for metric in ("final_return", "auc"):
+                before, after = baseline.stat(metric, *key), results.stat(metric, *key)
+                texts.append(f"{before.text()} -> {after.text()}")
+            (n0, c0, d0), (n1, c1, d1) = there[key], here[key]
+            lines.append(
+                f"| {condition} | {model_name(model)} | {texts[0]} | {texts[1]} | {count(c0, n0)} -> {count(c1, n1)} | "
+                f"{d0}/{n0} -> {d1}/{n1} |"
+            )
+    totals = [
+        (
+            sum(max(v[1], 0) for v in table.values()),
+            sum(v[2] for v in table.values()),
+            sum(v[0] for v in table.values()),
+        )
+        for table in ({k: there[k] for k in cells}, {k: here[k] for k in cells})
+    ]
+    lines += [
+        "",
+        f"Over these cells: {totals[0][0]} collapsed and {totals[0][1]} diverged value networks of {_runs(totals[0][2])} "
+        f"in {name}, against {totals[1][0]} and {totals[1][1]} of {_runs(totals[1][2])} here.",
+        "",
+        "Every claim's verdict in both, each computed here with the rule of the claims check above:",
+        "",
+        f"| claim | {name} | this grid |",
+        "|---|---|---|",
+    ]
+    verdicts = {claim.key: claim for claim in baseline.claims}
+    for claim in results.claims:
+        old = verdicts.get(claim.key)
+        lines.append(
+            f"| {claim.key}: {claim.claim} | {old.verdict if old else '-'} ({old.counts() if old else 'not tested'}) | "
+            f"**{claim.verdict}** ({claim.counts()}) |"
+        )
+    return lines + [""]
+
+
+def _baseline_section(results: Results, preset_name: str | None) -> list[str]:
+    """:func:`comparison_section` against the preset's committed results folder, if it names one."""
+    preset = PRESETS.get(preset_name or "")
+    if preset is None or not preset.compare_with:
+        return []
+    folder = REPOSITORY / preset.compare_with
+    if not (folder / RECORDS_FILE).is_file():
+        return [f"## Against {preset.compare_with}", "", f"Not compared: {folder} has no {RECORDS_FILE}.", ""]
+    return comparison_section(results, collect(folder), preset.compare_with)
+
+
 def _left_out_section(preset_name: str | None) -> list[str]:
     """The paper's conditions that the preset does not train, and why."""
     preset = PRESETS.get(preset_name or "")
@@ -679,6 +802,17 @@ def _left_out_section(preset_name: str | None) -> list[str]:
     lines = ["## Conditions not trained here", ""]
     lines += [f"- **{condition}**: {why}" for condition, why in preset.left_out.items()]
     return lines + [""]
+
+
+#: The figure a report opens with, before any number.
+OPENING_FIGURE = "learning_curves.png"
+
+
+def _opening_figure(figures: dict[str, Path | None]) -> list[str]:
+    if figures.get(OPENING_FIGURE) is None:
+        return []
+    text = FIGURE_TEXT[OPENING_FIGURE]
+    return [f"![{text}]({OPENING_FIGURE})", "", f"*{text[:1].upper()}{text[1:]}.*", ""]
 
 
 def write_report(
@@ -703,6 +837,7 @@ def write_report(
         f"{results.made.get('written') or time.strftime('%Y-%m-%d %H:%M')}"
         + (f"; {len(results.records)} of {planned} planned runs are finished." if planned else "."),
         "",
+        *_opening_figure(figures),
         *_provenance(results),
         "",
         *_power_section(results),
@@ -734,6 +869,7 @@ def write_report(
         *_alpha_section(results),
         *_blend_section(results),
         *_claims_section(results),
+        *_baseline_section(results, preset_name),
         *_left_out_section(preset_name),
         "## Figures",
         "",
@@ -741,6 +877,8 @@ def write_report(
     for name, path in figures.items():
         if path is None:
             lines.append(f"- `{name}`: not made (this results folder has no runs for it)")
+        elif name == OPENING_FIGURE:
+            lines += [f"- `{name}`: {FIGURE_TEXT.get(name, '')} (at the top of this report)", ""]
         else:
             lines += [f"- `{name}`: {FIGURE_TEXT.get(name, '')}", "", f"![{name}]({name})", ""]
     lines += [
