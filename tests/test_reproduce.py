@@ -32,7 +32,13 @@ from sb3_penguin.experiments.reproduce import (
     run_grid,
     statistics,
 )
-from sb3_penguin.experiments.reproduce.claims import Stat, check_claims, improvement_verdict, verdict_of
+from sb3_penguin.experiments.reproduce.claims import (
+    ALPHA_MIN_EFFECT,
+    Stat,
+    check_claims,
+    holm_decisions,
+    verdict_of,
+)
 from sb3_penguin.experiments.reproduce.presets import (
     ABLATION_MODELS,
     GRAPH_MODELS,
@@ -61,7 +67,7 @@ from sb3_penguin.experiments.reproduce.runner import (
     spec_mismatch,
     startable,
 )
-from sb3_penguin.experiments.reproduce.statistics import Difference, Interval
+from sb3_penguin.experiments.reproduce.statistics import BootstrapTest, Difference
 from sb3_penguin.experiments.train import CONFIG_DIR
 
 REPO = Path(__file__).resolve().parents[1]
@@ -309,19 +315,23 @@ def test_policy_equivariance_error_separates_e2gn2_from_gnn() -> None:
     assert errors["E2GN2Policy"] < 1e-4 < errors["GNNPolicy"], errors
 
 
-def _test(estimate: float, low: float, high: float, n: int = 5) -> Difference:
-    return Difference(estimate, 1.0, 8.0, low, high, 0.01, n, 2.0, "welch")
+def _test(estimate: float, se: float, df: float = 8.0) -> Difference:
+    return statistics._from_t(estimate, se, df, 5, "welch")
 
 
 @pytest.mark.parametrize(
     ("test", "min_effect", "expected"),
     [
-        (_test(3.0, 1.0, 5.0), 0.0, "better"),
-        (_test(-3.0, -5.0, -1.0), 0.0, "worse"),
-        (_test(1.0, -1.0, 3.0), 0.0, "tie"),
-        (_test(5.0, float("nan"), float("nan"), n=1), 0.0, "n/a"),
-        (_test(0.01, 0.005, 0.015), 0.05, "tie"),  # alpha: too small to count, however tight
-        (_test(-0.2, -0.3, -0.1), 0.05, "worse"),
+        (_test(3.0, 1.0), 0.0, "better"),  # 95% CI [+0.69, +5.31]
+        (_test(-3.0, 1.0), 0.0, "worse"),
+        (_test(1.0, 1.0), 0.0, "tie"),
+        (statistics._unavailable(5.0, 1, "welch"), 0.0, "n/a"),
+        # alpha: an interval inside (-0.05, +0.05) shows the change negligible, however tight
+        (_test(0.01, 0.002), 0.05, "tie"),
+        (_test(-0.2, 0.04), 0.05, "worse"),
+        # the point estimate is below the minimum effect, but the interval reaches above it
+        (_test(0.048, 0.0119, df=4.0), 0.05, "better"),
+        (_test(0.048, 0.0119, df=4.0), 0.1, "tie"),  # control: a threshold the interval does not reach
     ],
 )
 def test_verdict_comes_from_the_confidence_interval(
@@ -330,17 +340,23 @@ def test_verdict_comes_from_the_confidence_interval(
     assert verdict_of(test, min_effect) == expected
 
 
+def _improvement(low: float, high: float, n: int = 5) -> BootstrapTest:
+    replicates = np.random.RandomState(0).uniform(low, high, 2000)
+    return BootstrapTest(float(np.median(replicates)), replicates, n, "probability of improvement", null=0.5)
+
+
 @pytest.mark.parametrize(
-    ("interval", "expected"),
+    ("test", "expected"),
     [
-        (Interval(0.9, 0.7, 1.0, 5), "better"),
-        (Interval(0.1, 0.0, 0.3, 5), "worse"),
-        (Interval(0.6, 0.4, 0.8, 5), "tie"),
-        (Interval(1.0, 1.0, 1.0, 1), "n/a"),
+        (_improvement(0.7, 1.0), "better"),
+        (_improvement(0.0, 0.3), "worse"),
+        (_improvement(0.4, 0.8), "tie"),
+        (_improvement(0.45, 1.0), "tie"),  # most replicates above 0.5, but not 97.5% of them
+        (_improvement(0.7, 1.0, n=1), "n/a"),
     ],
 )
-def test_improvement_verdict_is_against_one_half(interval: Interval, expected: str) -> None:
-    assert improvement_verdict(interval) == expected
+def test_improvement_verdict_is_against_one_half(test: BootstrapTest, expected: str) -> None:
+    assert verdict_of(test) == expected
 
 
 def test_welch_matches_scipy_and_contrast_generalises_it() -> None:
@@ -353,6 +369,10 @@ def test_welch_matches_scipy_and_contrast_generalises_it() -> None:
     interval = reference.confidence_interval(0.95)
     assert result.p == pytest.approx(reference.pvalue) and result.df == pytest.approx(reference.df)
     assert (result.low, result.high) == (pytest.approx(interval.low), pytest.approx(interval.high))
+    for level in (0.99, 0.9975):  # Holm's levels: the interval of any coverage
+        wider = reference.confidence_interval(level)
+        assert result.interval(level) == (pytest.approx(wider.low), pytest.approx(wider.high))
+    assert result.interval(0.99)[0] < result.low  # control: a higher coverage is a wider interval
     two = statistics.contrast([(a, 1.0), (b, -1.0)])
     assert (two.estimate, two.low, two.high) == (
         pytest.approx(result.estimate),
@@ -438,6 +458,212 @@ def test_gap_change_contrast_detects_degradation() -> None:
         c2 = next(c for c in check_claims({"final_return": finals}) if c.key == "C2")
         assert c2.verdict == verdict
         assert all(x.test.method == "contrast" for x in c2.comparisons)
+
+
+def _textbook_holm(p: list[float], significance: float = 0.05) -> tuple[list[float], list[bool]]:
+    # Holm (1979) as the textbooks write it: step down the sorted p-values until one fails.
+    m = len(p)
+    order = sorted(range(m), key=lambda i: (p[i], i))
+    rejected = [False] * m
+    for k, i in enumerate(order, start=1):
+        if p[i] > significance / (m - k + 1):
+            break
+        rejected[i] = True
+    adjusted = [0.0] * m
+    for k, i in enumerate(order, start=1):
+        adjusted[i] = max(min(1.0, (m - j + 1) * p[order[j - 1]]) for j in range(1, k + 1))
+    return adjusted, rejected
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_holm_is_the_textbook_step_down(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    m = int(rng.integers(1, 30))
+    p = rng.uniform(0.0, 0.1, m) ** rng.uniform(0.5, 2.0)
+    if seed % 2:
+        p[: m // 2] = np.round(p[: m // 2], 2)  # ties
+    adjusted, steps = statistics.holm(p)
+    expected, rejected = _textbook_holm(list(p))
+    assert adjusted == pytest.approx(expected, rel=1e-12)
+    assert list(adjusted <= 0.05) == rejected
+    assert sorted(steps) == list(range(1, m + 1)) and all(np.diff(p[np.argsort(steps)]) >= 0)
+
+
+@pytest.mark.parametrize(
+    ("p", "adjusted"),
+    [
+        ([0.01, 0.04, 0.03, 0.005], [0.03, 0.06, 0.06, 0.02]),
+        ([0.03], [0.03]),  # a family of one is left as it is
+        ([0.5, 0.001, 0.02], [0.5, 0.003, 0.04]),
+    ],
+)
+def test_holm_by_hand(p: list[float], adjusted: list[float]) -> None:
+    assert statistics.holm(p)[0] == pytest.approx(adjusted)
+    bonferroni = np.minimum(1.0, len(p) * np.asarray(p))
+    if len(p) > 1:  # control: the single-step correction is not the step-down one
+        assert bonferroni != pytest.approx(adjusted)
+
+
+def _noise_with_one_low_p(shift: float) -> dict:
+    # C3: 24 comparisons of identical cells but one, where the GNN on TagBias-v0 is shifted up.
+    values = [0.0, 1.0, 2.0, 3.0, 4.0]
+    finals = {(c, m): dict(enumerate(values)) for c in MPE_IDS for m in ("penguin", "e2gn2", "egnn", "gnn")}
+    finals[("TagBias-v0", "gnn")] = {s: v + shift for s, v in enumerate(values)}
+    return {"final_return": finals}
+
+
+@pytest.mark.parametrize(
+    ("shift", "p_range", "verdict"),
+    [
+        (2.65, (0.02, 0.04), "inconclusive"),  # nominally significant, not after Holm over 24
+        (30.0, (0.0, 1e-6), "contradicts"),  # a strong true effect survives the correction
+    ],
+)
+def test_holm_keeps_one_low_p_among_24_from_contradicting(
+    shift: float, p_range: tuple[float, float], verdict: str
+) -> None:
+    c3 = next(c for c in check_claims(_noise_with_one_low_p(shift)) if c.key == "C3")
+    shifted = next(x for x in c3.comparisons if x.label == "TagBias-v0: PEnGUiN >= GNN")
+    assert shifted.test is not None and p_range[0] <= shifted.test.p <= p_range[1]
+    assert verdict_of(shifted.test) == "worse"  # control: alone, at 5%, it contradicts
+    assert shifted.decision is not None and shifted.decision.family == 24
+    assert c3.verdict == verdict, c3.counts()
+    worse = [x.label for x in c3.comparisons if x.verdict == "worse"]
+    assert worse == ([] if verdict == "inconclusive" else [shifted.label])
+
+
+def _alpha_change(mean: float, sd: float) -> dict:
+    # C7 on 5 seeds: the paired differences are exactly ``mean`` and ``sd`` (sample sd).
+    z = np.array([-1.2, -0.4, 0.1, 0.5, 1.0])
+    z = (z - z.mean()) / z.std(ddof=1)
+    first = {s: 0.5 + 0.01 * s for s in range(5)}
+    return {
+        "alpha_first_mean": {("Tag-v0", "penguin"): first},
+        "alpha_final_mean": {("Tag-v0", "penguin"): {s: first[s] + mean + sd * z[s] for s in range(5)}},
+    }
+
+
+@pytest.mark.parametrize(
+    ("mean", "sd", "interval", "verdict"),
+    [
+        (
+            0.048,
+            0.02658,
+            (0.015, 0.081),
+            "supports",
+        ),  # C7 on medium: below 0.05, its interval reaches past it
+        (0.02, 0.005, (0.0138, 0.0262), "inconclusive"),  # inside (-0.05, +0.05): shown negligible
+        (-0.02, 0.005, (-0.0262, -0.0138), "inconclusive"),
+    ],
+)
+def test_alpha_minimum_effect_applies_to_the_interval(
+    mean: float, sd: float, interval: tuple[float, float], verdict: str
+) -> None:
+    c7 = next(c for c in check_claims(_alpha_change(mean, sd)) if c.key == "C7")
+    (comparison,) = c7.comparisons
+    assert comparison.test is not None and comparison.test.p < 0.05  # each is a decided change of alpha
+    assert (comparison.test.low, comparison.test.high) == pytest.approx(interval, abs=5e-4)
+    assert abs(comparison.test.estimate) < ALPHA_MIN_EFFECT  # the point-estimate rule ties all three
+    assert c7.verdict == verdict
+
+
+def test_median_checks_are_the_bootstrap_of_medians() -> None:
+    rng = np.random.default_rng(1)
+    groups = [rng.normal(0.0, 1.0, n) for n in (5, 4, 6, 5)]
+    reps = statistics.BOOTSTRAP_REPS
+
+    def direct(arrays: list[np.ndarray], coefficients: list[float], seed: int) -> np.ndarray:
+        state = np.random.RandomState(seed)
+        total = np.zeros(reps)
+        for a, c in zip(arrays, coefficients):
+            total += c * np.median(a[state.randint(0, a.size, size=(reps, a.size))], axis=1)
+        return total
+
+    two = statistics.median_difference(groups[0], groups[1])
+    expected = direct(groups[:2], [1.0, -1.0], statistics.BOOTSTRAP_SEED)
+    assert two.estimate == pytest.approx(np.median(groups[0]) - np.median(groups[1]))
+    assert np.array_equal(two.replicates, expected)
+    assert not np.array_equal(two.replicates, direct(groups[:2], [1.0, -1.0], 1))  # control: another seed
+    four = statistics.median_contrast(list(zip(groups, (1.0, -1.0, -1.0, 1.0))))
+    assert np.array_equal(four.replicates, direct(groups, [1.0, -1.0, -1.0, 1.0], statistics.BOOTSTRAP_SEED))
+    assert not np.array_equal(four.replicates, direct(groups[::-1], [1.0, -1.0, -1.0, 1.0][::-1], 0))
+    for test in (two, four):
+        assert test.interval(0.9) == pytest.approx(tuple(np.percentile(test.replicates, [5.0, 95.0])))
+        share = min(np.mean(test.replicates <= 0), np.mean(test.replicates >= 0))
+        assert test.p == pytest.approx(min(1.0, 2 * share))
+    a, b = groups[0], groups[3]
+    pairs = statistics.paired_median(a, b)
+    draws = np.random.RandomState(statistics.BOOTSTRAP_SEED).randint(0, 5, size=(reps, 5))
+    assert pairs.estimate == np.median(a - b)
+    assert np.array_equal(pairs.replicates, np.median((a - b)[draws], axis=1))
+    assert not statistics.median_difference([1.0], [0.0, 1.0]).available  # one seed: no interval
+    assert statistics.median_difference([0.0, 0.0], [0.0, 0.0]).p == 1.0  # every replicate at 0
+
+
+def _hand_alpha_auc(outlier: float) -> dict:
+    # C9 on 10 seeds: the hand alpha's AUC is above the learned one's on 9 seeds; one seed is ``outlier``.
+    hand = [1.1, 1.2, 1.3, 1.4, 1.5, 1.6, 1.7, 1.8, 1.9, outlier]
+    learned = [0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9]
+    return {
+        "auc": {
+            ("TagSafety-v0", HAND_ALPHA_MODEL): dict(enumerate(hand)),
+            ("TagSafety-v0", "penguin"): dict(enumerate(learned)),
+        }
+    }
+
+
+@pytest.mark.parametrize(
+    ("outlier", "verdict", "rank_verdict", "flagged"),
+    [
+        (-60.0, "tie", "better", True),  # one huge outlier: the mean ties, the median does not
+        (2.0, "better", "better", False),  # control: without it the two agree and nothing is marked
+    ],
+)
+def test_report_marks_where_the_rank_check_disagrees(
+    tmp_path: Path, outlier: float, verdict: str, rank_verdict: str, flagged: bool
+) -> None:
+    from sb3_penguin.experiments.reproduce.aggregation import Results, Summary
+    from sb3_penguin.experiments.reproduce.report import _claims_section
+
+    metrics = _hand_alpha_auc(outlier)
+    results = Results(tmp_path, [], metrics, {}, {}, check_claims(metrics), Summary())
+    c9 = next(c for c in results.claims if c.key == "C9")
+    (comparison,) = c9.comparisons
+    assert (comparison.verdict, comparison.rank_verdict) == (verdict, rank_verdict)
+    assert c9.verdict == ("supports" if verdict == "better" else "inconclusive")  # the t-test's verdict
+    text = "\n".join(_claims_section(results))
+    assert (f"**(rank-based: {rank_verdict})**" in text) == flagged
+    assert ("| 1 of 1 differ |" in text) == flagged and ("| all 1 agree |" in text) != flagged
+    assert f"decides {int(flagged)} comparison(s) otherwise than the t-test" in text
+
+
+def test_claims_json_carries_holm_and_the_rank_check() -> None:
+    metrics = _claims_metrics(1.0)
+    results = {c.key: c for c in check_claims(metrics)}
+    data = json.loads(json.dumps([c.as_dict() for c in results.values()]))
+    c3 = next(c for c in data if c["key"] == "C3")
+    assert c3["rank_disagreements"] == 0
+    comparison = c3["comparisons"][0]
+    assert comparison["verdict"] == comparison["holm"]["verdict"] == "better"
+    assert (
+        comparison["rank_verdict"] == comparison["rank_holm"]["verdict"] and not comparison["verdicts_differ"]
+    )
+    holm = comparison["holm"]
+    assert holm["family"] == 24 and 1 <= holm["step"] <= 24
+    assert holm["confidence"] == pytest.approx(1 - 0.05 / (24 - holm["step"] + 1))
+    assert holm["p"] == comparison["test"]["p"] and holm["adjusted_p"] >= holm["p"]
+    assert holm["ci_low"] <= comparison["test"]["ci_low"] and comparison["test"]["ci_high"] <= holm["ci_high"]
+    assert comparison["rank_check"]["method"] == "median difference" and "p" in comparison["rank_check"]
+    assert comparison["test"]["mdd_80"] > 0 and comparison["min_effect"] == 0.0
+    c7 = next(c for c in data if c["key"] == "C7")
+    assert c7["comparisons"][0]["min_effect"] == ALPHA_MIN_EFFECT
+    assert c7["comparisons"][0]["rank_check"]["method"] == "paired median"
+    a1 = next(c for c in data if c["key"] == "A1")["comparisons"][0]
+    # The probability of improvement goes through Holm (a family of one) and has no rank check.
+    assert a1["holm"]["family"] == 1 and a1["holm"]["confidence"] == pytest.approx(0.95)
+    assert a1["probability_of_improvement"]["null"] == 0.5 and a1["rank_verdict"] is None
+    assert "rank_check" not in a1
+    assert holm_decisions([None, statistics._unavailable(1.0, 1, "welch")]) == [None, None]  # n/a: no family
 
 
 def test_rliable_statistics_are_reproducible_and_match_rliable() -> None:

@@ -301,9 +301,11 @@ def _power_section(results: Results) -> list[str]:
         f"- Runs: {len(results.records)} finished; seeds per cell: "
         + ", ".join(f"{n} ({count} cells)" for n, count in sorted(seeds.items()))
         + f"; agent-steps per run: {', '.join(f'{s:,}' for s in steps)}.",
-        f"- Verdicts: the {statistics.CONFIDENCE:.0%} confidence interval of each difference from Welch's t-test at "
-        "the seeds there are (a paired t-test for alpha at the start and the end of the same runs); see the rule "
-        "under the claims check.",
+        "- Verdicts: the confidence interval of each difference from Welch's t-test at the seeds there are (a "
+        "paired t-test for alpha at the start and the end of the same runs), with the comparisons of each claim "
+        f"corrected together by Holm's step-down procedure at the {statistics.SIGNIFICANCE:.0%} level, and a "
+        "stratified-bootstrap interval of the same contrast of medians as a rank-based check; see the rule under "
+        "the claims check.",
         f"- Descriptive statistics (rliable): IQM with {statistics.CONFIDENCE:.0%} stratified-bootstrap intervals "
         f"(percentile, {statistics.BOOTSTRAP_REPS:,} replications, `numpy.random.RandomState({statistics.BOOTSTRAP_SEED})` "
         "for every estimate: rerunning the aggregation on the same returns reproduces every interval).",
@@ -665,13 +667,22 @@ def _blend_section(results: Results) -> list[str]:
 def _claims_section(results: Results) -> list[str]:
     rule = (claims_module.__doc__ or "").split("**The rule.**", 1)[-1].strip()
     lines = ["## Claims check", "", "**Rule.** " + " ".join(rule.split()), ""]
-    lines += ["| claim | verdict | comparisons | median MDD |", "|---|---|---|---|"]
+    lines += [
+        "| claim | verdict | comparisons (Holm) | rank-based check | median MDD |",
+        "|---|---|---|---|---|",
+    ]
     for claim in results.claims:
         mdd = claim.median_mdd()
         lines.append(
-            f"| {claim.key}: {claim.claim} | **{claim.verdict}** | {claim.counts()} | "
+            f"| {claim.key}: {claim.claim} | **{claim.verdict}** | {claim.counts()} | {claim.rank_counts()} | "
             f"{'-' if not math.isfinite(mdd) else f'{mdd:.2f}'} |"
         )
+    differ = sum(len(claim.rank_disagreements()) for claim in results.claims)
+    lines += [
+        "",
+        f"The rank-based check decides {differ} comparison(s) otherwise than the t-test"
+        + (": they are marked **(rank-based: ...)** below." if differ else "."),
+    ]
     lines.append("")
     for claim in results.claims:
         lines.append(f"**{claim.key}** ({claim.verdict}): {claim.claim} Test: {claim.test}.")
@@ -889,7 +900,7 @@ def write_report(
         "`curves.csv` (condition, env, model, policy, seed, step, return: the binned curves), `alpha.csv` "
         "(alpha mean/min/max per rollout), `runs.csv` (one row per run), `summary.csv` (mean, s.e. and IQM with its "
         "interval per cell), `alpha_heatmap.csv` (seed, x, y, alpha), `claims.json` (every comparison with its "
-        "interval, p-value and MDD), `statistics.json` (the rliable estimates, the normalisation, the performance "
+        "interval, p-value, MDD, Holm step, adjusted p-value and rank-based check), `statistics.json` (the rliable estimates, the normalisation, the performance "
         "profiles), `provenance.json`, `plan.yml` (the grid), `grid.log` (what the runner did).",
         "",
     ]

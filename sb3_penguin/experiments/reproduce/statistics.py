@@ -10,10 +10,15 @@ Two kinds of numbers, used for two purposes:
   distribution of :func:`rliable.library.create_performance_profile`); and the probability of
   improvement of one model over another (:func:`rliable.metrics.probability_of_improvement`),
   with its interval.
-- **Verdicts, with Welch's t-test** at the number of seeds there is: the 95% confidence interval
-  of a difference of means (:func:`welch`, :func:`contrast`, :func:`paired`) and the minimum
-  difference such a test detects with 80% power (:func:`minimum_detectable_difference`), which
-  is how ``results.md`` states the power of every comparison.
+- **Verdicts, with Welch's t-test** at the number of seeds there is: the confidence interval
+  of a difference of means at any coverage (:func:`welch`, :func:`contrast`, :func:`paired`,
+  :meth:`Difference.interval`) and the minimum difference such a test detects with 80% power
+  (:func:`minimum_detectable_difference`), which is how ``results.md`` states the power of every
+  comparison. Holm's step-down procedure (:func:`holm`) corrects a family of such tests for
+  their number.
+- **A rank-based check of every verdict**: a stratified-bootstrap interval of the same contrast
+  of medians instead of means (:func:`median_contrast`, :func:`paired_median`), with a bootstrap
+  p-value (:class:`BootstrapTest`), which a few outlying seeds move far less than a mean.
 
 Every bootstrap draws from ``numpy.random.RandomState(BOOTSTRAP_SEED)``, afresh for each
 estimate, so that a report is reproducible number for number and one estimate does not depend
@@ -30,9 +35,10 @@ from __future__ import annotations
 
 import math
 import warnings
-from collections.abc import Callable, Hashable, Mapping, Sequence
-from dataclasses import dataclass
-from typing import Any, TypeVar
+from collections.abc import Callable, Hashable, Iterator, Mapping, Sequence
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from typing import Any, Protocol, TypeVar
 
 import numpy as np
 from scipy import optimize
@@ -94,27 +100,33 @@ class Interval:
         return {"estimate": self.estimate, "low": self.low, "high": self.high, "n": self.n}
 
 
+@contextmanager
+def _seeded_rliable() -> Iterator[None]:
+    # rliable's StratifiedIndependentBootstrap (two score arrays) draws from NumPy's global
+    # generator whatever its random_state: seed that too, and give it back as it was.
+    saved = np.random.get_state()  # noqa: NPY002 - rliable draws from the legacy global generator
+    np.random.seed(BOOTSTRAP_SEED)  # noqa: NPY002
+    try:
+        with warnings.catch_warnings():
+            # arch deprecates its random_state argument, which rliable passes on; the seed is what matters.
+            warnings.simplefilter("ignore")
+            yield
+    finally:
+        np.random.set_state(saved)  # noqa: NPY002
+
+
 def _bootstrap(score_dict: Mapping[Key, Any], func: Callable[..., np.ndarray]) -> dict[Key, tuple[Any, Any]]:
     library, _ = require_rliable()
     out: dict[Key, tuple[Any, Any]] = {}
     for key, scores in score_dict.items():
-        # rliable's StratifiedIndependentBootstrap (two score arrays) draws from NumPy's global
-        # generator whatever its random_state: seed that too, and give it back as it was.
-        saved = np.random.get_state()  # noqa: NPY002 - rliable draws from the legacy global generator
-        np.random.seed(BOOTSTRAP_SEED)  # noqa: NPY002
-        try:
-            with warnings.catch_warnings():
-                # arch deprecates its random_state argument, which rliable passes on; the seed is what matters.
-                warnings.simplefilter("ignore")
-                points, intervals = library.get_interval_estimates(
-                    {key: scores},
-                    func,
-                    reps=BOOTSTRAP_REPS,
-                    confidence_interval_size=CONFIDENCE,
-                    random_state=_random_state(),
-                )
-        finally:
-            np.random.set_state(saved)  # noqa: NPY002
+        with _seeded_rliable():
+            points, intervals = library.get_interval_estimates(
+                {key: scores},
+                func,
+                reps=BOOTSTRAP_REPS,
+                confidence_interval_size=CONFIDENCE,
+                random_state=_random_state(),
+            )
         out[key] = (points[key], intervals[key])
     return out
 
@@ -155,21 +167,35 @@ def improvement_probability(x: np.ndarray, y: np.ndarray) -> float:
     return float(np.mean(greater + 0.5 * equal))
 
 
-def probability_of_improvement(x: np.ndarray, y: np.ndarray) -> Interval:
-    """P(X > Y) averaged over tasks, with its stratified-bootstrap interval.
+def improvement_test(x: np.ndarray, y: np.ndarray) -> BootstrapTest:
+    """P(X > Y) averaged over tasks, with its stratified-bootstrap replicates, tested against 0.5.
 
-    The point estimate is :func:`rliable.metrics.probability_of_improvement`; the bootstrap
-    (rliable's ``StratifiedIndependentBootstrap`` through ``get_interval_estimates``) evaluates
-    the same quantity as :func:`improvement_probability`.
+    The point estimate is :func:`rliable.metrics.probability_of_improvement`; the replicates are
+    those of rliable's ``StratifiedIndependentBootstrap`` (each model's runs resampled on their
+    own, as ``get_interval_estimates`` draws them), evaluating the same quantity as
+    :func:`improvement_probability`.
 
     :param x: ``(runs_x, tasks)`` scores of model X.
     :param y: ``(runs_y, tasks)`` scores of model Y, the same tasks in the same order.
     """
-    _, metrics = require_rliable()
+    library, metrics = require_rliable()
     x, y = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
-    _, ci = _bootstrap({"pair": [x, y]}, lambda a, b: np.array([improvement_probability(a, b)]))["pair"]
+    with _seeded_rliable():
+        resampler = library.StratifiedIndependentBootstrap(x, y, random_state=_random_state())
+        replicates = resampler.apply(lambda a, b: np.array([improvement_probability(a, b)]), BOOTSTRAP_REPS)
     point = float(metrics.probability_of_improvement(x, y))
-    return Interval(point, float(ci[0][0]), float(ci[1][0]), int(min(x.shape[0], y.shape[0])))
+    n = int(min(x.shape[0], y.shape[0]))
+    return BootstrapTest(point, replicates[:, 0], n, "probability of improvement", null=0.5)
+
+
+def probability_of_improvement(x: np.ndarray, y: np.ndarray) -> Interval:
+    """P(X > Y) averaged over tasks, with its :data:`CONFIDENCE` stratified-bootstrap interval
+    (:func:`improvement_test`; the interval of rliable's ``get_interval_estimates``).
+
+    :param x: ``(runs_x, tasks)`` scores of model X.
+    :param y: ``(runs_y, tasks)`` scores of model Y, the same tasks in the same order.
+    """
+    return improvement_test(x, y).as_interval()
 
 
 def score_distribution(scores: np.ndarray, taus: np.ndarray) -> np.ndarray:
@@ -220,6 +246,30 @@ def bootstrap_mean_band(values: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.
 # -- tests --------------------------------------------------------------------------------------
 
 
+class Test(Protocol):
+    """What a verdict needs of a test: an estimate, its null value, a two-sided p-value and an
+    interval at any coverage (:class:`Difference`, :class:`BootstrapTest`)."""
+
+    @property
+    def estimate(self) -> float:
+        """The statistic, oriented as claimed."""
+
+    @property
+    def null(self) -> float:
+        """Its value under no difference."""
+
+    @property
+    def p(self) -> float:
+        """Two-sided p-value against :attr:`null`."""
+
+    @property
+    def available(self) -> bool:
+        """Whether there are enough seeds for an interval."""
+
+    def interval(self, confidence: float = CONFIDENCE) -> tuple[float, float]:
+        """``(low, high)`` of the interval with this coverage."""
+
+
 @dataclass(frozen=True)
 class Difference:
     """A difference (or contrast) of means with its t-based confidence interval and power.
@@ -247,9 +297,18 @@ class Difference:
     method: str
 
     @property
+    def null(self) -> float:
+        """A difference of means is 0 under no difference."""
+        return 0.0
+
+    @property
     def available(self) -> bool:
         """Whether there are enough seeds for an interval (two or more in every group)."""
         return self.n >= 2 and np.isfinite(self.low) and np.isfinite(self.high)
+
+    def interval(self, confidence: float = CONFIDENCE) -> tuple[float, float]:
+        """The t-interval of the difference with this coverage (NaN without a standard error)."""
+        return _t_interval(self.estimate, self.se, self.df, confidence)
 
     def as_dict(self) -> dict[str, float | int | str]:
         """Plain data (``claims.json``)."""
@@ -294,6 +353,15 @@ def minimum_detectable_difference(
     return float(optimize.brentq(shortfall, 0.0, upper) * se)
 
 
+def _t_interval(estimate: float, se: float, df: float, confidence: float) -> tuple[float, float]:
+    if not (np.isfinite(se) and np.isfinite(df)):
+        return math.nan, math.nan
+    if se == 0:
+        return estimate, estimate
+    half = float(scipy_stats.t.ppf(1 - (1 - confidence) / 2, df)) * se
+    return estimate - half, estimate + half
+
+
 def _unavailable(estimate: float, n: int, method: str) -> Difference:
     return Difference(estimate, math.nan, math.nan, math.nan, math.nan, math.nan, n, math.nan, method)
 
@@ -302,12 +370,10 @@ def _from_t(estimate: float, se: float, df: float, n: int, method: str) -> Diffe
     if se == 0:
         p = 1.0 if estimate == 0 else 0.0
         return Difference(estimate, 0.0, df, estimate, estimate, p, n, 0.0, method)
-    half = float(scipy_stats.t.ppf(1 - (1 - CONFIDENCE) / 2, df)) * se
     p = float(2 * scipy_stats.t.sf(abs(estimate / se), df))
     mdd = minimum_detectable_difference(se, df)
-    return Difference(
-        float(estimate), float(se), float(df), estimate - half, estimate + half, p, n, mdd, method
-    )
+    low, high = _t_interval(estimate, se, df, CONFIDENCE)
+    return Difference(float(estimate), float(se), float(df), low, high, p, n, mdd, method)
 
 
 def _clean(values: Sequence[float] | np.ndarray) -> np.ndarray:
@@ -361,6 +427,142 @@ def paired(a: Sequence[float], b: Sequence[float]) -> Difference:
         return _unavailable(estimate, n, "paired")
     se = float(differences.std(ddof=1) / math.sqrt(n))
     return _from_t(estimate, se, float(n - 1), n, "paired")
+
+
+@dataclass(frozen=True)
+class BootstrapTest:
+    """A statistic with its bootstrap replicates: percentile intervals at any coverage and a
+    two-sided bootstrap p-value against :attr:`null`.
+
+    :param estimate: the statistic on the data, oriented as claimed.
+    :param replicates: its value on each of the :data:`BOOTSTRAP_REPS` resamples.
+    :param n: the seeds of the smallest group (or pairs).
+    :param method: ``"median difference"``, ``"median contrast"``, ``"paired median"`` or
+        ``"probability of improvement"``.
+    :param null: the statistic's value under no difference (0, or 0.5 for a probability of improvement).
+    """
+
+    estimate: float
+    replicates: np.ndarray = field(repr=False, compare=False)
+    n: int
+    method: str
+    null: float = 0.0
+
+    @property
+    def available(self) -> bool:
+        """Whether there are enough seeds for an interval (two or more in every group)."""
+        return self.n >= 2 and np.isfinite(self.estimate) and self.replicates.size > 0
+
+    def interval(self, confidence: float = CONFIDENCE) -> tuple[float, float]:
+        """The percentile interval with this coverage (NaN when not :attr:`available`)."""
+        if not self.available:
+            return math.nan, math.nan
+        tail = (1 - confidence) / 2 * 100
+        low, high = np.percentile(self.replicates, [tail, 100 - tail])
+        return float(low), float(high)
+
+    @property
+    def low(self) -> float:
+        """Lower end of the :data:`CONFIDENCE` interval."""
+        return self.interval()[0]
+
+    @property
+    def high(self) -> float:
+        """Upper end of the :data:`CONFIDENCE` interval."""
+        return self.interval()[1]
+
+    @property
+    def p(self) -> float:
+        """``2 x min(share of replicates <= null, share >= null)``, at most 1 (NaN when not :attr:`available`)."""
+        if not self.available:
+            return math.nan
+        below = float(np.mean(self.replicates <= self.null))
+        above = float(np.mean(self.replicates >= self.null))
+        return min(1.0, 2 * min(below, above))
+
+    def as_interval(self) -> Interval:
+        """The estimate with its :data:`CONFIDENCE` interval."""
+        return Interval(self.estimate, self.low, self.high, self.n)
+
+    def as_dict(self) -> dict[str, float | int | str]:
+        """Plain data (``claims.json``)."""
+        return {
+            "method": self.method,
+            "estimate": self.estimate,
+            "null": self.null,
+            "ci_low": self.low,
+            "ci_high": self.high,
+            "p": self.p,
+            "n": self.n,
+            "bootstrap_reps": int(self.replicates.size),
+        }
+
+
+def median_contrast(
+    groups: Sequence[tuple[Sequence[float] | np.ndarray, float]], method: str = "median contrast"
+) -> BootstrapTest:
+    """The contrast ``sum_k c_k median_k`` of independent groups, with its stratified bootstrap.
+
+    Each group's seeds are resampled on their own (``randint`` draws of a fresh
+    ``RandomState(BOOTSTRAP_SEED)``, group after group in the order given), so the replicates are
+    those of :func:`contrast` with medians for means.
+
+    :param groups: ``(per-seed values, coefficient)`` of each group.
+    """
+    arrays = [(_clean(values), float(coefficient)) for values, coefficient in groups]
+    n = min(a.size for a, _ in arrays) if arrays else 0
+    if n == 0:
+        return BootstrapTest(math.nan, np.empty(0), n, method)
+    estimate = float(sum(c * np.median(a) for a, c in arrays))
+    if n < 2:
+        return BootstrapTest(estimate, np.empty(0), n, method)
+    rng = _random_state()
+    replicates = np.zeros(BOOTSTRAP_REPS)
+    for a, c in arrays:
+        draws = rng.randint(0, a.size, size=(BOOTSTRAP_REPS, a.size))
+        replicates += c * np.median(a[draws], axis=1)
+    return BootstrapTest(estimate, replicates, n, method)
+
+
+def median_difference(a: Sequence[float], b: Sequence[float]) -> BootstrapTest:
+    """``median(a) - median(b)`` of two independent groups with its stratified bootstrap
+    (:func:`median_contrast`), the rank-based check of :func:`welch`."""
+    return median_contrast([(a, 1.0), (b, -1.0)], method="median difference")
+
+
+def paired_median(a: Sequence[float], b: Sequence[float]) -> BootstrapTest:
+    """The median of the paired differences ``a - b``, with a bootstrap of the pairs (fresh
+    ``RandomState(BOOTSTRAP_SEED)``), the rank-based check of :func:`paired`."""
+    x, y = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    keep = np.isfinite(x) & np.isfinite(y)
+    differences = x[keep] - y[keep]
+    n = int(differences.size)
+    estimate = float(np.median(differences)) if n else math.nan
+    if n < 2:
+        return BootstrapTest(estimate, np.empty(0), n, "paired median")
+    draws = _random_state().randint(0, n, size=(BOOTSTRAP_REPS, n))
+    return BootstrapTest(estimate, np.median(differences[draws], axis=1), n, "paired median")
+
+
+def holm(p_values: Sequence[float]) -> tuple[np.ndarray, np.ndarray]:
+    """Holm's step-down correction of a family of ``m`` two-sided tests.
+
+    The p-values are taken in increasing order (ties in the order given); the one at step ``k``
+    (1-based) is tested at ``significance / (m - k + 1)`` and rejected only if every one before
+    it was. Its adjusted p-value is the running maximum of ``min(1, (m - j + 1) p_(j))`` over the
+    steps ``j <= k``: it is rejected at level ``significance`` exactly when that is at most
+    ``significance``.
+
+    :param p_values: the family's p-values (all finite).
+    :return: ``(adjusted p-values, step of each)``, in the order given.
+    """
+    p = np.asarray(p_values, dtype=float)
+    order = np.argsort(p, kind="stable")
+    steps = np.empty(p.size, dtype=int)
+    steps[order] = np.arange(1, p.size + 1)
+    adjusted = np.empty(p.size)
+    adjusted[order] = np.maximum.accumulate(np.minimum(1.0, (p.size - np.arange(p.size)) * p[order]))
+    return adjusted, steps
 
 
 def normalisers(
