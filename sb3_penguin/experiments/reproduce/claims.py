@@ -27,7 +27,9 @@ medians (of the two groups, of C2's four cells, or of the paired differences) wi
 bootstrap interval and p-value (each group, or the pairs, resampled on its own; 2,000
 replications from ``numpy.random.RandomState(0)`` afresh), corrected and decided by the same
 rule; the claim's verdict is the t-tests', and every comparison whose rank-based verdict differs is marked (a few outlying
-seeds move a mean far more than a median). The probability of improvement is a rank statistic
+seeds move a mean far more than a median; with few seeds a bootstrap interval spans little more
+than the range of the values, so there the check is lenient and a disagreement says little).
+The probability of improvement is a rank statistic
 itself and has no separate check. **Power**: every comparison states the smallest true
 difference its t-test detects with 80% power at the 5% level, at the observed spread and n
 ("MDD"); a tie whose MDD is large says little.
