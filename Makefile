@@ -27,7 +27,8 @@ LOG_DIR ?= logs
 THREADS ?= 2
 PYTEST_ARGS ?=
 # make reproduce: PRESET=quick (74 runs, ~40 min on 2 workers), medium (289 runs, ~10 h on 2
-# workers) or paper (10 seeds, a cluster's worth); each worker trains one run at a time with one
+# workers), large (the stable 500k grid, sized to 20 h on 2 workers by `make planning`) or paper
+# (10 seeds, a cluster's worth); each worker trains one run at a time with one
 # torch thread. Each call trains into a new $(REPRODUCE_ROOT)/<preset>-<YYYYmmdd-HHMMSS> (default
 # logs/reproduce/); RESUME=DIR resumes one, OUT=DIR names the folder, DRY_RUN=1 only prints the
 # plan, EXECUTOR=ray runs each run as a Ray task (RAY_ADDRESS=auto or ray://head:10001 joins a
@@ -53,11 +54,11 @@ REPRODUCE_MAKE_VARS = $(if $(DRY_RUN),DRY_RUN=$(DRY_RUN)) $(if $(RESUME),RESUME=
 	$(if $(filter-out local,$(EXECUTOR)),EXECUTOR=$(EXECUTOR)) $(if $(RAY_ADDRESS),RAY_ADDRESS=$(RAY_ADDRESS)) \
 	$(if $(REPRODUCE_ROOT),REPRODUCE_ROOT=$(REPRODUCE_ROOT)) $(if $(REPRODUCE_ARGS),REPRODUCE_ARGS='$(REPRODUCE_ARGS)')
 
-.PHONY: help venv lock test test-fast test-oldest test-latest lint format zoo-configs train enjoy bench reproduce docs clean
+.PHONY: help venv lock test test-fast test-oldest test-latest lint format zoo-configs train enjoy bench reproduce planning docs clean
 
 help:
 	@echo "make test | test-fast | test-oldest | test-latest | lock | lint | format | zoo-configs | docs"
-	@echo "make train ENV=SpreadBias-v0 POLICY=penguin [ALGO=ppo] [STEPS=] [SEED=] [N_ENVS=] | enjoy | bench | reproduce PRESET=quick|medium|paper [WORKERS=2] [EXECUTOR=local|ray]"
+	@echo "make train ENV=SpreadBias-v0 POLICY=penguin [ALGO=ppo] [STEPS=] [SEED=] [N_ENVS=] | enjoy | bench | reproduce PRESET=quick|medium|large|paper [WORKERS=2] [EXECUTOR=local|ray] | planning PRESET=large"
 	@echo "Variables:"
 	@echo "  ENV=SpreadBias-v0      Gymnasium ID to train/enjoy (penguin_envs.ENV_IDS)"
 	@echo "  POLICY=penguin         penguin|e2gn2|egnn|gnn|mlp|blend|rpp (blend, rpp: the ablations)"
@@ -69,7 +70,7 @@ help:
 	@echo "  THREADS=2              torch threads of train (bench runs at 1 and at 2)"
 	@echo "  LOG_DIR=logs           where train writes runs and enjoy finds them"
 	@echo "  RUN=                   run folder for enjoy (default: the latest run)"
-	@echo "  PRESET=quick           reproduce grid: quick, medium or paper"
+	@echo "  PRESET=quick           reproduce grid: quick, medium, large or paper"
 	@echo "  WORKERS=2              reproduce: runs trained at once"
 	@echo "  EXECUTOR=local         reproduce: local (process pool) or ray (RAY_ADDRESS= joins a cluster)"
 	@echo "  BACKEND=               deprecated; use EXECUTOR"
@@ -140,6 +141,11 @@ reproduce: venv
 	REPRODUCE_COMMAND="$(strip make reproduce PRESET=$(PRESET) WORKERS=$(WORKERS) $(REPRODUCE_MAKE_VARS))" \
 		$(PY) -m sb3_penguin.experiments.reproduce --preset $(PRESET) --workers $(WORKERS) --threads 1 \
 		$(strip $(REPRODUCE_OPTIONS) $(REPRODUCE_ARGS))
+
+# The planning speeds of a preset that is sized by them (large), measured here through the grid
+# runner with WORKERS runs at a time; run it with nothing else on the machine, then commit the file.
+planning: venv
+	$(PY) -m sb3_penguin.experiments.reproduce.planning --preset $(PRESET) --workers $(WORKERS)
 
 # The Sphinx site (docs/), warnings as errors; open docs/_build/html/index.html.
 docs: venv
