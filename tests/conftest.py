@@ -145,3 +145,20 @@ def zoo_dir(tmp_path: Path):
 
 #: ``zoo_dir(key=DELETE)`` removes ``key`` from the entry.
 DELETE = object()
+
+
+#: Random-action returns of the conditions of :func:`hand_made_returns`.
+HAND_MADE_RANDOM = {"Spread-v0": -25.0, "Tag-v0": 2.6}
+
+
+@pytest.fixture
+def hand_made_returns() -> dict[tuple[str, str], dict[int, float]]:
+    """Final returns of PEnGUiN and the GNN over 5 seeds on Spread-v0 and Tag-v0 (random actions at
+    :data:`HAND_MADE_RANDOM`): PEnGUiN's seed 4 collapsed on Spread-v0 (-60, below random), the
+    GNN's seed 2 on Tag-v0 ends below random (2.0); every Spread-v0 return is below 0."""
+    return {
+        ("Spread-v0", "penguin"): {0: -18.0, 1: -19.0, 2: -20.0, 3: -17.0, 4: -60.0},
+        ("Spread-v0", "gnn"): {0: -21.0, 1: -22.0, 2: -23.0, 3: -24.0, 4: -22.5},
+        ("Tag-v0", "penguin"): {0: 70.0, 1: 68.0, 2: 72.0, 3: 71.0, 4: 69.0},
+        ("Tag-v0", "gnn"): {0: 3.0, 1: 4.0, 2: 2.0, 3: 5.0, 4: 3.5},
+    }

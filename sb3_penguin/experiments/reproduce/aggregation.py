@@ -60,7 +60,7 @@ from sb3_penguin.experiments.reproduce.diagnostics import (
 )
 from sb3_penguin.experiments.reproduce.presets import HAND_ALPHA_MODEL
 from sb3_penguin.experiments.reproduce.runner import CELL_FILE, MODEL_RECORD, is_finished
-from sb3_penguin.experiments.reproduce.statistics import Interval
+from sb3_penguin.experiments.reproduce.statistics import Descriptive, Interval
 
 __all__ = ["HEATMAP_EXTENT", "HEATMAP_POINTS", "SAFETY_CONDITION", "heatmap_axis"]
 
@@ -71,6 +71,9 @@ FINAL_FRACTION = 0.1
 SUITES: dict[str, tuple[str, ...]] = {"MPE": MPE_IDS, "highway": HIGHWAY_IDS}
 #: The model whose probability of improvement over every other model is computed.
 REFERENCE_MODEL = "penguin"
+#: The metric whose share of runs below random actions is reported: a final return below random
+#: is a failed run, while an AUC below it can be a run that learned late.
+FAILURE_METRIC = "final_return"
 #: Points of the performance profiles' tau axis.
 PROFILE_POINTS = 81
 #: A run's value network *diverged* when an update's PPO value loss was more than this many times
@@ -570,9 +573,15 @@ class Summary:
 
     :param normalisers: ``{condition: {"low", "high", "low_is"}}`` (:func:`~sb3_penguin.experiments.reproduce.statistics.normalisers`).
     :param cells: ``{metric: {(condition, model): IQM interval}}`` of the raw returns.
+    :param cell_scores: ``{metric: {(condition, model): mean, median, share below}}`` of the same
+        returns; the share (of :data:`FAILURE_METRIC` only) is of the seeds below the condition's
+        random-action return.
     :param suites: ``{suite: conditions}`` that the aggregates use.
     :param aggregate: ``{metric: {(suite, model): IQM interval}}`` of the normalised returns over a
         suite's conditions.
+    :param aggregate_scores: ``{metric: {(suite, model): mean, median, share below}}`` of the same
+        runs x conditions; the share (of :data:`FAILURE_METRIC` only) is of the scores below 0, the
+        normaliser's ``low``.
     :param improvement: ``{(suite or condition, model): P(reference model > model)}`` of the final return.
     :param profiles: ``{suite: {"taus": [...], model: (profile, low, high)}}`` of the normalised final return.
     :param notes: what was left out, and why.
@@ -580,8 +589,10 @@ class Summary:
 
     normalisers: dict[str, dict[str, Any]] = field(default_factory=dict)
     cells: dict[str, dict[tuple[str, str], Interval]] = field(default_factory=dict)
+    cell_scores: dict[str, dict[tuple[str, str], Descriptive]] = field(default_factory=dict)
     suites: dict[str, list[str]] = field(default_factory=dict)
     aggregate: dict[str, dict[tuple[str, str], Interval]] = field(default_factory=dict)
+    aggregate_scores: dict[str, dict[tuple[str, str], Descriptive]] = field(default_factory=dict)
     improvement: dict[tuple[str, str], Interval] = field(default_factory=dict)
     profiles: dict[str, dict[str, Any]] = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
@@ -595,17 +606,34 @@ class Summary:
                 f"percentile), {statistics.BOOTSTRAP_REPS} replications, numpy RandomState({statistics.BOOTSTRAP_SEED})",
                 "normalisation": "(return - low) / (high - low) per condition; high: best cell's mean final return; "
                 "low: random-action return (else the worst cell's mean)",
+                "descriptive": "mean and median of the scores of each IQM; share_below (final return only): per cell "
+                "the share of seeds below the condition's random-action return (null without one), in the "
+                "aggregates the share of runs x conditions below 0 (the normaliser's low)",
             },
             "normalisers": self.normalisers,
             "cells": {
                 metric: [
-                    {"condition": c, "model": m, **interval.as_dict()} for (c, m), interval in table.items()
+                    {
+                        "condition": c,
+                        "model": m,
+                        **interval.as_dict(),
+                        **self._scores(self.cell_scores, metric, (c, m)),
+                    }
+                    for (c, m), interval in table.items()
                 ]
                 for metric, table in self.cells.items()
             },
             "suites": self.suites,
             "aggregate": {
-                metric: [{"suite": s, "model": m, **interval.as_dict()} for (s, m), interval in table.items()]
+                metric: [
+                    {
+                        "suite": s,
+                        "model": m,
+                        **interval.as_dict(),
+                        **self._scores(self.aggregate_scores, metric, (s, m)),
+                    }
+                    for (s, m), interval in table.items()
+                ]
                 for metric, table in self.aggregate.items()
             },
             "probability_of_improvement": [
@@ -625,6 +653,13 @@ class Summary:
             },
             "notes": self.notes,
         }
+
+    @staticmethod
+    def _scores(
+        scores: dict[str, dict[tuple[str, str], Descriptive]], metric: str, key: tuple[str, str]
+    ) -> dict[str, float]:
+        found = scores.get(metric, {}).get(key)
+        return {} if found is None else found.as_dict()
 
 
 @dataclass
@@ -825,13 +860,30 @@ def write_tables(results: Results) -> None:
                     interval.low,
                     interval.high,
                 )
+            scores = results.summary.cell_scores.get(metric, {}).get((condition, model))
+            if scores is not None:
+                row[f"{metric}_median"] = scores.median
+                if metric == FAILURE_METRIC and np.isfinite(scores.share_below):
+                    row[f"{metric}_share_below_random"] = scores.share_below
         summary.append(row)
     metric_cols = [
         f"{m}_{s}"
         for m in ("final_return", "auc", "equivariance_error", "alpha_final_mean", "alpha_final_min")
         for s in ("mean", "se")
     ]
-    iqm_cols = [f"{m}_iqm{s}" for m in ("final_return", "auc") for s in ("", "_low", "_high")]
+    # Each IQM with its interval, then the median (the mean is the column ``<metric>_mean``) and,
+    # of the final return, the share of seeds below random actions.
+    iqm_cols = [
+        f"{m}_{s}"
+        for m in ("final_return", "auc")
+        for s in (
+            "iqm",
+            "iqm_low",
+            "iqm_high",
+            "median",
+            *(("share_below_random",) if m == FAILURE_METRIC else ()),
+        )
+    ]
     _write_csv(out / "summary.csv", ["condition", "model", "seeds", *metric_cols, *iqm_cols], summary)
     axis = heatmap_axis()
     heat_rows = [
@@ -890,9 +942,17 @@ def summarise(
         summary.notes.append(f"{condition}: every cell has the same mean final return, so it has no scale")
     for metric in ("final_return", "auc"):
         table = metrics.get(metric, {})
-        summary.cells[metric] = statistics.iqm_intervals(
-            {key: np.array([[v] for _, v in sorted(values.items())]) for key, values in sorted(table.items())}
-        )
+        cell_scores = {
+            key: np.array([[v] for _, v in sorted(values.items())]) for key, values in sorted(table.items())
+        }
+        summary.cells[metric] = statistics.iqm_intervals(cell_scores)
+        summary.cell_scores[metric] = {
+            (condition, model): Descriptive.of(
+                scores, random.get(condition) if metric == FAILURE_METRIC else None
+            )
+            for (condition, model), scores in cell_scores.items()
+            if scores.size
+        }
     normalised = {
         metric: normalise(metrics.get(metric, {}), summary.normalisers) for metric in ("final_return", "auc")
     }
@@ -919,6 +979,11 @@ def summarise(
                     matrices[metric][model] = x
             intervals = statistics.iqm_intervals(matrices[metric])
             summary.aggregate.setdefault(metric, {}).update({(suite, m): i for m, i in intervals.items()})
+            # 0 is each condition's normaliser low: random actions, or the worst cell's mean.
+            zero = 0.0 if metric == FAILURE_METRIC else None
+            summary.aggregate_scores.setdefault(metric, {}).update(
+                {(suite, m): Descriptive.of(x, zero) for m, x in matrices[metric].items() if x.size}
+            )
         scores = matrices["final_return"]
         if scores:
             low = min(0.0, min(float(v.min()) for v in scores.values()))

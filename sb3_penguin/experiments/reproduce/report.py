@@ -41,7 +41,7 @@ from sb3_penguin.experiments.reproduce.presets import (
 )
 from sb3_penguin.experiments.reproduce.records import RECORDS_FILE
 from sb3_penguin.experiments.reproduce.runner import MODEL_RECORD
-from sb3_penguin.experiments.reproduce.statistics import Interval
+from sb3_penguin.experiments.reproduce.statistics import Descriptive, Interval
 from sb3_penguin.registry import NETWORK_MODELS
 
 FIGURE_TEXT = {
@@ -89,14 +89,28 @@ def _interval(interval: Interval | None, digits: int = 2) -> str:
     return "-" if interval is None else interval.text(digits)
 
 
+def _median_share(scores: Descriptive | None) -> str:
+    # Beside a "mean ± s.e." column: the median and the share of seeds below random actions.
+    return "-" if scores is None else f"{scores.median:.2f} / {scores.share_text()}"
+
+
+def _median(scores: Descriptive | None) -> str:
+    return "-" if scores is None else f"{scores.median:.2f}"
+
+
+def _scores(scores: Descriptive | None, share: bool = True) -> str:
+    return "-" if scores is None else scores.text(share=share)
+
+
 def main_table(results: Results) -> list[str]:
-    """Per condition and model: seeds, final return, AUC (mean ± s.e. and IQM [95% CI]), equivariance
-    error, final mean alpha."""
+    """Per condition and model: seeds, final return (mean ± s.e., IQM [95% CI], median and share of
+    seeds below random actions), AUC (mean ± s.e., IQM [95% CI], median), equivariance error, final
+    mean alpha."""
     cells = results.cells()
     lines = [
-        "| condition | model | seeds | final return | final return IQM [95% CI] | AUC | AUC IQM [95% CI] | "
-        "equivariance error (relative) | final mean alpha |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| condition | model | seeds | final return | final return IQM [95% CI] | median / below random | AUC | "
+        "AUC IQM [95% CI] | AUC median | equivariance error (relative) | final mean alpha |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for condition in _ordered_conditions({c for c, _ in cells}):
         models = _ordered_models({m for c, m in cells if c == condition})
@@ -111,14 +125,16 @@ def main_table(results: Results) -> list[str]:
             error_text = "-" if error.n == 0 else f"{_fmt_error(error)} ({relative.mean:.1e})"
             final_iqm = results.summary.cells.get("final_return", {}).get((condition, model))
             auc_iqm = results.summary.cells.get("auc", {}).get((condition, model))
+            final_scores = results.summary.cell_scores.get("final_return", {}).get((condition, model))
+            auc_scores = results.summary.cell_scores.get("auc", {}).get((condition, model))
             lines.append(
                 f"| {condition} | {model_name(model)} | {len(cells[(condition, model)])} | {final_text[model]} | "
-                f"{_interval(final_iqm)} | {auc_text[model]} | {_interval(auc_iqm)} | {error_text} | "
-                f"{alpha.text() if alpha.n else '-'} |"
+                f"{_interval(final_iqm)} | {_median_share(final_scores)} | {auc_text[model]} | "
+                f"{_interval(auc_iqm)} | {_median(auc_scores)} | {error_text} | {alpha.text() if alpha.n else '-'} |"
             )
         if condition in results.random:
             lines.append(
-                f"| {condition} | random actions | - | {results.random[condition]:.2f} | - | - | - | - | - |"
+                f"| {condition} | random actions | - | {results.random[condition]:.2f} | - | - | - | - | - | - | - |"
             )
     return lines
 
@@ -420,19 +436,27 @@ def _aggregate_section(results: Results) -> list[str]:
         "final return in that condition (any model), **low** the return of random actions (the worst cell's mean "
         "where no random-action return is below the best), so 0 is random and 1 the best model's mean; AUC uses the "
         "same two numbers. The IQM (interquartile mean of all runs x conditions) of each model over a suite's "
-        "conditions, with its 95% stratified-bootstrap interval:",
+        "conditions, with its 95% stratified-bootstrap interval, and beside it the mean and the median of the same "
+        "runs x conditions and, of the final return, the share of them below 0. The IQM leaves out the lowest "
+        "quarter of the scores, so runs that collapsed barely move it: they show in the mean and in that share. "
+        + _zero_text(results),
         "",
-        "| suite | model | seeds | final return (normalised IQM) | AUC (normalised IQM) |",
-        "|---|---|---|---|---|",
+        "| suite | model | seeds | final return (normalised IQM) | mean / median / below 0 | AUC (normalised IQM) | "
+        "AUC mean / median |",
+        "|---|---|---|---|---|---|---|",
     ]
     for suite, conditions in summary.suites.items():
         for model in _ordered_models({m for s, m in summary.aggregate.get("final_return", {}) if s == suite}):
             final = summary.aggregate["final_return"].get((suite, model))
             auc = summary.aggregate.get("auc", {}).get((suite, model))
+            final_scores = summary.aggregate_scores.get("final_return", {}).get((suite, model))
+            auc_scores = summary.aggregate_scores.get("auc", {}).get((suite, model))
             lines.append(
                 f"| {suite} ({len(conditions)} condition{'' if len(conditions) == 1 else 's'}) | {model_name(model)} | {final.n if final else '-'} | "
-                f"{_interval(final)} | {_interval(auc)} |"
+                f"{_interval(final)} | {_scores(final_scores)} | {_interval(auc)} | "
+                f"{_scores(auc_scores, share=False)} |"
             )
+    lines += _headline(results)
     lines += ["", "Normalisation of each condition (final return):", ""]
     lines += ["| condition | low | from | high |", "|---|---|---|---|"]
     for condition in _ordered_conditions(set(summary.normalisers)):
@@ -443,6 +467,44 @@ def _aggregate_section(results: Results) -> list[str]:
     if summary.notes:
         lines += ["", *[f"- {note}" for note in summary.notes]]
     return lines + [""]
+
+
+def _worst_cell_lows(results: Results, conditions: list[str]) -> list[str]:
+    # The conditions whose normalised 0 is the worst cell's mean, not random actions.
+    return [c for c in conditions if results.summary.normalisers[c]["low_is"] != "random actions"]
+
+
+def _zero_text(results: Results) -> str:
+    """What a normalised score of 0 is in the conditions of the aggregates."""
+    worst = _worst_cell_lows(results, [c for members in results.summary.suites.values() for c in members])
+    if not worst:
+        return (
+            "0 is random actions in every condition of the aggregates, so that share is of runs below random."
+        )
+    return (
+        f"0 is random actions except in {', '.join(worst)}, whose low is the worst cell's mean (no random-action "
+        "return below the best cell): there the share counts the runs below that mean."
+    )
+
+
+def _headline(results: Results) -> list[str]:
+    """The reference model's aggregate final return in words: IQM, mean, median, share below 0."""
+    summary = results.summary
+    lines = []
+    for suite, conditions in summary.suites.items():
+        interval = summary.aggregate.get("final_return", {}).get((suite, REFERENCE_MODEL))
+        scores = summary.aggregate_scores.get("final_return", {}).get((suite, REFERENCE_MODEL))
+        if interval is None or scores is None:
+            continue
+        worst = _worst_cell_lows(results, conditions)
+        zero = "random actions" + (f"; in {', '.join(worst)} the worst cell's mean" if worst else "")
+        lines += [
+            "",
+            f"**{model_name(REFERENCE_MODEL)} over {suite}**: normalised final return IQM {interval.text()}, mean "
+            f"{scores.mean:.2f}, median {scores.median:.2f}; {scores.share_text()} of its runs x conditions score "
+            f"below 0 ({zero}).",
+        ]
+    return lines
 
 
 def _improvement_table(results: Results) -> list[str]:
@@ -475,15 +537,19 @@ def _hand_alpha_section(results: Results) -> list[str]:
         "alpha = 0 where x > 0 and y > 0, 1 elsewhere (`penguin_envs.mpe.asymmetries.safety_region_score`), against the "
         "learned Equivariance Estimator.",
         "",
-        "| model | seeds | final return | AUC | AUC IQM [95% CI] |",
-        "|---|---|---|---|---|",
+        "| model | seeds | final return | below random | AUC | AUC IQM [95% CI] | AUC median |",
+        "|---|---|---|---|---|---|---|",
     ]
     for model in (HAND_ALPHA_MODEL, "penguin"):
         final = results.stat("final_return", SAFETY_CONDITION, model)
         auc = results.stat("auc", SAFETY_CONDITION, model)
         auc_iqm = results.summary.cells.get("auc", {}).get((SAFETY_CONDITION, model))
+        final_scores = results.summary.cell_scores.get("final_return", {}).get((SAFETY_CONDITION, model))
+        auc_scores = results.summary.cell_scores.get("auc", {}).get((SAFETY_CONDITION, model))
+        below = "-" if final_scores is None else final_scores.share_text()
         lines.append(
-            f"| {model_name(model)} | {final.n} | {final.text()} | {auc.text()} | {_interval(auc_iqm)} |"
+            f"| {model_name(model)} | {final.n} | {final.text()} | {below} | {auc.text()} | {_interval(auc_iqm)} | "
+            f"{_median(auc_scores)} |"
         )
     return lines + [""]
 
@@ -858,7 +924,10 @@ def write_report(
         "Return = per-agent episode return (higher is better). **Final return**: mean over the episodes of the last "
         "10% of agent-steps; **AUC**: mean of the 20-bin learning curve (area under it / budget); both mean ± s.e. "
         "across seeds, best of each condition in bold (bold is the highest mean, not a significance test), and the "
-        "IQM across seeds with its 95% stratified-bootstrap interval. "
+        "IQM across seeds with its 95% stratified-bootstrap interval, beside it the median and, of the final return, "
+        "the share of seeds below the condition's random-action return (its row 'random actions'; - where it has "
+        "none). A mean far below the IQM and the median, with seeds below random, is a cell where some seeds "
+        "collapsed. "
         "**Equivariance error**: max over the trained policy's own observations (one 25-step episode, 2 copies) and "
         "8 random O(2) elements of |mean(g·obs) − g·mean(obs)|, mean over seeds; in brackets relative to the mean "
         "norm of the action mean. Exactly equivariant models (E2GN2, EGNN) sit at float32 round-off.",
@@ -899,9 +968,11 @@ def write_report(
         "`records.jsonl.gz` (one JSON record per run, gzip'd: what every table here is computed from), "
         "`curves.csv` (condition, env, model, policy, seed, step, return: the binned curves), `alpha.csv` "
         "(alpha mean/min/max per rollout), `runs.csv` (one row per run), `summary.csv` (mean, s.e. and IQM with its "
-        "interval per cell), `alpha_heatmap.csv` (seed, x, y, alpha), `claims.json` (every comparison with its "
-        "interval, p-value, MDD, Holm step, adjusted p-value and rank-based check), `statistics.json` (the rliable estimates, the normalisation, the performance "
-        "profiles), `provenance.json`, `plan.yml` (the grid), `grid.log` (what the runner did).",
+        "interval, the median and the share of seeds below random actions per cell), `alpha_heatmap.csv` (seed, x, "
+        "y, alpha), `claims.json` (every comparison with its interval, p-value, MDD, Holm step, adjusted p-value and "
+        "rank-based check), `statistics.json` (the rliable estimates with the mean, median and share below random of "
+        "each, the normalisation, the performance profiles), `provenance.json`, `plan.yml` (the grid), `grid.log` "
+        "(what the runner did).",
         "",
     ]
     path = out / "results.md"

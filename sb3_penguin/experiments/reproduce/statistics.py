@@ -9,7 +9,9 @@ Two kinds of numbers, used for two purposes:
   returns normalised per condition, :func:`normalisers`); performance profiles (the score
   distribution of :func:`rliable.library.create_performance_profile`); and the probability of
   improvement of one model over another (:func:`rliable.metrics.probability_of_improvement`),
-  with its interval.
+  with its interval. Next to every IQM, the mean, the median and the share of scores below the
+  reference that random actions set (:class:`Descriptive`): the IQM trims the lowest quarter of
+  the scores, so it does not move when a few seeds collapse; the mean and that share do.
 - **Verdicts, with Welch's t-test** at the number of seeds there is: the confidence interval
   of a difference of means at any coverage (:func:`welch`, :func:`contrast`, :func:`paired`,
   :meth:`Difference.interval`) and the minimum difference such a test detects with 80% power
@@ -98,6 +100,53 @@ class Interval:
     def as_dict(self) -> dict[str, float]:
         """Plain data (``claims.json``, ``statistics.json``)."""
         return {"estimate": self.estimate, "low": self.low, "high": self.high, "n": self.n}
+
+
+@dataclass(frozen=True)
+class Descriptive:
+    """Mean, median and share below a reference of the scores that an IQM is taken over.
+
+    :param mean: the mean of every score.
+    :param median: the median of every score.
+    :param share_below: the share of the scores strictly below the reference (NaN without one).
+    """
+
+    mean: float
+    median: float
+    share_below: float
+
+    @classmethod
+    def of(cls, scores: np.ndarray, reference: float | None = None) -> Descriptive:
+        """Of every entry of ``scores`` (one cell's seeds, or a ``runs x tasks`` matrix).
+
+        :param scores: the scores, of any shape.
+        :param reference: the score below which a run counts as failed: a condition's random-action
+            return, or 0 for normalised scores; ``None`` (or NaN) gives no share.
+        """
+        values = np.asarray(scores, dtype=float).reshape(-1)
+        if values.size == 0:
+            return cls(math.nan, math.nan, math.nan)
+        judged = reference is not None and np.isfinite(reference)
+        share = float(np.mean(values < reference)) if judged else math.nan
+        return cls(float(np.mean(values)), float(np.median(values)), share)
+
+    def text(self, digits: int = 2, share: bool = True) -> str:
+        """``mean / median / share below`` (``0.43 / 0.98 / 15%``; ``-`` for a share without a
+        reference); without ``share``, ``mean / median``."""
+        if not np.isfinite(self.mean):
+            return "-"
+        parts = [f"{self.mean:.{digits}f}", f"{self.median:.{digits}f}"]
+        if share:
+            parts.append(self.share_text())
+        return " / ".join(parts)
+
+    def share_text(self) -> str:
+        """The share below the reference in percent (``15%``), ``-`` without a reference."""
+        return f"{self.share_below:.0%}" if np.isfinite(self.share_below) else "-"
+
+    def as_dict(self) -> dict[str, float]:
+        """Plain data (``statistics.json``)."""
+        return {"mean": self.mean, "median": self.median, "share_below": self.share_below}
 
 
 @contextmanager
