@@ -140,4 +140,7 @@ def test_the_large_preset_fits_its_cap_at_its_measured_speeds(capsys: pytest.Cap
     out = capsys.readouterr().out
     assert f"cap: {LARGE_CAP_HOURS:g} h on {LARGE_WORKERS} workers: fits" in out
     assert f"measured with {speeds.workers} runs at a time on {speeds.cpu}" in out
-    assert str(SPEEDS_DIR / "large.json") in out
+    assert (
+        "(sb3_penguin/experiments/reproduce/speeds/large.json)" in out
+        and (SPEEDS_DIR / "large.json").is_file()
+    )

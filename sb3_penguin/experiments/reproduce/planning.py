@@ -48,8 +48,9 @@ from sb3_penguin.experiments.reproduce.aggregation import read_progress
 from sb3_penguin.experiments.reproduce.presets import PRESETS, ROLLOUT_AGENT_STEPS, SPEEDS_DIR, Preset, Run
 from sb3_penguin.experiments.reproduce.runner import run_grid
 
-#: PPO updates of each measured run (the first is not timed).
-DEFAULT_UPDATES = 8
+#: PPO updates of each measured run (the first is not timed). SB3 logs `time/time_elapsed` in whole
+#: seconds, so the span of 29 updates (about 30 s for PEnGUiN) puts the rounding at a few percent.
+DEFAULT_UPDATES = 30
 
 
 def graph_size(env_id: str, env_kwargs: dict[str, Any] | None = None) -> int:

@@ -250,6 +250,15 @@ class Run:
 SPEEDS_DIR = Path(__file__).resolve().parent / "speeds"
 
 
+def _shown(path: Path) -> str:
+    """``path`` relative to the folder that holds the package (a checkout, or site-packages)."""
+    resolved = Path(path).resolve()
+    try:
+        return str(resolved.relative_to(SPEEDS_DIR.parents[3]))
+    except ValueError:
+        return str(path)
+
+
 @dataclass(frozen=True)
 class PlanningSpeeds:
     """Agent-steps per second of a preset's runs, measured on the machine that trains it, with
@@ -300,7 +309,7 @@ class PlanningSpeeds:
             overhead_s=float(data["overhead_s"]),
             cpu=data.get("cpu", ""),
             command=data.get("command", ""),
-            source=str(path),
+            source=_shown(path),
         )
 
     def speed(self, run: Run) -> float:
