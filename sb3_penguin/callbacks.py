@@ -12,11 +12,20 @@ from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
 from penguin_envs.graph import FEATURES, MASK, POSITIONS
 from sb3_penguin.policies import GraphActorCriticPolicy
 
+#: alpha's low and high marks: the shares of nodes below the first and above the second are logged
+#: beside alpha's mean, min and max (a mean near 0.5 can be every node at 0.5, or half the nodes
+#: near 0 and half near 1).
+LOW_ALPHA = 0.3
+HIGH_ALPHA = 0.7
+#: The names of those two shares (``symmetry_score/below_0.3``, ``symmetry_score/above_0.7``).
+ALPHA_SHARES = (f"below_{LOW_ALPHA:g}", f"above_{HIGH_ALPHA:g}")
+
 
 def rollout_symmetry_stats(
     policy: GraphActorCriticPolicy, observations: dict[str, np.ndarray]
 ) -> dict[str, float]:
-    """Mean, min and max of the policy network's alpha over every real node of ``observations``.
+    """Mean, min and max of the policy network's alpha over every real node of ``observations``,
+    and the shares of those nodes below :data:`LOW_ALPHA` and above :data:`HIGH_ALPHA` (:data:`ALPHA_SHARES`).
 
     :param policy: a graph policy.
     :param observations: graph observations with any leading batch dimensions.
@@ -33,11 +42,18 @@ def rollout_symmetry_stats(
             th.as_tensor(flat[FEATURES], device=policy.device),
         )
     values = alpha.cpu().numpy()[mask]
-    return {"mean": float(values.mean()), "min": float(values.min()), "max": float(values.max())}
+    return {
+        "mean": float(values.mean()),
+        "min": float(values.min()),
+        "max": float(values.max()),
+        ALPHA_SHARES[0]: float((values < LOW_ALPHA).mean()),
+        ALPHA_SHARES[1]: float((values > HIGH_ALPHA).mean()),
+    }
 
 
 class SymmetryScoreCallback(BaseCallback):
-    """Log alpha's mean, min and max over each rollout as ``symmetry_score/{mean,min,max}``.
+    """Log alpha's mean, min and max over each rollout as ``symmetry_score/{mean,min,max}``, and
+    the shares of nodes below 0.3 and above 0.7 as ``symmetry_score/below_0.3`` and ``above_0.7``.
 
     Works with any on-policy algorithm whose policy is a :class:`GraphActorCriticPolicy`; the
     values reach every configured SB3 logger output (stdout, tensorboard, CSV).

@@ -116,10 +116,11 @@ def test_measure_trains_through_the_grid_runner_and_records_the_machine(tmp_path
     preset = Preset(
         name="planning-test", description="", envs=("Spread-v0",), models=("gnn",), seeds=(0,), steps=1
     )
-    record = measure(preset, workers=2, updates=2, folder=tmp_path)
+    # 5 updates: SB3 logs the elapsed time in whole seconds, so 4 timed updates span at least one.
+    record = measure(preset, workers=2, updates=5, folder=tmp_path)
     assert set(record["speeds"]) == {"gnn"} and record["speeds"]["gnn"]["Spread-v0"] > 0
     assert record["workers"] == 2 and record["planned_as"] == {"Spread-v0": "Spread-v0"}
-    assert len(record["runs"]) == 2 and all(row["start_up_s"] > 0 for row in record["runs"])
+    assert len(record["runs"]) == 2 and all(row["agent_steps"] == 5 * 1992 for row in record["runs"])
     cell = yaml.safe_load((tmp_path / "runs" / "Spread-v0" / "gnn" / "1" / "cell.yml").read_text())
     assert cell["workers"] == 2 and cell["cpu"] and record["cpu"].startswith(cell["cpu"])
 

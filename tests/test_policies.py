@@ -18,7 +18,13 @@ from stable_baselines3.common.logger import configure
 
 import penguin_envs
 import sb3_penguin  # noqa: F401 - registers the aliases
-from sb3_penguin.callbacks import SymmetryScoreCallback
+from sb3_penguin.callbacks import (
+    ALPHA_SHARES,
+    HIGH_ALPHA,
+    LOW_ALPHA,
+    SymmetryScoreCallback,
+    rollout_symmetry_stats,
+)
 from sb3_penguin.equivariance import assert_equivariant, equivariance_error, o2_samples
 from sb3_penguin.policies import (
     E2GN2Policy,
@@ -265,7 +271,7 @@ def test_callback_logs_symmetry_score_stats(tmp_path) -> None:
     model.set_logger(configure(str(tmp_path), ["csv"]))
     model.learn(96, callback=SymmetryScoreCallback())
     header = (tmp_path / "progress.csv").read_text().splitlines()[0].split(",")
-    for stat in ("mean", "min", "max"):
+    for stat in ("mean", "min", "max", *ALPHA_SHARES):
         assert f"symmetry_score/{stat}" in header
     import csv
 
@@ -422,3 +428,20 @@ def test_the_optimizer_steps_in_one_kernel_unless_told_otherwise(
     options = model.policy.optimizer.defaults
     assert {key: options.get(key) for key in expected} == expected
     model.learn(32)
+
+
+@pytest.mark.parametrize(("score", "below", "above"), [(0.2, 1.0, 0.0), (0.5, 0.0, 0.0), (0.9, 0.0, 1.0)])
+def test_the_logged_shares_of_low_and_high_alpha_count_the_real_nodes(
+    score: float, below: float, above: float
+) -> None:
+    env = penguin_envs.make_vec_env("SpreadDecoy-v0", n_envs=1, seed=0)
+    model = PPO("PenguinPolicy", env, seed=0, policy_kwargs={"symmetry_score": score}, **FAST_PPO)
+    observations = env.reset()
+    stats = rollout_symmetry_stats(model.policy, observations)
+    assert stats[ALPHA_SHARES[0]] == below and stats[ALPHA_SHARES[1]] == above
+    # A learned score: the shares are those of the real nodes' alphas, computed directly.
+    learned = PPO("PenguinPolicy", env, seed=0, **FAST_PPO)
+    alpha = learned.policy.node_alpha(observations)[observations["mask"] > 0.5]
+    stats = rollout_symmetry_stats(learned.policy, observations)
+    assert stats[ALPHA_SHARES[0]] == pytest.approx(np.mean(alpha < LOW_ALPHA))
+    assert stats[ALPHA_SHARES[1]] == pytest.approx(np.mean(alpha > HIGH_ALPHA))

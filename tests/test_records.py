@@ -19,8 +19,15 @@ import pytest
 import yaml
 from conftest import ROOT, committed_model, data_script
 
+from sb3_penguin.callbacks import ALPHA_SHARES
 from sb3_penguin.experiments.reproduce import records
-from sb3_penguin.experiments.reproduce.aggregation import Results, RunRecord, collect, discover_runs
+from sb3_penguin.experiments.reproduce.aggregation import (
+    Results,
+    RunRecord,
+    collect,
+    discover_runs,
+    read_alpha,
+)
 from sb3_penguin.experiments.reproduce.cli import main
 from sb3_penguin.experiments.reproduce.diagnostics import DIAGNOSTICS_VERSION
 from sb3_penguin.experiments.reproduce.presets import Run
@@ -373,3 +380,31 @@ def test_the_comparison_counts_each_grids_collapsed_runs_and_sets_the_verdicts_s
     assert [line.split(":")[0] for line in claims] == [f"| C{i}" for i in range(1, 11)] + ["| A1", "| A2"]
     # Negative control: a grid against itself has the same counts on both sides.
     assert "| 1/4 -> 1/4 | 0/4 -> 0/4 |" in "\n".join(comparison_section(old, old, "results/old"))
+
+
+def test_alphas_shares_are_read_where_logged_and_summarised_first_and_final(tmp_path: Path) -> None:
+    header = "time/total_timesteps,symmetry_score/mean,symmetry_score/min,symmetry_score/max"
+    shares = ",".join(f"symmetry_score/{k}" for k in ALPHA_SHARES)
+    rows = [f"{100 * i},0.5,0.2,0.8,{0.1 * i},{0.05 * i}" for i in range(1, 11)]
+    (tmp_path / "progress.csv").write_text("\n".join([f"{header},{shares}", *rows]) + "\n")
+    alpha = read_alpha(tmp_path / "progress.csv")
+    record = RunRecord(tmp_path, "Tag-v0", "penguin", "Tag-v0", "penguin", 0, {}, {}, alpha=alpha)
+    summary = record.alpha_summary()
+    assert summary[f"alpha_first_{ALPHA_SHARES[0]}"] == pytest.approx(0.1)
+    assert summary[f"alpha_final_{ALPHA_SHARES[1]}"] == pytest.approx(0.5)  # the last 10%: the last row
+    # Negative control: a run that logged no shares has none, and its summary keeps the three statistics.
+    (tmp_path / "progress.csv").write_text("\n".join([header, *(r.rsplit(",", 2)[0] for r in rows)]) + "\n")
+    old = RunRecord(
+        tmp_path,
+        "Tag-v0",
+        "penguin",
+        "Tag-v0",
+        "penguin",
+        0,
+        {},
+        {},
+        alpha=read_alpha(tmp_path / "progress.csv"),
+    )
+    assert set(old.alpha_summary()) == {
+        f"alpha_{w}_{k}" for w in ("first", "final") for k in ("mean", "min", "max")
+    }

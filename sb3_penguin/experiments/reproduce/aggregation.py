@@ -46,6 +46,7 @@ import yaml
 
 from penguin_envs.families import HIGHWAY_IDS, MPE_IDS
 from penguin_envs.mpe.config import default_config, get_variant, make_config
+from sb3_penguin.callbacks import ALPHA_SHARES
 from sb3_penguin.experiments.reproduce import records as run_records
 from sb3_penguin.experiments.reproduce import statistics
 from sb3_penguin.experiments.reproduce.claims import ClaimResult, Stat, check_claims, improvement_matrices
@@ -198,14 +199,14 @@ class RunRecord:
         return int(self.config.get("num_timesteps") or self.config.get("n_timesteps") or 0)
 
     def alpha_summary(self) -> dict[str, float]:
-        """Initial and final mean/min/max alpha (empty for models without a logged alpha)."""
+        """Initial and final mean/min/max alpha, and the shares of :data:`~sb3_penguin.callbacks.ALPHA_SHARES`
+        where every rollout logged them (empty for models without a logged alpha)."""
         if not self.alpha:
             return {}
         tail = self.alpha[-max(1, math.ceil(FINAL_FRACTION * len(self.alpha))) :]
-        summary = {f"alpha_first_{k}": self.alpha[0][k] for k in ("mean", "min", "max")}
-        summary.update(
-            {f"alpha_final_{k}": float(np.mean([row[k] for row in tail])) for k in ("mean", "min", "max")}
-        )
+        keys = ("mean", "min", "max", *(k for k in ALPHA_SHARES if all(k in row for row in self.alpha)))
+        summary = {f"alpha_first_{k}": self.alpha[0][k] for k in keys}
+        summary.update({f"alpha_final_{k}": float(np.mean([row[k] for row in tail])) for k in keys})
         return summary
 
 
@@ -237,19 +238,25 @@ def binned_curve(
 
 
 def read_alpha(path: Path) -> list[dict[str, float]]:
-    """``step, mean, min, max`` per rollout from a run's ``progress.csv`` (graph policies only)."""
+    """``step, mean, min, max`` per rollout from a run's ``progress.csv`` (graph policies only), and
+    the shares of :data:`~sb3_penguin.callbacks.ALPHA_SHARES` where it logged them."""
     if not path.is_file():
         return []
     rows = []
     with path.open() as handle:
         for row in csv.DictReader(handle):
             if row.get("symmetry_score/mean") not in (None, ""):
-                rows.append(
-                    {
-                        "step": float(row["time/total_timesteps"]),
-                        **{k: float(row[f"symmetry_score/{k}"]) for k in ("mean", "min", "max")},
-                    }
-                )
+                entry = {
+                    "step": float(row["time/total_timesteps"]),
+                    **{k: float(row[f"symmetry_score/{k}"]) for k in ("mean", "min", "max")},
+                }
+                # runs trained before the shares were logged have none
+                entry |= {
+                    k: float(row[f"symmetry_score/{k}"])
+                    for k in ALPHA_SHARES
+                    if row.get(f"symmetry_score/{k}")
+                }
+                rows.append(entry)
     return rows
 
 
@@ -796,6 +803,7 @@ def write_tables(results: Results) -> None:
                 "alpha_mean": a["mean"],
                 "alpha_min": a["min"],
                 "alpha_max": a["max"],
+                **{f"alpha_{k}": a[k] for k in ALPHA_SHARES if k in a},
             }
             for a in r.alpha
         ]
@@ -819,8 +827,13 @@ def write_tables(results: Results) -> None:
         )
     base_cols = ["condition", "env", "model", "policy", "seed"]
     _write_csv(out / "curves.csv", [*base_cols, "step", "return"], curves)
-    _write_csv(out / "alpha.csv", [*base_cols, "step", "alpha_mean", "alpha_min", "alpha_max"], alphas)
-    alpha_cols = [f"alpha_{when}_{k}" for when in ("first", "final") for k in ("mean", "min", "max")]
+    # The shares' columns only where some run logged them, so older folders' tables keep their form.
+    shares = [k for k in ALPHA_SHARES if any(k in a for r in results.records for a in r.alpha)]
+    share_cols = [f"alpha_{k}" for k in shares]
+    _write_csv(
+        out / "alpha.csv", [*base_cols, "step", "alpha_mean", "alpha_min", "alpha_max", *share_cols], alphas
+    )
+    alpha_cols = [f"alpha_{when}_{k}" for when in ("first", "final") for k in ("mean", "min", "max", *shares)]
     run_cols = [*base_cols, "agent_steps", "episodes", "final_return", "auc", "equivariance_error"]
     _write_csv(
         out / "runs.csv",

@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 from scipy import stats as scipy_stats
 
+from sb3_penguin.callbacks import ALPHA_SHARES, HIGH_ALPHA, LOW_ALPHA
 from sb3_penguin.experiments.provenance import REPOSITORY
 from sb3_penguin.experiments.reproduce import claims as claims_module
 from sb3_penguin.experiments.reproduce import statistics
@@ -671,6 +672,23 @@ def _equivariance_note(results: Results) -> list[str]:
     ]
 
 
+def _movement(results: Results, condition: str, key: str, digits: int = 2, percent: bool = False) -> str:
+    """PEnGUiN's alpha statistic ``key`` (over the policy network's nodes), first rollout -> the
+    last 10%, as means over seeds; ``-`` where its runs did not log it."""
+    first = results.stat(f"alpha_first_{key}", condition, "penguin")
+    final = results.stat(f"alpha_final_{key}", condition, "penguin")
+    if first.n == 0 or final.n == 0:
+        return "-"
+    if percent:
+        return f"{first.mean:.0%} -> {final.mean:.0%}"
+    return f"{first.mean:.{digits}f} -> {final.mean:.{digits}f}"
+
+
+def _shares_moved(results: Results, condition: str) -> str:
+    low, high = (_movement(results, condition, key, percent=True) for key in ALPHA_SHARES)
+    return "-" if low == "-" else f"{low} / {high}"
+
+
 def _blend_section(results: Results) -> list[str]:
     ablation = next((c for c in results.claims if c.key == "A1"), None)
     cells = results.cells()
@@ -684,8 +702,8 @@ def _blend_section(results: Results) -> list[str]:
         "way: the difference between the two is what learning alpha adds.",
         "",
         "| condition | seeds | PEnGUiN final return | Blend final return | d [95% CI] | MDD | P(PEnGUiN > Blend) | "
-        "PEnGUiN final mean alpha |",
-        "|---|---|---|---|---|---|---|---|",
+        f"PEnGUiN mean alpha, start -> end | PEnGUiN nodes below {LOW_ALPHA:g} / above {HIGH_ALPHA:g}, start -> end |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     decided = 0
     near_half = 0
@@ -701,7 +719,7 @@ def _blend_section(results: Results) -> list[str]:
         lines.append(
             f"| {condition} | {min(len(a), len(b))} | {Stat.of(list(a.values())).text()} | "
             f"{Stat.of(list(b.values())).text()} | {difference} | {test.mdd:.2f} | {_interval(poi)} | "
-            f"{alpha.text(3) if alpha.n else '-'} |"
+            f"{_movement(results, condition, 'mean')} | {_shares_moved(results, condition)} |"
         )
     overall = results.summary.improvement.get(("MPE", "blend"))
     if ablation.verdict == "supports":
