@@ -692,9 +692,9 @@ LARGE_MPE_STEPS = 252 * ROLLOUT_AGENT_STEPS["Spread-v0"]  # 501,984
 LARGE_SEEDS = 8
 #: Large preset: Roundabout-v0's budget, 200 updates of 176 agent-steps, with 5 seeds.
 LARGE_ROUNDABOUT_STEPS = 200 * ROLLOUT_AGENT_STEPS["Roundabout-v0"]  # 35,200
-#: The models compared in every condition of the large preset: PEnGUiN, its Blend ablation (the
-#: control of the learned score), E2GN2 and the GNN.
-LARGE_MODELS: tuple[str, ...] = ("penguin", "blend", "e2gn2", "gnn")
+#: The models compared in every condition of the large preset: the paper's graph models but EGNN
+#: (which E2GN2, alpha = 1, stands for there), and the Blend ablation, the control of the learned score.
+LARGE_MODELS: tuple[str, ...] = (*(m for m in GRAPH_MODELS if m != "egnn"), "blend")
 # Paper preset: each zoo YAML's n_timesteps, i.e. 2M agent-steps per MPE run (~1,004 updates),
 # 1M on Racetrack-v0 (~42 updates of 24,000) and 200k on Roundabout-v0 (~1,136 updates of 176).
 # The paper states no budget; these are ours.
