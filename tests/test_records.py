@@ -12,6 +12,7 @@ import hashlib
 import json
 import math
 import shutil
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -30,7 +31,7 @@ from sb3_penguin.experiments.reproduce.aggregation import (
 )
 from sb3_penguin.experiments.reproduce.cli import main
 from sb3_penguin.experiments.reproduce.diagnostics import DIAGNOSTICS_VERSION
-from sb3_penguin.experiments.reproduce.presets import Run
+from sb3_penguin.experiments.reproduce.presets import PRESETS, Run
 from sb3_penguin.experiments.reproduce.publish import (
     RECORDED_TABLES,
     WORKING_STATE,
@@ -408,3 +409,28 @@ def test_alphas_shares_are_read_where_logged_and_summarised_first_and_final(tmp_
     assert set(old.alpha_summary()) == {
         f"alpha_{w}_{k}" for w in ("first", "final") for k in ("mean", "min", "max")
     }
+
+
+def test_a_presets_report_sets_it_against_its_baseline_and_says_what_it_leaves_out(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from sb3_penguin.experiments.reproduce import aggregation
+
+    monkeypatch.setattr(aggregation, "random_action_return", lambda env_id, kwargs: -25.0)
+    for seed, final in enumerate((-20.0, -22.0, -24.0, -40.0)):
+        _spread_run(tmp_path / "old", seed, final)
+    aggregate(tmp_path / "old", "test", diagnostics=True)
+    for seed, final in enumerate((-20.0, -21.0, -22.0, -23.0)):
+        _spread_run(tmp_path / "new", seed, final)
+    large = replace(PRESETS["large"], compare_with=str(tmp_path / "old"))
+    monkeypatch.setitem(PRESETS, "large", large)
+    aggregate(tmp_path / "new", "large", diagnostics=True)
+    report = (tmp_path / "new" / "results.md").read_text()
+    assert f"## Against {tmp_path / 'old'}" in report and "| 1/4 -> 0/4 | 0/4 -> 0/4 |" in report
+    assert "## Conditions not trained here" in report and "- **Racetrack-v0**: a PPO update" in report
+    assert report.index("![") < report.index("- Git commits of the runs")  # the figure comes first
+    # Negative control: without a baseline or a left-out condition, neither section.
+    monkeypatch.setitem(PRESETS, "large", replace(large, compare_with="", left_out={}))
+    aggregate(tmp_path / "new", "large", diagnostics=True)
+    report = (tmp_path / "new" / "results.md").read_text()
+    assert "## Against" not in report and "## Conditions not trained here" not in report
