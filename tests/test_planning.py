@@ -121,8 +121,10 @@ def test_measure_trains_through_the_grid_runner_and_records_the_machine(tmp_path
     assert set(record["speeds"]) == {"gnn"} and record["speeds"]["gnn"]["Spread-v0"] > 0
     assert record["workers"] == 2 and record["planned_as"] == {"Spread-v0": "Spread-v0"}
     assert len(record["runs"]) == 2 and all(row["agent_steps"] == 5 * 1992 for row in record["runs"])
-    cell = yaml.safe_load((tmp_path / "runs" / "Spread-v0" / "gnn" / "1" / "cell.yml").read_text())
-    assert cell["workers"] == 2 and cell["cpu"] and record["cpu"].startswith(cell["cpu"])
+    run_dir = tmp_path / "runs" / "Spread-v0" / "gnn" / "1"
+    cell = yaml.safe_load((run_dir / "cell.yml").read_text())
+    config = yaml.safe_load((run_dir / "config.yml").read_text())
+    assert cell["workers"] == 2 and config["cpu"] and record["cpu"].startswith(config["cpu"])
 
 
 def test_the_large_preset_fits_its_cap_at_its_measured_speeds(capsys: pytest.CaptureFixture[str]) -> None:

@@ -758,9 +758,7 @@ def provenance(results: Results) -> dict[str, Any]:
         "packages_differing_from_lock": differ,
         "versions": {name: tally([v.get(name) for v in versions]) for name in packages},
         "hosts": tally([r.cell.get("host", "unknown") for r in results.records]),
-        "cpu_models": tally(
-            [r.config.get("cpu") or r.cell.get("cpu") or "not recorded" for r in results.records]
-        ),
+        "cpu_models": tally([r.config.get("cpu") or "not recorded" for r in results.records]),
         "workers": tally([r.cell.get("workers", "not recorded") for r in results.records]),
         "models_kept": sum(r.model_kept for r in results.records),
         "aggregated_by": results.made.get("aggregated_by") or aggregated_by(results.out),

@@ -41,7 +41,6 @@ from sb3_penguin.experiments.reproduce import records as run_records
 from sb3_penguin.experiments.reproduce.presets import (
     PRESETS,
     ROLLOUT_AGENT_STEPS,
-    PlanningSpeeds,
     Preset,
     Run,
     _plain,
@@ -67,11 +66,6 @@ from sb3_penguin.experiments.train import ALGORITHMS
 #: Where new results folders go unless --root or $REPRODUCE_ROOT says otherwise (git-ignored).
 DEFAULT_ROOT = Path("logs") / "reproduce"
 ROOT_VARIABLE = "REPRODUCE_ROOT"
-#: Where the planning speeds come from: the committed bench runs, not the machine that plans.
-ESTIMATE_NOTE = (
-    "at the planning speeds of presets.THROUGHPUT and presets.HIGHWAY_THROUGHPUT, measured on the "
-    "AVX-512 machine of bench/planning-1thread.json and bench/highway.json, not on this one"
-)
 
 
 class FolderError(RuntimeError):
@@ -187,16 +181,6 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def planning(preset: Preset) -> tuple[PlanningSpeeds | None, str]:
-    """The speeds that plan ``preset`` and where they come from: its measured planning speeds where
-    it has them (:attr:`Preset.speeds_file`), else the bench's."""
-    try:
-        speeds = preset.planning_speeds()
-    except FileNotFoundError as error:
-        return None, f"{ESTIMATE_NOTE} ({error})"
-    return speeds, speeds.note() if speeds is not None else ESTIMATE_NOTE
-
-
 def describe(preset: Preset, workers: int, estimate: bool = True) -> str:
     """The runs of a preset per model and (``estimate``) the estimated wall-clock time of all of them,
     their CPU-hours and, for a preset with a cap, whether it fits."""
@@ -208,7 +192,7 @@ def describe(preset: Preset, workers: int, estimate: bool = True) -> str:
         f"  algorithm: {preset.algo or 'ppo'} (--algo)",
     ]
     if estimate:
-        speeds, note = planning(preset)
+        speeds, note = preset.planning()
         minutes = estimate_minutes(runs, workers, speeds)
         lines.append(
             f"  whole plan: estimated {minutes:.0f} min ({minutes / 60:.1f} h) on {workers} worker(s), "
@@ -223,7 +207,7 @@ def cap_lines(preset: Preset) -> list[str]:
     if preset.cap_hours is None:
         return []
     runs = preset.runs()
-    speeds, _ = planning(preset)
+    speeds, _ = preset.planning()
     hours = estimate_minutes(runs, preset.cap_workers, speeds) / 60
     fits = "fits" if hours <= preset.cap_hours else "DOES NOT FIT"
     lines = [f"  cap: {preset.cap_hours:g} h on {preset.cap_workers} workers: {fits} ({hours:.2f} h)"]
@@ -412,7 +396,7 @@ def _run(args: argparse.Namespace, argv: list[str] | None) -> int:
     else:
         print(f"new results folder {out}{' (not created: dry run)' if args.dry_run else ''}")
     if not args.aggregate_only:
-        speeds, note = planning(preset)
+        speeds, note = preset.planning()
         minutes = estimate_minutes(pending, args.workers, speeds)
         print(
             f"  {len(finished)} of {len(runs)} runs already finished there, {len(pending)} to train: estimated "

@@ -246,6 +246,11 @@ class Run:
         return self.steps / (self.throughput() * efficiency) + RUN_OVERHEAD_S
 
 
+#: Where the bench's planning speeds come from: the committed bench runs, not the machine that plans.
+ESTIMATE_NOTE = (
+    "at the planning speeds of presets.THROUGHPUT and presets.HIGHWAY_THROUGHPUT, measured on the "
+    "AVX-512 machine of bench/planning-1thread.json and bench/highway.json, not on this one"
+)
 #: Where the measured planning speeds of presets live (shipped with the package; one file per preset).
 SPEEDS_DIR = Path(__file__).resolve().parent / "speeds"
 
@@ -458,6 +463,15 @@ class Preset:
         :raises FileNotFoundError: when the file is named but missing (naming the command that writes it).
         """
         return PlanningSpeeds.load(SPEEDS_DIR / self.speeds_file) if self.speeds_file else None
+
+    def planning(self) -> tuple[PlanningSpeeds | None, str]:
+        """The speeds that plan this preset and where they come from: its measured planning speeds
+        where it has them, else (also when their file is missing, which the note then says) the bench's."""
+        try:
+            speeds = self.planning_speeds()
+        except FileNotFoundError as error:
+            return None, f"{ESTIMATE_NOTE} ({error})"
+        return speeds, speeds.note() if speeds is not None else ESTIMATE_NOTE
 
     def steps_for(self, env_id: str, policy: str = "penguin") -> int:
         """The budget of a main-grid run on ``env_id`` (0 if it comes from a YAML entry that does not
@@ -690,8 +704,11 @@ LARGE_MPE_STEPS = 252 * ROLLOUT_AGENT_STEPS["Spread-v0"]  # 501,984
 #: Large preset: seeds of every MPE cell. 8 is the aim; with fewer, the cap did not hold 8 at
 #: :data:`LARGE_MPE_STEPS` (seeds go down to 6 before the budget goes below 500k).
 LARGE_SEEDS = 8
-#: Large preset: Roundabout-v0's budget, 200 updates of 176 agent-steps, with 5 seeds.
-LARGE_ROUNDABOUT_STEPS = 200 * ROLLOUT_AGENT_STEPS["Roundabout-v0"]  # 35,200
+#: Large preset: PPO updates and seeds of every highway run (Roundabout-v0: 200 updates of 176
+#: agent-steps).
+LARGE_HIGHWAY_UPDATES = 200
+LARGE_HIGHWAY_SEEDS = 5
+LARGE_ROUNDABOUT_STEPS = LARGE_HIGHWAY_UPDATES * ROLLOUT_AGENT_STEPS["Roundabout-v0"]  # 35,200
 #: The models compared in every condition of the large preset: the paper's graph models but EGNN
 #: (which E2GN2, alpha = 1, stands for there), and the Blend ablation, the control of the learned score.
 LARGE_MODELS: tuple[str, ...] = (*(m for m in GRAPH_MODELS if m != "egnn"), "blend")
@@ -702,13 +719,10 @@ LARGE_MODELS: tuple[str, ...] = (*(m for m in GRAPH_MODELS if m != "egnn"), "ble
 
 def large_preset(seeds: int = LARGE_SEEDS) -> Preset:
     """The large preset with ``seeds`` seeds per MPE cell (:data:`LARGE_SEEDS` in :data:`PRESETS`)."""
+    racetrack_runs = len(GRAPH_MODELS) * LARGE_HIGHWAY_SEEDS
+    racetrack_steps = LARGE_HIGHWAY_UPDATES * ROLLOUT_AGENT_STEPS["Racetrack-v0"]
     racetrack_hours = (
-        20
-        * 200
-        * ROLLOUT_AGENT_STEPS["Racetrack-v0"]
-        / HIGHWAY_THROUGHPUT["Racetrack-v0"]["dummy"]
-        / LARGE_WORKERS
-        / 3600
+        racetrack_runs * racetrack_steps / HIGHWAY_THROUGHPUT["Racetrack-v0"]["dummy"] / LARGE_WORKERS / 3600
     )
     return Preset(
         name="large",
@@ -716,7 +730,7 @@ def large_preset(seeds: int = LARGE_SEEDS) -> Preset:
             f"Every MPE condition x {{PEnGUiN, Blend, E2GN2, GNN}}, {seeds} seeds x {LARGE_MPE_STEPS:,} "
             f"agent-steps; EGNN on Spread-v0 and Tag-v0 and the hand-designed alpha on TagSafety-v0, "
             f"{seeds} seeds each; Roundabout-v0 x {{PEnGUiN, E2GN2, EGNN, GNN}} (the models of the highway "
-            f"claim), 5 seeds x {LARGE_ROUNDABOUT_STEPS:,} agent-steps (200 updates) with subprocess envs. Trained "
+            f"claim), {LARGE_HIGHWAY_SEEDS} seeds x {LARGE_ROUNDABOUT_STEPS:,} agent-steps ({LARGE_HIGHWAY_UPDATES} updates) with subprocess envs. Trained "
             f"with the default bounded networks and SB3's PPO; meant to fit {LARGE_CAP_HOURS:g} h on "
             f"{LARGE_WORKERS} workers at the planning speeds measured for it; only seed 0's model file of each "
             "cell is kept."
@@ -728,7 +742,7 @@ def large_preset(seeds: int = LARGE_SEEDS) -> Preset:
         hand_alpha_envs=("TagSafety-v0",),
         extra=(
             Grid(("Spread-v0", "Tag-v0"), ("egnn",), tuple(range(seeds)), LARGE_MPE_STEPS),
-            Grid(("Roundabout-v0",), GRAPH_MODELS, tuple(range(5)), LARGE_ROUNDABOUT_STEPS),
+            Grid(("Roundabout-v0",), GRAPH_MODELS, tuple(range(LARGE_HIGHWAY_SEEDS)), LARGE_ROUNDABOUT_STEPS),
         ),
         vec_envs=HIGHWAY_VEC_ENVS,
         cap_hours=LARGE_CAP_HOURS,
@@ -739,9 +753,9 @@ def large_preset(seeds: int = LARGE_SEEDS) -> Preset:
         left_out={
             "Racetrack-v0": (
                 f"a PPO update on Racetrack-v0 takes {ROLLOUT_AGENT_STEPS['Racetrack-v0']:,} agent-steps (8 copies x 2 "
-                "vehicles x 1,500 steps), so 200 updates, as Roundabout-v0 gets here, are "
-                f"{200 * ROLLOUT_AGENT_STEPS['Racetrack-v0'] / 1e6:.1f}M agent-steps per run: "
-                f"{racetrack_hours:.0f} h on {LARGE_WORKERS} workers for the 4 models x 5 seeds of the highway claim at "
+                f"vehicles x 1,500 steps), so {LARGE_HIGHWAY_UPDATES} updates, as Roundabout-v0 gets here, are "
+                f"{racetrack_steps / 1e6:.1f}M agent-steps per run: {racetrack_hours:.0f} h on {LARGE_WORKERS} "
+                f"workers for the {len(GRAPH_MODELS)} models x {LARGE_HIGHWAY_SEEDS} seeds of the highway claim at "
                 f"{HIGHWAY_THROUGHPUT['Racetrack-v0']['dummy']:g} agent-steps/s (a run with the machine to itself), "
                 f"of a {LARGE_CAP_HOURS:g} h cap. The paper preset trains it."
             )

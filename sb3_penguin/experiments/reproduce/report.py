@@ -36,6 +36,7 @@ from sb3_penguin.experiments.reproduce.presets import (
     MPE_IDS,
     PARALLEL_EFFICIENCY,
     PRESETS,
+    Preset,
     Run,
     estimate_minutes,
     stored_spec,
@@ -226,6 +227,11 @@ def _health_section(results: Results) -> list[str]:
     return lines
 
 
+def _preset(results: Results, preset_name: str | None) -> Preset | None:
+    """The preset a report is written for (named, else the results folder's name), if it is one."""
+    return PRESETS.get(preset_name or results.out.name)
+
+
 def _time_section(results: Results, preset_name: str | None = None) -> list[str]:
     """Measured training speed of every cell against the planning speed that sized the grid, on
     the workers and CPU the runs recorded."""
@@ -234,11 +240,8 @@ def _time_section(results: Results, preset_name: str | None = None) -> list[str]
     ]
     if not timed:
         return []
-    preset = PRESETS.get(preset_name or results.out.name)
-    try:
-        speeds = preset.planning_speeds() if preset is not None else None
-    except FileNotFoundError:
-        speeds = None
+    preset = _preset(results, preset_name)
+    speeds = preset.planning()[0] if preset is not None else None
     recorded = Counter(r.cell["workers"] for r, _ in timed if "workers" in r.cell)
     if recorded:
         workers = recorded.most_common(1)[0][0]
@@ -264,7 +267,7 @@ def _time_section(results: Results, preset_name: str | None = None) -> list[str]
             "`presets.THROUGHPUT` and `presets.HIGHWAY_THROUGHPUT` (one process on an otherwise idle machine; a "
             f"one-CPU run on {workers} workers is planned at {PARALLEL_EFFICIENCY:.0%} of it)"
         )
-    cpus = Counter(str(r.config.get("cpu") or r.cell.get("cpu") or "not recorded") for r, _ in timed)
+    cpus = Counter(str(r.config.get("cpu") or "not recorded") for r, _ in timed)
     lines = [
         "## Training time",
         "",
@@ -778,17 +781,19 @@ def _claims_section(results: Results) -> list[str]:
     return lines
 
 
-def _cell_failures(results: Results) -> dict[tuple[str, str], tuple[int, int, int]]:
+def _cell_failures(results: Results) -> dict[tuple[str, str], tuple[int, int | None, int]]:
     """Per cell: ``(runs, collapsed runs, runs with a diverged value network)``; collapsed by
     :func:`~sb3_penguin.experiments.reproduce.aggregation.collapsed` against the cell's own median
-    (no count without a random-action return)."""
+    (None without a random-action return)."""
     out = {}
     for (condition, model), records in results.cells().items():
         finals = [r.final_return for r in records if math.isfinite(r.final_return)]
         random = results.random.get(condition)
         median = float(np.median(finals)) if finals else math.nan
         failed = (
-            sum(collapsed(final, median, random) for final in finals) if random is not None and finals else -1
+            sum(collapsed(final, median, random) for final in finals)
+            if random is not None and finals
+            else None
         )
         diverged = sum(bool(r.health) and value_network_diverged(r.health) for r in records)
         out[(condition, model)] = (len(records), failed, diverged)
@@ -801,17 +806,16 @@ def _settings(results: Results) -> str:
     budgets = sorted({int(r.cell.get("steps") or r.config.get("num_timesteps") or 0) for r in mpe})
     seeds = Counter(len(records) for (c, _), records in results.cells().items() if c in MPE_IDS)
     graph = [r for r in mpe if r.policy in NETWORK_MODELS]
-    bounded = Counter(
-        bool(stored_spec(r.cell).get("policy_kwargs", {}).get("bounded")) for r in graph if r.cell
+    networks = Counter(
+        "bounded" if stored_spec(r.cell).get("policy_kwargs", {}).get("bounded") else "the paper's"
+        for r in graph
+        if r.cell
     )
     algos = Counter(r.cell.get("algo") or "ppo" for r in mpe)
     return (
         f"{', '.join(f'{b:,}' for b in budgets)} agent-steps per MPE run, "
         f"{'/'.join(str(n) for n in sorted(seeds))} seeds per cell, "
-        + ", ".join(
-            f"{'bounded' if b else 'the paper' + chr(39) + 's'} networks in {_runs(n)}"
-            for b, n in bounded.items()
-        )
+        + ", ".join(f"{kind} networks in {_runs(n)}" for kind, n in networks.items())
         + ", "
         + ", ".join(f"{algo} in {_runs(n)}" for algo, n in algos.items())
     )
@@ -835,8 +839,8 @@ def comparison_section(results: Results, baseline: Results, name: str) -> list[s
         "|---|---|---|---|---|---|",
     ]
 
-    def count(value: int, runs: int) -> str:
-        return "-" if value < 0 else f"{value}/{runs}"
+    def count(value: int | None, runs: int) -> str:
+        return "-" if value is None else f"{value}/{runs}"
 
     for condition in _ordered_conditions({c for c, _ in cells}):
         for model in _ordered_models({m for c, m in cells if c == condition}):
@@ -852,7 +856,7 @@ def comparison_section(results: Results, baseline: Results, name: str) -> list[s
             )
     totals = [
         (
-            sum(max(v[1], 0) for v in table.values()),
+            sum(v[1] or 0 for v in table.values()),
             sum(v[2] for v in table.values()),
             sum(v[0] for v in table.values()),
         )
@@ -880,7 +884,7 @@ def comparison_section(results: Results, baseline: Results, name: str) -> list[s
 
 def _baseline_section(results: Results, preset_name: str | None) -> list[str]:
     """:func:`comparison_section` against the preset's committed results folder, if it names one."""
-    preset = PRESETS.get(preset_name or "")
+    preset = _preset(results, preset_name)
     if preset is None or not preset.compare_with:
         return []
     folder = REPOSITORY / preset.compare_with
@@ -889,9 +893,9 @@ def _baseline_section(results: Results, preset_name: str | None) -> list[str]:
     return comparison_section(results, collect(folder), preset.compare_with)
 
 
-def _left_out_section(preset_name: str | None) -> list[str]:
+def _left_out_section(results: Results, preset_name: str | None) -> list[str]:
     """The paper's conditions that the preset does not train, and why."""
-    preset = PRESETS.get(preset_name or "")
+    preset = _preset(results, preset_name)
     if preset is None or not preset.left_out:
         return []
     lines = ["## Conditions not trained here", ""]
@@ -968,7 +972,7 @@ def write_report(
         *_blend_section(results),
         *_claims_section(results),
         *_baseline_section(results, preset_name),
-        *_left_out_section(preset_name),
+        *_left_out_section(results, preset_name),
         "## Figures",
         "",
     ]

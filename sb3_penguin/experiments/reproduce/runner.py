@@ -48,7 +48,7 @@ from typing import Any
 
 import yaml
 
-from sb3_penguin.experiments.provenance import cpu_model, git_dirty, imported_at_commit
+from sb3_penguin.experiments.provenance import git_dirty, imported_at_commit
 from sb3_penguin.experiments.reproduce import records as run_records
 from sb3_penguin.experiments.reproduce.presets import Run, stored_spec
 from sb3_penguin.experiments.run_config import import_symmetry_score
@@ -229,8 +229,8 @@ def execute_run(
     :param keep_models: :data:`KEEP_MODELS`; a run that does not keep its model has it replaced
         by :data:`MODEL_RECORD` before it moves into ``runs/`` (if its diagnostics fail, the
         model stays and the message says so).
-    :param workers: runs that the grid trains at a time, recorded in ``cell.yml`` with the CPU,
-        since both set the run's speed.
+    :param workers: runs that the grid trains at a time, recorded in ``cell.yml`` (``config.yml``
+        records the CPU): both set the run's speed.
     """
     from sb3_penguin.experiments.train import train
 
@@ -255,7 +255,6 @@ def execute_run(
         "torch_threads": threads,
         "cpus": run.cpus,
         "workers": workers,
-        "cpu": cpu_model(),
         "host": os.uname().nodename,
     }
     (staging / CELL_FILE).write_text(yaml.safe_dump(cell, sort_keys=False))

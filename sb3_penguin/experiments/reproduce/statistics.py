@@ -465,11 +465,16 @@ def welch(a: Sequence[float], b: Sequence[float]) -> Difference:
     return result
 
 
-def paired(a: Sequence[float], b: Sequence[float]) -> Difference:
-    """Paired t-test of ``mean(a - b)`` over the pairs (the same runs measured twice)."""
+def _paired_differences(a: Sequence[float], b: Sequence[float]) -> np.ndarray:
+    # ``a - b`` over the pairs where both values are finite.
     x, y = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
     keep = np.isfinite(x) & np.isfinite(y)
-    differences = x[keep] - y[keep]
+    return x[keep] - y[keep]
+
+
+def paired(a: Sequence[float], b: Sequence[float]) -> Difference:
+    """Paired t-test of ``mean(a - b)`` over the pairs (the same runs measured twice)."""
+    differences = _paired_differences(a, b)
     n = int(differences.size)
     estimate = float(differences.mean()) if n else math.nan
     if n < 2:
@@ -582,9 +587,7 @@ def median_difference(a: Sequence[float], b: Sequence[float]) -> BootstrapTest:
 def paired_median(a: Sequence[float], b: Sequence[float]) -> BootstrapTest:
     """The median of the paired differences ``a - b``, with a bootstrap of the pairs (fresh
     ``RandomState(BOOTSTRAP_SEED)``), the rank-based check of :func:`paired`."""
-    x, y = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
-    keep = np.isfinite(x) & np.isfinite(y)
-    differences = x[keep] - y[keep]
+    differences = _paired_differences(a, b)
     n = int(differences.size)
     estimate = float(np.median(differences)) if n else math.nan
     if n < 2:
